@@ -1,0 +1,181 @@
+//! `raysplit bench`: the paper's Marschner–Lobb comparison (DESIGN §9) as a harness. Every
+//! method renders the same scene in one run; errors are measured against `reference`.
+//! Timings are reported, never asserted.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use raysplit::{Camera, Method, Quadrature, RenderControl, RenderOptions, TransferFunction};
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Marschner–Lobb vertices per axis.
+    #[arg(long, default_value_t = 128)]
+    n: usize,
+    /// Image side in pixels.
+    #[arg(long, default_value_t = 512)]
+    size: usize,
+    /// Peak widths to run, comma separated.
+    #[arg(long, default_value = "0.05,0.002", value_delimiter = ',')]
+    widths: Vec<f64>,
+    /// Stepping sizes in voxels, comma separated.
+    #[arg(long, default_value = "0.1,0.01", value_delimiter = ',')]
+    steps: Vec<f64>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Write report.json and report.md into this directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Peak TF of the benchmark: three peaks at 0.25, 0.5, 0.75. Height 2/width keeps each
+/// surface's optical depth about the same as the peaks narrow.
+pub fn bench_tf(width: f64) -> raysplit::Result<TransferFunction> {
+    TransferFunction::peaks(
+        &[0.25, 0.5, 0.75],
+        width,
+        &[2.0 / width],
+        &[[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]],
+    )
+}
+
+struct Row {
+    width: f64,
+    method: String,
+    seconds: f64,
+    max_err: f64,
+    mean_err: f64,
+}
+
+fn errors(a: &raysplit::Image, reference: &raysplit::Image) -> (f64, f64) {
+    let mut max = 0f64;
+    let mut sum = 0f64;
+    for (x, y) in a.data.iter().zip(&reference.data) {
+        let e = (f64::from(*x) - f64::from(*y)).abs();
+        max = max.max(e);
+        sum += e;
+    }
+    (max, sum / a.data.len() as f64)
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let vol = raysplit::marschner_lobb(args.n, 6.0, 0.25)?;
+    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, args.size, args.size)?;
+    let ctrl = RenderControl::default();
+    let base = RenderOptions {
+        threads: args.threads,
+        ..RenderOptions::default()
+    };
+    let mut methods: Vec<(String, RenderOptions)> = Vec::new();
+    for &s in &args.steps {
+        methods.push((
+            format!("stepping {s} voxel"),
+            RenderOptions {
+                method: Method::Stepping,
+                step: s,
+                ..base
+            },
+        ));
+    }
+    methods.push((
+        "split simpson-10".into(),
+        RenderOptions {
+            quadrature: Quadrature::Simpson(10),
+            ..base
+        },
+    ));
+    methods.push((
+        "split adaptive 1e-3".into(),
+        RenderOptions {
+            tolerance: 1e-3,
+            ..base
+        },
+    ));
+    let mut rows = Vec::new();
+    for &w in &args.widths {
+        let tf = bench_tf(w)?;
+        eprintln!("width {w}: reference …");
+        let t0 = Instant::now();
+        let reference = raysplit::render(
+            &vol,
+            &tf,
+            &cam,
+            &RenderOptions {
+                method: Method::Reference,
+                ..base
+            },
+            &ctrl,
+        )?;
+        let t_ref = t0.elapsed().as_secs_f64();
+        rows.push(Row {
+            width: w,
+            method: "reference (f64)".into(),
+            seconds: t_ref,
+            max_err: 0.0,
+            mean_err: 0.0,
+        });
+        for (name, o) in &methods {
+            let t0 = Instant::now();
+            let img = raysplit::render(&vol, &tf, &cam, o, &ctrl)?;
+            let secs = t0.elapsed().as_secs_f64();
+            let (max_err, mean_err) = errors(&img, &reference);
+            eprintln!("width {w}: {name}: {secs:.3} s, max error {max_err:.2e}");
+            rows.push(Row {
+                width: w,
+                method: name.clone(),
+                seconds: secs,
+                max_err,
+                mean_err,
+            });
+        }
+    }
+    let threads = args.threads.unwrap_or_else(rayon_threads);
+    let mut md = format!(
+        "Marschner–Lobb {n}³ → {s}×{s}, three peaks, {threads} threads; errors are per channel against `reference`.\n\n\
+         | peak width | method | time (s) | time / stepping {fine} | max error | mean error |\n|---|---|---|---|---|---|\n",
+        n = args.n,
+        s = args.size,
+        fine = args.steps.iter().copied().fold(f64::INFINITY, f64::min),
+    );
+    for w in &args.widths {
+        let fine = rows
+            .iter()
+            .filter(|r| r.width == *w && r.method.starts_with("stepping"))
+            .last()
+            .map_or(f64::NAN, |r| r.seconds);
+        for r in rows.iter().filter(|r| r.width == *w) {
+            md.push_str(&format!(
+                "| {} | {} | {:.3} | {:.3} | {:.2e} | {:.2e} |\n",
+                r.width,
+                r.method,
+                r.seconds,
+                r.seconds / fine,
+                r.max_err,
+                r.mean_err
+            ));
+        }
+    }
+    println!("{md}");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let json: Vec<serde_json::Value> = rows
+            .iter()
+            .map(|r| {
+                serde_json::json!({"width": r.width, "method": r.method, "seconds": r.seconds,
+                                   "max_error": r.max_err, "mean_error": r.mean_err})
+            })
+            .collect();
+        let doc = serde_json::json!({"volume": format!("marschner_lobb {}", args.n), "size": args.size,
+                                     "threads": threads, "rows": json});
+        std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&doc)?)?;
+        std::fs::write(dir.join("report.md"), &md)?;
+    }
+    Ok(())
+}
+
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
+}

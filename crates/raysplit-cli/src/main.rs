@@ -1,0 +1,195 @@
+//! The `raysplit` command-line tool: render scenes, benchmark methods.
+
+mod bench;
+mod progress;
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+
+use raysplit::{RenderControl, RenderOptions};
+use raysplit_io::scene::{emission, quadrature, Scene};
+
+#[derive(Parser)]
+#[command(
+    name = "raysplit",
+    version,
+    about = "Controlled-precision direct volume rendering by analytic ray splitting"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene (or the built-in Marschner–Lobb scene) to an image.
+    Render(RenderArgs),
+    /// Time methods against the f64 reference on Marschner–Lobb (a harness, not a test).
+    Bench(bench::BenchArgs),
+}
+
+/// Options shared by render and bench that override a scene's `render` block.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct MethodArgs {
+    /// split | stepping | reference
+    #[arg(long)]
+    method: Option<String>,
+    /// Step in voxels (stepping).
+    #[arg(long)]
+    step: Option<f64>,
+    /// Absolute error bound per premultiplied channel.
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// simpson | adaptive
+    #[arg(long)]
+    quadrature: Option<String>,
+    /// Simpson sub-intervals (implies --quadrature simpson when that is not given).
+    #[arg(long)]
+    samples: Option<usize>,
+    /// by_parts | direct: the integrand the split quadrature sees.
+    #[arg(long)]
+    emission: Option<String>,
+    /// f32 | f64 working precision.
+    #[arg(long)]
+    precision: Option<String>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+impl MethodArgs {
+    fn apply(&self, mut o: RenderOptions) -> Result<RenderOptions> {
+        if let Some(m) = &self.method {
+            o.method = m.parse()?;
+        }
+        if let Some(s) = self.step {
+            o.step = s;
+        }
+        if let Some(t) = self.tolerance {
+            o.tolerance = t;
+        }
+        match (&self.quadrature, self.samples) {
+            (Some(q), n) => o.quadrature = quadrature(Some(q), n)?,
+            (None, Some(n)) => o.quadrature = raysplit::Quadrature::Simpson(n),
+            (None, None) => {}
+        }
+        if let Some(e) = &self.emission {
+            o.emission = emission(e)?;
+        }
+        if let Some(p) = &self.precision {
+            o.precision = p.parse()?;
+        }
+        if self.threads.is_some() {
+            o.threads = self.threads;
+        }
+        o.validate()?;
+        Ok(o)
+    }
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Scene file (JSON, see docs/scene-format.md); omitted renders the built-in scene.
+    scene: Option<PathBuf>,
+    /// Output image: .png (8-bit sRGB), .npy (float32 premultiplied linear RGBA).
+    #[arg(short, long, default_value = "raysplit.png")]
+    output: PathBuf,
+    /// Write a 16-bit PNG instead of 8-bit.
+    #[arg(long)]
+    png16: bool,
+    /// Image size WxH, overriding the scene's.
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("{s:?}: expected WxH, e.g. 512x512"))?;
+    let w = w
+        .parse::<usize>()
+        .map_err(|_| format!("{s:?}: width is not a whole number"))?;
+    let h = h
+        .parse::<usize>()
+        .map_err(|_| format!("{s:?}: height is not a whole number"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("{s:?}: width and height must be at least 1"));
+    }
+    Ok((w, h))
+}
+
+fn render(args: &RenderArgs) -> Result<()> {
+    let scene = match &args.scene {
+        Some(p) => Scene::load(p)?,
+        None => Scene::default_scene(),
+    };
+    let format = raysplit_io::ImageFormat::from_path(&args.output)?;
+    let format = if args.png16 {
+        if format != raysplit_io::ImageFormat::Png8 {
+            bail!("--png16 needs a .png output, got {}", args.output.display());
+        }
+        raysplit_io::ImageFormat::Png16
+    } else {
+        format
+    };
+    let vol = scene.volume()?;
+    let tf = scene.transfer_function()?;
+    let cam = scene.camera(&vol, args.size)?;
+    let opts = args.method.apply(scene.options()?)?;
+    let bar = progress::Bar::new(!args.quiet, "render");
+    let report = |done: usize, total: usize| bar.update(done, total);
+    let ctrl = RenderControl {
+        cancel: None,
+        progress: Some(&report),
+    };
+    let start = Instant::now();
+    let img = raysplit::render(&vol, &tf, &cam, &opts, &ctrl)?;
+    let secs = start.elapsed().as_secs_f64();
+    bar.finish();
+    raysplit_io::image::save_image_as(&args.output, &img, format, scene.background())
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    let rays = (img.width * img.height) as f64;
+    eprintln!(
+        "{}: {}×{} {} in {:.3} s ({:.2} Mrays/s) → {}",
+        opts.method.name(),
+        img.width,
+        img.height,
+        describe(&opts),
+        secs,
+        rays / secs / 1e6,
+        args.output.display()
+    );
+    Ok(())
+}
+
+/// A short description of the options that matter for a method.
+pub fn describe(o: &RenderOptions) -> String {
+    match o.method {
+        raysplit::Method::Stepping => format!("step {} voxel", o.step),
+        raysplit::Method::Reference => format!("tolerance {:e}", raysplit::REFERENCE_TOLERANCE),
+        raysplit::Method::Split => match o.quadrature {
+            raysplit::Quadrature::Simpson(n) => format!("simpson n={n}"),
+            raysplit::Quadrature::Adaptive => format!("adaptive ε={:e}", o.tolerance),
+        },
+    }
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match &cli.command {
+        Command::Render(a) => render(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    if let Err(e) = r {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,138 @@
+//! Image writers: premultiplied linear RGBA composited over a background and sRGB-encoded for
+//! PNG (8 or 16 bit), or kept as float32 `.npy` (H, W, 4).
+
+use std::io::BufWriter;
+use std::path::Path;
+
+use raysplit::Image;
+
+use crate::{IoError, Result};
+
+/// The output formats, chosen by file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageFormat {
+    /// 8-bit sRGB PNG (`.png`).
+    Png8,
+    /// 16-bit sRGB PNG (`.png16`, or `.png` with an explicit request).
+    Png16,
+    /// float32 `.npy`, premultiplied linear RGBA.
+    Npy,
+}
+
+impl ImageFormat {
+    /// The format for a path's extension: `.png` → 8-bit, `.npy` → float.
+    pub fn from_path(path: &Path) -> Result<Self> {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("png") => Ok(ImageFormat::Png8),
+            Some("npy") => Ok(ImageFormat::Npy),
+            other => Err(IoError::Unsupported {
+                path: path.display().to_string(),
+                reason: format!("unknown image extension {other:?}; use .png or .npy"),
+            }),
+        }
+    }
+}
+
+/// Linear → sRGB transfer (IEC 61966-2-1).
+pub fn linear_to_srgb(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Composites premultiplied RGBA over a linear background colour: `C + (1 − α)·bg`.
+pub fn composite(img: &Image, background: [f64; 3]) -> Vec<[f64; 3]> {
+    img.data
+        .chunks_exact(4)
+        .map(|p| std::array::from_fn(|c| f64::from(p[c]) + (1.0 - f64::from(p[3])) * background[c]))
+        .collect()
+}
+
+/// 8-bit sRGB RGB (H × W × 3), composited over `background` (linear RGB).
+pub fn to_srgb8(img: &Image, background: [f64; 3]) -> Vec<u8> {
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    composite(img, background)
+        .iter()
+        .flat_map(|p| p.map(|x| (linear_to_srgb(x) * 255.0).round() as u8))
+        .collect()
+}
+
+/// 16-bit sRGB RGB (H × W × 3), composited over `background`.
+pub fn to_srgb16(img: &Image, background: [f64; 3]) -> Vec<u16> {
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    composite(img, background)
+        .iter()
+        .flat_map(|p| p.map(|x| (linear_to_srgb(x) * 65535.0).round() as u16))
+        .collect()
+}
+
+fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Result<()> {
+    let file = std::fs::File::create(path).map_err(|e| IoError::os(path, e))?;
+    let w = BufWriter::new(file);
+    #[allow(clippy::cast_possible_truncation)]
+    let mut enc = png::Encoder::new(w, img.width as u32, img.height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(depth);
+    enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+    let to_err = |e: png::EncodingError| IoError::format(path, "png", e.to_string());
+    let mut writer = enc.write_header().map_err(to_err)?;
+    writer.write_image_data(bytes).map_err(to_err)?;
+    writer.finish().map_err(to_err)
+}
+
+/// Saves an image in `format`. `background` (linear RGB) is used by the PNG formats only.
+pub fn save_image_as(
+    path: &Path,
+    img: &Image,
+    format: ImageFormat,
+    background: [f64; 3],
+) -> Result<()> {
+    match format {
+        ImageFormat::Png8 => write_png(path, img, png::BitDepth::Eight, &to_srgb8(img, background)),
+        ImageFormat::Png16 => {
+            let bytes: Vec<u8> = to_srgb16(img, background)
+                .iter()
+                .flat_map(|v| v.to_be_bytes())
+                .collect();
+            write_png(path, img, png::BitDepth::Sixteen, &bytes)
+        }
+        ImageFormat::Npy => crate::npy::write_f32(path, &[img.height, img.width, 4], &img.data),
+    }
+}
+
+/// Saves an image with the format chosen by extension (`.png` 8-bit, `.npy` float32).
+pub fn save_image(path: &Path, img: &Image, background: [f64; 3]) -> Result<()> {
+    save_image_as(path, img, ImageFormat::from_path(path)?, background)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_known_values() {
+        assert_eq!(linear_to_srgb(0.0), 0.0);
+        assert!((linear_to_srgb(1.0) - 1.0).abs() < 1e-12);
+        // 18 % grey is sRGB ≈ 0.4614.
+        assert!((linear_to_srgb(0.18) - 0.4614).abs() < 1e-3);
+    }
+
+    #[test]
+    fn compositing_over_background() {
+        let img = Image {
+            width: 1,
+            height: 1,
+            data: vec![0.25, 0.0, 0.0, 0.5],
+        };
+        let c = composite(&img, [1.0, 1.0, 1.0]);
+        assert_eq!(c[0], [0.75, 0.5, 0.5]);
+    }
+}

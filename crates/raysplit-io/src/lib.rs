@@ -1,0 +1,66 @@
+//! Files for raysplit: image writers (PNG 8/16-bit, `.npy`), volume readers, JSON scenes.
+
+pub mod image;
+pub mod npy;
+pub mod scene;
+
+pub use image::{save_image, to_srgb8, ImageFormat};
+pub use scene::{load_volume, Scene, DEFAULT_SCENE};
+
+/// Errors of file reading and writing; messages name the file and the field.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The operating system refused (missing file, permissions, disk full).
+    #[error("{path}: {source}")]
+    Os {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file exists but its content is not what its format requires.
+    #[error("{path}: {field}: {reason}")]
+    Format {
+        /// The file.
+        path: String,
+        /// The header field or part of the file.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A format or extension raysplit does not read or write.
+    #[error("{path}: {reason}")]
+    Unsupported {
+        /// The file.
+        path: String,
+        /// What is unsupported.
+        reason: String,
+    },
+    /// The content is well-formed but the core rejects it (NaN values, bad TF, ...).
+    #[error("{path}: {source}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// The core's error.
+        source: raysplit::Error,
+    },
+}
+
+impl IoError {
+    pub(crate) fn os(path: &std::path::Path, source: std::io::Error) -> Self {
+        IoError::Os {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+    pub(crate) fn format(path: &std::path::Path, field: &str, reason: impl Into<String>) -> Self {
+        IoError::Format {
+            path: path.display().to_string(),
+            field: field.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Result with [`IoError`].
+pub type Result<T> = std::result::Result<T, IoError>;

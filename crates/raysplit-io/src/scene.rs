@@ -1,0 +1,437 @@
+//! JSON scene files: volume, transfer function, camera and render options in one document.
+//! The schema is written down in `docs/scene-format.md`; unknown keys are errors (a typo
+//! should not silently fall back to a default).
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use raysplit::{
+    Camera, Emission, Method, Precision, Projection, Quadrature, RenderOptions, TransferFunction,
+    Volume,
+};
+
+use crate::{IoError, Result};
+
+/// The embedded default scene: Marschner–Lobb 128³ at 512×512 with three narrow triangular
+/// peaks (no downloads). Identical to `examples/marschner_lobb.json`.
+pub const DEFAULT_SCENE: &str = include_str!("default_scene.json");
+
+/// A whole scene.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Where the values come from.
+    pub volume: VolumeSpec,
+    /// The transfer function.
+    pub transfer_function: TfSpec,
+    /// The camera (default: an orbit view).
+    #[serde(default)]
+    pub camera: CameraSpec,
+    /// Method and options (default: split, adaptive, ε = 1e-3).
+    #[serde(default)]
+    pub render: RenderSpec,
+    /// Directory that relative paths are resolved against (the scene file's).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+/// The volume of a scene.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum VolumeSpec {
+    /// The synthetic Marschner–Lobb volume.
+    MarschnerLobb {
+        /// Vertices per axis.
+        #[serde(default = "default_n")]
+        n: usize,
+        /// f_M.
+        #[serde(default = "default_fm")]
+        fm: f64,
+        /// α.
+        #[serde(default = "default_alpha")]
+        alpha: f64,
+    },
+    /// A volume file (`.npy`); spacing and origin override the file's where given.
+    File {
+        /// Path, relative to the scene file.
+        path: PathBuf,
+        /// Voxel spacing (x, y, z).
+        spacing: Option<[f64; 3]>,
+        /// World position of vertex 0.
+        origin: Option<[f64; 3]>,
+    },
+}
+
+fn default_n() -> usize {
+    128
+}
+fn default_fm() -> f64 {
+    6.0
+}
+fn default_alpha() -> f64 {
+    0.25
+}
+fn default_one() -> f64 {
+    1.0
+}
+
+/// The transfer function of a scene.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TfSpec {
+    /// One list of control points.
+    Points {
+        /// Positions (data units), increasing.
+        density: Vec<f64>,
+        /// σ per world length at each point.
+        absorption: Vec<f64>,
+        /// Linear RGB at each point.
+        color: Vec<[f64; 3]>,
+        /// Factor on σ.
+        #[serde(default = "default_one")]
+        opacity_scale: f64,
+    },
+    /// Separate absorption and colour axes, merged exactly.
+    Axes {
+        /// `[density, absorption]` pairs.
+        absorption: Vec<[f64; 2]>,
+        /// `[density, r, g, b]` rows.
+        color: Vec<[f64; 4]>,
+        /// Factor on σ.
+        #[serde(default = "default_one")]
+        opacity_scale: f64,
+    },
+    /// Triangular peaks.
+    Peaks {
+        /// Peak centres.
+        centers: Vec<f64>,
+        /// Full width at the base.
+        width: f64,
+        /// Peak absorption (one, or one per peak).
+        absorption: Vec<f64>,
+        /// Colour per peak (one, or one per peak).
+        colors: Vec<[f64; 3]>,
+        /// Factor on σ.
+        #[serde(default = "default_one")]
+        opacity_scale: f64,
+    },
+}
+
+/// The camera of a scene.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum CameraSpec {
+    /// Orbit around the volume's centre, +z up.
+    Orbit {
+        /// Degrees about +z.
+        #[serde(default = "default_yaw")]
+        yaw: f64,
+        /// Degrees of elevation.
+        #[serde(default = "default_pitch")]
+        pitch: f64,
+        /// In bounding-sphere radii; omitted fits the volume.
+        distance: Option<f64>,
+        /// Vertical field of view, degrees.
+        #[serde(default = "default_fov")]
+        fov_y: f64,
+        /// Pixels.
+        #[serde(default = "default_size")]
+        width: usize,
+        /// Pixels.
+        #[serde(default = "default_size")]
+        height: usize,
+    },
+    /// Explicit look-at pinhole (or orthographic with `view_height`).
+    LookAt {
+        /// Eye position (world).
+        eye: [f64; 3],
+        /// Target (world).
+        target: [f64; 3],
+        /// Up vector.
+        up: [f64; 3],
+        /// Vertical field of view, degrees (perspective).
+        #[serde(default = "default_fov")]
+        fov_y: f64,
+        /// World height of an orthographic view; given, the camera is orthographic.
+        view_height: Option<f64>,
+        /// Pixels.
+        #[serde(default = "default_size")]
+        width: usize,
+        /// Pixels.
+        #[serde(default = "default_size")]
+        height: usize,
+    },
+}
+
+fn default_yaw() -> f64 {
+    30.0
+}
+fn default_pitch() -> f64 {
+    25.0
+}
+fn default_fov() -> f64 {
+    45.0
+}
+fn default_size() -> usize {
+    512
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        CameraSpec::Orbit {
+            yaw: default_yaw(),
+            pitch: default_pitch(),
+            distance: None,
+            fov_y: default_fov(),
+            width: default_size(),
+            height: default_size(),
+        }
+    }
+}
+
+/// Render options of a scene; every field optional.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderSpec {
+    /// `split`, `stepping` or `reference`.
+    pub method: Option<String>,
+    /// Absolute per-channel tolerance.
+    pub tolerance: Option<f64>,
+    /// Step in voxels (stepping).
+    pub step: Option<f64>,
+    /// `adaptive` or `simpson`.
+    pub quadrature: Option<String>,
+    /// Simpson sub-intervals.
+    pub samples: Option<usize>,
+    /// `f32` or `f64`.
+    pub precision: Option<String>,
+    /// `by_parts` or `direct`.
+    pub emission: Option<String>,
+    /// Linear RGB background for PNG output.
+    pub background: Option<[f64; 3]>,
+}
+
+fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
+    move |source| IoError::Invalid {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+impl Scene {
+    /// Parses a scene from JSON text; `origin` names it in errors, `base_dir` resolves paths.
+    pub fn parse(text: &str, origin: &Path, base_dir: &Path) -> Result<Self> {
+        let mut s: Scene = serde_json::from_str(text)
+            .map_err(|e| IoError::format(origin, "scene", e.to_string()))?;
+        s.base_dir = base_dir.to_path_buf();
+        Ok(s)
+    }
+
+    /// Reads a scene file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
+        Scene::parse(&text, path, path.parent().unwrap_or(Path::new(".")))
+    }
+
+    /// The embedded default scene.
+    pub fn default_scene() -> Self {
+        match Scene::parse(DEFAULT_SCENE, Path::new("<default scene>"), Path::new(".")) {
+            Ok(s) => s,
+            // The embedded scene is checked by a test; this cannot happen in a release.
+            Err(e) => unreachable!("embedded default scene is invalid: {e}"),
+        }
+    }
+
+    /// Builds the volume.
+    pub fn volume(&self) -> Result<Volume> {
+        match &self.volume {
+            VolumeSpec::MarschnerLobb { n, fm, alpha } => raysplit::marschner_lobb(*n, *fm, *alpha)
+                .map_err(core_err(Path::new("<scene volume>"))),
+            VolumeSpec::File {
+                path,
+                spacing,
+                origin,
+            } => {
+                let p = self.base_dir.join(path);
+                load_volume(&p, *spacing, *origin)
+            }
+        }
+    }
+
+    /// Builds the transfer function.
+    pub fn transfer_function(&self) -> Result<TransferFunction> {
+        let e = core_err(Path::new("<scene transfer_function>"));
+        let (tf, scale) = match &self.transfer_function {
+            TfSpec::Points {
+                density,
+                absorption,
+                color,
+                opacity_scale,
+            } => (
+                TransferFunction::new(density.clone(), absorption.clone(), color.clone()),
+                *opacity_scale,
+            ),
+            TfSpec::Axes {
+                absorption,
+                color,
+                opacity_scale,
+            } => {
+                let a: Vec<(f64, f64)> = absorption.iter().map(|p| (p[0], p[1])).collect();
+                let c: Vec<(f64, [f64; 3])> =
+                    color.iter().map(|p| (p[0], [p[1], p[2], p[3]])).collect();
+                (TransferFunction::from_axes(&a, &c), *opacity_scale)
+            }
+            TfSpec::Peaks {
+                centers,
+                width,
+                absorption,
+                colors,
+                opacity_scale,
+            } => (
+                TransferFunction::peaks(centers, *width, absorption, colors),
+                *opacity_scale,
+            ),
+        };
+        tf.and_then(|t| t.with_opacity_scale(scale)).map_err(e)
+    }
+
+    /// Builds the camera for `vol`; `size` overrides the scene's image size.
+    pub fn camera(&self, vol: &Volume, size: Option<(usize, usize)>) -> Result<Camera> {
+        let e = core_err(Path::new("<scene camera>"));
+        match &self.camera {
+            CameraSpec::Orbit {
+                yaw,
+                pitch,
+                distance,
+                fov_y,
+                width,
+                height,
+            } => {
+                let (w, h) = size.unwrap_or((*width, *height));
+                Camera::orbit(vol.bounds(), *yaw, *pitch, *distance, *fov_y, w, h).map_err(e)
+            }
+            CameraSpec::LookAt {
+                eye,
+                target,
+                up,
+                fov_y,
+                view_height,
+                width,
+                height,
+            } => {
+                let (w, h) = size.unwrap_or((*width, *height));
+                let proj = match view_height {
+                    Some(hv) => Projection::Orthographic { height: *hv },
+                    None => Projection::Perspective { fov_y: *fov_y },
+                };
+                Camera::new(*eye, *target, *up, proj, w, h).map_err(e)
+            }
+        }
+    }
+
+    /// The render options of the scene over the library defaults.
+    pub fn options(&self) -> Result<RenderOptions> {
+        let e = core_err(Path::new("<scene render>"));
+        let r = &self.render;
+        let mut o = RenderOptions::default();
+        if let Some(m) = &r.method {
+            o.method = m.parse::<Method>().map_err(&e)?;
+        }
+        if let Some(t) = r.tolerance {
+            o.tolerance = t;
+        }
+        if let Some(s) = r.step {
+            o.step = s;
+        }
+        o.quadrature = quadrature(r.quadrature.as_deref(), r.samples).map_err(&e)?;
+        if let Some(p) = &r.precision {
+            o.precision = p.parse::<Precision>().map_err(&e)?;
+        }
+        if let Some(em) = &r.emission {
+            o.emission = emission(em).map_err(&e)?;
+        }
+        o.validate().map_err(e)?;
+        Ok(o)
+    }
+
+    /// The background for PNG output (default black).
+    pub fn background(&self) -> [f64; 3] {
+        self.render.background.unwrap_or([0.0; 3])
+    }
+}
+
+/// The quadrature for a name (`adaptive` default, `simpson`) and optional sample count.
+pub fn quadrature(name: Option<&str>, samples: Option<usize>) -> raysplit::Result<Quadrature> {
+    match name {
+        None | Some("adaptive") => Ok(if name.is_none() && samples.is_some() {
+            Quadrature::Simpson(samples.unwrap_or(10))
+        } else {
+            Quadrature::Adaptive
+        }),
+        Some("simpson") => Ok(Quadrature::Simpson(samples.unwrap_or(10))),
+        Some(other) => Err(raysplit::Error::InvalidArgument {
+            field: "quadrature".into(),
+            reason: format!("{other:?}: expected adaptive or simpson"),
+        }),
+    }
+}
+
+/// The emission form for a name.
+pub fn emission(name: &str) -> raysplit::Result<Emission> {
+    match name {
+        "by_parts" => Ok(Emission::ByParts),
+        "direct" => Ok(Emission::Direct),
+        other => Err(raysplit::Error::InvalidArgument {
+            field: "emission".into(),
+            reason: format!("{other:?}: expected by_parts or direct"),
+        }),
+    }
+}
+
+/// Loads a volume file by extension. Spacing and origin default to 1 and 0 where the
+/// format has none.
+pub fn load_volume(
+    path: &Path,
+    spacing: Option<[f64; 3]>,
+    origin: Option<[f64; 3]>,
+) -> Result<Volume> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("npy") => crate::npy::read_volume(
+            path,
+            spacing.unwrap_or([1.0; 3]),
+            origin.unwrap_or([0.0; 3]),
+        ),
+        other => Err(IoError::Unsupported {
+            path: path.display().to_string(),
+            reason: format!("unknown volume extension {other:?}; supported: .npy"),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_scene_parses() {
+        let s = Scene::default_scene();
+        let v = s.volume().unwrap();
+        assert_eq!(v.dims(), [128; 3]);
+        let c = s.camera(&v, None).unwrap();
+        assert_eq!((c.width(), c.height()), (512, 512));
+        assert_eq!(s.transfer_function().unwrap().density().len(), 9);
+        assert_eq!(s.options().unwrap().method, Method::Split);
+    }
+
+    #[test]
+    fn unknown_keys_are_errors() {
+        let text = r#"{"volume": {"type": "marschner_lobb", "n": 8}, "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [1], "colors": [[1,1,1]]}, "rendr": {}}"#;
+        let e = Scene::parse(text, Path::new("s.json"), Path::new(".")).unwrap_err();
+        assert!(e.to_string().contains("rendr"), "{e}");
+    }
+}

@@ -1,0 +1,504 @@
+//! Per-ray integrators of the emission–absorption model (DESIGN §1, §5, §6): analytic ray
+//! splitting and constant stepping, generic over the voxel type and the working precision.
+
+use crate::poly::{eval3, monotone_pieces, monotone_root, shift3};
+use crate::real::Real;
+use crate::tf::{Interval, TfTable};
+use crate::traversal::{box_interval, CellWalk};
+use crate::volume::{Grid, Voxel};
+
+/// Quadrature of the emission on each split segment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quadrature {
+    /// Composite Simpson with `n` sub-intervals (rounded up to even); the paper uses 10.
+    Simpson(usize),
+    /// Adaptive Simpson to the per-segment share of the tolerance.
+    Adaptive,
+}
+
+/// Which integrand the quadrature sees (DESIGN §6.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Emission {
+    /// Integration by parts: `E = c(0)·α + c′_v ∫ v′(u) (e^{−P(u)} − e^{−τ}) du`, exact where
+    /// the colour is constant on the segment; only the colour's variation goes to quadrature.
+    ByParts,
+    /// The paper's form: quadrature of `σ(u) c(u) e^{−P(u)}` directly.
+    Direct,
+}
+
+/// Everything a ray integrator needs besides the data, in working precision.
+#[derive(Debug, Clone, Copy)]
+pub struct RayParams<T> {
+    /// Split (analytic) or constant stepping.
+    pub stepping: bool,
+    /// Segment quadrature (split only).
+    pub quadrature: Quadrature,
+    /// Integrand form (split only).
+    pub emission: Emission,
+    /// Absolute error share for quadrature, per channel and pixel.
+    pub quad_tolerance: T,
+    /// Early ray termination: stop once transmittance falls below this.
+    pub ert: T,
+    /// Step in world length (stepping only).
+    pub step: T,
+    /// Bisection depth limit of the adaptive rule.
+    pub max_depth: u32,
+}
+
+/// Premultiplied RGBA of one ray.
+pub type Rgba<T> = [T; 4];
+
+/// The cubic `v(s)` along the ray inside a cell (Parker et al. 1998): `p` is the cell-local
+/// entry point in `[0,1]³`, `d` the grid-space direction per world length, corners `c[x+2y+4z]`.
+/// Equal to trilinear interpolation at `p + s·d` exactly (up to rounding).
+#[inline(always)]
+pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
+    // Interpolate along x: four linear polynomials e(s) = c0 + x(s) (c1 − c0), x(s) = px + s dx.
+    let lin = |a: T, b: T| -> [T; 2] {
+        let db = b - a;
+        [a + p[0] * db, d[0] * db]
+    };
+    let e00 = lin(c[0], c[1]);
+    let e10 = lin(c[2], c[3]);
+    let e01 = lin(c[4], c[5]);
+    let e11 = lin(c[6], c[7]);
+    // Along y: f = e0 + y(s) (e1 − e0), quadratic.
+    let quad = |e0: [T; 2], e1: [T; 2]| -> [T; 3] {
+        let (g0, g1) = (e1[0] - e0[0], e1[1] - e0[1]);
+        [e0[0] + p[1] * g0, e0[1] + p[1] * g1 + d[1] * g0, d[1] * g1]
+    };
+    let f0 = quad(e00, e10);
+    let f1 = quad(e01, e11);
+    // Along z: cubic.
+    let h = [f1[0] - f0[0], f1[1] - f0[1], f1[2] - f0[2]];
+    [
+        f0[0] + p[2] * h[0],
+        f0[1] + p[2] * h[1] + d[2] * h[0],
+        f0[2] + p[2] * h[2] + d[2] * h[1],
+        d[2] * h[2],
+    ]
+}
+
+/// Splits `[0, len]` of a cell's cubic where it crosses TF control points (DESIGN §6.4): on
+/// each monotone piece the reachable points are crossed once each, in value order, so the
+/// roots come out in ray order with no sorting. Calls `emit(s0, s1, interval)` for each
+/// segment (pieces in the same TF interval merged); stops early when `emit` returns false.
+/// Returns false if stopped.
+#[inline]
+pub fn split_cell<T: Real>(
+    c: &[T; 4],
+    len: T,
+    tf: &TfTable<T>,
+    mut emit: impl FnMut(T, T, usize) -> bool,
+) -> bool {
+    let (b, nb) = monotone_pieces(c, len);
+    let mut s_start = T::zero();
+    let mut k = usize::MAX;
+    for piece in 0..nb - 1 {
+        let (sa, sb) = (b[piece], b[piece + 1]);
+        let (va, vb) = (eval3(c, sa), eval3(c, sb));
+        if k == usize::MAX {
+            // The interval the ray starts in: on a control point, the side it moves into.
+            k = if vb >= va { tf.upper(va) } else { tf.lower(va) };
+        }
+        let mut lo = sa;
+        if vb > va {
+            for i in tf.upper(va)..tf.lower(vb) {
+                let r = monotone_root(c, tf.d[i], lo, sb);
+                if !emit(s_start, r, k) {
+                    return false;
+                }
+                (s_start, lo, k) = (r, r, i + 1);
+            }
+        } else if vb < va {
+            for i in (tf.upper(vb)..tf.lower(va)).rev() {
+                let r = monotone_root(c, tf.d[i], lo, sb);
+                if !emit(s_start, r, k) {
+                    return false;
+                }
+                (s_start, lo, k) = (r, r, i);
+            }
+        }
+    }
+    emit(s_start, len, k)
+}
+
+/// Composite Simpson of `g` over `[0, len]` with `n` (even) sub-intervals.
+#[inline]
+fn simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, n: usize) -> [T; K] {
+    let h = len / T::c(n as f64);
+    let mut acc = g(T::zero());
+    let end = g(len);
+    for k in 0..K {
+        acc[k] += end[k];
+    }
+    for i in 1..n {
+        let w = if i % 2 == 1 { T::c(4.0) } else { T::c(2.0) };
+        let v = g(h * T::c(i as f64));
+        for k in 0..K {
+            acc[k] += w * v[k];
+        }
+    }
+    acc.map(|x| x * h / T::c(3.0))
+}
+
+#[derive(Clone, Copy)]
+struct Frame<T, const K: usize> {
+    a: T,
+    b: T,
+    fa: [T; K],
+    fm: [T; K],
+    fb: [T; K],
+    whole: [T; K],
+    tol: T,
+    depth: u32,
+}
+
+/// Adaptive Simpson of `g` over `[0, len]` to absolute tolerance `tol` (max over components):
+/// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: an explicit
+/// depth-first stack.
+#[inline]
+fn adaptive_simpson<T: Real, const K: usize>(
+    g: &impl Fn(T) -> [T; K],
+    len: T,
+    tol: T,
+    max_depth: u32,
+) -> [T; K] {
+    let zero = T::zero();
+    let sixth = T::c(1.0 / 6.0);
+    let four = T::c(4.0);
+    let simp = |h: T, fa: &[T; K], fm: &[T; K], fb: &[T; K]| -> [T; K] {
+        std::array::from_fn(|k| h * sixth * (fa[k] + four * fm[k] + fb[k]))
+    };
+    let (fa, fm, fb) = (g(zero), g(len * T::c(0.5)), g(len));
+    let whole = simp(len, &fa, &fm, &fb);
+    let mut out = [zero; K];
+    let first = Frame {
+        a: zero,
+        b: len,
+        fa,
+        fm,
+        fb,
+        whole,
+        tol,
+        depth: 0,
+    };
+    let mut stack: [Frame<T, K>; 64] = [first; 64];
+    let mut sp = 1;
+    while sp > 0 {
+        sp -= 1;
+        let f = stack[sp];
+        let m = (f.a + f.b) * T::c(0.5);
+        let flm = g((f.a + m) * T::c(0.5));
+        let frm = g((m + f.b) * T::c(0.5));
+        let h = (f.b - f.a) * T::c(0.5);
+        let left = simp(h, &f.fa, &flm, &f.fm);
+        let right = simp(h, &f.fm, &frm, &f.fb);
+        let mut err = zero;
+        for k in 0..K {
+            err = err.max((left[k] + right[k] - f.whole[k]).abs());
+        }
+        if err <= T::c(15.0) * f.tol || f.depth >= max_depth || sp + 2 > stack.len() {
+            for k in 0..K {
+                let s2 = left[k] + right[k];
+                out[k] += s2 + (s2 - f.whole[k]) / T::c(15.0);
+            }
+        } else {
+            let tol = f.tol * T::c(0.5);
+            let depth = f.depth + 1;
+            stack[sp] = Frame {
+                a: m,
+                b: f.b,
+                fa: f.fm,
+                fm: frm,
+                fb: f.fb,
+                whole: right,
+                tol,
+                depth,
+            };
+            stack[sp + 1] = Frame {
+                a: f.a,
+                b: m,
+                fa: f.fa,
+                fm: flm,
+                fb: f.fm,
+                whole: left,
+                tol,
+                depth,
+            };
+            sp += 2;
+        }
+    }
+    out
+}
+
+/// Emission `E` (premultiplied RGB, before the transmittance in front) and optical depth `τ`
+/// of one segment `[0, len]` whose value cubic (re-expanded at its start) is `q` and lies in
+/// TF interval `iv`. `tol` bounds the absolute quadrature error of each channel of `E`.
+#[inline]
+pub fn segment<T: Real>(
+    q: &[T; 4],
+    len: T,
+    iv: &Interval<T>,
+    constant: bool,
+    p: &RayParams<T>,
+    tol: T,
+) -> ([T; 3], T) {
+    let zero = T::zero();
+    let x0 = if constant { zero } else { q[0] - iv.d0 };
+    let ss = iv.sigma_slope;
+    // σ(u) is a cubic in u (σ linear in v, v cubic in u); its integral P(u) a quartic.
+    let sg = [iv.sigma0 + ss * x0, ss * q[1], ss * q[2], ss * q[3]];
+    let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
+    let optical_depth =
+        move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
+    let tau = optical_depth(len).max(zero);
+    let alpha = -(-tau).exp_m1();
+    let c0: [T; 3] = std::array::from_fn(|k| iv.color0[k] + iv.color_slope[k] * x0);
+    let sc = iv.color_slope;
+    let slope_max = sc[0].abs().max(sc[1].abs()).max(sc[2].abs());
+    let e = match p.emission {
+        Emission::ByParts => {
+            if slope_max == zero {
+                return (c0.map(|c| c * alpha), tau);
+            }
+            // J = ∫ v′(u) (e^{−P(u)} − e^{−τ}) du; E = c(0)·α + c′_v·J (DESIGN §6.5, by parts).
+            let (two, three) = (T::c(2.0), T::c(3.0));
+            let g = move |u: T| {
+                let pu = optical_depth(u);
+                let dv = (three * q[3] * u + two * q[2]) * u + q[1];
+                [dv * (-pu).exp() * -(pu - tau).exp_m1()]
+            };
+            let j = match p.quadrature {
+                Quadrature::Simpson(n) => simpson(&g, len, n)[0],
+                Quadrature::Adaptive => adaptive_simpson(&g, len, tol / slope_max, p.max_depth)[0],
+            };
+            std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
+        }
+        Emission::Direct => {
+            let g = move |u: T| {
+                let pu = optical_depth(u);
+                let sig = ((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0];
+                let dv = eval3(q, u) - q[0];
+                let w = sig * (-pu).exp();
+                std::array::from_fn(|k| w * (c0[k] + sc[k] * dv))
+            };
+            match p.quadrature {
+                Quadrature::Simpson(n) => simpson(&g, len, n),
+                Quadrature::Adaptive => adaptive_simpson(&g, len, tol, p.max_depth),
+            }
+        }
+    };
+    (e, tau)
+}
+
+/// Integrates one ray given in grid space (`o`, `d`: grid units, `t` in world length; `d` is
+/// the world unit direction divided by the spacing). Returns premultiplied RGBA.
+#[inline]
+pub fn integrate_ray<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    o: [T; 3],
+    d: [T; 3],
+) -> Rgba<T> {
+    let zero = T::zero();
+    let d = d.map(|x| if x == zero { zero } else { x }); // −0.0 → +0.0
+    let Some((t_enter, t_exit)) = box_interval(o, d, grid.dims) else {
+        return [zero; 4];
+    };
+    if p.stepping {
+        stepping(grid, tf, p, o, d, t_enter, t_exit)
+    } else {
+        split(grid, tf, p, o, d, t_enter, t_exit)
+    }
+}
+
+fn split<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let n_points = tf.d.len();
+    let total = t_exit - t_enter;
+    // Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
+    let tol_per_len = if total > zero {
+        p.quad_tolerance / total
+    } else {
+        p.quad_tolerance
+    };
+    let mut rgb = [zero; 3];
+    let mut a = zero;
+    let mut trans = T::one();
+    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+        let len = seg.t1 - seg.t0;
+        if len <= zero {
+            continue;
+        }
+        let corners = grid.corners::<T>(seg.cell);
+        let (mut lo, mut hi) = (corners[0], corners[0]);
+        for &c in &corners[1..] {
+            lo = lo.min(c);
+            hi = hi.max(c);
+        }
+        // The trilinear interpolant stays within the corner range: σ = 0 there means the
+        // cell neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
+        if tf.empty_on(lo, hi) {
+            continue;
+        }
+        let mut local = [zero; 3];
+        for a in 0..3 {
+            let x = o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64);
+            local[a] = x.max(zero).min(T::one());
+        }
+        let cubic = cell_cubic(&corners, local, d);
+        let go_on = split_cell(&cubic, len, tf, |s0, s1, k| {
+            let l = s1 - s0;
+            let iv = &tf.intervals[k];
+            if l <= zero || iv.sigma_max == zero {
+                return true;
+            }
+            let q = shift3(&cubic, s0);
+            let tol = tol_per_len * l / trans;
+            let (e, tau) = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
+            for c in 0..3 {
+                rgb[c] += trans * e[c];
+            }
+            let t_next = trans * (-tau).exp();
+            a += trans - t_next;
+            trans = t_next;
+            trans >= p.ert
+        });
+        if !go_on {
+            break;
+        }
+    }
+    [rgb[0], rgb[1], rgb[2], a]
+}
+
+fn stepping<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let len = t_exit - t_enter;
+    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
+    let rest = len - T::c(n_full as f64) * p.step;
+    let mut rgb = [zero; 3];
+    let mut a = zero;
+    let mut trans = T::one();
+    let half = T::c(0.5);
+    let n = if rest > zero { n_full + 1 } else { n_full };
+    for i in 0..n {
+        // Sample at the step's midpoint; the last partial step at its own midpoint, weighted
+        // by its length.
+        let (t, dt) = if i < n_full {
+            (t_enter + (T::c(i as f64) + half) * p.step, p.step)
+        } else {
+            (t_enter + T::c(n_full as f64) * p.step + half * rest, rest)
+        };
+        let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let v = grid.sample::<T>(x);
+        let (sigma, c) = tf.eval(v);
+        if sigma == zero {
+            continue;
+        }
+        let alpha = -(-sigma * dt).exp_m1();
+        let w = trans * alpha;
+        for k in 0..3 {
+            rgb[k] += w * c[k];
+        }
+        a += w;
+        trans -= w;
+        if trans < p.ert {
+            break;
+        }
+    }
+    [rgb[0], rgb[1], rgb[2], a]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::trilinear;
+
+    #[test]
+    fn cubic_equals_trilinear() {
+        let c: [f64; 8] = [0.1, 0.9, -0.3, 0.4, 1.2, 0.0, 0.7, -0.8];
+        let p = [0.2, 0.7, 0.1];
+        let d = [0.3, -0.4, 0.5];
+        let cub = cell_cubic(&c, p, d);
+        for s in [0.0, 0.3, 0.9, 1.1] {
+            let f = [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]];
+            assert!((eval3(&cub, s) - trilinear(&c, f)).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn split_points_are_in_order_and_in_one_interval() {
+        let tf =
+            crate::TransferFunction::peaks(&[0.2, 0.5, 0.8], 0.05, &[10.0], &[[1.0; 3]]).unwrap();
+        let t = tf.table::<f64>();
+        // A cubic that rises over all points, turns, and falls back over some.
+        let c = [0.0, 3.0, -1.5, 0.0]; // v = 3s − 1.5 s², max 1.5 at s = 1
+        let mut segs = vec![];
+        split_cell(&c, 1.8, &t, |a, b, k| {
+            segs.push((a, b, k));
+            true
+        });
+        let mut prev = 0.0;
+        for &(a, b, k) in &segs {
+            assert_eq!(a, prev);
+            assert!(b >= a);
+            prev = b;
+            // Every point of the segment lies in interval k = [d[k−1], d[k]].
+            for i in 1..10 {
+                let v = eval3(&c, a + (b - a) * f64::from(i) / 10.0);
+                let lo = if k == 0 {
+                    f64::NEG_INFINITY
+                } else {
+                    t.d[k - 1]
+                };
+                let hi = if k == t.d.len() {
+                    f64::INFINITY
+                } else {
+                    t.d[k]
+                };
+                assert!(
+                    v >= lo - 1e-12 && v <= hi + 1e-12,
+                    "v={v} not in interval {k}"
+                );
+            }
+        }
+        assert_eq!(prev, 1.8);
+        // Up over all 9 points, down from 1.5 to 3·1.8 − 1.5·1.8² = 0.54 over the top 3.
+        assert_eq!(segs.len(), 9 + 3 + 1);
+    }
+
+    #[test]
+    fn adaptive_simpson_reaches_tolerance() {
+        let g = |u: f64| [(3.0 * u).sin() * (-u).exp()];
+        // ∫0^2 sin(3u) e^{−u} du = (3 − e^{−2}(sin 6 + 3 cos 6)) / 10
+        let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
+        for tol in [1e-4, 1e-8, 1e-12] {
+            let got = adaptive_simpson(&g, 2.0, tol, 40)[0];
+            assert!(
+                (got - exact).abs() < tol,
+                "tol {tol}: err {}",
+                (got - exact).abs()
+            );
+        }
+        let s = simpson(&g, 2.0, 10)[0];
+        assert!((s - exact).abs() < 1e-3);
+    }
+}

@@ -1,0 +1,297 @@
+//! Small polynomials on a ray: evaluation, the stable quadratic formula, a safeguarded
+//! bracketed root finder and a cubic solver built from them (DESIGN §6.4).
+//!
+//! Coefficients are stored lowest degree first: `[c0, c1, c2, c3]` means
+//! `c0 + c1 t + c2 t² + c3 t³`.
+
+use crate::real::Real;
+
+/// Evaluates a cubic `[c0, c1, c2, c3]` at `t` (Horner).
+#[inline(always)]
+pub fn eval3<T: Real>(c: &[T; 4], t: T) -> T {
+    ((c[3] * t + c[2]) * t + c[1]) * t + c[0]
+}
+
+/// Evaluates the derivative of a cubic at `t`.
+#[inline(always)]
+pub fn deriv3<T: Real>(c: &[T; 4], t: T) -> T {
+    let three = T::c(3.0);
+    let two = T::c(2.0);
+    (three * c[3] * t + two * c[2]) * t + c[1]
+}
+
+/// Re-expands a cubic around `s0`: returns `q` with `q(u) = c(s0 + u)`.
+#[inline(always)]
+pub fn shift3<T: Real>(c: &[T; 4], s0: T) -> [T; 4] {
+    let three = T::c(3.0);
+    let two = T::c(2.0);
+    [
+        eval3(c, s0),
+        (three * c[3] * s0 + two * c[2]) * s0 + c[1],
+        three * c[3] * s0 + c[2],
+        c[3],
+    ]
+}
+
+/// Real roots of `a t² + b t + c = 0` by the stable form `q = −(b + sign(b)√D)/2`,
+/// roots `q/a` and `c/q` (no cancellation). Handles `a = 0` (linear) and `D < 0` (none).
+/// Returns the roots in ascending order; a double root is returned once.
+pub fn quadratic_roots<T: Real>(a: T, b: T, c: T) -> ([T; 2], usize) {
+    let zero = T::zero();
+    let mut out = [zero; 2];
+    if a == zero {
+        if b == zero {
+            return (out, 0);
+        }
+        out[0] = -c / b;
+        return (out, 1);
+    }
+    let disc = b * b - T::c(4.0) * a * c;
+    if disc < zero {
+        return (out, 0);
+    }
+    let sq = disc.sqrt();
+    let q = if b >= zero {
+        -(b + sq) * T::c(0.5)
+    } else {
+        -(b - sq) * T::c(0.5)
+    };
+    if q == zero {
+        // b = 0 and a·c = 0: the double root t = 0.
+        return (out, 1);
+    }
+    let (r0, r1) = (q / a, c / q);
+    let (lo, hi) = if r0 <= r1 { (r0, r1) } else { (r1, r0) };
+    out[0] = lo;
+    if hi == lo {
+        return (out, 1);
+    }
+    out[1] = hi;
+    (out, 2)
+}
+
+/// Finds the root of `f(t) = target` of a cubic that is monotone on `[lo, hi]` with the
+/// root bracketed (f(lo) − target and f(hi) − target of opposite sign or zero).
+/// Newton steps with bisection whenever Newton leaves the bracket or stalls
+/// (Numerical Recipes' `rtsafe`). Always returns a point inside `[lo, hi]`.
+pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T {
+    let zero = T::zero();
+    let half = T::c(0.5);
+    let f_lo = eval3(c, lo) - target;
+    if f_lo == zero {
+        return lo;
+    }
+    let f_hi = eval3(c, hi) - target;
+    if f_hi == zero {
+        return hi;
+    }
+    // Orient so that f(lo) < 0 < f(hi).
+    let rising = f_lo < zero;
+    let mut t = half * (lo + hi);
+    let mut dx_old = (hi - lo).abs();
+    let mut dx = dx_old;
+    let mut f = eval3(c, t) - target;
+    let mut df = deriv3(c, t);
+    // f64 needs ~60 bisections at worst to reach the ulp; Newton normally ends in < 6.
+    for _ in 0..100 {
+        let newton_ok = df != zero && {
+            let tn = t - f / df;
+            (tn - lo) * (tn - hi) < zero && (T::c(2.0) * f).abs() <= (dx_old * df).abs()
+        };
+        dx_old = dx;
+        if newton_ok {
+            dx = f / df;
+            t -= dx;
+        } else {
+            dx = half * (hi - lo);
+            t = lo + dx;
+        }
+        if dx.abs() <= T::EPS * T::c(2.0) * t.abs().max(hi - lo) || hi - lo <= T::EPS * t.abs() {
+            break;
+        }
+        f = eval3(c, t) - target;
+        if f == zero {
+            break;
+        }
+        df = deriv3(c, t);
+        if (f < zero) == rising {
+            lo = t;
+        } else {
+            hi = t;
+        }
+        if hi - lo <= T::EPS * (lo.abs() + hi.abs()) {
+            break;
+        }
+    }
+    t.max(lo).min(hi)
+}
+
+/// Splits `[0, len]` at the extrema of a cubic that lie strictly inside, so each piece is
+/// monotone. Returns the breakpoints `0 = b0 < ... < bk = len` and their count.
+#[inline]
+pub fn monotone_pieces<T: Real>(c: &[T; 4], len: T) -> ([T; 4], usize) {
+    let zero = T::zero();
+    let mut b = [zero, len, len, len];
+    let (r, n) = quadratic_roots(T::c(3.0) * c[3], T::c(2.0) * c[2], c[1]);
+    let mut k = 1;
+    for &x in &r[..n] {
+        if x > zero && x < len && x > b[k - 1] {
+            b[k] = x;
+            k += 1;
+        }
+    }
+    b[k] = len;
+    (b, k + 1)
+}
+
+/// All real roots of `c3 t³ + c2 t² + c1 t + c0` in ascending order (a double root once).
+/// Degenerate leading coefficients fall back to the quadratic and linear cases.
+/// Roots are found on the monotone pieces between the extrema, bracketed by the
+/// Cauchy bound `1 + max|ci / c3|`.
+pub fn cubic_roots<T: Real>(c: &[T; 4]) -> ([T; 3], usize) {
+    let zero = T::zero();
+    let mut out = [zero; 3];
+    if c[3] == zero {
+        let (r, n) = quadratic_roots(c[2], c[1], c[0]);
+        out[..n].copy_from_slice(&r[..n]);
+        return (out, n);
+    }
+    let bound = T::one()
+        + (c[0] / c[3])
+            .abs()
+            .max((c[1] / c[3]).abs())
+            .max((c[2] / c[3]).abs());
+    let (ext, ne) = quadratic_roots(T::c(3.0) * c[3], T::c(2.0) * c[2], c[1]);
+    let mut knots = [-bound, zero, zero, bound];
+    knots[1..=ne].copy_from_slice(&ext[..ne]);
+    knots[ne + 1] = bound;
+    let nk = ne + 2;
+    let mut n = 0;
+    // A value that is zero to rounding at an extremum is a double root.
+    let scale = c.iter().fold(zero, |m, &x| m.max(x.abs()));
+    for &e in &knots[1..nk - 1] {
+        let mag = T::c(8.0) * T::EPS * scale * (T::one() + e.abs()).powi(3);
+        if eval3(c, e).abs() <= mag && (n == 0 || e != out[n - 1]) {
+            out[n] = e;
+            n += 1;
+        }
+    }
+    for w in knots[..nk].windows(2) {
+        let (lo, hi) = (w[0], w[1]);
+        let (flo, fhi) = (eval3(c, lo), eval3(c, hi));
+        if (flo < zero && fhi > zero) || (flo > zero && fhi < zero) {
+            let r = monotone_root(c, zero, lo, hi);
+            if !out[..n]
+                .iter()
+                .any(|&x| (x - r).abs() <= T::c(16.0) * T::EPS * (T::one() + r.abs()))
+            {
+                out[n] = r;
+                n += 1;
+            }
+        }
+    }
+    out[..n].sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    (out, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn roots_of(c: [f64; 4]) -> Vec<f64> {
+        let (r, n) = cubic_roots(&c);
+        r[..n].to_vec()
+    }
+
+    fn close(got: &[f64], want: &[f64], tol: f64) {
+        assert_eq!(got.len(), want.len(), "got {got:?}, want {want:?}");
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= tol * (1.0 + w.abs()),
+                "got {got:?}, want {want:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn cubic_three_roots() {
+        // x³ − 6x² − 9x + 54 = (x + 3)(x − 3)(x − 6)
+        close(&roots_of([54.0, -9.0, -6.0, 1.0]), &[-3.0, 3.0, 6.0], 1e-13);
+        // −0.25x³ + 2.475x² + 0.25x = −0.25 x (x + 0.1)(x − 10)
+        close(
+            &roots_of([0.0, 0.25, 2.475, -0.25]),
+            &[-0.1, 0.0, 10.0],
+            1e-13,
+        );
+        // 10x³ − 100x² − 0.1x + 1 = 10 (x − 0.1)(x + 0.1)(x − 10)
+        close(
+            &roots_of([1.0, -0.1, -100.0, 10.0]),
+            &[-0.1, 0.1, 10.0],
+            1e-13,
+        );
+    }
+
+    #[test]
+    fn cubic_f32() {
+        let (r, n) = cubic_roots(&[54.0f32, -9.0, -6.0, 1.0]);
+        assert_eq!(n, 3);
+        for (g, w) in r.iter().zip([-3.0f32, 3.0, 6.0]) {
+            assert!((g - w).abs() < 1e-5, "{r:?}");
+        }
+    }
+
+    #[test]
+    fn degenerate_leading_coefficients() {
+        // Quadratic: x² − 5x + 6
+        close(&roots_of([6.0, -5.0, 1.0, 0.0]), &[2.0, 3.0], 1e-15);
+        // Linear: 2x − 1
+        close(&roots_of([-1.0, 2.0, 0.0, 0.0]), &[0.5], 1e-15);
+        // Constant: no roots
+        close(&roots_of([1.0, 0.0, 0.0, 0.0]), &[], 0.0);
+        // Quadratic without real roots
+        close(&roots_of([1.0, 0.0, 1.0, 0.0]), &[], 0.0);
+    }
+
+    #[test]
+    fn double_roots() {
+        // (x − 1)² (x + 2) = x³ − 3x + 2
+        close(&roots_of([2.0, -3.0, 0.0, 1.0]), &[-2.0, 1.0], 1e-12);
+        // x²(x − 4): double root at 0
+        close(&roots_of([0.0, 0.0, -4.0, 1.0]), &[0.0, 4.0], 1e-12);
+        // Quadratic double root: (x − 2)²
+        close(&roots_of([4.0, -4.0, 1.0, 0.0]), &[2.0], 1e-15);
+    }
+
+    #[test]
+    fn stable_quadratic_no_cancellation() {
+        // x² − 1e8 x + 1: roots ≈ 1e-8 and 1e8; the naive formula loses the small one.
+        let (r, n) = quadratic_roots(1.0f64, -1e8, 1.0);
+        assert_eq!(n, 2);
+        assert!((r[0] - 1e-8).abs() < 1e-20, "{r:?}");
+        assert!((r[1] - 1e8).abs() < 1e-6, "{r:?}");
+        // a = 0 exactly: the extremum of a cubic with zero cubic coefficient is not lost.
+        let (r, n) = quadratic_roots(0.0f64, 2.0, -1.0);
+        assert_eq!((n, r[0]), (1, 0.5));
+    }
+
+    #[test]
+    fn monotone_pieces_of_cubic() {
+        // Extrema of x³ − 6x² − 9x + 54: 3x² − 12x − 9 = 0 → x = 2 ± √7.
+        let c = [54.0, -9.0, -6.0, 1.0];
+        let (b, n) = monotone_pieces(&c, 10.0);
+        assert_eq!(n, 3);
+        assert!((b[1] - (2.0 + 7f64.sqrt())).abs() < 1e-13);
+        // Zero cubic coefficient: quadratic with its vertex at 0.5 inside [0, 1].
+        let (b, n) = monotone_pieces(&[0.0, 1.0, -1.0, 0.0], 1.0);
+        assert_eq!((n, b[1]), (3, 0.5));
+    }
+
+    #[test]
+    fn shift_is_exact_reexpansion() {
+        let c: [f64; 4] = [0.3, -1.2, 0.7, 2.5];
+        let q = shift3(&c, 0.4);
+        for u in [0.0, 0.1, 0.5, 1.3] {
+            assert!((eval3(&q, u) - eval3(&c, 0.4 + u)).abs() < 1e-14);
+        }
+    }
+}

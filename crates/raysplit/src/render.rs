@@ -1,0 +1,407 @@
+//! Rendering: methods and options, images in parallel tiles, batches of arbitrary rays.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+
+use crate::camera::{norm, Camera};
+use crate::error::{invalid, Error, Result};
+use crate::integrate::{integrate_ray, Emission, Quadrature, RayParams};
+use crate::real::Real;
+use crate::tf::{TfTable, TransferFunction};
+use crate::volume::{Grid, Volume, VolumeData, Voxel};
+
+/// The integration methods of DESIGN §5 implemented here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// Analytic ray splitting (default).
+    Split,
+    /// Constant stepping with midpoint samples.
+    Stepping,
+    /// f64 ground truth: splitting with adaptive quadrature to ~1e-12.
+    Reference,
+}
+
+impl Method {
+    /// The public name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Split => "split",
+            Method::Stepping => "stepping",
+            Method::Reference => "reference",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "split" => Ok(Method::Split),
+            "stepping" => Ok(Method::Stepping),
+            "reference" => Ok(Method::Reference),
+            "preintegrated" | "scale_invariant" | "isosurfaces" => Err(invalid(
+                "method",
+                format!("{s:?} is not implemented yet; use split, stepping or reference"),
+            )),
+            _ => Err(invalid(
+                "method",
+                format!("{s:?}: expected one of split, stepping, reference"),
+            )),
+        }
+    }
+}
+
+/// Working precision of the integration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Precision {
+    /// f32 (fast path).
+    F32,
+    /// f64.
+    F64,
+}
+
+impl std::str::FromStr for Precision {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "f32" | "float32" => Ok(Precision::F32),
+            "f64" | "float64" => Ok(Precision::F64),
+            _ => Err(invalid("precision", format!("{s:?}: expected f32 or f64"))),
+        }
+    }
+}
+
+/// Render options shared by every entry point. Defaults: split, adaptive, ε = 1e-3, f32.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderOptions {
+    /// Integration method.
+    pub method: Method,
+    /// Absolute error bound per premultiplied channel (split adaptive); also sets early ray
+    /// termination (remaining transmittance below ε/2) for split and stepping.
+    pub tolerance: f64,
+    /// Step in voxels (multiples of the smallest spacing), stepping only.
+    pub step: f64,
+    /// Segment quadrature, split only.
+    pub quadrature: Quadrature,
+    /// Integrand form of the split quadrature.
+    pub emission: Emission,
+    /// Working precision (ignored by `reference`, always f64).
+    pub precision: Precision,
+    /// Worker threads; `None` uses all cores.
+    pub threads: Option<usize>,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            method: Method::Split,
+            tolerance: 1e-3,
+            step: 0.1,
+            quadrature: Quadrature::Adaptive,
+            emission: Emission::ByParts,
+            precision: Precision::F32,
+            threads: None,
+        }
+    }
+}
+
+/// Tolerance of the `reference` method, per channel. Well above f64 rounding over a few
+/// thousand segments (~1e-13) and far below anything a method under test reaches.
+pub const REFERENCE_TOLERANCE: f64 = 1e-12;
+
+impl RenderOptions {
+    /// Checks every option; errors name the option.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0 && self.tolerance < 1.0) {
+            return Err(invalid(
+                "tolerance",
+                format!("{}: must lie in (0, 1)", self.tolerance),
+            ));
+        }
+        if !(self.step.is_finite() && self.step >= 1e-7 && self.step <= 1e3) {
+            return Err(invalid(
+                "step",
+                format!("{} voxels: must lie in [1e-7, 1000]", self.step),
+            ));
+        }
+        if let Quadrature::Simpson(n) = self.quadrature {
+            if !(1..=10_000).contains(&n) {
+                return Err(invalid(
+                    "samples",
+                    format!("{n}: Simpson needs 1..=10000 sub-intervals"),
+                ));
+            }
+        }
+        if let Some(t) = self.threads {
+            if t == 0 || t > 1024 {
+                return Err(invalid("threads", format!("{t}: must be in 1..=1024")));
+            }
+        }
+        Ok(())
+    }
+
+    fn params<T: Real>(&self, min_spacing: f64) -> RayParams<T> {
+        let (tol, quadrature, emission, stepping) = match self.method {
+            Method::Reference => (
+                REFERENCE_TOLERANCE,
+                Quadrature::Adaptive,
+                Emission::ByParts,
+                false,
+            ),
+            Method::Split => (self.tolerance, self.quadrature, self.emission, false),
+            Method::Stepping => (self.tolerance, self.quadrature, self.emission, true),
+        };
+        let quadrature = match quadrature {
+            Quadrature::Simpson(n) => Quadrature::Simpson(n + n % 2),
+            q => q,
+        };
+        // Half the budget to early termination (the rest of the ray adds at most T to any
+        // channel), half to quadrature (DESIGN §6.7).
+        RayParams {
+            stepping,
+            quadrature,
+            emission,
+            quad_tolerance: T::c(tol / 2.0),
+            ert: T::c(tol / 2.0),
+            step: T::c(self.step * min_spacing),
+            max_depth: if T::EPS.to_f64() < 1e-10 { 40 } else { 18 },
+        }
+    }
+}
+
+/// Progress reporting and cancellation for long renders.
+#[derive(Default)]
+pub struct RenderControl<'a> {
+    /// Set to true to stop; the render returns [`Error::Cancelled`].
+    pub cancel: Option<&'a AtomicBool>,
+    /// Called now and then with (rays done, rays total), from worker threads.
+    pub progress: Option<&'a (dyn Fn(usize, usize) + Sync)>,
+}
+
+/// A rendered image: float32 premultiplied linear RGBA, row 0 at the top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height × width × 4` values.
+    pub data: Vec<f32>,
+}
+
+impl Image {
+    /// RGBA of pixel (x, y).
+    pub fn pixel(&self, x: usize, y: usize) -> [f32; 4] {
+        let i = 4 * (y * self.width + x);
+        [
+            self.data[i],
+            self.data[i + 1],
+            self.data[i + 2],
+            self.data[i + 3],
+        ]
+    }
+}
+
+fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
+    match threads {
+        None => Ok(f()),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| {
+                    invalid(
+                        "threads",
+                        format!("{n}: could not start the thread pool: {e}"),
+                    )
+                })?;
+            Ok(pool.install(f))
+        }
+    }
+}
+
+/// A ray source: world-space ray of item `i`.
+trait Rays: Sync {
+    fn count(&self) -> usize;
+    fn ray(&self, i: usize) -> ([f64; 3], [f64; 3]);
+}
+
+struct CameraRays<'a>(&'a Camera);
+impl Rays for CameraRays<'_> {
+    fn count(&self) -> usize {
+        self.0.width() * self.0.height()
+    }
+    fn ray(&self, i: usize) -> ([f64; 3], [f64; 3]) {
+        self.0.ray(i % self.0.width(), i / self.0.width())
+    }
+}
+
+struct ListRays<'a>(&'a [[f64; 3]], &'a [[f64; 3]]);
+impl Rays for ListRays<'_> {
+    fn count(&self) -> usize {
+        self.0.len()
+    }
+    fn ray(&self, i: usize) -> ([f64; 3], [f64; 3]) {
+        (self.0[i], self.1[i])
+    }
+}
+
+/// Runs `T`/`S`-generic work over all rays in chunks; output per ray via `store`.
+fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
+    vol: &Volume,
+    data: &[S],
+    tf: &TransferFunction,
+    opts: &RenderOptions,
+    rays: &dyn Rays,
+    ctrl: &RenderControl<'_>,
+    out: &mut [O],
+    store: impl Fn([T; 4]) -> O + Sync,
+) -> Result<()> {
+    let grid = Grid {
+        data,
+        dims: vol.dims(),
+    };
+    let table: TfTable<T> = tf.table();
+    let params: RayParams<T> = opts.params(vol.min_spacing());
+    let origin = vol.origin();
+    let spacing = vol.spacing();
+    let total = rays.count();
+    let done = AtomicUsize::new(0);
+    // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
+    // Each ray's result depends on that ray alone, so any thread count gives the same image.
+    const CHUNK: usize = 256;
+    let work = || {
+        out.par_chunks_mut(CHUNK)
+            .enumerate()
+            .try_for_each(|(ci, chunk)| {
+                if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    return Err(Error::Cancelled);
+                }
+                for (j, slot) in chunk.iter_mut().enumerate() {
+                    let (o_w, d_w) = rays.ray(ci * CHUNK + j);
+                    // Grid space: t stays world length because d is the unit world direction
+                    // divided by the spacing.
+                    let inv_len = 1.0 / norm(d_w);
+                    let o = std::array::from_fn(|a| T::c((o_w[a] - origin[a]) / spacing[a]));
+                    let d = std::array::from_fn(|a| T::c(d_w[a] * inv_len / spacing[a]));
+                    *slot = store(integrate_ray(&grid, &table, &params, o, d));
+                }
+                let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
+                if let Some(p) = ctrl.progress {
+                    p(n, total);
+                }
+                Ok(())
+            })
+    };
+    with_pool(opts.threads, work)?
+}
+
+fn dispatch<O: Send + Copy + Default>(
+    vol: &Volume,
+    tf: &TransferFunction,
+    opts: &RenderOptions,
+    rays: &dyn Rays,
+    ctrl: &RenderControl<'_>,
+    out: &mut [O],
+    store32: impl Fn([f32; 4]) -> O + Sync,
+    store64: impl Fn([f64; 4]) -> O + Sync,
+) -> Result<()> {
+    opts.validate()?;
+    let f64_path = opts.method == Method::Reference || opts.precision == Precision::F64;
+    macro_rules! go {
+        ($buf:expr) => {
+            if f64_path {
+                run_rays::<f64, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, store64)
+            } else {
+                run_rays::<f32, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, store32)
+            }
+        };
+    }
+    match vol.data() {
+        VolumeData::U8(b) => go!(b),
+        VolumeData::U16(b) => go!(b),
+        VolumeData::I16(b) => go!(b),
+        VolumeData::F32(b) => go!(b),
+        VolumeData::F64(b) => go!(b),
+    }
+}
+
+/// Renders `vol` through `cam`: float32 premultiplied linear RGBA, `height × width × 4`.
+pub fn render(
+    vol: &Volume,
+    tf: &TransferFunction,
+    cam: &Camera,
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+) -> Result<Image> {
+    let n = cam.width() * cam.height();
+    let mut px = vec![[0f32; 4]; n];
+    #[allow(clippy::cast_possible_truncation)]
+    dispatch(
+        vol,
+        tf,
+        opts,
+        &CameraRays(cam),
+        ctrl,
+        &mut px,
+        |c| c,
+        |c| c.map(|x| x as f32),
+    )?;
+    Ok(Image {
+        width: cam.width(),
+        height: cam.height(),
+        data: px.into_iter().flatten().collect(),
+    })
+}
+
+/// Integrates arbitrary world-space rays (`t ≥ 0` from each origin; directions need not be
+/// unit length). Returns premultiplied RGBA per ray in f64.
+pub fn integrate_rays(
+    vol: &Volume,
+    tf: &TransferFunction,
+    origins: &[[f64; 3]],
+    directions: &[[f64; 3]],
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+) -> Result<Vec<[f64; 4]>> {
+    if origins.len() != directions.len() {
+        return Err(invalid(
+            "directions",
+            format!(
+                "{} directions for {} origins",
+                directions.len(),
+                origins.len()
+            ),
+        ));
+    }
+    for (i, o) in origins.iter().enumerate() {
+        if o.iter().any(|x| !x.is_finite()) {
+            return Err(invalid(
+                "origins",
+                format!("row {i} is {o:?}: must be finite"),
+            ));
+        }
+    }
+    for (i, d) in directions.iter().enumerate() {
+        let n = norm(*d);
+        if !(n.is_finite() && n > 0.0) {
+            return Err(invalid(
+                "directions",
+                format!("row {i} is {d:?}: must be finite and non-zero"),
+            ));
+        }
+    }
+    let mut out = vec![[0f64; 4]; origins.len()];
+    dispatch(
+        vol,
+        tf,
+        opts,
+        &ListRays(origins, directions),
+        ctrl,
+        &mut out,
+        |c| c.map(f64::from),
+        |c| c,
+    )?;
+    Ok(out)
+}

@@ -1,0 +1,446 @@
+//! Piecewise-linear transfer functions (DESIGN §3): absorption σ(v) ≥ 0 per world length and
+//! linear RGB colour c(v), linear between control points, constant outside them.
+
+use crate::error::{invalid, Result};
+use crate::real::Real;
+
+/// A validated piecewise-linear transfer function.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction {
+    density: Vec<f64>,
+    absorption: Vec<f64>,
+    color: Vec<[f64; 3]>,
+    opacity_scale: f64,
+}
+
+fn check_positions(field: &str, d: &[f64]) -> Result<()> {
+    if d.len() < 2 {
+        return Err(invalid(
+            field,
+            format!("{} control points; at least 2 are needed", d.len()),
+        ));
+    }
+    for (i, x) in d.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(invalid(
+                field,
+                format!("position {i} is {x}; positions must be finite"),
+            ));
+        }
+        if i > 0 && *x <= d[i - 1] {
+            return Err(invalid(
+                field,
+                format!(
+                    "positions must increase strictly, but [{}] = {} ≥ [{i}] = {x}",
+                    i - 1,
+                    d[i - 1]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_absorption(field: &str, a: &[f64]) -> Result<()> {
+    for (i, x) in a.iter().enumerate() {
+        if !x.is_finite() || *x < 0.0 {
+            return Err(invalid(
+                field,
+                format!("value {i} is {x}; absorption must be finite and ≥ 0"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_color(field: &str, c: &[[f64; 3]]) -> Result<()> {
+    for (i, rgb) in c.iter().enumerate() {
+        if rgb
+            .iter()
+            .any(|x| !x.is_finite() || !(0.0..=1.0).contains(x))
+        {
+            return Err(invalid(
+                field,
+                format!("colour {i} is {rgb:?}; components must lie in [0, 1]"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Piecewise-linear interpolation with constant extrapolation.
+fn interp<const K: usize>(pos: &[f64], val: &[[f64; K]], v: f64) -> [f64; K] {
+    let n = pos.len();
+    if v <= pos[0] {
+        return val[0];
+    }
+    if v >= pos[n - 1] {
+        return val[n - 1];
+    }
+    let k = pos.partition_point(|&d| d <= v); // pos[k-1] <= v < pos[k]
+    let w = (v - pos[k - 1]) / (pos[k] - pos[k - 1]);
+    std::array::from_fn(|c| val[k - 1][c] + (val[k][c] - val[k - 1][c]) * w)
+}
+
+impl TransferFunction {
+    /// A TF from control points `density[0] < … < density[N−1]` with absorption and colour.
+    pub fn new(density: Vec<f64>, absorption: Vec<f64>, color: Vec<[f64; 3]>) -> Result<Self> {
+        check_positions("tf.density", &density)?;
+        if absorption.len() != density.len() {
+            return Err(invalid(
+                "tf.absorption",
+                format!(
+                    "{} values for {} density points",
+                    absorption.len(),
+                    density.len()
+                ),
+            ));
+        }
+        if color.len() != density.len() {
+            return Err(invalid(
+                "tf.color",
+                format!(
+                    "{} colours for {} density points",
+                    color.len(),
+                    density.len()
+                ),
+            ));
+        }
+        check_absorption("tf.absorption", &absorption)?;
+        check_color("tf.color", &color)?;
+        Ok(TransferFunction {
+            density,
+            absorption,
+            color,
+            opacity_scale: 1.0,
+        })
+    }
+
+    /// Merges separate absorption and colour axes (as TF editors have them) exactly into one
+    /// point list on the union of both axes' positions (both are piecewise linear there).
+    pub fn from_axes(absorption: &[(f64, f64)], color: &[(f64, [f64; 3])]) -> Result<Self> {
+        let apos: Vec<f64> = absorption.iter().map(|p| p.0).collect();
+        let cpos: Vec<f64> = color.iter().map(|p| p.0).collect();
+        check_positions("tf.absorption_points", &apos)?;
+        check_positions("tf.color_points", &cpos)?;
+        let aval: Vec<[f64; 1]> = absorption.iter().map(|p| [p.1]).collect();
+        check_absorption(
+            "tf.absorption_points",
+            &absorption.iter().map(|p| p.1).collect::<Vec<_>>(),
+        )?;
+        let cval: Vec<[f64; 3]> = color.iter().map(|p| p.1).collect();
+        check_color("tf.color_points", &cval)?;
+        let mut density: Vec<f64> = apos.iter().chain(&cpos).copied().collect();
+        density.sort_by(f64::total_cmp);
+        density.dedup();
+        let absorption = density
+            .iter()
+            .map(|&v| interp(&apos, &aval, v)[0])
+            .collect();
+        let color = density.iter().map(|&v| interp(&cpos, &cval, v)).collect();
+        TransferFunction::new(density, absorption, color)
+    }
+
+    /// The paper's TFs: triangular absorption peaks at `centers` with full width `width`
+    /// (zero at `c ± width/2`), height `absorption` (one value for all or one per peak) and a
+    /// constant colour per peak. Peaks must not overlap.
+    pub fn peaks(
+        centers: &[f64],
+        width: f64,
+        absorption: &[f64],
+        colors: &[[f64; 3]],
+    ) -> Result<Self> {
+        if centers.is_empty() {
+            return Err(invalid("peaks.centers", "no peaks given"));
+        }
+        if !width.is_finite() || width <= 0.0 {
+            return Err(invalid(
+                "peaks.width",
+                format!("{width}: must be finite and > 0"),
+            ));
+        }
+        let pick = |field: &str, n: usize| -> Result<()> {
+            if n == 1 || n == centers.len() {
+                Ok(())
+            } else {
+                Err(invalid(
+                    field.to_string(),
+                    format!(
+                        "{n} values for {} peaks (give 1 or one per peak)",
+                        centers.len()
+                    ),
+                ))
+            }
+        };
+        pick("peaks.absorption", absorption.len())?;
+        pick("peaks.colors", colors.len())?;
+        let h = width / 2.0;
+        let mut density = Vec::new();
+        let mut absn = Vec::new();
+        let mut color = Vec::new();
+        for (i, &c) in centers.iter().enumerate() {
+            if let Some(&prev) = density.last() {
+                if c - h <= prev {
+                    return Err(invalid(
+                        "peaks.centers",
+                        format!("peak {i} at {c} overlaps the previous one (width {width})"),
+                    ));
+                }
+            }
+            let a = absorption[if absorption.len() == 1 { 0 } else { i }];
+            let rgb = colors[if colors.len() == 1 { 0 } else { i }];
+            density.extend([c - h, c, c + h]);
+            absn.extend([0.0, a, 0.0]);
+            color.extend([rgb; 3]);
+        }
+        TransferFunction::new(density, absn, color).map_err(|e| match e {
+            crate::Error::InvalidArgument { field, reason } => {
+                invalid(field.replace("tf.", "peaks."), reason)
+            }
+            other => other,
+        })
+    }
+
+    /// Returns the TF with σ multiplied by `scale` (≥ 0, finite).
+    pub fn with_opacity_scale(mut self, scale: f64) -> Result<Self> {
+        if !scale.is_finite() || scale < 0.0 {
+            return Err(invalid(
+                "opacity_scale",
+                format!("{scale}: must be finite and ≥ 0"),
+            ));
+        }
+        self.opacity_scale = scale;
+        Ok(self)
+    }
+
+    /// Control-point positions.
+    pub fn density(&self) -> &[f64] {
+        &self.density
+    }
+    /// Absorption at the control points (before `opacity_scale`).
+    pub fn absorption(&self) -> &[f64] {
+        &self.absorption
+    }
+    /// Colour at the control points.
+    pub fn color(&self) -> &[[f64; 3]] {
+        &self.color
+    }
+    /// The global factor on σ.
+    pub fn opacity_scale(&self) -> f64 {
+        self.opacity_scale
+    }
+
+    /// σ(v) including `opacity_scale`.
+    pub fn sigma(&self, v: f64) -> f64 {
+        let a: Vec<[f64; 1]> = self.absorption.iter().map(|&x| [x]).collect();
+        interp(&self.density, &a, v)[0] * self.opacity_scale
+    }
+    /// c(v).
+    pub fn rgb(&self, v: f64) -> [f64; 3] {
+        interp(&self.density, &self.color, v)
+    }
+
+    /// The per-interval linear forms in working precision, `opacity_scale` folded in.
+    pub fn table<T: Real>(&self) -> TfTable<T> {
+        TfTable::new(self)
+    }
+}
+
+/// One TF interval: σ(v) = `sigma0 + sigma_slope (v − d0)`, c(v) = `color0 + color_slope (v − d0)`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Interval<T> {
+    /// Left end (data units; −∞ for the lower extrapolation interval is stored as the first point).
+    pub d0: T,
+    /// σ at `d0`.
+    pub sigma0: T,
+    /// dσ/dv.
+    pub sigma_slope: T,
+    /// c at `d0`.
+    pub color0: [T; 3],
+    /// dc/dv.
+    pub color_slope: [T; 3],
+    /// max σ over the interval (0 means the interval is empty space).
+    pub sigma_max: T,
+}
+
+/// A TF prepared for integration: points in working precision and N + 1 intervals, interval
+/// `k` spanning `[d[k−1], d[k]]` (interval 0 and N are the constant extrapolations).
+#[derive(Debug, Clone)]
+pub struct TfTable<T> {
+    /// Control-point positions.
+    pub d: Vec<T>,
+    /// σ at the control points (scaled).
+    pub sigma: Vec<T>,
+    /// The N + 1 intervals.
+    pub intervals: Vec<Interval<T>>,
+}
+
+impl<T: Real> TfTable<T> {
+    fn new(tf: &TransferFunction) -> Self {
+        let n = tf.density.len();
+        let s = tf.opacity_scale;
+        let d: Vec<T> = tf.density.iter().map(|&x| T::c(x)).collect();
+        let sigma: Vec<T> = tf.absorption.iter().map(|&x| T::c(x * s)).collect();
+        let mut intervals = Vec::with_capacity(n + 1);
+        let constant = |i: usize| Interval {
+            d0: T::c(tf.density[i]),
+            sigma0: T::c(tf.absorption[i] * s),
+            sigma_slope: T::zero(),
+            color0: tf.color[i].map(T::c),
+            color_slope: [T::zero(); 3],
+            sigma_max: T::c(tf.absorption[i] * s),
+        };
+        intervals.push(constant(0));
+        for k in 1..n {
+            let (d0, d1) = (tf.density[k - 1], tf.density[k]);
+            let w = d1 - d0;
+            let (a0, a1) = (tf.absorption[k - 1] * s, tf.absorption[k] * s);
+            intervals.push(Interval {
+                d0: T::c(d0),
+                sigma0: T::c(a0),
+                sigma_slope: T::c((a1 - a0) / w),
+                color0: tf.color[k - 1].map(T::c),
+                color_slope: std::array::from_fn(|c| {
+                    T::c((tf.color[k][c] - tf.color[k - 1][c]) / w)
+                }),
+                sigma_max: T::c(a0.max(a1)),
+            });
+        }
+        intervals.push(constant(n - 1));
+        TfTable {
+            d,
+            sigma,
+            intervals,
+        }
+    }
+
+    /// Number of control points whose position is `<= v` (interval index just above `v`).
+    #[inline(always)]
+    pub fn upper(&self, v: T) -> usize {
+        self.d.partition_point(|&x| x <= v)
+    }
+    /// Number of control points whose position is `< v` (interval index just below `v`).
+    #[inline(always)]
+    pub fn lower(&self, v: T) -> usize {
+        self.d.partition_point(|&x| x < v)
+    }
+
+    /// True when σ = 0 on all of `[lo, hi]`: nothing there absorbs or emits.
+    #[inline]
+    pub fn empty_on(&self, lo: T, hi: T) -> bool {
+        // Intervals meeting [lo, hi]; an interval holds its end points, so a value exactly on
+        // a control point needs no neighbour.
+        let (a, b) = (self.upper(lo), self.lower(hi));
+        if a > b {
+            // lo == hi == d[b]: a single value on a control point.
+            return self.sigma[b] == T::zero();
+        }
+        self.intervals[a..=b]
+            .iter()
+            .all(|iv| iv.sigma_max == T::zero())
+    }
+
+    /// σ and c at value `v` (scaled σ).
+    #[inline(always)]
+    pub fn eval(&self, v: T) -> (T, [T; 3]) {
+        let k = self.upper(v);
+        let iv = &self.intervals[k];
+        let x = if k == 0 || k == self.d.len() {
+            T::zero()
+        } else {
+            v - iv.d0
+        };
+        (
+            (iv.sigma0 + iv.sigma_slope * x).max(T::zero()),
+            std::array::from_fn(|c| iv.color0[c] + iv.color_slope[c] * x),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_the_field() {
+        let e =
+            TransferFunction::new(vec![0.0, 0.0], vec![1.0, 1.0], vec![[0.0; 3]; 2]).unwrap_err();
+        assert!(e.to_string().contains("tf.density"), "{e}");
+        let e = TransferFunction::new(vec![0.0], vec![1.0], vec![[0.0; 3]]).unwrap_err();
+        assert!(e.to_string().contains("at least 2"), "{e}");
+        let e =
+            TransferFunction::new(vec![0.0, 1.0], vec![1.0, -1.0], vec![[0.0; 3]; 2]).unwrap_err();
+        assert!(e.to_string().contains("tf.absorption"), "{e}");
+        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, f64::NAN], vec![[0.0; 3]; 2])
+            .unwrap_err();
+        assert!(e.to_string().contains("tf.absorption"), "{e}");
+        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, 1.0], vec![[0.0, 1.5, 0.0]; 2])
+            .unwrap_err();
+        assert!(e.to_string().contains("tf.color"), "{e}");
+        let e = TransferFunction::new(vec![0.0, 1.0, 2.0], vec![1.0, 1.0], vec![[0.0; 3]; 3])
+            .unwrap_err();
+        assert!(e.to_string().contains("tf.absorption"), "{e}");
+        let e = TransferFunction::peaks(&[0.5, 0.52], 0.05, &[1.0], &[[1.0; 3]]).unwrap_err();
+        assert!(e.to_string().contains("peaks.centers"), "{e}");
+    }
+
+    #[test]
+    fn interpolation_and_constant_extrapolation() {
+        let tf = TransferFunction::new(
+            vec![0.0, 1.0],
+            vec![2.0, 4.0],
+            vec![[0.0, 0.5, 1.0], [1.0, 0.5, 0.0]],
+        )
+        .unwrap()
+        .with_opacity_scale(0.5)
+        .unwrap();
+        assert_eq!(tf.sigma(-5.0), 1.0);
+        assert_eq!(tf.sigma(0.25), 1.25);
+        assert_eq!(tf.sigma(7.0), 2.0);
+        assert_eq!(tf.rgb(0.5), [0.5, 0.5, 0.5]);
+        let t = tf.table::<f64>();
+        assert_eq!(t.eval(0.25).0, 1.25);
+        assert_eq!(t.eval(-3.0).0, 1.0);
+        assert_eq!(t.eval(3.0).1, [1.0, 0.5, 0.0]);
+    }
+
+    #[test]
+    fn axes_merge_exactly() {
+        let a = [(0.0, 0.0), (0.5, 2.0), (1.0, 0.0)];
+        let c = [(0.2, [1.0, 0.0, 0.0]), (0.8, [0.0, 0.0, 1.0])];
+        let tf = TransferFunction::from_axes(&a, &c).unwrap();
+        assert_eq!(tf.density(), &[0.0, 0.2, 0.5, 0.8, 1.0]);
+        for i in 0..=100 {
+            let v = -0.2 + 1.4 * f64::from(i) / 100.0;
+            let sa = interp(&[0.0, 0.5, 1.0], &[[0.0], [2.0], [0.0]], v)[0];
+            let sc = interp(&[0.2, 0.8], &[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], v);
+            assert!((tf.sigma(v) - sa).abs() < 1e-15);
+            for k in 0..3 {
+                assert!((tf.rgb(v)[k] - sc[k]).abs() < 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn peaks_shape_and_emptiness() {
+        let tf = TransferFunction::peaks(
+            &[0.25, 0.75],
+            0.1,
+            &[10.0, 20.0],
+            &[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        )
+        .unwrap();
+        assert_eq!(tf.sigma(0.25), 10.0);
+        assert!((tf.sigma(0.225) - 5.0).abs() < 1e-12);
+        assert_eq!(tf.sigma(0.5), 0.0);
+        assert_eq!(tf.rgb(0.76), [0.0, 1.0, 0.0]);
+        let t = tf.table::<f64>();
+        assert!(t.empty_on(0.31, 0.69));
+        assert!(t.empty_on(-1.0, 0.2));
+        assert!(t.empty_on(0.2, 0.2));
+        assert!(!t.empty_on(0.25, 0.25));
+        assert!(!t.empty_on(0.29, 0.71));
+        assert!(!t.empty_on(0.699, 0.7001));
+        assert!(t.empty_on(0.8, 2.0));
+    }
+}

@@ -1,0 +1,231 @@
+//! Exact front-to-back cell traversal in grid space (DESIGN §6.1).
+//!
+//! The ray is `p(t) = o + t·d` in grid coordinates (vertex i at coordinate i) with `t` in world
+//! length, so `d = d̂_world / spacing`. Each next-crossing time is computed directly from the
+//! integer plane index, `t = (plane − o) / d` (the stable form of Józsa et al. 2014: nothing is
+//! accumulated), and every axis whose crossing time equals the minimum advances together, so
+//! rays through edges and corners produce no zero-length segments. Like pbrt-v4's
+//! `DDAMajorantIterator`, the walk is a small `Copy` state that yields one segment per `next()`.
+
+use crate::real::Real;
+
+/// One piece of a ray inside one cell: `cell` spans vertices `cell..=cell+1` on each axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CellSegment<T> {
+    /// Cell index (x, y, z).
+    pub cell: [usize; 3],
+    /// Start (world length along the ray).
+    pub t0: T,
+    /// End.
+    pub t1: T,
+}
+
+/// The parameter interval `[t_enter, t_exit]` (with `t ≥ 0`) of a ray inside the closed box
+/// `[0, dims−1]³`, or `None` when it misses. `d` components may be ±0.
+#[inline]
+pub fn box_interval<T: Real>(o: [T; 3], d: [T; 3], dims: [usize; 3]) -> Option<(T, T)> {
+    let zero = T::zero();
+    let mut t0 = zero;
+    let mut t1 = T::infinity();
+    for a in 0..3 {
+        let hi = T::c((dims[a] - 1) as f64);
+        if d[a] == zero {
+            // Parallel to this slab: inside (the box is closed) or missed entirely.
+            if o[a] < zero || o[a] > hi {
+                return None;
+            }
+        } else {
+            let inv = T::one() / d[a];
+            let (mut ta, mut tb) = ((zero - o[a]) * inv, (hi - o[a]) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+    }
+    if t0 <= t1 && t1.is_finite() {
+        Some((t0, t1))
+    } else {
+        None
+    }
+}
+
+/// Iterator over the cells a ray visits, front to back.
+///
+/// Contract (tested): the first segment starts at `t_enter`, each starts exactly where the
+/// previous ended, the last ends at `t_exit`; all segments have `t1 ≥ t0`, only the last may
+/// have zero length.
+#[derive(Debug, Clone, Copy)]
+pub struct CellWalk<T> {
+    o: [T; 3],
+    inv: [T; 3],
+    cell: [isize; 3],
+    step: [isize; 3],
+    last: [isize; 3],
+    t_next: [T; 3],
+    t_cur: T,
+    t_exit: T,
+    done: bool,
+}
+
+impl<T: Real> CellWalk<T> {
+    /// Starts a walk over `[t_enter, t_exit]` (from [`box_interval`]).
+    #[inline]
+    pub fn new(o: [T; 3], d: [T; 3], dims: [usize; 3], t_enter: T, t_exit: T) -> Self {
+        let zero = T::zero();
+        let mut w = CellWalk {
+            o,
+            inv: [zero; 3],
+            cell: [0; 3],
+            step: [0; 3],
+            last: [0; 3],
+            t_next: [T::infinity(); 3],
+            t_cur: t_enter,
+            t_exit,
+            done: false,
+        };
+        for a in 0..3 {
+            let last = dims[a] as isize - 2;
+            w.last[a] = last;
+            let p = o[a] + t_enter * d[a];
+            // Pick the cell the ray moves into from the entry point: for d < 0 a point on
+            // plane k belongs to cell k − 1.
+            let c = if d[a] < zero {
+                p.ceil() - T::one()
+            } else {
+                p.floor()
+            };
+            let c = c.to_isize().unwrap_or(0).clamp(0, last);
+            w.cell[a] = c;
+            if d[a] != zero {
+                w.inv[a] = T::one() / d[a];
+                w.step[a] = if d[a] > zero { 1 } else { -1 };
+                w.t_next[a] = w.plane_time(a, c);
+            }
+        }
+        w
+    }
+
+    /// Crossing time of the far plane of cell `c` along axis `a` (in the walk direction).
+    #[inline(always)]
+    fn plane_time(&self, a: usize, c: isize) -> T {
+        let plane = if self.step[a] > 0 { c + 1 } else { c };
+        (T::c(plane as f64) - self.o[a]) * self.inv[a]
+    }
+}
+
+impl<T: Real> Iterator for CellWalk<T> {
+    type Item = CellSegment<T>;
+
+    #[inline]
+    fn next(&mut self) -> Option<CellSegment<T>> {
+        loop {
+            if self.done {
+                return None;
+            }
+            let cell = [
+                self.cell[0] as usize,
+                self.cell[1] as usize,
+                self.cell[2] as usize,
+            ];
+            // Find the axis (or axes, on ties) of the next cell crossing
+            let tn = self.t_next[0].min(self.t_next[1]).min(self.t_next[2]);
+            let leaves = (0..3).any(|a| {
+                self.t_next[a] == tn && {
+                    let c = self.cell[a] + self.step[a];
+                    c < 0 || c > self.last[a]
+                }
+            });
+            if tn >= self.t_exit || leaves {
+                // Last segment: ends exactly at the box exit.
+                self.done = true;
+                return Some(CellSegment {
+                    cell,
+                    t0: self.t_cur,
+                    t1: self.t_exit.max(self.t_cur),
+                });
+            }
+            for a in 0..3 {
+                if self.t_next[a] == tn {
+                    self.cell[a] += self.step[a];
+                    self.t_next[a] = self.plane_time(a, self.cell[a]);
+                }
+            }
+            if tn > self.t_cur {
+                let seg = CellSegment {
+                    cell,
+                    t0: self.t_cur,
+                    t1: tn,
+                };
+                self.t_cur = tn;
+                return Some(seg);
+            }
+            // A crossing at or before the current point (rounding at the entry): no segment.
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn walk(o: [f64; 3], d: [f64; 3], dims: [usize; 3]) -> Vec<CellSegment<f64>> {
+        match box_interval(o, d, dims) {
+            Some((a, b)) => CellWalk::new(o, d, dims, a, b).collect(),
+            None => vec![],
+        }
+    }
+
+    #[test]
+    fn axis_aligned() {
+        let s = walk([-1.0, 0.5, 0.5], [1.0, 0.0, 0.0], [4, 2, 2]);
+        assert_eq!(s.len(), 3);
+        assert_eq!((s[0].t0, s[0].t1, s[0].cell), (1.0, 2.0, [0, 0, 0]));
+        assert_eq!((s[2].t0, s[2].t1, s[2].cell), (3.0, 4.0, [2, 0, 0]));
+    }
+
+    #[test]
+    fn negative_zero_and_reverse() {
+        let s = walk([3.5, 0.5, 1.0], [-1.0, -0.0, 0.0], [4, 2, 3]);
+        assert_eq!(
+            s.iter().map(|x| x.cell[0]).collect::<Vec<_>>(),
+            vec![2, 1, 0]
+        );
+        assert_eq!(s[0].t0, 0.5);
+        assert_eq!(s[2].t1, 3.5);
+        // y lies on the closed upper face z = 2: still inside, in the last cell.
+        let s = walk([-1.0, 0.5, 2.0], [1.0, 0.0, 0.0], [4, 2, 3]);
+        assert_eq!(s.len(), 3);
+        assert_eq!(s[0].cell[2], 1);
+    }
+
+    #[test]
+    fn diagonal_through_corners_has_no_zero_segments() {
+        let s = walk([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0], [5, 5, 5]);
+        assert_eq!(s.len(), 4);
+        for (i, seg) in s.iter().enumerate() {
+            assert_eq!(seg.cell, [i, i, i]);
+            assert_eq!(seg.t1 - seg.t0, 1.0);
+        }
+    }
+
+    #[test]
+    fn misses_and_grazes() {
+        assert!(walk([-1.0, 5.0, 0.5], [1.0, 0.0, 0.0], [4, 4, 4]).is_empty());
+        // Pointing away.
+        assert!(walk([-1.0, 0.5, 0.5], [-1.0, 0.0, 0.0], [4, 4, 4]).is_empty());
+        // Touching only the corner (3, 3, 3): a single zero-length segment.
+        let s = walk([4.0, 2.0, 3.0], [-1.0, 1.0, 0.0], [4, 4, 4]);
+        assert_eq!(s.len(), 1);
+        assert_eq!(s[0].t0, s[0].t1);
+    }
+
+    #[test]
+    fn starts_inside() {
+        let s = walk([1.5, 1.5, 1.5], [0.0, 0.0, 1.0], [4, 4, 4]);
+        assert_eq!(s[0].t0, 0.0);
+        assert_eq!(s[0].cell, [1, 1, 1]);
+        assert_eq!(s.last().map(|x| x.t1), Some(1.5));
+    }
+}

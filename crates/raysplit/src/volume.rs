@@ -1,0 +1,445 @@
+//! Scalar volumes on a vertex-centred grid (DESIGN §2), stored in their native dtype.
+
+use std::sync::Arc;
+
+use crate::error::{invalid, Result};
+use crate::real::Real;
+
+/// The element types a volume can be stored in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DType {
+    /// Unsigned 8-bit integers.
+    U8,
+    /// Unsigned 16-bit integers.
+    U16,
+    /// Signed 16-bit integers.
+    I16,
+    /// 32-bit floats.
+    F32,
+    /// 64-bit floats.
+    F64,
+}
+
+impl DType {
+    /// numpy's name for the dtype.
+    pub fn name(self) -> &'static str {
+        match self {
+            DType::U8 => "uint8",
+            DType::U16 => "uint16",
+            DType::I16 => "int16",
+            DType::F32 => "float32",
+            DType::F64 => "float64",
+        }
+    }
+    /// Bytes per element.
+    pub fn size(self) -> usize {
+        match self {
+            DType::U8 => 1,
+            DType::U16 | DType::I16 => 2,
+            DType::F32 => 4,
+            DType::F64 => 8,
+        }
+    }
+}
+
+/// A voxel element type.
+pub trait Voxel: Copy + Send + Sync + 'static {
+    /// The matching [`DType`].
+    const DTYPE: DType;
+    /// The value in data units.
+    fn to_f64(self) -> f64;
+    /// The value in the working precision.
+    fn to_real<T: Real>(self) -> T;
+}
+
+macro_rules! voxel {
+    ($t:ty, $d:ident) => {
+        impl Voxel for $t {
+            const DTYPE: DType = DType::$d;
+            #[inline(always)]
+            fn to_f64(self) -> f64 {
+                f64::from(self)
+            }
+            #[inline(always)]
+            fn to_real<T: Real>(self) -> T {
+                T::c(f64::from(self))
+            }
+        }
+    };
+}
+voxel!(u8, U8);
+voxel!(u16, U16);
+voxel!(i16, I16);
+voxel!(f32, F32);
+voxel!(f64, F64);
+
+/// A contiguous buffer of voxels, x fastest. Implemented for `Vec<T>`; other owners
+/// (a numpy array, a memory map) implement it to lend their memory without a copy.
+pub trait VoxelBuffer<T>: Send + Sync {
+    /// The voxels, x fastest then y then z.
+    fn voxels(&self) -> &[T];
+}
+
+impl<T: Send + Sync> VoxelBuffer<T> for Vec<T> {
+    fn voxels(&self) -> &[T] {
+        self
+    }
+}
+
+/// Voxel storage in one of the native dtypes, shared cheaply.
+#[derive(Clone)]
+pub enum VolumeData {
+    /// `u8` voxels.
+    U8(Arc<dyn VoxelBuffer<u8>>),
+    /// `u16` voxels.
+    U16(Arc<dyn VoxelBuffer<u16>>),
+    /// `i16` voxels.
+    I16(Arc<dyn VoxelBuffer<i16>>),
+    /// `f32` voxels.
+    F32(Arc<dyn VoxelBuffer<f32>>),
+    /// `f64` voxels.
+    F64(Arc<dyn VoxelBuffer<f64>>),
+}
+
+macro_rules! from_vec {
+    ($t:ty, $v:ident) => {
+        impl From<Vec<$t>> for VolumeData {
+            fn from(v: Vec<$t>) -> Self {
+                VolumeData::$v(Arc::new(v))
+            }
+        }
+    };
+}
+from_vec!(u8, U8);
+from_vec!(u16, U16);
+from_vec!(i16, I16);
+from_vec!(f32, F32);
+from_vec!(f64, F64);
+
+impl VolumeData {
+    /// The element type.
+    pub fn dtype(&self) -> DType {
+        match self {
+            VolumeData::U8(_) => DType::U8,
+            VolumeData::U16(_) => DType::U16,
+            VolumeData::I16(_) => DType::I16,
+            VolumeData::F32(_) => DType::F32,
+            VolumeData::F64(_) => DType::F64,
+        }
+    }
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        match self {
+            VolumeData::U8(b) => b.voxels().len(),
+            VolumeData::U16(b) => b.voxels().len(),
+            VolumeData::I16(b) => b.voxels().len(),
+            VolumeData::F32(b) => b.voxels().len(),
+            VolumeData::F64(b) => b.voxels().len(),
+        }
+    }
+    /// True when there are no voxels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A borrowed, typed view of a volume's voxels for the integrators.
+#[derive(Clone, Copy)]
+pub struct Grid<'a, S> {
+    /// Voxels, x fastest.
+    pub data: &'a [S],
+    /// Vertices per axis `[nx, ny, nz]`.
+    pub dims: [usize; 3],
+}
+
+impl<S: Voxel> Grid<'_, S> {
+    /// The 8 corner values of cell `(i, j, k)`, ordered `c[x + 2y + 4z]`.
+    #[inline(always)]
+    pub fn corners<T: Real>(&self, cell: [usize; 3]) -> [T; 8] {
+        let [nx, ny, _] = self.dims;
+        let base = cell[0] + nx * (cell[1] + ny * cell[2]);
+        let (sy, sz) = (nx, nx * ny);
+        let d = self.data;
+        [
+            d[base].to_real(),
+            d[base + 1].to_real(),
+            d[base + sy].to_real(),
+            d[base + sy + 1].to_real(),
+            d[base + sz].to_real(),
+            d[base + sz + 1].to_real(),
+            d[base + sz + sy].to_real(),
+            d[base + sz + sy + 1].to_real(),
+        ]
+    }
+
+    /// Trilinear value at a grid-space point inside the box (clamped to it).
+    #[inline(always)]
+    pub fn sample<T: Real>(&self, p: [T; 3]) -> T {
+        let mut cell = [0usize; 3];
+        let mut f = [T::zero(); 3];
+        for a in 0..3 {
+            let hi = self.dims[a] - 2;
+            let x = p[a].max(T::zero());
+            let i = x.floor().to_usize().unwrap_or(0).min(hi);
+            cell[a] = i;
+            f[a] = (x - T::c(i as f64)).max(T::zero()).min(T::one());
+        }
+        let c = self.corners::<T>(cell);
+        trilinear(&c, f)
+    }
+}
+
+/// Trilinear interpolation of 8 corners `c[x + 2y + 4z]` at local coordinates `f ∈ [0,1]³`.
+#[inline(always)]
+pub fn trilinear<T: Real>(c: &[T; 8], f: [T; 3]) -> T {
+    let lerp = |a: T, b: T, t: T| a + (b - a) * t;
+    let x00 = lerp(c[0], c[1], f[0]);
+    let x10 = lerp(c[2], c[3], f[0]);
+    let x01 = lerp(c[4], c[5], f[0]);
+    let x11 = lerp(c[6], c[7], f[0]);
+    lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+}
+
+/// A scalar volume: values at grid vertices, placed in the world by spacing and origin.
+#[derive(Clone)]
+pub struct Volume {
+    data: VolumeData,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    range: (f64, f64),
+}
+
+impl std::fmt::Debug for Volume {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Volume")
+            .field("dtype", &self.data.dtype())
+            .field("dims", &self.dims)
+            .field("spacing", &self.spacing)
+            .field("origin", &self.origin)
+            .field("range", &self.range)
+            .finish()
+    }
+}
+
+fn scan<S: Voxel>(v: &[S]) -> Result<(f64, f64)> {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for (i, x) in v.iter().enumerate() {
+        let x = x.to_f64();
+        if !x.is_finite() {
+            return Err(invalid(
+                "volume.data",
+                format!("value {x} at flat index {i} is not finite"),
+            ));
+        }
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    Ok((lo, hi))
+}
+
+impl Volume {
+    /// A volume of `dims = [nx, ny, nz]` vertices (x fastest in `data`).
+    ///
+    /// Every axis needs at least 2 vertices (a box of non-zero size); all values must be
+    /// finite; spacing positive and finite; origin finite.
+    pub fn new(
+        data: impl Into<VolumeData>,
+        dims: [usize; 3],
+        spacing: [f64; 3],
+        origin: [f64; 3],
+    ) -> Result<Self> {
+        let data = data.into();
+        for (a, &n) in dims.iter().enumerate() {
+            if n < 2 {
+                return Err(invalid(
+                    "volume.shape",
+                    format!("axis {} has {n} vertices; at least 2 are needed per axis (shape is (nz, ny, nx) = ({}, {}, {}))", ["x", "y", "z"][a], dims[2], dims[1], dims[0]),
+                ));
+            }
+        }
+        let count = dims[0]
+            .checked_mul(dims[1])
+            .and_then(|v| v.checked_mul(dims[2]))
+            .ok_or_else(|| invalid("volume.shape", format!("{dims:?} overflows")))?;
+        if count != data.len() {
+            return Err(invalid(
+                "volume.data",
+                format!(
+                    "{} values for a grid of {} × {} × {} = {count} vertices",
+                    data.len(),
+                    dims[0],
+                    dims[1],
+                    dims[2]
+                ),
+            ));
+        }
+        if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+            return Err(invalid(
+                "volume.spacing",
+                format!("{spacing:?}: each must be finite and > 0"),
+            ));
+        }
+        if origin.iter().any(|s| !s.is_finite()) {
+            return Err(invalid(
+                "volume.origin",
+                format!("{origin:?}: each must be finite"),
+            ));
+        }
+        let range = match &data {
+            VolumeData::U8(b) => scan(b.voxels())?,
+            VolumeData::U16(b) => scan(b.voxels())?,
+            VolumeData::I16(b) => scan(b.voxels())?,
+            VolumeData::F32(b) => scan(b.voxels())?,
+            VolumeData::F64(b) => scan(b.voxels())?,
+        };
+        Ok(Volume {
+            data,
+            dims,
+            spacing,
+            origin,
+            range,
+        })
+    }
+
+    /// The storage.
+    pub fn data(&self) -> &VolumeData {
+        &self.data
+    }
+    /// Element type.
+    pub fn dtype(&self) -> DType {
+        self.data.dtype()
+    }
+    /// Vertices per axis `[nx, ny, nz]`.
+    pub fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+    /// The numpy shape `(nz, ny, nx)`.
+    pub fn shape(&self) -> [usize; 3] {
+        [self.dims[2], self.dims[1], self.dims[0]]
+    }
+    /// World distance between neighbouring vertices `(sx, sy, sz)`.
+    pub fn spacing(&self) -> [f64; 3] {
+        self.spacing
+    }
+    /// World position of vertex (0, 0, 0).
+    pub fn origin(&self) -> [f64; 3] {
+        self.origin
+    }
+    /// (min, max) of the values.
+    pub fn value_range(&self) -> (f64, f64) {
+        self.range
+    }
+    /// The world box `(lower, upper)` from vertex 0 to vertex n−1.
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        let mut hi = self.origin;
+        for a in 0..3 {
+            hi[a] += (self.dims[a] - 1) as f64 * self.spacing[a];
+        }
+        (self.origin, hi)
+    }
+    /// The smallest spacing: the world length of one "voxel" of step.
+    pub fn min_spacing(&self) -> f64 {
+        self.spacing.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+    /// Value at vertex (i, j, k) = (x, y, z index), in data units.
+    pub fn value(&self, i: usize, j: usize, k: usize) -> f64 {
+        let idx = i + self.dims[0] * (j + self.dims[1] * k);
+        match &self.data {
+            VolumeData::U8(b) => f64::from(b.voxels()[idx]),
+            VolumeData::U16(b) => f64::from(b.voxels()[idx]),
+            VolumeData::I16(b) => f64::from(b.voxels()[idx]),
+            VolumeData::F32(b) => f64::from(b.voxels()[idx]),
+            VolumeData::F64(b) => b.voxels()[idx],
+        }
+    }
+}
+
+/// The Marschner–Lobb function (DESIGN §8) at a point of `[−1, 1]³`.
+pub fn marschner_lobb_value(x: f64, y: f64, z: f64, fm: f64, alpha: f64) -> f64 {
+    use std::f64::consts::PI;
+    let r = (x * x + y * y).sqrt();
+    let rho_r = (2.0 * PI * fm * (PI * r / 2.0).cos()).cos();
+    (1.0 - (PI * z / 2.0).sin() + alpha * (1.0 + rho_r)) / (2.0 * (1.0 + alpha))
+}
+
+/// The Marschner–Lobb test volume: `n³` vertices on `[−1, 1]³` (origin −1, spacing
+/// 2/(n−1), so world coordinates are the function's coordinates), stored as `f32`.
+pub fn marschner_lobb(n: usize, fm: f64, alpha: f64) -> Result<Volume> {
+    if !(2..=2048).contains(&n) {
+        return Err(invalid("n", format!("{n}: must be in 2..=2048")));
+    }
+    if !fm.is_finite() || !alpha.is_finite() || alpha <= -1.0 {
+        return Err(invalid(
+            "fm/alpha",
+            format!("fm = {fm}, alpha = {alpha}: must be finite, alpha > −1"),
+        ));
+    }
+    let h = 2.0 / (n - 1) as f64;
+    let mut data = Vec::with_capacity(n * n * n);
+    for k in 0..n {
+        let z = -1.0 + k as f64 * h;
+        for j in 0..n {
+            let y = -1.0 + j as f64 * h;
+            for i in 0..n {
+                let x = -1.0 + i as f64 * h;
+                #[allow(clippy::cast_possible_truncation)]
+                data.push(marschner_lobb_value(x, y, z, fm, alpha) as f32);
+            }
+        }
+    }
+    Volume::new(data, [n, n, n], [h; 3], [-1.0; 3])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn marschner_lobb_check_values() {
+        let f = |x, y, z| marschner_lobb_value(x, y, z, 6.0, 0.25);
+        assert!((f(0.0, 0.0, 0.0) - 0.6).abs() < 1e-12);
+        assert!((f(-1.0, -1.0, -1.0) - 0.83349223).abs() < 1e-8);
+        assert!((f(1.0, 1.0, 1.0) - 0.03349223).abs() < 1e-8);
+        assert!((f(0.5, 0.0, 0.0) - 0.50462235).abs() < 1e-8);
+    }
+
+    #[test]
+    fn marschner_lobb_grid_placement() {
+        let v = marschner_lobb(5, 6.0, 0.25).unwrap();
+        assert_eq!(v.bounds(), ([-1.0; 3], [1.0; 3]));
+        // Vertex (2, 2, 2) is the origin of the function's coordinates.
+        assert!((v.value(2, 2, 2) - 0.6).abs() < 1e-7);
+        assert!((v.value(0, 0, 0) - 0.83349223).abs() < 1e-7);
+    }
+
+    #[test]
+    fn rejects_bad_volumes() {
+        let e = Volume::new(vec![0u8; 7], [2, 2, 2], [1.0; 3], [0.0; 3]).unwrap_err();
+        assert!(e.to_string().contains("volume.data"), "{e}");
+        let e = Volume::new(vec![0u8; 4], [2, 2, 1], [1.0; 3], [0.0; 3]).unwrap_err();
+        assert!(e.to_string().contains("volume.shape"), "{e}");
+        let mut d = vec![0f32; 8];
+        d[3] = f32::NAN;
+        let e = Volume::new(d, [2, 2, 2], [1.0; 3], [0.0; 3]).unwrap_err();
+        assert!(e.to_string().contains("flat index 3"), "{e}");
+        let e = Volume::new(vec![0u8; 8], [2, 2, 2], [1.0, 0.0, 1.0], [0.0; 3]).unwrap_err();
+        assert!(e.to_string().contains("volume.spacing"), "{e}");
+    }
+
+    #[test]
+    fn corners_and_sample() {
+        let data: Vec<u16> = (0..27).collect();
+        let v = Volume::new(data.clone(), [3, 3, 3], [1.0; 3], [0.0; 3]).unwrap();
+        let g = Grid {
+            data: &data[..],
+            dims: v.dims(),
+        };
+        let c: [f64; 8] = g.corners([1, 1, 1]);
+        assert_eq!(c, [13.0, 14.0, 16.0, 17.0, 22.0, 23.0, 25.0, 26.0]);
+        // Linear data: trilinear is exact everywhere.
+        let s: f64 = g.sample([0.5, 1.25, 1.75]);
+        assert!((s - (0.5 + 3.0 * 1.25 + 9.0 * 1.75)).abs() < 1e-12);
+    }
+}
