@@ -26,6 +26,9 @@ pub struct BenchArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Working precision of the methods under test (f32 | f64); the reference is always f64.
+    #[arg(long, default_value = "f64")]
+    precision: String,
     /// Write report.json and report.md into this directory.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -44,6 +47,7 @@ pub fn bench_tf(width: f64) -> raysplit::Result<TransferFunction> {
 
 struct Row {
     width: f64,
+    step: Option<f64>,
     method: String,
     seconds: f64,
     max_err: f64,
@@ -65,53 +69,23 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let vol = raysplit::marschner_lobb(args.n, 6.0, 0.25)?;
     let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, args.size, args.size)?;
     let ctrl = RenderControl::default();
-    let base = RenderOptions {
-        threads: args.threads,
-        ..RenderOptions::default()
-    };
+    let base = RenderOptions { threads: args.threads, precision: args.precision.parse()?, ..RenderOptions::default() };
     let mut methods: Vec<(String, RenderOptions)> = Vec::new();
     for &s in &args.steps {
-        methods.push((
-            format!("stepping {s} voxel"),
-            RenderOptions {
-                method: Method::Stepping,
-                step: s,
-                ..base
-            },
-        ));
+        methods.push((format!("stepping {s} voxel"), RenderOptions { method: Method::Stepping, step: s, ..base }));
     }
-    methods.push((
-        "split simpson-10".into(),
-        RenderOptions {
-            quadrature: Quadrature::Simpson(10),
-            ..base
-        },
-    ));
-    methods.push((
-        "split adaptive 1e-3".into(),
-        RenderOptions {
-            tolerance: 1e-3,
-            ..base
-        },
-    ));
+    methods.push(("split simpson-10".into(), RenderOptions { quadrature: Quadrature::Simpson(10), ..base }));
+    methods.push(("split adaptive 1e-3".into(), RenderOptions { tolerance: 1e-3, ..base }));
     let mut rows = Vec::new();
     for &w in &args.widths {
         let tf = bench_tf(w)?;
         eprintln!("width {w}: reference …");
         let t0 = Instant::now();
-        let reference = raysplit::render(
-            &vol,
-            &tf,
-            &cam,
-            &RenderOptions {
-                method: Method::Reference,
-                ..base
-            },
-            &ctrl,
-        )?;
+        let reference = raysplit::render(&vol, &tf, &cam, &RenderOptions { method: Method::Reference, ..base }, &ctrl)?;
         let t_ref = t0.elapsed().as_secs_f64();
         rows.push(Row {
             width: w,
+            step: None,
             method: "reference (f64)".into(),
             seconds: t_ref,
             max_err: 0.0,
@@ -125,6 +99,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             eprintln!("width {w}: {name}: {secs:.3} s, max error {max_err:.2e}");
             rows.push(Row {
                 width: w,
+                step: (o.method == Method::Stepping).then_some(o.step),
                 method: name.clone(),
                 seconds: secs,
                 max_err,
@@ -143,8 +118,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for w in &args.widths {
         let fine = rows
             .iter()
-            .filter(|r| r.width == *w && r.method.starts_with("stepping"))
-            .last()
+            .filter(|r| r.width == *w && r.step.is_some())
+            .min_by(|a, b| a.step.partial_cmp(&b.step).unwrap_or(std::cmp::Ordering::Equal))
             .map_or(f64::NAN, |r| r.seconds);
         for r in rows.iter().filter(|r| r.width == *w) {
             md.push_str(&format!(
@@ -164,7 +139,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let json: Vec<serde_json::Value> = rows
             .iter()
             .map(|r| {
-                serde_json::json!({"width": r.width, "method": r.method, "seconds": r.seconds,
+                serde_json::json!({"width": r.width, "method": r.method, "step_voxels": r.step, "seconds": r.seconds,
                                    "max_error": r.max_err, "mean_error": r.mean_err})
             })
             .collect();

@@ -13,11 +13,7 @@ use raysplit::{RenderControl, RenderOptions};
 use raysplit_io::scene::{emission, quadrature, Scene};
 
 #[derive(Parser)]
-#[command(
-    name = "raysplit",
-    version,
-    about = "Controlled-precision direct volume rendering by analytic ray splitting"
-)]
+#[command(name = "raysplit", version, about = "Controlled-precision direct volume rendering by analytic ray splitting")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -111,15 +107,9 @@ struct RenderArgs {
 }
 
 fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("{s:?}: expected WxH, e.g. 512x512"))?;
-    let w = w
-        .parse::<usize>()
-        .map_err(|_| format!("{s:?}: width is not a whole number"))?;
-    let h = h
-        .parse::<usize>()
-        .map_err(|_| format!("{s:?}: height is not a whole number"))?;
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("{s:?}: expected WxH, e.g. 512x512"))?;
+    let w = w.parse::<usize>().map_err(|_| format!("{s:?}: width is not a whole number"))?;
+    let h = h.parse::<usize>().map_err(|_| format!("{s:?}: height is not a whole number"))?;
     if w == 0 || h == 0 {
         return Err(format!("{s:?}: width and height must be at least 1"));
     }
@@ -146,10 +136,7 @@ fn render(args: &RenderArgs) -> Result<()> {
     let opts = args.method.apply(scene.options()?)?;
     let bar = progress::Bar::new(!args.quiet, "render");
     let report = |done: usize, total: usize| bar.update(done, total);
-    let ctrl = RenderControl {
-        cancel: None,
-        progress: Some(&report),
-    };
+    let ctrl = RenderControl { cancel: None, progress: Some(&report) };
     let start = Instant::now();
     let img = raysplit::render(&vol, &tf, &cam, &opts, &ctrl)?;
     let secs = start.elapsed().as_secs_f64();

@@ -45,11 +45,7 @@ impl Bar {
         let width = 30;
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let filled = ((frac * width as f64) as usize).min(width);
-        let eta = if frac > 0.0 {
-            elapsed.as_secs_f64() * (1.0 - frac) / frac
-        } else {
-            0.0
-        };
+        let eta = if frac > 0.0 { elapsed.as_secs_f64() * (1.0 - frac) / frac } else { 0.0 };
         eprint!(
             "\r{} [{}{}] {:5.1}%  eta {:.0} s ",
             self.label,

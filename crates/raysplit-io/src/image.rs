@@ -22,12 +22,7 @@ pub enum ImageFormat {
 impl ImageFormat {
     /// The format for a path's extension: `.png` → 8-bit, `.npy` → float.
     pub fn from_path(path: &Path) -> Result<Self> {
-        match path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase)
-            .as_deref()
-        {
+        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
             Some("png") => Ok(ImageFormat::Png8),
             Some("npy") => Ok(ImageFormat::Npy),
             other => Err(IoError::Unsupported {
@@ -59,19 +54,13 @@ pub fn composite(img: &Image, background: [f64; 3]) -> Vec<[f64; 3]> {
 /// 8-bit sRGB RGB (H × W × 3), composited over `background` (linear RGB).
 pub fn to_srgb8(img: &Image, background: [f64; 3]) -> Vec<u8> {
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    composite(img, background)
-        .iter()
-        .flat_map(|p| p.map(|x| (linear_to_srgb(x) * 255.0).round() as u8))
-        .collect()
+    composite(img, background).iter().flat_map(|p| p.map(|x| (linear_to_srgb(x) * 255.0).round() as u8)).collect()
 }
 
 /// 16-bit sRGB RGB (H × W × 3), composited over `background`.
 pub fn to_srgb16(img: &Image, background: [f64; 3]) -> Vec<u16> {
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    composite(img, background)
-        .iter()
-        .flat_map(|p| p.map(|x| (linear_to_srgb(x) * 65535.0).round() as u16))
-        .collect()
+    composite(img, background).iter().flat_map(|p| p.map(|x| (linear_to_srgb(x) * 65535.0).round() as u16)).collect()
 }
 
 fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Result<()> {
@@ -89,19 +78,11 @@ fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Re
 }
 
 /// Saves an image in `format`. `background` (linear RGB) is used by the PNG formats only.
-pub fn save_image_as(
-    path: &Path,
-    img: &Image,
-    format: ImageFormat,
-    background: [f64; 3],
-) -> Result<()> {
+pub fn save_image_as(path: &Path, img: &Image, format: ImageFormat, background: [f64; 3]) -> Result<()> {
     match format {
         ImageFormat::Png8 => write_png(path, img, png::BitDepth::Eight, &to_srgb8(img, background)),
         ImageFormat::Png16 => {
-            let bytes: Vec<u8> = to_srgb16(img, background)
-                .iter()
-                .flat_map(|v| v.to_be_bytes())
-                .collect();
+            let bytes: Vec<u8> = to_srgb16(img, background).iter().flat_map(|v| v.to_be_bytes()).collect();
             write_png(path, img, png::BitDepth::Sixteen, &bytes)
         }
         ImageFormat::Npy => crate::npy::write_f32(path, &[img.height, img.width, 4], &img.data),
@@ -127,11 +108,7 @@ mod tests {
 
     #[test]
     fn compositing_over_background() {
-        let img = Image {
-            width: 1,
-            height: 1,
-            data: vec![0.25, 0.0, 0.0, 0.5],
-        };
+        let img = Image { width: 1, height: 1, data: vec![0.25, 0.0, 0.0, 0.5] };
         let c = composite(&img, [1.0, 1.0, 1.0]);
         assert_eq!(c[0], [0.75, 0.5, 0.5]);
     }

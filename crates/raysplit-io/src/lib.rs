@@ -48,17 +48,10 @@ pub enum IoError {
 
 impl IoError {
     pub(crate) fn os(path: &std::path::Path, source: std::io::Error) -> Self {
-        IoError::Os {
-            path: path.display().to_string(),
-            source,
-        }
+        IoError::Os { path: path.display().to_string(), source }
     }
     pub(crate) fn format(path: &std::path::Path, field: &str, reason: impl Into<String>) -> Self {
-        IoError::Format {
-            path: path.display().to_string(),
-            field: field.to_string(),
-            reason: reason.into(),
-        }
+        IoError::Format { path: path.display().to_string(), field: field.to_string(), reason: reason.into() }
     }
 }
 

@@ -6,10 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use raysplit::{
-    Camera, Emission, Method, Precision, Projection, Quadrature, RenderOptions, TransferFunction,
-    Volume,
-};
+use raysplit::{Camera, Emission, Method, Precision, Projection, Quadrature, RenderOptions, TransferFunction, Volume};
 
 use crate::{IoError, Result};
 
@@ -213,17 +210,13 @@ pub struct RenderSpec {
 }
 
 fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
-    move |source| IoError::Invalid {
-        path: path.display().to_string(),
-        source,
-    }
+    move |source| IoError::Invalid { path: path.display().to_string(), source }
 }
 
 impl Scene {
     /// Parses a scene from JSON text; `origin` names it in errors, `base_dir` resolves paths.
     pub fn parse(text: &str, origin: &Path, base_dir: &Path) -> Result<Self> {
-        let mut s: Scene = serde_json::from_str(text)
-            .map_err(|e| IoError::format(origin, "scene", e.to_string()))?;
+        let mut s: Scene = serde_json::from_str(text).map_err(|e| IoError::format(origin, "scene", e.to_string()))?;
         s.base_dir = base_dir.to_path_buf();
         Ok(s)
     }
@@ -246,13 +239,10 @@ impl Scene {
     /// Builds the volume.
     pub fn volume(&self) -> Result<Volume> {
         match &self.volume {
-            VolumeSpec::MarschnerLobb { n, fm, alpha } => raysplit::marschner_lobb(*n, *fm, *alpha)
-                .map_err(core_err(Path::new("<scene volume>"))),
-            VolumeSpec::File {
-                path,
-                spacing,
-                origin,
-            } => {
+            VolumeSpec::MarschnerLobb { n, fm, alpha } => {
+                raysplit::marschner_lobb(*n, *fm, *alpha).map_err(core_err(Path::new("<scene volume>")))
+            }
+            VolumeSpec::File { path, spacing, origin } => {
                 let p = self.base_dir.join(path);
                 load_volume(&p, *spacing, *origin)
             }
@@ -263,35 +253,17 @@ impl Scene {
     pub fn transfer_function(&self) -> Result<TransferFunction> {
         let e = core_err(Path::new("<scene transfer_function>"));
         let (tf, scale) = match &self.transfer_function {
-            TfSpec::Points {
-                density,
-                absorption,
-                color,
-                opacity_scale,
-            } => (
-                TransferFunction::new(density.clone(), absorption.clone(), color.clone()),
-                *opacity_scale,
-            ),
-            TfSpec::Axes {
-                absorption,
-                color,
-                opacity_scale,
-            } => {
+            TfSpec::Points { density, absorption, color, opacity_scale } => {
+                (TransferFunction::new(density.clone(), absorption.clone(), color.clone()), *opacity_scale)
+            }
+            TfSpec::Axes { absorption, color, opacity_scale } => {
                 let a: Vec<(f64, f64)> = absorption.iter().map(|p| (p[0], p[1])).collect();
-                let c: Vec<(f64, [f64; 3])> =
-                    color.iter().map(|p| (p[0], [p[1], p[2], p[3]])).collect();
+                let c: Vec<(f64, [f64; 3])> = color.iter().map(|p| (p[0], [p[1], p[2], p[3]])).collect();
                 (TransferFunction::from_axes(&a, &c), *opacity_scale)
             }
-            TfSpec::Peaks {
-                centers,
-                width,
-                absorption,
-                colors,
-                opacity_scale,
-            } => (
-                TransferFunction::peaks(centers, *width, absorption, colors),
-                *opacity_scale,
-            ),
+            TfSpec::Peaks { centers, width, absorption, colors, opacity_scale } => {
+                (TransferFunction::peaks(centers, *width, absorption, colors), *opacity_scale)
+            }
         };
         tf.and_then(|t| t.with_opacity_scale(scale)).map_err(e)
     }
@@ -300,26 +272,11 @@ impl Scene {
     pub fn camera(&self, vol: &Volume, size: Option<(usize, usize)>) -> Result<Camera> {
         let e = core_err(Path::new("<scene camera>"));
         match &self.camera {
-            CameraSpec::Orbit {
-                yaw,
-                pitch,
-                distance,
-                fov_y,
-                width,
-                height,
-            } => {
+            CameraSpec::Orbit { yaw, pitch, distance, fov_y, width, height } => {
                 let (w, h) = size.unwrap_or((*width, *height));
                 Camera::orbit(vol.bounds(), *yaw, *pitch, *distance, *fov_y, w, h).map_err(e)
             }
-            CameraSpec::LookAt {
-                eye,
-                target,
-                up,
-                fov_y,
-                view_height,
-                width,
-                height,
-            } => {
+            CameraSpec::LookAt { eye, target, up, fov_y, view_height, width, height } => {
                 let (w, h) = size.unwrap_or((*width, *height));
                 let proj = match view_height {
                     Some(hv) => Projection::Orthographic { height: *hv },
@@ -391,21 +348,10 @@ pub fn emission(name: &str) -> raysplit::Result<Emission> {
 
 /// Loads a volume file by extension. Spacing and origin default to 1 and 0 where the
 /// format has none.
-pub fn load_volume(
-    path: &Path,
-    spacing: Option<[f64; 3]>,
-    origin: Option<[f64; 3]>,
-) -> Result<Volume> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
+pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 3]>) -> Result<Volume> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     match ext.as_deref() {
-        Some("npy") => crate::npy::read_volume(
-            path,
-            spacing.unwrap_or([1.0; 3]),
-            origin.unwrap_or([0.0; 3]),
-        ),
+        Some("npy") => crate::npy::read_volume(path, spacing.unwrap_or([1.0; 3]), origin.unwrap_or([0.0; 3])),
         other => Err(IoError::Unsupported {
             path: path.display().to_string(),
             reason: format!("unknown volume extension {other:?}; supported: .npy"),

@@ -39,11 +39,7 @@ pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 pub(crate) fn norm(a: [f64; 3]) -> f64 {
     dot(a, a).sqrt()
@@ -81,17 +77,11 @@ impl Camera {
             ));
         }
         if width > 1 << 16 || height > 1 << 16 {
-            return Err(invalid(
-                "camera.width/height",
-                format!("{width}×{height}: at most 65536 per side"),
-            ));
+            return Err(invalid("camera.width/height", format!("{width}×{height}: at most 65536 per side")));
         }
         match projection {
             Projection::Perspective { fov_y } if !(fov_y > 0.0 && fov_y < 180.0) => {
-                return Err(invalid(
-                    "camera.fov_y",
-                    format!("{fov_y}: must lie in (0, 180) degrees"),
-                ));
+                return Err(invalid("camera.fov_y", format!("{fov_y}: must lie in (0, 180) degrees")));
             }
             Projection::Orthographic { height } if !(height.is_finite() && height > 0.0) => {
                 return Err(invalid(
@@ -104,10 +94,7 @@ impl Camera {
         let view = sub(target, eye);
         let len = norm(view);
         if len == 0.0 || !len.is_finite() {
-            return Err(invalid(
-                "camera.target",
-                "eye and target coincide: there is no view direction",
-            ));
+            return Err(invalid("camera.target", "eye and target coincide: there is no view direction"));
         }
         let forward = scale(view, 1.0 / len);
         let up_len = norm(up);
@@ -117,24 +104,11 @@ impl Camera {
         let r = cross(forward, scale(up, 1.0 / up_len));
         let rl = norm(r);
         if rl < 1e-9 {
-            return Err(invalid(
-                "camera.up",
-                format!("{up:?} is parallel to the view direction {forward:?}"),
-            ));
+            return Err(invalid("camera.up", format!("{up:?} is parallel to the view direction {forward:?}")));
         }
         let right = scale(r, 1.0 / rl);
         let true_up = cross(right, forward);
-        Ok(Camera {
-            eye,
-            target,
-            up,
-            projection,
-            width,
-            height,
-            forward,
-            right,
-            true_up,
-        })
+        Ok(Camera { eye, target, up, projection, width, height, forward, right, true_up })
     }
 
     /// Frames a world box: orbit around its centre by `yaw` (about +z, from +x towards +y) and
@@ -152,31 +126,18 @@ impl Camera {
         height: usize,
     ) -> Result<Self> {
         if !yaw.is_finite() || !pitch.is_finite() || !(-90.0..=90.0).contains(&pitch) {
-            return Err(invalid(
-                "orbit.yaw/pitch",
-                format!("yaw {yaw}, pitch {pitch}: finite, pitch in [−90, 90]"),
-            ));
+            return Err(invalid("orbit.yaw/pitch", format!("yaw {yaw}, pitch {pitch}: finite, pitch in [−90, 90]")));
         }
         if !(fov_y > 0.0 && fov_y < 180.0) {
-            return Err(invalid(
-                "camera.fov_y",
-                format!("{fov_y}: must lie in (0, 180) degrees"),
-            ));
+            return Err(invalid("camera.fov_y", format!("{fov_y}: must lie in (0, 180) degrees")));
         }
         let (lo, hi) = bounds;
-        let centre = [
-            (lo[0] + hi[0]) / 2.0,
-            (lo[1] + hi[1]) / 2.0,
-            (lo[2] + hi[2]) / 2.0,
-        ];
+        let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
         let radius = norm(sub(hi, lo)) / 2.0;
         let fit = 1.1 / (fov_y.to_radians() / 2.0).sin();
         let dist = distance.unwrap_or(fit);
         if !(dist.is_finite() && dist > 0.0) {
-            return Err(invalid(
-                "orbit.distance",
-                format!("{dist}: must be finite and > 0"),
-            ));
+            return Err(invalid("orbit.distance", format!("{dist}: must be finite and > 0")));
         }
         let (y, p) = (yaw.to_radians(), pitch.to_radians());
         let dir = [p.cos() * y.cos(), p.cos() * y.sin(), p.sin()];
@@ -186,19 +147,8 @@ impl Camera {
             centre[2] + dir[2] * dist * radius,
         ];
         // At the poles +z is parallel to the view: use the yaw direction as up instead.
-        let up = if pitch.abs() > 89.999 {
-            [-y.cos(), -y.sin(), 0.0]
-        } else {
-            [0.0, 0.0, 1.0]
-        };
-        Camera::new(
-            eye,
-            centre,
-            up,
-            Projection::Perspective { fov_y },
-            width,
-            height,
-        )
+        let up = if pitch.abs() > 89.999 { [-y.cos(), -y.sin(), 0.0] } else { [0.0, 0.0, 1.0] };
+        Camera::new(eye, centre, up, Projection::Perspective { fov_y }, width, height)
     }
 
     /// Image width in pixels.
@@ -228,14 +178,7 @@ impl Camera {
 
     /// The same camera at another image size.
     pub fn with_size(&self, width: usize, height: usize) -> Result<Self> {
-        Camera::new(
-            self.eye,
-            self.target,
-            self.up,
-            self.projection,
-            width,
-            height,
-        )
+        Camera::new(self.eye, self.target, self.up, self.projection, width, height)
     }
 
     /// World-space ray (origin, unit direction) of pixel `(x, y)`, through its centre.
@@ -273,15 +216,9 @@ mod tests {
 
     #[test]
     fn centre_ray_and_row_order() {
-        let cam = Camera::new(
-            [0.0, 0.0, 5.0],
-            [0.0; 3],
-            [0.0, 1.0, 0.0],
-            Projection::Perspective { fov_y: 90.0 },
-            3,
-            3,
-        )
-        .unwrap();
+        let cam =
+            Camera::new([0.0, 0.0, 5.0], [0.0; 3], [0.0, 1.0, 0.0], Projection::Perspective { fov_y: 90.0 }, 3, 3)
+                .unwrap();
         let (o, d) = cam.ray(1, 1);
         assert_eq!(o, [0.0, 0.0, 5.0]);
         assert!((d[2] + 1.0).abs() < 1e-15);
@@ -297,15 +234,9 @@ mod tests {
 
     #[test]
     fn orthographic_rays_are_parallel() {
-        let cam = Camera::new(
-            [0.0, 0.0, 5.0],
-            [0.0; 3],
-            [0.0, 1.0, 0.0],
-            Projection::Orthographic { height: 2.0 },
-            4,
-            2,
-        )
-        .unwrap();
+        let cam =
+            Camera::new([0.0, 0.0, 5.0], [0.0; 3], [0.0, 1.0, 0.0], Projection::Orthographic { height: 2.0 }, 4, 2)
+                .unwrap();
         let (o0, d0) = cam.ray(0, 0);
         let (_, d1) = cam.ray(3, 1);
         assert_eq!(d0, d1);
@@ -321,15 +252,8 @@ mod tests {
         assert!(e.to_string().contains("camera.up"), "{e}");
         let e = Camera::new([0.0, 0.0, 1.0], [0.0; 3], [0.0, 1.0, 0.0], p, 0, 4).unwrap_err();
         assert!(e.to_string().contains("width"), "{e}");
-        let e = Camera::new(
-            [0.0, 0.0, 1.0],
-            [0.0; 3],
-            [0.0, 1.0, 0.0],
-            Projection::Perspective { fov_y: 180.0 },
-            4,
-            4,
-        )
-        .unwrap_err();
+        let e = Camera::new([0.0, 0.0, 1.0], [0.0; 3], [0.0, 1.0, 0.0], Projection::Perspective { fov_y: 180.0 }, 4, 4)
+            .unwrap_err();
         assert!(e.to_string().contains("fov_y"), "{e}");
     }
 

@@ -21,8 +21,5 @@ pub type Result<T> = std::result::Result<T, Error>;
 
 /// Shorthand for an [`Error::InvalidArgument`].
 pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Error {
-    Error::InvalidArgument {
-        field: field.into(),
-        reason: reason.into(),
-    }
+    Error::InvalidArgument { field: field.into(), reason: reason.into() }
 }

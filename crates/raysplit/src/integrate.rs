@@ -71,12 +71,7 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
     let f1 = quad(e01, e11);
     // Along z: cubic.
     let h = [f1[0] - f0[0], f1[1] - f0[1], f1[2] - f0[2]];
-    [
-        f0[0] + p[2] * h[0],
-        f0[1] + p[2] * h[1] + d[2] * h[0],
-        f0[2] + p[2] * h[2] + d[2] * h[1],
-        d[2] * h[2],
-    ]
+    [f0[0] + p[2] * h[0], f0[1] + p[2] * h[1] + d[2] * h[0], f0[2] + p[2] * h[2] + d[2] * h[1], d[2] * h[2]]
 }
 
 /// Splits `[0, len]` of a cell's cubic where it crosses TF control points (DESIGN §6.4): on
@@ -85,12 +80,7 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
 /// segment (pieces in the same TF interval merged); stops early when `emit` returns false.
 /// Returns false if stopped.
 #[inline]
-pub fn split_cell<T: Real>(
-    c: &[T; 4],
-    len: T,
-    tf: &TfTable<T>,
-    mut emit: impl FnMut(T, T, usize) -> bool,
-) -> bool {
+pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl FnMut(T, T, usize) -> bool) -> bool {
     let (b, nb) = monotone_pieces(c, len);
     let mut s_start = T::zero();
     let mut k = usize::MAX;
@@ -158,12 +148,7 @@ struct Frame<T, const K: usize> {
 /// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: an explicit
 /// depth-first stack.
 #[inline]
-fn adaptive_simpson<T: Real, const K: usize>(
-    g: &impl Fn(T) -> [T; K],
-    len: T,
-    tol: T,
-    max_depth: u32,
-) -> [T; K] {
+fn adaptive_simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, tol: T, max_depth: u32) -> [T; K] {
     let zero = T::zero();
     let sixth = T::c(1.0 / 6.0);
     let four = T::c(4.0);
@@ -173,16 +158,7 @@ fn adaptive_simpson<T: Real, const K: usize>(
     let (fa, fm, fb) = (g(zero), g(len * T::c(0.5)), g(len));
     let whole = simp(len, &fa, &fm, &fb);
     let mut out = [zero; K];
-    let first = Frame {
-        a: zero,
-        b: len,
-        fa,
-        fm,
-        fb,
-        whole,
-        tol,
-        depth: 0,
-    };
+    let first = Frame { a: zero, b: len, fa, fm, fb, whole, tol, depth: 0 };
     let mut stack: [Frame<T, K>; 64] = [first; 64];
     let mut sp = 1;
     while sp > 0 {
@@ -206,26 +182,8 @@ fn adaptive_simpson<T: Real, const K: usize>(
         } else {
             let tol = f.tol * T::c(0.5);
             let depth = f.depth + 1;
-            stack[sp] = Frame {
-                a: m,
-                b: f.b,
-                fa: f.fm,
-                fm: frm,
-                fb: f.fb,
-                whole: right,
-                tol,
-                depth,
-            };
-            stack[sp + 1] = Frame {
-                a: f.a,
-                b: m,
-                fa: f.fa,
-                fm: flm,
-                fb: f.fm,
-                whole: left,
-                tol,
-                depth,
-            };
+            stack[sp] = Frame { a: m, b: f.b, fa: f.fm, fm: frm, fb: f.fb, whole: right, tol, depth };
+            stack[sp + 1] = Frame { a: f.a, b: m, fa: f.fa, fm: flm, fb: f.fm, whole: left, tol, depth };
             sp += 2;
         }
     }
@@ -236,22 +194,14 @@ fn adaptive_simpson<T: Real, const K: usize>(
 /// of one segment `[0, len]` whose value cubic (re-expanded at its start) is `q` and lies in
 /// TF interval `iv`. `tol` bounds the absolute quadrature error of each channel of `E`.
 #[inline]
-pub fn segment<T: Real>(
-    q: &[T; 4],
-    len: T,
-    iv: &Interval<T>,
-    constant: bool,
-    p: &RayParams<T>,
-    tol: T,
-) -> ([T; 3], T) {
+pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p: &RayParams<T>, tol: T) -> ([T; 3], T) {
     let zero = T::zero();
     let x0 = if constant { zero } else { q[0] - iv.d0 };
     let ss = iv.sigma_slope;
     // σ(u) is a cubic in u (σ linear in v, v cubic in u); its integral P(u) a quartic.
     let sg = [iv.sigma0 + ss * x0, ss * q[1], ss * q[2], ss * q[3]];
     let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
-    let optical_depth =
-        move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
+    let optical_depth = move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
     let tau = optical_depth(len).max(zero);
     let alpha = -(-tau).exp_m1();
     let c0: [T; 3] = std::array::from_fn(|k| iv.color0[k] + iv.color_slope[k] * x0);
@@ -327,11 +277,7 @@ fn split<T: Real, S: Voxel>(
     let n_points = tf.d.len();
     let total = t_exit - t_enter;
     // Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
-    let tol_per_len = if total > zero {
-        p.quad_tolerance / total
-    } else {
-        p.quad_tolerance
-    };
+    let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
@@ -446,8 +392,7 @@ mod tests {
 
     #[test]
     fn split_points_are_in_order_and_in_one_interval() {
-        let tf =
-            crate::TransferFunction::peaks(&[0.2, 0.5, 0.8], 0.05, &[10.0], &[[1.0; 3]]).unwrap();
+        let tf = crate::TransferFunction::peaks(&[0.2, 0.5, 0.8], 0.05, &[10.0], &[[1.0; 3]]).unwrap();
         let t = tf.table::<f64>();
         // A cubic that rises over all points, turns, and falls back over some.
         let c = [0.0, 3.0, -1.5, 0.0]; // v = 3s − 1.5 s², max 1.5 at s = 1
@@ -464,20 +409,9 @@ mod tests {
             // Every point of the segment lies in interval k = [d[k−1], d[k]].
             for i in 1..10 {
                 let v = eval3(&c, a + (b - a) * f64::from(i) / 10.0);
-                let lo = if k == 0 {
-                    f64::NEG_INFINITY
-                } else {
-                    t.d[k - 1]
-                };
-                let hi = if k == t.d.len() {
-                    f64::INFINITY
-                } else {
-                    t.d[k]
-                };
-                assert!(
-                    v >= lo - 1e-12 && v <= hi + 1e-12,
-                    "v={v} not in interval {k}"
-                );
+                let lo = if k == 0 { f64::NEG_INFINITY } else { t.d[k - 1] };
+                let hi = if k == t.d.len() { f64::INFINITY } else { t.d[k] };
+                assert!(v >= lo - 1e-12 && v <= hi + 1e-12, "v={v} not in interval {k}");
             }
         }
         assert_eq!(prev, 1.8);
@@ -492,11 +426,7 @@ mod tests {
         let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
         for tol in [1e-4, 1e-8, 1e-12] {
             let got = adaptive_simpson(&g, 2.0, tol, 40)[0];
-            assert!(
-                (got - exact).abs() < tol,
-                "tol {tol}: err {}",
-                (got - exact).abs()
-            );
+            assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
         }
         let s = simpson(&g, 2.0, 10)[0];
         assert!((s - exact).abs() < 1e-3);

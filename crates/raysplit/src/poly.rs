@@ -25,12 +25,7 @@ pub fn deriv3<T: Real>(c: &[T; 4], t: T) -> T {
 pub fn shift3<T: Real>(c: &[T; 4], s0: T) -> [T; 4] {
     let three = T::c(3.0);
     let two = T::c(2.0);
-    [
-        eval3(c, s0),
-        (three * c[3] * s0 + two * c[2]) * s0 + c[1],
-        three * c[3] * s0 + c[2],
-        c[3],
-    ]
+    [eval3(c, s0), (three * c[3] * s0 + two * c[2]) * s0 + c[1], three * c[3] * s0 + c[2], c[3]]
 }
 
 /// Real roots of `a t² + b t + c = 0` by the stable form `q = −(b + sign(b)√D)/2`,
@@ -51,11 +46,7 @@ pub fn quadratic_roots<T: Real>(a: T, b: T, c: T) -> ([T; 2], usize) {
         return (out, 0);
     }
     let sq = disc.sqrt();
-    let q = if b >= zero {
-        -(b + sq) * T::c(0.5)
-    } else {
-        -(b - sq) * T::c(0.5)
-    };
+    let q = if b >= zero { -(b + sq) * T::c(0.5) } else { -(b - sq) * T::c(0.5) };
     if q == zero {
         // b = 0 and a·c = 0: the double root t = 0.
         return (out, 1);
@@ -156,11 +147,7 @@ pub fn cubic_roots<T: Real>(c: &[T; 4]) -> ([T; 3], usize) {
         out[..n].copy_from_slice(&r[..n]);
         return (out, n);
     }
-    let bound = T::one()
-        + (c[0] / c[3])
-            .abs()
-            .max((c[1] / c[3]).abs())
-            .max((c[2] / c[3]).abs());
+    let bound = T::one() + (c[0] / c[3]).abs().max((c[1] / c[3]).abs()).max((c[2] / c[3]).abs());
     let (ext, ne) = quadratic_roots(T::c(3.0) * c[3], T::c(2.0) * c[2], c[1]);
     let mut knots = [-bound, zero, zero, bound];
     knots[1..=ne].copy_from_slice(&ext[..ne]);
@@ -181,10 +168,7 @@ pub fn cubic_roots<T: Real>(c: &[T; 4]) -> ([T; 3], usize) {
         let (flo, fhi) = (eval3(c, lo), eval3(c, hi));
         if (flo < zero && fhi > zero) || (flo > zero && fhi < zero) {
             let r = monotone_root(c, zero, lo, hi);
-            if !out[..n]
-                .iter()
-                .any(|&x| (x - r).abs() <= T::c(16.0) * T::EPS * (T::one() + r.abs()))
-            {
+            if !out[..n].iter().any(|&x| (x - r).abs() <= T::c(16.0) * T::EPS * (T::one() + r.abs())) {
                 out[n] = r;
                 n += 1;
             }
@@ -206,10 +190,7 @@ mod tests {
     fn close(got: &[f64], want: &[f64], tol: f64) {
         assert_eq!(got.len(), want.len(), "got {got:?}, want {want:?}");
         for (g, w) in got.iter().zip(want) {
-            assert!(
-                (g - w).abs() <= tol * (1.0 + w.abs()),
-                "got {got:?}, want {want:?}"
-            );
+            assert!((g - w).abs() <= tol * (1.0 + w.abs()), "got {got:?}, want {want:?}");
         }
     }
 
@@ -218,17 +199,9 @@ mod tests {
         // x³ − 6x² − 9x + 54 = (x + 3)(x − 3)(x − 6)
         close(&roots_of([54.0, -9.0, -6.0, 1.0]), &[-3.0, 3.0, 6.0], 1e-13);
         // −0.25x³ + 2.475x² + 0.25x = −0.25 x (x + 0.1)(x − 10)
-        close(
-            &roots_of([0.0, 0.25, 2.475, -0.25]),
-            &[-0.1, 0.0, 10.0],
-            1e-13,
-        );
+        close(&roots_of([0.0, 0.25, 2.475, -0.25]), &[-0.1, 0.0, 10.0], 1e-13);
         // 10x³ − 100x² − 0.1x + 1 = 10 (x − 0.1)(x + 0.1)(x − 10)
-        close(
-            &roots_of([1.0, -0.1, -100.0, 10.0]),
-            &[-0.1, 0.1, 10.0],
-            1e-13,
-        );
+        close(&roots_of([1.0, -0.1, -100.0, 10.0]), &[-0.1, 0.1, 10.0], 1e-13);
     }
 
     #[test]

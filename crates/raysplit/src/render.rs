@@ -9,6 +9,7 @@ use crate::error::{invalid, Error, Result};
 use crate::integrate::{integrate_ray, Emission, Quadrature, RayParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
+use crate::traversal::box_interval;
 use crate::volume::{Grid, Volume, VolumeData, Voxel};
 
 /// The integration methods of DESIGN §5 implemented here.
@@ -40,14 +41,10 @@ impl std::str::FromStr for Method {
             "split" => Ok(Method::Split),
             "stepping" => Ok(Method::Stepping),
             "reference" => Ok(Method::Reference),
-            "preintegrated" | "scale_invariant" | "isosurfaces" => Err(invalid(
-                "method",
-                format!("{s:?} is not implemented yet; use split, stepping or reference"),
-            )),
-            _ => Err(invalid(
-                "method",
-                format!("{s:?}: expected one of split, stepping, reference"),
-            )),
+            "preintegrated" | "scale_invariant" | "isosurfaces" => {
+                Err(invalid("method", format!("{s:?} is not implemented yet; use split, stepping or reference")))
+            }
+            _ => Err(invalid("method", format!("{s:?}: expected one of split, stepping, reference"))),
         }
     }
 }
@@ -72,7 +69,7 @@ impl std::str::FromStr for Precision {
     }
 }
 
-/// Render options shared by every entry point. Defaults: split, adaptive, ε = 1e-3, f32.
+/// Render options shared by every entry point. Defaults: split, adaptive, ε = 1e-3, f64.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderOptions {
     /// Integration method.
@@ -86,7 +83,7 @@ pub struct RenderOptions {
     pub quadrature: Quadrature,
     /// Integrand form of the split quadrature.
     pub emission: Emission,
-    /// Working precision (ignored by `reference`, always f64).
+    /// Working precision (ignored by `reference`, always f64). Default f64.
     pub precision: Precision,
     /// Worker threads; `None` uses all cores.
     pub threads: Option<usize>,
@@ -100,7 +97,9 @@ impl Default for RenderOptions {
             step: 0.1,
             quadrature: Quadrature::Adaptive,
             emission: Emission::ByParts,
-            precision: Precision::F32,
+            // f64 by default on the CPU: as fast as f32 here (measured in the README) and free
+            // of f32's ~1e-5 voxel position rounding, which costs ~3e-4 at 0.002-wide peaks.
+            precision: Precision::F64,
             threads: None,
         }
     }
@@ -114,23 +113,14 @@ impl RenderOptions {
     /// Checks every option; errors name the option.
     pub fn validate(&self) -> Result<()> {
         if !(self.tolerance.is_finite() && self.tolerance > 0.0 && self.tolerance < 1.0) {
-            return Err(invalid(
-                "tolerance",
-                format!("{}: must lie in (0, 1)", self.tolerance),
-            ));
+            return Err(invalid("tolerance", format!("{}: must lie in (0, 1)", self.tolerance)));
         }
         if !(self.step.is_finite() && self.step >= 1e-7 && self.step <= 1e3) {
-            return Err(invalid(
-                "step",
-                format!("{} voxels: must lie in [1e-7, 1000]", self.step),
-            ));
+            return Err(invalid("step", format!("{} voxels: must lie in [1e-7, 1000]", self.step)));
         }
         if let Quadrature::Simpson(n) = self.quadrature {
             if !(1..=10_000).contains(&n) {
-                return Err(invalid(
-                    "samples",
-                    format!("{n}: Simpson needs 1..=10000 sub-intervals"),
-                ));
+                return Err(invalid("samples", format!("{n}: Simpson needs 1..=10000 sub-intervals")));
             }
         }
         if let Some(t) = self.threads {
@@ -143,12 +133,7 @@ impl RenderOptions {
 
     fn params<T: Real>(&self, min_spacing: f64) -> RayParams<T> {
         let (tol, quadrature, emission, stepping) = match self.method {
-            Method::Reference => (
-                REFERENCE_TOLERANCE,
-                Quadrature::Adaptive,
-                Emission::ByParts,
-                false,
-            ),
+            Method::Reference => (REFERENCE_TOLERANCE, Quadrature::Adaptive, Emission::ByParts, false),
             Method::Split => (self.tolerance, self.quadrature, self.emission, false),
             Method::Stepping => (self.tolerance, self.quadrature, self.emission, true),
         };
@@ -194,12 +179,7 @@ impl Image {
     /// RGBA of pixel (x, y).
     pub fn pixel(&self, x: usize, y: usize) -> [f32; 4] {
         let i = 4 * (y * self.width + x);
-        [
-            self.data[i],
-            self.data[i + 1],
-            self.data[i + 2],
-            self.data[i + 3],
-        ]
+        [self.data[i], self.data[i + 1], self.data[i + 2], self.data[i + 3]]
     }
 }
 
@@ -210,12 +190,7 @@ fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> R
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(n)
                 .build()
-                .map_err(|e| {
-                    invalid(
-                        "threads",
-                        format!("{n}: could not start the thread pool: {e}"),
-                    )
-                })?;
+                .map_err(|e| invalid("threads", format!("{n}: could not start the thread pool: {e}")))?;
             Ok(pool.install(f))
         }
     }
@@ -258,13 +233,11 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     out: &mut [O],
     store: impl Fn([T; 4]) -> O + Sync,
 ) -> Result<()> {
-    let grid = Grid {
-        data,
-        dims: vol.dims(),
-    };
+    let grid = Grid { data, dims: vol.dims() };
     let table: TfTable<T> = tf.table();
     let params: RayParams<T> = opts.params(vol.min_spacing());
     let origin = vol.origin();
+    let dims = vol.dims();
     let spacing = vol.spacing();
     let total = rays.count();
     let done = AtomicUsize::new(0);
@@ -272,27 +245,34 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // Each ray's result depends on that ray alone, so any thread count gives the same image.
     const CHUNK: usize = 256;
     let work = || {
-        out.par_chunks_mut(CHUNK)
-            .enumerate()
-            .try_for_each(|(ci, chunk)| {
-                if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                    return Err(Error::Cancelled);
-                }
-                for (j, slot) in chunk.iter_mut().enumerate() {
-                    let (o_w, d_w) = rays.ray(ci * CHUNK + j);
-                    // Grid space: t stays world length because d is the unit world direction
-                    // divided by the spacing.
-                    let inv_len = 1.0 / norm(d_w);
-                    let o = std::array::from_fn(|a| T::c((o_w[a] - origin[a]) / spacing[a]));
-                    let d = std::array::from_fn(|a| T::c(d_w[a] * inv_len / spacing[a]));
-                    *slot = store(integrate_ray(&grid, &table, &params, o, d));
-                }
-                let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
-                if let Some(p) = ctrl.progress {
-                    p(n, total);
-                }
-                Ok(())
-            })
+        out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
+            if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return Err(Error::Cancelled);
+            }
+            for (j, slot) in chunk.iter_mut().enumerate() {
+                let (o_w, d_w) = rays.ray(ci * CHUNK + j);
+                // Grid space: t stays world length because d is the unit world direction
+                // divided by the spacing.
+                let inv_len = 1.0 / norm(d_w);
+                let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
+                let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
+                // Move the origin to the box entry in f64 first: in f32, a far-away eye would
+                // cost its distance's rounding (~1e-5 voxel) in every position along the ray,
+                // which is visible at narrow TF peaks. t still counts world length.
+                let o = match box_interval(o, d, dims) {
+                    Some((t_enter, _)) if t_enter > 0.0 => std::array::from_fn(|a| {
+                        (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64)
+                    }),
+                    _ => o,
+                };
+                *slot = store(integrate_ray(&grid, &table, &params, o.map(T::c), d.map(T::c)));
+            }
+            let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
+            if let Some(p) = ctrl.progress {
+                p(n, total);
+            }
+            Ok(())
+        })
     };
     with_pool(opts.threads, work)?
 }
@@ -338,21 +318,8 @@ pub fn render(
     let n = cam.width() * cam.height();
     let mut px = vec![[0f32; 4]; n];
     #[allow(clippy::cast_possible_truncation)]
-    dispatch(
-        vol,
-        tf,
-        opts,
-        &CameraRays(cam),
-        ctrl,
-        &mut px,
-        |c| c,
-        |c| c.map(|x| x as f32),
-    )?;
-    Ok(Image {
-        width: cam.width(),
-        height: cam.height(),
-        data: px.into_iter().flatten().collect(),
-    })
+    dispatch(vol, tf, opts, &CameraRays(cam), ctrl, &mut px, |c| c, |c| c.map(|x| x as f32))?;
+    Ok(Image { width: cam.width(), height: cam.height(), data: px.into_iter().flatten().collect() })
 }
 
 /// Integrates arbitrary world-space rays (`t ≥ 0` from each origin; directions need not be
@@ -366,42 +333,20 @@ pub fn integrate_rays(
     ctrl: &RenderControl<'_>,
 ) -> Result<Vec<[f64; 4]>> {
     if origins.len() != directions.len() {
-        return Err(invalid(
-            "directions",
-            format!(
-                "{} directions for {} origins",
-                directions.len(),
-                origins.len()
-            ),
-        ));
+        return Err(invalid("directions", format!("{} directions for {} origins", directions.len(), origins.len())));
     }
     for (i, o) in origins.iter().enumerate() {
         if o.iter().any(|x| !x.is_finite()) {
-            return Err(invalid(
-                "origins",
-                format!("row {i} is {o:?}: must be finite"),
-            ));
+            return Err(invalid("origins", format!("row {i} is {o:?}: must be finite")));
         }
     }
     for (i, d) in directions.iter().enumerate() {
         let n = norm(*d);
         if !(n.is_finite() && n > 0.0) {
-            return Err(invalid(
-                "directions",
-                format!("row {i} is {d:?}: must be finite and non-zero"),
-            ));
+            return Err(invalid("directions", format!("row {i} is {d:?}: must be finite and non-zero")));
         }
     }
     let mut out = vec![[0f64; 4]; origins.len()];
-    dispatch(
-        vol,
-        tf,
-        opts,
-        &ListRays(origins, directions),
-        ctrl,
-        &mut out,
-        |c| c.map(f64::from),
-        |c| c,
-    )?;
+    dispatch(vol, tf, opts, &ListRays(origins, directions), ctrl, &mut out, |c| c.map(f64::from), |c| c)?;
     Ok(out)
 }

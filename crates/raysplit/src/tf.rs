@@ -15,26 +15,16 @@ pub struct TransferFunction {
 
 fn check_positions(field: &str, d: &[f64]) -> Result<()> {
     if d.len() < 2 {
-        return Err(invalid(
-            field,
-            format!("{} control points; at least 2 are needed", d.len()),
-        ));
+        return Err(invalid(field, format!("{} control points; at least 2 are needed", d.len())));
     }
     for (i, x) in d.iter().enumerate() {
         if !x.is_finite() {
-            return Err(invalid(
-                field,
-                format!("position {i} is {x}; positions must be finite"),
-            ));
+            return Err(invalid(field, format!("position {i} is {x}; positions must be finite")));
         }
         if i > 0 && *x <= d[i - 1] {
             return Err(invalid(
                 field,
-                format!(
-                    "positions must increase strictly, but [{}] = {} ≥ [{i}] = {x}",
-                    i - 1,
-                    d[i - 1]
-                ),
+                format!("positions must increase strictly, but [{}] = {} ≥ [{i}] = {x}", i - 1, d[i - 1]),
             ));
         }
     }
@@ -44,10 +34,7 @@ fn check_positions(field: &str, d: &[f64]) -> Result<()> {
 fn check_absorption(field: &str, a: &[f64]) -> Result<()> {
     for (i, x) in a.iter().enumerate() {
         if !x.is_finite() || *x < 0.0 {
-            return Err(invalid(
-                field,
-                format!("value {i} is {x}; absorption must be finite and ≥ 0"),
-            ));
+            return Err(invalid(field, format!("value {i} is {x}; absorption must be finite and ≥ 0")));
         }
     }
     Ok(())
@@ -55,14 +42,8 @@ fn check_absorption(field: &str, a: &[f64]) -> Result<()> {
 
 fn check_color(field: &str, c: &[[f64; 3]]) -> Result<()> {
     for (i, rgb) in c.iter().enumerate() {
-        if rgb
-            .iter()
-            .any(|x| !x.is_finite() || !(0.0..=1.0).contains(x))
-        {
-            return Err(invalid(
-                field,
-                format!("colour {i} is {rgb:?}; components must lie in [0, 1]"),
-            ));
+        if rgb.iter().any(|x| !x.is_finite() || !(0.0..=1.0).contains(x)) {
+            return Err(invalid(field, format!("colour {i} is {rgb:?}; components must lie in [0, 1]")));
         }
     }
     Ok(())
@@ -89,31 +70,15 @@ impl TransferFunction {
         if absorption.len() != density.len() {
             return Err(invalid(
                 "tf.absorption",
-                format!(
-                    "{} values for {} density points",
-                    absorption.len(),
-                    density.len()
-                ),
+                format!("{} values for {} density points", absorption.len(), density.len()),
             ));
         }
         if color.len() != density.len() {
-            return Err(invalid(
-                "tf.color",
-                format!(
-                    "{} colours for {} density points",
-                    color.len(),
-                    density.len()
-                ),
-            ));
+            return Err(invalid("tf.color", format!("{} colours for {} density points", color.len(), density.len())));
         }
         check_absorption("tf.absorption", &absorption)?;
         check_color("tf.color", &color)?;
-        Ok(TransferFunction {
-            density,
-            absorption,
-            color,
-            opacity_scale: 1.0,
-        })
+        Ok(TransferFunction { density, absorption, color, opacity_scale: 1.0 })
     }
 
     /// Merges separate absorption and colour axes (as TF editors have them) exactly into one
@@ -124,19 +89,13 @@ impl TransferFunction {
         check_positions("tf.absorption_points", &apos)?;
         check_positions("tf.color_points", &cpos)?;
         let aval: Vec<[f64; 1]> = absorption.iter().map(|p| [p.1]).collect();
-        check_absorption(
-            "tf.absorption_points",
-            &absorption.iter().map(|p| p.1).collect::<Vec<_>>(),
-        )?;
+        check_absorption("tf.absorption_points", &absorption.iter().map(|p| p.1).collect::<Vec<_>>())?;
         let cval: Vec<[f64; 3]> = color.iter().map(|p| p.1).collect();
         check_color("tf.color_points", &cval)?;
         let mut density: Vec<f64> = apos.iter().chain(&cpos).copied().collect();
         density.sort_by(f64::total_cmp);
         density.dedup();
-        let absorption = density
-            .iter()
-            .map(|&v| interp(&apos, &aval, v)[0])
-            .collect();
+        let absorption = density.iter().map(|&v| interp(&apos, &aval, v)[0]).collect();
         let color = density.iter().map(|&v| interp(&cpos, &cval, v)).collect();
         TransferFunction::new(density, absorption, color)
     }
@@ -144,20 +103,12 @@ impl TransferFunction {
     /// The paper's TFs: triangular absorption peaks at `centers` with full width `width`
     /// (zero at `c ± width/2`), height `absorption` (one value for all or one per peak) and a
     /// constant colour per peak. Peaks must not overlap.
-    pub fn peaks(
-        centers: &[f64],
-        width: f64,
-        absorption: &[f64],
-        colors: &[[f64; 3]],
-    ) -> Result<Self> {
+    pub fn peaks(centers: &[f64], width: f64, absorption: &[f64], colors: &[[f64; 3]]) -> Result<Self> {
         if centers.is_empty() {
             return Err(invalid("peaks.centers", "no peaks given"));
         }
         if !width.is_finite() || width <= 0.0 {
-            return Err(invalid(
-                "peaks.width",
-                format!("{width}: must be finite and > 0"),
-            ));
+            return Err(invalid("peaks.width", format!("{width}: must be finite and > 0")));
         }
         let pick = |field: &str, n: usize| -> Result<()> {
             if n == 1 || n == centers.len() {
@@ -165,10 +116,7 @@ impl TransferFunction {
             } else {
                 Err(invalid(
                     field.to_string(),
-                    format!(
-                        "{n} values for {} peaks (give 1 or one per peak)",
-                        centers.len()
-                    ),
+                    format!("{n} values for {} peaks (give 1 or one per peak)", centers.len()),
                 ))
             }
         };
@@ -194,9 +142,7 @@ impl TransferFunction {
             color.extend([rgb; 3]);
         }
         TransferFunction::new(density, absn, color).map_err(|e| match e {
-            crate::Error::InvalidArgument { field, reason } => {
-                invalid(field.replace("tf.", "peaks."), reason)
-            }
+            crate::Error::InvalidArgument { field, reason } => invalid(field.replace("tf.", "peaks."), reason),
             other => other,
         })
     }
@@ -204,10 +150,7 @@ impl TransferFunction {
     /// Returns the TF with σ multiplied by `scale` (≥ 0, finite).
     pub fn with_opacity_scale(mut self, scale: f64) -> Result<Self> {
         if !scale.is_finite() || scale < 0.0 {
-            return Err(invalid(
-                "opacity_scale",
-                format!("{scale}: must be finite and ≥ 0"),
-            ));
+            return Err(invalid("opacity_scale", format!("{scale}: must be finite and ≥ 0")));
         }
         self.opacity_scale = scale;
         Ok(self)
@@ -300,18 +243,12 @@ impl<T: Real> TfTable<T> {
                 sigma0: T::c(a0),
                 sigma_slope: T::c((a1 - a0) / w),
                 color0: tf.color[k - 1].map(T::c),
-                color_slope: std::array::from_fn(|c| {
-                    T::c((tf.color[k][c] - tf.color[k - 1][c]) / w)
-                }),
+                color_slope: std::array::from_fn(|c| T::c((tf.color[k][c] - tf.color[k - 1][c]) / w)),
                 sigma_max: T::c(a0.max(a1)),
             });
         }
         intervals.push(constant(n - 1));
-        TfTable {
-            d,
-            sigma,
-            intervals,
-        }
+        TfTable { d, sigma, intervals }
     }
 
     /// Number of control points whose position is `<= v` (interval index just above `v`).
@@ -335,9 +272,7 @@ impl<T: Real> TfTable<T> {
             // lo == hi == d[b]: a single value on a control point.
             return self.sigma[b] == T::zero();
         }
-        self.intervals[a..=b]
-            .iter()
-            .all(|iv| iv.sigma_max == T::zero())
+        self.intervals[a..=b].iter().all(|iv| iv.sigma_max == T::zero())
     }
 
     /// σ and c at value `v` (scaled σ).
@@ -345,15 +280,8 @@ impl<T: Real> TfTable<T> {
     pub fn eval(&self, v: T) -> (T, [T; 3]) {
         let k = self.upper(v);
         let iv = &self.intervals[k];
-        let x = if k == 0 || k == self.d.len() {
-            T::zero()
-        } else {
-            v - iv.d0
-        };
-        (
-            (iv.sigma0 + iv.sigma_slope * x).max(T::zero()),
-            std::array::from_fn(|c| iv.color0[c] + iv.color_slope[c] * x),
-        )
+        let x = if k == 0 || k == self.d.len() { T::zero() } else { v - iv.d0 };
+        ((iv.sigma0 + iv.sigma_slope * x).max(T::zero()), std::array::from_fn(|c| iv.color0[c] + iv.color_slope[c] * x))
     }
 }
 
@@ -363,22 +291,17 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let e =
-            TransferFunction::new(vec![0.0, 0.0], vec![1.0, 1.0], vec![[0.0; 3]; 2]).unwrap_err();
+        let e = TransferFunction::new(vec![0.0, 0.0], vec![1.0, 1.0], vec![[0.0; 3]; 2]).unwrap_err();
         assert!(e.to_string().contains("tf.density"), "{e}");
         let e = TransferFunction::new(vec![0.0], vec![1.0], vec![[0.0; 3]]).unwrap_err();
         assert!(e.to_string().contains("at least 2"), "{e}");
-        let e =
-            TransferFunction::new(vec![0.0, 1.0], vec![1.0, -1.0], vec![[0.0; 3]; 2]).unwrap_err();
+        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, -1.0], vec![[0.0; 3]; 2]).unwrap_err();
         assert!(e.to_string().contains("tf.absorption"), "{e}");
-        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, f64::NAN], vec![[0.0; 3]; 2])
-            .unwrap_err();
+        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, f64::NAN], vec![[0.0; 3]; 2]).unwrap_err();
         assert!(e.to_string().contains("tf.absorption"), "{e}");
-        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, 1.0], vec![[0.0, 1.5, 0.0]; 2])
-            .unwrap_err();
+        let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, 1.0], vec![[0.0, 1.5, 0.0]; 2]).unwrap_err();
         assert!(e.to_string().contains("tf.color"), "{e}");
-        let e = TransferFunction::new(vec![0.0, 1.0, 2.0], vec![1.0, 1.0], vec![[0.0; 3]; 3])
-            .unwrap_err();
+        let e = TransferFunction::new(vec![0.0, 1.0, 2.0], vec![1.0, 1.0], vec![[0.0; 3]; 3]).unwrap_err();
         assert!(e.to_string().contains("tf.absorption"), "{e}");
         let e = TransferFunction::peaks(&[0.5, 0.52], 0.05, &[1.0], &[[1.0; 3]]).unwrap_err();
         assert!(e.to_string().contains("peaks.centers"), "{e}");
@@ -386,14 +309,10 @@ mod tests {
 
     #[test]
     fn interpolation_and_constant_extrapolation() {
-        let tf = TransferFunction::new(
-            vec![0.0, 1.0],
-            vec![2.0, 4.0],
-            vec![[0.0, 0.5, 1.0], [1.0, 0.5, 0.0]],
-        )
-        .unwrap()
-        .with_opacity_scale(0.5)
-        .unwrap();
+        let tf = TransferFunction::new(vec![0.0, 1.0], vec![2.0, 4.0], vec![[0.0, 0.5, 1.0], [1.0, 0.5, 0.0]])
+            .unwrap()
+            .with_opacity_scale(0.5)
+            .unwrap();
         assert_eq!(tf.sigma(-5.0), 1.0);
         assert_eq!(tf.sigma(0.25), 1.25);
         assert_eq!(tf.sigma(7.0), 2.0);
@@ -423,13 +342,8 @@ mod tests {
 
     #[test]
     fn peaks_shape_and_emptiness() {
-        let tf = TransferFunction::peaks(
-            &[0.25, 0.75],
-            0.1,
-            &[10.0, 20.0],
-            &[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
-        )
-        .unwrap();
+        let tf =
+            TransferFunction::peaks(&[0.25, 0.75], 0.1, &[10.0, 20.0], &[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]).unwrap();
         assert_eq!(tf.sigma(0.25), 10.0);
         assert!((tf.sigma(0.225) - 5.0).abs() < 1e-12);
         assert_eq!(tf.sigma(0.5), 0.0);

@@ -91,11 +91,7 @@ impl<T: Real> CellWalk<T> {
             let p = o[a] + t_enter * d[a];
             // Pick the cell the ray moves into from the entry point: for d < 0 a point on
             // plane k belongs to cell k − 1.
-            let c = if d[a] < zero {
-                p.ceil() - T::one()
-            } else {
-                p.floor()
-            };
+            let c = if d[a] < zero { p.ceil() - T::one() } else { p.floor() };
             let c = c.to_isize().unwrap_or(0).clamp(0, last);
             w.cell[a] = c;
             if d[a] != zero {
@@ -124,11 +120,7 @@ impl<T: Real> Iterator for CellWalk<T> {
             if self.done {
                 return None;
             }
-            let cell = [
-                self.cell[0] as usize,
-                self.cell[1] as usize,
-                self.cell[2] as usize,
-            ];
+            let cell = [self.cell[0] as usize, self.cell[1] as usize, self.cell[2] as usize];
             // Find the axis (or axes, on ties) of the next cell crossing
             let tn = self.t_next[0].min(self.t_next[1]).min(self.t_next[2]);
             let leaves = (0..3).any(|a| {
@@ -140,11 +132,7 @@ impl<T: Real> Iterator for CellWalk<T> {
             if tn >= self.t_exit || leaves {
                 // Last segment: ends exactly at the box exit.
                 self.done = true;
-                return Some(CellSegment {
-                    cell,
-                    t0: self.t_cur,
-                    t1: self.t_exit.max(self.t_cur),
-                });
+                return Some(CellSegment { cell, t0: self.t_cur, t1: self.t_exit.max(self.t_cur) });
             }
             for a in 0..3 {
                 if self.t_next[a] == tn {
@@ -153,11 +141,7 @@ impl<T: Real> Iterator for CellWalk<T> {
                 }
             }
             if tn > self.t_cur {
-                let seg = CellSegment {
-                    cell,
-                    t0: self.t_cur,
-                    t1: tn,
-                };
+                let seg = CellSegment { cell, t0: self.t_cur, t1: tn };
                 self.t_cur = tn;
                 return Some(seg);
             }
@@ -188,10 +172,7 @@ mod tests {
     #[test]
     fn negative_zero_and_reverse() {
         let s = walk([3.5, 0.5, 1.0], [-1.0, -0.0, 0.0], [4, 2, 3]);
-        assert_eq!(
-            s.iter().map(|x| x.cell[0]).collect::<Vec<_>>(),
-            vec![2, 1, 0]
-        );
+        assert_eq!(s.iter().map(|x| x.cell[0]).collect::<Vec<_>>(), vec![2, 1, 0]);
         assert_eq!(s[0].t0, 0.5);
         assert_eq!(s[2].t1, 3.5);
         // y lies on the closed upper face z = 2: still inside, in the last cell.

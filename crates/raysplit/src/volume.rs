@@ -228,10 +228,7 @@ fn scan<S: Voxel>(v: &[S]) -> Result<(f64, f64)> {
     for (i, x) in v.iter().enumerate() {
         let x = x.to_f64();
         if !x.is_finite() {
-            return Err(invalid(
-                "volume.data",
-                format!("value {x} at flat index {i} is not finite"),
-            ));
+            return Err(invalid("volume.data", format!("value {x} at flat index {i} is not finite")));
         }
         lo = lo.min(x);
         hi = hi.max(x);
@@ -244,12 +241,7 @@ impl Volume {
     ///
     /// Every axis needs at least 2 vertices (a box of non-zero size); all values must be
     /// finite; spacing positive and finite; origin finite.
-    pub fn new(
-        data: impl Into<VolumeData>,
-        dims: [usize; 3],
-        spacing: [f64; 3],
-        origin: [f64; 3],
-    ) -> Result<Self> {
+    pub fn new(data: impl Into<VolumeData>, dims: [usize; 3], spacing: [f64; 3], origin: [f64; 3]) -> Result<Self> {
         let data = data.into();
         for (a, &n) in dims.iter().enumerate() {
             if n < 2 {
@@ -276,16 +268,10 @@ impl Volume {
             ));
         }
         if spacing.iter().any(|s| !s.is_finite() || *s <= 0.0) {
-            return Err(invalid(
-                "volume.spacing",
-                format!("{spacing:?}: each must be finite and > 0"),
-            ));
+            return Err(invalid("volume.spacing", format!("{spacing:?}: each must be finite and > 0")));
         }
         if origin.iter().any(|s| !s.is_finite()) {
-            return Err(invalid(
-                "volume.origin",
-                format!("{origin:?}: each must be finite"),
-            ));
+            return Err(invalid("volume.origin", format!("{origin:?}: each must be finite")));
         }
         let range = match &data {
             VolumeData::U8(b) => scan(b.voxels())?,
@@ -294,13 +280,7 @@ impl Volume {
             VolumeData::F32(b) => scan(b.voxels())?,
             VolumeData::F64(b) => scan(b.voxels())?,
         };
-        Ok(Volume {
-            data,
-            dims,
-            spacing,
-            origin,
-            range,
-        })
+        Ok(Volume { data, dims, spacing, origin, range })
     }
 
     /// The storage.
@@ -371,10 +351,7 @@ pub fn marschner_lobb(n: usize, fm: f64, alpha: f64) -> Result<Volume> {
         return Err(invalid("n", format!("{n}: must be in 2..=2048")));
     }
     if !fm.is_finite() || !alpha.is_finite() || alpha <= -1.0 {
-        return Err(invalid(
-            "fm/alpha",
-            format!("fm = {fm}, alpha = {alpha}: must be finite, alpha > −1"),
-        ));
+        return Err(invalid("fm/alpha", format!("fm = {fm}, alpha = {alpha}: must be finite, alpha > −1")));
     }
     let h = 2.0 / (n - 1) as f64;
     let mut data = Vec::with_capacity(n * n * n);
@@ -432,10 +409,7 @@ mod tests {
     fn corners_and_sample() {
         let data: Vec<u16> = (0..27).collect();
         let v = Volume::new(data.clone(), [3, 3, 3], [1.0; 3], [0.0; 3]).unwrap();
-        let g = Grid {
-            data: &data[..],
-            dims: v.dims(),
-        };
+        let g = Grid { data: &data[..], dims: v.dims() };
         let c: [f64; 8] = g.corners([1, 1, 1]);
         assert_eq!(c, [13.0, 14.0, 16.0, 17.0, 22.0, 23.0, 25.0, 26.0]);
         // Linear data: trilinear is exact everywhere.

@@ -1,0 +1,143 @@
+//! The `raysplit` binary end to end: outputs, and clear errors with a non-zero exit.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_raysplit"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("raysplit-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn fails_with(args: &[&str], needle: &str) {
+    let out = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    assert!(err.contains(needle), "{args:?}: stderr does not mention {needle:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+}
+
+#[test]
+fn renders_default_scene_to_png_and_npy() {
+    let png = tmp("ml.png");
+    let out = bin().args(["render", "--size", "48x32", "-o"]).arg(&png).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // IHDR: width 48, height 32, bit depth 8, colour type 2 (RGB).
+    assert_eq!(&bytes[16..26], &[0, 0, 0, 48, 0, 0, 0, 32, 8, 2]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("Mrays/s"), "{stderr}");
+
+    let png16 = tmp("ml16.png");
+    let out = bin().args(["render", "--size", "8x8", "--png16", "-o"]).arg(&png16).output().unwrap();
+    assert!(out.status.success());
+    assert_eq!(std::fs::read(&png16).unwrap()[24], 16);
+
+    let npy = tmp("ml.npy");
+    let out = bin()
+        .args(["render", "--size", "20x10", "--method", "stepping", "--step", "0.5", "-o"])
+        .arg(&npy)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(&npy).unwrap();
+    let header = String::from_utf8_lossy(&bytes[10..128]);
+    assert!(header.contains("'descr': '<f4'") && header.contains("'shape': (10, 20, 4)"), "{header}");
+    assert_eq!(bytes.len(), 128 + 10 * 20 * 4 * 4);
+}
+
+#[test]
+fn example_scene_equals_embedded_default() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/marschner_lobb.json");
+    let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let embedded: serde_json::Value = serde_json::from_str(raysplit_io::DEFAULT_SCENE).unwrap();
+    assert_eq!(file, embedded);
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    fails_with(&["render", "/no/such/scene.json"], "/no/such/scene.json");
+    fails_with(&["render", "--size", "0x5"], "at least 1");
+    fails_with(&["render", "--size", "10"], "WxH");
+    fails_with(&["render", "--method", "magic", "--size", "4x4", "-o", "x.png"], "method");
+    fails_with(&["render", "--tolerance=-1", "--size", "4x4", "-o", "x.png"], "tolerance");
+    fails_with(&["render", "--size", "4x4", "-o", "x.tiff"], "extension");
+    let bad_tf = tmp("bad_tf.json");
+    std::fs::write(
+        &bad_tf,
+        r#"{"volume": {"type": "marschner_lobb", "n": 8},
+            "transfer_function": {"type": "points", "density": [0.5, 0.2], "absorption": [1, 1], "color": [[1,1,1],[1,1,1]]}}"#,
+    )
+    .unwrap();
+    fails_with(&["render", bad_tf.to_str().unwrap()], "tf.density");
+    let bad_cam = tmp("bad_cam.json");
+    std::fs::write(
+        &bad_cam,
+        r#"{"volume": {"type": "marschner_lobb", "n": 8},
+            "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [5], "colors": [[1,1,1]]},
+            "camera": {"type": "look_at", "eye": [1,1,1], "target": [1,1,1], "up": [0,0,1]}}"#,
+    )
+    .unwrap();
+    fails_with(&["render", bad_cam.to_str().unwrap()], "camera.target");
+    let bad_up = tmp("bad_up.json");
+    std::fs::write(
+        &bad_up,
+        r#"{"volume": {"type": "marschner_lobb", "n": 8},
+            "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [5], "colors": [[1,1,1]]},
+            "camera": {"type": "look_at", "eye": [0,0,5], "target": [0,0,0], "up": [0,0,1]}}"#,
+    )
+    .unwrap();
+    fails_with(&["render", bad_up.to_str().unwrap()], "camera.up");
+    let nan_vol = tmp("nan.npy");
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let mut h = "{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2, 2), }".to_string();
+    while (10 + h.len() + 1) % 64 != 0 {
+        h.push(' ');
+    }
+    h.push('\n');
+    bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(h.as_bytes());
+    for i in 0..8 {
+        bytes.extend_from_slice(&(if i == 5 { f32::NAN } else { 1.0 }).to_le_bytes());
+    }
+    std::fs::write(&nan_vol, &bytes).unwrap();
+    let nan_scene = tmp("nan.json");
+    std::fs::write(
+        &nan_scene,
+        r#"{"volume": {"type": "file", "path": "nan.npy"},
+            "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [5], "colors": [[1,1,1]]}}"#,
+    )
+    .unwrap();
+    fails_with(&["render", nan_scene.to_str().unwrap()], "not finite");
+    let truncated = tmp("short.npy");
+    std::fs::write(&truncated, &bytes[..bytes.len() - 3]).unwrap();
+    let short_scene = tmp("short.json");
+    std::fs::write(
+        &short_scene,
+        r#"{"volume": {"type": "file", "path": "short.npy"},
+            "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [5], "colors": [[1,1,1]]}}"#,
+    )
+    .unwrap();
+    fails_with(&["render", short_scene.to_str().unwrap()], "truncated");
+}
+
+#[test]
+fn bench_runs_at_a_tiny_size() {
+    let dir = tmp("bench");
+    let out = bin()
+        .args(["bench", "--n", "8", "--size", "8", "--widths", "0.05", "--steps", "0.5", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["rows"].as_array().map(Vec::len), Some(4));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("split adaptive"));
+}
