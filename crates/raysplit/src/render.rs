@@ -260,9 +260,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                 // cost its distance's rounding (~1e-5 voxel) in every position along the ray,
                 // which is visible at narrow TF peaks. t still counts world length.
                 let o = match box_interval(o, d, dims) {
-                    Some((t_enter, _)) if t_enter > 0.0 => std::array::from_fn(|a| {
-                        (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64)
-                    }),
+                    Some((t_enter, _)) if t_enter > 0.0 => {
+                        std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
+                    }
                     _ => o,
                 };
                 *slot = store(integrate_ray(&grid, &table, &params, o.map(T::c), d.map(T::c)));
