@@ -78,11 +78,19 @@ voxel!(f64, F64);
 pub trait VoxelBuffer<T>: Send + Sync {
     /// The voxels, x fastest then y then z.
     fn voxels(&self) -> &[T];
+    /// The owned vector behind the buffer, if it is one and not shared: lets a caller take
+    /// the memory over (e.g. hand it to numpy) instead of copying it.
+    fn into_vec(self: Arc<Self>) -> Option<Vec<T>> {
+        None
+    }
 }
 
 impl<T: Send + Sync> VoxelBuffer<T> for Vec<T> {
     fn voxels(&self) -> &[T] {
         self
+    }
+    fn into_vec(self: Arc<Self>) -> Option<Vec<T>> {
+        Arc::try_unwrap(self).ok()
     }
 }
 
@@ -286,6 +294,10 @@ impl Volume {
     /// The storage.
     pub fn data(&self) -> &VolumeData {
         &self.data
+    }
+    /// Takes the storage out (e.g. to hand its memory to another owner).
+    pub fn into_data(self) -> VolumeData {
+        self.data
     }
     /// Element type.
     pub fn dtype(&self) -> DType {

@@ -1,0 +1,858 @@
+//! PyO3 glue: the `raysplit._raysplit` extension module. No numerics here — every call
+//! converts arguments, releases the GIL, calls the core and maps errors in one place
+//! ([`core_err`], [`io_err`]), like polars' `enter_polars`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use numpy::{Element, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{IntoPyDict, PyDict};
+
+use raysplit::{
+    Error, Method, Precision, Projection, Quadrature, RenderControl, RenderOptions, VolumeData, VoxelBuffer,
+};
+use raysplit_io::IoError;
+
+mod buffer;
+use buffer::NumpyBuffer;
+
+/// Maps a core error to a Python exception: bad arguments → ValueError, a cancelled render
+/// → KeyboardInterrupt.
+fn core_err(e: Error) -> PyErr {
+    match e {
+        Error::InvalidArgument { .. } => PyValueError::new_err(e.to_string()),
+        Error::Cancelled => PyKeyboardInterrupt::new_err("render cancelled"),
+    }
+}
+
+/// Maps a file error: the file's fault → OSError, valid file with invalid content → ValueError.
+fn io_err(e: IoError) -> PyErr {
+    match e {
+        IoError::Invalid { .. } => PyValueError::new_err(e.to_string()),
+        _ => PyOSError::new_err(e.to_string()),
+    }
+}
+
+fn value_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(format!("invalid {field}: {reason}"))
+}
+
+/// Runs `work` with the GIL released on a worker thread while this thread watches for
+/// signals; Ctrl-C cancels the render and raises KeyboardInterrupt.
+fn interruptible<R: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&RenderControl<'_>) -> raysplit::Result<R> + Send,
+) -> PyResult<R> {
+    let cancel = AtomicBool::new(false);
+    let mut signal: Option<PyErr> = None;
+    let joined = py.detach(|| {
+        std::thread::scope(|s| {
+            let handle = s.spawn(|| work(&RenderControl { cancel: Some(&cancel), progress: None }));
+            while !handle.is_finished() {
+                std::thread::sleep(Duration::from_millis(10));
+                if signal.is_none() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        signal = Some(e);
+                        cancel.store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+            handle.join()
+        })
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    match joined {
+        Ok(r) => r.map_err(core_err),
+        Err(_) => Err(PyRuntimeError::new_err("internal error: the render thread panicked (please report this)")),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Volume
+
+/// A scalar volume: values at grid vertices, numpy shape (nz, ny, nx), x fastest.
+///
+/// ``Volume(data, *, spacing=(1, 1, 1), origin=(0, 0, 0))``. ``data`` is any numeric array of
+/// 3 dimensions. C-contiguous arrays of uint8, uint16, int16, float32 or float64 in native
+/// byte order are used without a copy (the volume keeps a reference; do not modify the array
+/// while rendering). Other layouts are copied to C order; other dtypes are converted: bool →
+/// uint8, int8 → int16, float16 → float32, wider integers → float64.
+/// ``spacing`` and ``origin`` are given in (x, y, z) order.
+///
+/// >>> import numpy as np, raysplit as rs
+/// >>> v = rs.Volume(np.zeros((4, 5, 6), np.uint16), spacing=(1.0, 1.0, 2.0))
+/// >>> v.shape, v.dtype, v.bounds
+/// ((4, 5, 6), 'uint16', ((0.0, 0.0, 0.0), (5.0, 4.0, 6.0)))
+#[pyclass(module = "raysplit", name = "Volume", frozen)]
+pub struct PyVolume {
+    inner: raysplit::Volume,
+    array: Py<PyAny>,
+    copied: bool,
+}
+
+fn native_dtype(py: Python<'_>, data: &Bound<'_, PyAny>) -> PyResult<&'static str> {
+    let dtype = data.getattr("dtype")?;
+    let kind: String = dtype.getattr("kind")?.extract()?;
+    let size: usize = dtype.getattr("itemsize")?.extract()?;
+    let _ = py;
+    Ok(match (kind.as_str(), size) {
+        ("b", _) | ("u", 1) => "uint8",
+        ("u", 2) => "uint16",
+        ("i", 1 | 2) => "int16",
+        ("f", 2 | 4) => "float32",
+        ("f", 8) | ("u" | "i", 4 | 8) => "float64",
+        _ => {
+            let name: String = dtype.str()?.extract()?;
+            return Err(value_err("volume.data", format!("dtype {name} is not numeric (use integer or float data)")));
+        }
+    })
+}
+
+fn lend<T: Element + Send + Sync + 'static>(arr: &Bound<'_, PyAny>) -> PyResult<Arc<dyn VoxelBuffer<T>>> {
+    let a = arr.cast::<PyArray3<T>>().map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(Arc::new(NumpyBuffer::new(a)?))
+}
+
+impl PyVolume {
+    /// Wraps a C-contiguous native-dtype 3-D numpy array without copying it.
+    fn from_array(array: Bound<'_, PyAny>, spacing: [f64; 3], origin: [f64; 3], copied: bool) -> PyResult<Self> {
+        let shape: Vec<usize> = array.getattr("shape")?.extract()?;
+        let dims = [shape[2], shape[1], shape[0]];
+        let dtype: String = array.getattr("dtype")?.getattr("name")?.extract()?;
+        let data = match dtype.as_str() {
+            "uint8" => VolumeData::U8(lend::<u8>(&array)?),
+            "uint16" => VolumeData::U16(lend::<u16>(&array)?),
+            "int16" => VolumeData::I16(lend::<i16>(&array)?),
+            "float32" => VolumeData::F32(lend::<f32>(&array)?),
+            _ => VolumeData::F64(lend::<f64>(&array)?),
+        };
+        let inner = array.py().detach(|| raysplit::Volume::new(data, dims, spacing, origin)).map_err(core_err)?;
+        Ok(PyVolume { inner, array: array.unbind(), copied })
+    }
+
+    /// Hands a core volume's memory to numpy (no copy when the core owns it alone).
+    pub(crate) fn from_core(py: Python<'_>, vol: raysplit::Volume) -> PyResult<Self> {
+        let [nz, ny, nx] = vol.shape();
+        let (spacing, origin) = (vol.spacing(), vol.origin());
+        fn to_np<'py, T: Element + Copy + Send + Sync>(
+            py: Python<'py>,
+            buf: Arc<dyn VoxelBuffer<T>>,
+            shape: [usize; 3],
+        ) -> PyResult<Bound<'py, PyAny>> {
+            let v = match Arc::clone(&buf).into_vec() {
+                Some(v) => v,
+                None => buf.voxels().to_vec(),
+            };
+            Ok(PyArray1::from_vec(py, v).reshape(shape)?.into_any())
+        }
+        let shape = [nz, ny, nx];
+        let arr = match vol.into_data() {
+            VolumeData::U8(b) => to_np(py, b, shape)?,
+            VolumeData::U16(b) => to_np(py, b, shape)?,
+            VolumeData::I16(b) => to_np(py, b, shape)?,
+            VolumeData::F32(b) => to_np(py, b, shape)?,
+            VolumeData::F64(b) => to_np(py, b, shape)?,
+        };
+        PyVolume::from_array(arr, spacing, origin, false)
+    }
+}
+
+fn triple(field: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
+    let x: Vec<f64> = v.extract().map_err(|_| value_err(field, "expected 3 numbers"))?;
+    x.try_into().map_err(|x: Vec<f64>| value_err(field, format!("expected 3 numbers, got {}", x.len())))
+}
+
+#[pymethods]
+impl PyVolume {
+    #[new]
+    #[pyo3(signature = (data, *, spacing=None, origin=None))]
+    fn new(
+        py: Python<'_>,
+        data: &Bound<'_, PyAny>,
+        spacing: Option<&Bound<'_, PyAny>>,
+        origin: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let np = py.import("numpy")?;
+        let arr = if data.hasattr("dtype")? { data.clone() } else { np.call_method1("asarray", (data,))? };
+        let ndim: usize = arr.getattr("ndim")?.extract()?;
+        if ndim != 3 {
+            let shape = arr.getattr("shape")?.str()?.to_string();
+            return Err(value_err(
+                "volume.data",
+                format!("expected a 3-D array of shape (nz, ny, nx), got shape {shape}"),
+            ));
+        }
+        let dtype = native_dtype(py, &arr)?;
+        let conv = np.call_method("ascontiguousarray", (&arr,), Some(&[("dtype", dtype)].into_py_dict(py)?))?;
+        let copied = !conv.is(&arr);
+        let spacing = spacing.map(|s| triple("volume.spacing", s)).transpose()?.unwrap_or([1.0; 3]);
+        let origin = origin.map(|s| triple("volume.origin", s)).transpose()?.unwrap_or([0.0; 3]);
+        PyVolume::from_array(conv, spacing, origin, copied)
+    }
+
+    /// Loads a volume file (by extension: ``.npy``). Spacing and origin override the file's.
+    #[staticmethod]
+    #[pyo3(signature = (path, *, spacing=None, origin=None))]
+    fn load(
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        spacing: Option<&Bound<'_, PyAny>>,
+        origin: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let spacing = spacing.map(|s| triple("volume.spacing", s)).transpose()?;
+        let origin = origin.map(|s| triple("volume.origin", s)).transpose()?;
+        let vol = py.detach(|| raysplit_io::load_volume(&path, spacing, origin)).map_err(io_err)?;
+        PyVolume::from_core(py, vol)
+    }
+
+    /// The values as a read-only numpy array of the native dtype, shape (nz, ny, nx).
+    #[getter]
+    fn data<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let view = self.array.bind(py).call_method0("view")?;
+        view.call_method("setflags", (), Some(&[("write", false)].into_py_dict(py)?))?;
+        Ok(view)
+    }
+    /// numpy shape (nz, ny, nx).
+    #[getter]
+    fn shape(&self) -> (usize, usize, usize) {
+        let [a, b, c] = self.inner.shape();
+        (a, b, c)
+    }
+    /// Vertex spacing (sx, sy, sz).
+    #[getter]
+    fn spacing(&self) -> (f64, f64, f64) {
+        let [a, b, c] = self.inner.spacing();
+        (a, b, c)
+    }
+    /// World position of vertex (0, 0, 0), (x, y, z).
+    #[getter]
+    fn origin(&self) -> (f64, f64, f64) {
+        let [a, b, c] = self.inner.origin();
+        (a, b, c)
+    }
+    /// numpy dtype name of the storage.
+    #[getter]
+    fn dtype(&self) -> &'static str {
+        self.inner.dtype().name()
+    }
+    /// (min, max) of the values.
+    #[getter]
+    fn value_range(&self) -> (f64, f64) {
+        self.inner.value_range()
+    }
+    /// World box ((x0, y0, z0), (x1, y1, z1)) from vertex 0 to vertex n−1.
+    #[getter]
+    fn bounds(&self) -> ((f64, f64, f64), (f64, f64, f64)) {
+        let (lo, hi) = self.inner.bounds();
+        ((lo[0], lo[1], lo[2]), (hi[0], hi[1], hi[2]))
+    }
+    /// True when the constructor had to copy or convert the input array.
+    #[getter]
+    fn copied(&self) -> bool {
+        self.copied
+    }
+    fn __repr__(&self) -> String {
+        let (s, o) = (self.inner.spacing(), self.inner.origin());
+        let [nz, ny, nx] = self.inner.shape();
+        format!(
+            "Volume(shape=({nz}, {ny}, {nx}), dtype={}, spacing=({}, {}, {}), origin=({}, {}, {}))",
+            self.inner.dtype().name(),
+            s[0],
+            s[1],
+            s[2],
+            o[0],
+            o[1],
+            o[2]
+        )
+    }
+}
+
+/// The Marschner–Lobb test volume: ``n`` vertices per axis on [−1, 1]³, float32.
+///
+/// >>> import raysplit as rs
+/// >>> v = rs.marschner_lobb(5)
+/// >>> round(float(v.data[2, 2, 2]), 6)
+/// 0.6
+#[pyfunction]
+#[pyo3(signature = (n, *, fm=6.0, alpha=0.25))]
+fn marschner_lobb(py: Python<'_>, n: usize, fm: f64, alpha: f64) -> PyResult<PyVolume> {
+    let vol = py.detach(|| raysplit::marschner_lobb(n, fm, alpha)).map_err(core_err)?;
+    PyVolume::from_core(py, vol)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Transfer function
+
+/// A piecewise-linear transfer function: absorption σ ≥ 0 (per world length) and linear RGB
+/// colour at control points ``density[0] < … < density[N−1]``, constant outside them.
+///
+/// >>> import raysplit as rs
+/// >>> tf = rs.TransferFunction(density=[0, 1], absorption=[0, 2], color=[[1, 0, 0], [0, 0, 1]])
+/// >>> tf.sigma(0.25), tf.rgb(0.5)
+/// (0.5, (0.5, 0.0, 0.5))
+#[pyclass(module = "raysplit", name = "TransferFunction", frozen)]
+#[derive(Clone)]
+pub struct PyTf {
+    inner: raysplit::TransferFunction,
+}
+
+fn rgb_rows(field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 3]>> {
+    let rows: Vec<Vec<f64>> = v.extract().map_err(|_| value_err(field, "expected a sequence of [r, g, b]"))?;
+    rows.into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            r.try_into().map_err(|r: Vec<f64>| value_err(field, format!("row {i} has {} values, expected 3", r.len())))
+        })
+        .collect()
+}
+
+fn floats(field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(vec![x]);
+    }
+    v.extract().map_err(|_| value_err(field, "expected a sequence of numbers"))
+}
+
+#[pymethods]
+impl PyTf {
+    #[new]
+    #[pyo3(signature = (*, density, absorption, color, opacity_scale=1.0))]
+    fn new(
+        density: &Bound<'_, PyAny>,
+        absorption: &Bound<'_, PyAny>,
+        color: &Bound<'_, PyAny>,
+        opacity_scale: f64,
+    ) -> PyResult<Self> {
+        let tf = raysplit::TransferFunction::new(
+            floats("tf.density", density)?,
+            floats("tf.absorption", absorption)?,
+            rgb_rows("tf.color", color)?,
+        )
+        .and_then(|t| t.with_opacity_scale(opacity_scale))
+        .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
+    /// Merges separate absorption ``[(density, σ), …]`` and colour ``[(density, (r, g, b)), …]``
+    /// axes exactly onto the union of their positions.
+    #[staticmethod]
+    #[pyo3(signature = (*, absorption, color, opacity_scale=1.0))]
+    fn from_axes(
+        absorption: Vec<(f64, f64)>,
+        color: Vec<(f64, (f64, f64, f64))>,
+        opacity_scale: f64,
+    ) -> PyResult<Self> {
+        let c: Vec<(f64, [f64; 3])> = color.into_iter().map(|(d, (r, g, b))| (d, [r, g, b])).collect();
+        let tf = raysplit::TransferFunction::from_axes(&absorption, &c)
+            .and_then(|t| t.with_opacity_scale(opacity_scale))
+            .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
+    /// The paper's TFs: triangular absorption peaks at ``centers`` with full base ``width``,
+    /// height ``absorption`` (one value or one per peak), one colour per peak (or one for all).
+    ///
+    /// >>> import raysplit as rs
+    /// >>> tf = rs.TransferFunction.peaks([0.3, 0.7], 0.1, 10.0, [[1, 0, 0], [0, 1, 0]])
+    /// >>> tf.density
+    /// [0.25, 0.3, 0.35, 0.6499999999999999, 0.7, 0.75]
+    #[staticmethod]
+    #[pyo3(signature = (centers, width, absorption, colors, *, opacity_scale=1.0))]
+    fn peaks(
+        centers: &Bound<'_, PyAny>,
+        width: f64,
+        absorption: &Bound<'_, PyAny>,
+        colors: &Bound<'_, PyAny>,
+        opacity_scale: f64,
+    ) -> PyResult<Self> {
+        let colors = match rgb_rows("peaks.colors", colors) {
+            Ok(c) => c,
+            Err(_) => vec![triple("peaks.colors", colors)?],
+        };
+        let tf = raysplit::TransferFunction::peaks(
+            &floats("peaks.centers", centers)?,
+            width,
+            &floats("peaks.absorption", absorption)?,
+            &colors,
+        )
+        .and_then(|t| t.with_opacity_scale(opacity_scale))
+        .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
+    /// A TF from a matplotlib colormap (matplotlib needed) sampled at ``samples`` points over
+    /// ``range`` = (lo, hi) in data units, with absorption ramping linearly from
+    /// ``absorption[0]`` at lo to ``absorption[1]`` at hi.
+    #[staticmethod]
+    #[pyo3(signature = (name, *, range, absorption=(0.0, 1.0), samples=32, opacity_scale=1.0))]
+    fn from_colormap(
+        py: Python<'_>,
+        name: &str,
+        range: (f64, f64),
+        absorption: (f64, f64),
+        samples: usize,
+        opacity_scale: f64,
+    ) -> PyResult<Self> {
+        if samples < 2 {
+            return Err(value_err("samples", format!("{samples}: at least 2")));
+        }
+        if !(range.0.is_finite() && range.1.is_finite() && range.0 < range.1) {
+            return Err(value_err("range", format!("{range:?}: need finite lo < hi")));
+        }
+        let mpl = py.import("matplotlib").map_err(|_| {
+            pyo3::exceptions::PyImportError::new_err(
+                "TransferFunction.from_colormap needs matplotlib (pip install matplotlib)",
+            )
+        })?;
+        let cmap = mpl
+            .getattr("colormaps")?
+            .get_item(name)
+            .map_err(|_| value_err("name", format!("{name:?} is not a matplotlib colormap")))?;
+        let n = samples;
+        let mut density = Vec::with_capacity(n);
+        let mut absn = Vec::with_capacity(n);
+        let mut color = Vec::with_capacity(n);
+        for i in 0..n {
+            let w = i as f64 / (n - 1) as f64;
+            density.push(range.0 + w * (range.1 - range.0));
+            absn.push(absorption.0 + w * (absorption.1 - absorption.0));
+            let rgba: (f64, f64, f64, f64) = cmap.call1((w,))?.extract()?;
+            // matplotlib colours are sRGB; the TF's are linear.
+            color.push([rgba.0, rgba.1, rgba.2].map(srgb_to_linear));
+        }
+        let tf = raysplit::TransferFunction::new(density, absn, color)
+            .and_then(|t| t.with_opacity_scale(opacity_scale))
+            .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
+    /// Control-point positions.
+    #[getter]
+    fn density(&self) -> Vec<f64> {
+        self.inner.density().to_vec()
+    }
+    /// Absorption at the control points (before ``opacity_scale``).
+    #[getter]
+    fn absorption(&self) -> Vec<f64> {
+        self.inner.absorption().to_vec()
+    }
+    /// Colours at the control points.
+    #[getter]
+    fn color(&self) -> Vec<(f64, f64, f64)> {
+        self.inner.color().iter().map(|c| (c[0], c[1], c[2])).collect()
+    }
+    /// The factor on σ.
+    #[getter]
+    fn opacity_scale(&self) -> f64 {
+        self.inner.opacity_scale()
+    }
+    /// σ(v), ``opacity_scale`` included.
+    fn sigma(&self, v: f64) -> f64 {
+        self.inner.sigma(v)
+    }
+    /// c(v).
+    fn rgb(&self, v: f64) -> (f64, f64, f64) {
+        let c = self.inner.rgb(v);
+        (c[0], c[1], c[2])
+    }
+    fn __repr__(&self) -> String {
+        format!("TransferFunction(points={}, opacity_scale={})", self.inner.density().len(), self.inner.opacity_scale())
+    }
+}
+
+fn srgb_to_linear(x: f64) -> f64 {
+    if x <= 0.04045 {
+        x / 12.92
+    } else {
+        ((x + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Camera
+
+type Tuple3 = (f64, f64, f64);
+type Rays3<'py> = Bound<'py, PyArray3<f64>>;
+
+/// A look-at camera. Row 0 of the image is the top; pixel (x, y)'s ray passes through its
+/// centre. ``Camera(*, eye, target, up=(0, 0, 1), fov_y=45.0, width=512, height=512)``.
+///
+/// >>> import raysplit as rs
+/// >>> cam = rs.Camera(eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0), width=3, height=3)
+/// >>> o, d = cam.ray(1, 1)
+/// >>> [round(x, 12) for x in d]
+/// [0.0, 0.0, -1.0]
+#[pyclass(module = "raysplit", name = "Camera", frozen)]
+#[derive(Clone)]
+pub struct PyCamera {
+    inner: raysplit::Camera,
+}
+
+#[pymethods]
+impl PyCamera {
+    #[new]
+    #[pyo3(signature = (*, eye, target, up=None, fov_y=45.0, width=512, height=512))]
+    fn new(
+        eye: &Bound<'_, PyAny>,
+        target: &Bound<'_, PyAny>,
+        up: Option<&Bound<'_, PyAny>>,
+        fov_y: f64,
+        width: usize,
+        height: usize,
+    ) -> PyResult<Self> {
+        let up = up.map(|u| triple("camera.up", u)).transpose()?.unwrap_or([0.0, 0.0, 1.0]);
+        let cam = raysplit::Camera::new(
+            triple("camera.eye", eye)?,
+            triple("camera.target", target)?,
+            up,
+            Projection::Perspective { fov_y },
+            width,
+            height,
+        )
+        .map_err(core_err)?;
+        Ok(PyCamera { inner: cam })
+    }
+
+    /// An orthographic camera: parallel rays along ``target − eye`` from a plane through the
+    /// eye, ``view_height`` world units tall.
+    #[staticmethod]
+    #[pyo3(signature = (*, eye, target, view_height, up=None, width=512, height=512))]
+    fn orthographic(
+        eye: &Bound<'_, PyAny>,
+        target: &Bound<'_, PyAny>,
+        view_height: f64,
+        up: Option<&Bound<'_, PyAny>>,
+        width: usize,
+        height: usize,
+    ) -> PyResult<Self> {
+        let up = up.map(|u| triple("camera.up", u)).transpose()?.unwrap_or([0.0, 0.0, 1.0]);
+        let cam = raysplit::Camera::new(
+            triple("camera.eye", eye)?,
+            triple("camera.target", target)?,
+            up,
+            Projection::Orthographic { height: view_height },
+            width,
+            height,
+        )
+        .map_err(core_err)?;
+        Ok(PyCamera { inner: cam })
+    }
+
+    /// Frames ``volume``: orbit its centre by ``yaw`` (degrees about +z) and ``pitch``
+    /// (elevation), +z up; ``distance`` in bounding-sphere radii (None fits the volume).
+    #[staticmethod]
+    #[pyo3(signature = (volume, yaw=30.0, pitch=25.0, *, distance=None, fov_y=45.0, width=512, height=512))]
+    fn orbit(
+        volume: &PyVolume,
+        yaw: f64,
+        pitch: f64,
+        distance: Option<f64>,
+        fov_y: f64,
+        width: usize,
+        height: usize,
+    ) -> PyResult<Self> {
+        let cam = raysplit::Camera::orbit(volume.inner.bounds(), yaw, pitch, distance, fov_y, width, height)
+            .map_err(core_err)?;
+        Ok(PyCamera { inner: cam })
+    }
+
+    /// World ray (origin, unit direction) through the centre of pixel (x, y).
+    fn ray(&self, x: usize, y: usize) -> PyResult<(Tuple3, Tuple3)> {
+        if x >= self.inner.width() || y >= self.inner.height() {
+            return Err(value_err(
+                "pixel",
+                format!("({x}, {y}) outside {}×{}", self.inner.width(), self.inner.height()),
+            ));
+        }
+        let (o, d) = self.inner.ray(x, y);
+        Ok(((o[0], o[1], o[2]), (d[0], d[1], d[2])))
+    }
+
+    /// All pixel rays as two float64 arrays of shape (height, width, 3).
+    fn rays<'py>(&self, py: Python<'py>) -> PyResult<(Rays3<'py>, Rays3<'py>)> {
+        let (w, h) = (self.inner.width(), self.inner.height());
+        let mut o = Vec::with_capacity(w * h * 3);
+        let mut d = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                let (ro, rd) = self.inner.ray(x, y);
+                o.extend_from_slice(&ro);
+                d.extend_from_slice(&rd);
+            }
+        }
+        Ok((PyArray1::from_vec(py, o).reshape([h, w, 3])?, PyArray1::from_vec(py, d).reshape([h, w, 3])?))
+    }
+
+    #[getter]
+    fn width(&self) -> usize {
+        self.inner.width()
+    }
+    #[getter]
+    fn height(&self) -> usize {
+        self.inner.height()
+    }
+    #[getter]
+    fn eye(&self) -> (f64, f64, f64) {
+        let e = self.inner.eye();
+        (e[0], e[1], e[2])
+    }
+    #[getter]
+    fn target(&self) -> (f64, f64, f64) {
+        let e = self.inner.target();
+        (e[0], e[1], e[2])
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "Camera(eye={:?}, target={:?}, {:?}, {}×{})",
+            self.inner.eye(),
+            self.inner.target(),
+            self.inner.projection(),
+            self.inner.width(),
+            self.inner.height()
+        )
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rendering
+
+#[allow(clippy::too_many_arguments)]
+fn options(
+    method: &str,
+    tolerance: f64,
+    step: f64,
+    quadrature: Option<&str>,
+    samples: Option<usize>,
+    precision: &str,
+    emission: &str,
+    threads: Option<usize>,
+    backend: &str,
+) -> PyResult<RenderOptions> {
+    match backend {
+        "cpu" => {}
+        "gpu" => return Err(value_err("backend", "'gpu' is not available in this build yet; use backend='cpu'")),
+        other => return Err(value_err("backend", format!("{other:?}: expected 'cpu' or 'gpu'"))),
+    }
+    let quadrature = match (quadrature, samples) {
+        (Some(q), n) => raysplit_io::scene::quadrature(Some(q), n).map_err(core_err)?,
+        (None, Some(n)) => Quadrature::Simpson(n),
+        (None, None) => Quadrature::Adaptive,
+    };
+    let o = RenderOptions {
+        method: method.parse::<Method>().map_err(core_err)?,
+        tolerance,
+        step,
+        quadrature,
+        emission: raysplit_io::scene::emission(emission).map_err(core_err)?,
+        precision: precision.parse::<Precision>().map_err(core_err)?,
+        threads,
+    };
+    o.validate().map_err(core_err)?;
+    Ok(o)
+}
+
+/// Renders ``volume`` through ``camera``: float32 premultiplied linear RGBA, shape
+/// (height, width, 4), row 0 at the top. Releases the GIL; Ctrl-C raises KeyboardInterrupt.
+///
+/// ``method``: "split" (default), "stepping" or "reference" (f64 ground truth).
+/// ``tolerance``: absolute error bound per channel (split adaptive) and early termination.
+/// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
+/// ``samples``: Simpson sub-intervals (alone it implies "simpson"). ``precision``: "f64"
+/// (default) or "f32". ``emission``: "by_parts" (default) or "direct". ``threads``: worker
+/// threads (default all cores). ``backend``: "cpu".
+///
+/// >>> import raysplit as rs
+/// >>> vol = rs.marschner_lobb(16)
+/// >>> tf = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.05, 40.0, [0.9, 0.5, 0.2])
+/// >>> img = rs.render(vol, tf, rs.Camera.orbit(vol, width=32, height=24))
+/// >>> img.shape, img.dtype.name
+/// ((24, 32, 4), 'float32')
+#[pyfunction]
+#[pyo3(signature = (volume, tf, camera, *, method="split", tolerance=1e-3, step=0.1, quadrature=None, samples=None,
+                    precision="f64", emission="by_parts", threads=None, backend="cpu"))]
+#[allow(clippy::too_many_arguments)]
+fn render<'py>(
+    py: Python<'py>,
+    volume: &PyVolume,
+    tf: &PyTf,
+    camera: &PyCamera,
+    method: &str,
+    tolerance: f64,
+    step: f64,
+    quadrature: Option<&str>,
+    samples: Option<usize>,
+    precision: &str,
+    emission: &str,
+    threads: Option<usize>,
+    backend: &str,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend)?;
+    let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
+    let img = interruptible(py, |ctrl| raysplit::render(vol, tf, cam, &opts, ctrl))?;
+    PyArray1::from_vec(py, img.data).reshape([img.height, img.width, 4])
+}
+
+fn rows3(py: Python<'_>, field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 3]>> {
+    let np = py.import("numpy")?;
+    let kw = PyDict::new(py);
+    kw.set_item("dtype", "float64")?;
+    let arr = np
+        .call_method("ascontiguousarray", (v,), Some(&kw))
+        .map_err(|_| value_err(field, "expected an (N, 3) array of numbers"))?;
+    let arr = arr.cast::<PyArray2<f64>>().map_err(|_| {
+        let shape = v.getattr("shape").map(|s| s.to_string()).unwrap_or_else(|_| "?".into());
+        value_err(field, format!("expected an (N, 3) array, got shape {shape}"))
+    })?;
+    let ro = arr.readonly();
+    let shape = ro.shape();
+    if shape[1] != 3 {
+        return Err(value_err(field, format!("expected an (N, 3) array, got shape ({}, {})", shape[0], shape[1])));
+    }
+    let s = ro.as_slice().map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(s.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+/// Integrates arbitrary world-space rays: ``origins`` and ``directions`` of shape (N, 3)
+/// (directions need not be unit length; t ≥ 0 from each origin). Returns float64 (N, 4)
+/// premultiplied RGBA. Same options as :func:`render`; default method "reference".
+///
+/// >>> import numpy as np, raysplit as rs
+/// >>> vol = rs.Volume(np.full((2, 2, 2), 0.5))
+/// >>> tf = rs.TransferFunction(density=[0, 1], absorption=[1, 1], color=[[1, 1, 1]] * 2)
+/// >>> rgba = rs.integrate_rays(vol, tf, [[-1, 0.5, 0.5]], [[1, 0, 0]])
+/// >>> bool(abs(rgba[0, 3] - (1 - np.exp(-1))) < 1e-12)
+/// True
+#[pyfunction]
+#[pyo3(signature = (volume, tf, origins, directions, *, method="reference", tolerance=1e-3, step=0.1, quadrature=None,
+                    samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu"))]
+#[allow(clippy::too_many_arguments)]
+fn integrate_rays<'py>(
+    py: Python<'py>,
+    volume: &PyVolume,
+    tf: &PyTf,
+    origins: &Bound<'_, PyAny>,
+    directions: &Bound<'_, PyAny>,
+    method: &str,
+    tolerance: f64,
+    step: f64,
+    quadrature: Option<&str>,
+    samples: Option<usize>,
+    precision: &str,
+    emission: &str,
+    threads: Option<usize>,
+    backend: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend)?;
+    let o = rows3(py, "origins", origins)?;
+    let d = rows3(py, "directions", directions)?;
+    let (vol, tf) = (&volume.inner, &tf.inner);
+    let out = interruptible(py, |ctrl| raysplit::integrate_rays(vol, tf, &o, &d, &opts, ctrl))?;
+    let n = out.len();
+    PyArray1::from_vec(py, out.into_iter().flatten().collect()).reshape([n, 4])
+}
+
+fn image_from(img: &Bound<'_, PyAny>) -> PyResult<raysplit::Image> {
+    let py = img.py();
+    let np = py.import("numpy")?;
+    let kw = PyDict::new(py);
+    kw.set_item("dtype", "float32")?;
+    let arr = np
+        .call_method("ascontiguousarray", (img,), Some(&kw))
+        .map_err(|_| value_err("img", "expected an (H, W, 4) array"))?;
+    let arr = arr.cast::<PyArray3<f32>>().map_err(|_| value_err("img", "expected an (H, W, 4) array"))?;
+    let ro = arr.readonly();
+    let shape = ro.shape().to_vec();
+    if shape[2] != 4 || shape[0] == 0 || shape[1] == 0 {
+        return Err(value_err("img", format!("expected a non-empty (H, W, 4) array, got shape {shape:?}")));
+    }
+    let data = ro.as_slice().map_err(|e| PyValueError::new_err(e.to_string()))?.to_vec();
+    Ok(raysplit::Image { width: shape[1], height: shape[0], data })
+}
+
+/// Composites a premultiplied linear RGBA image over ``background`` (linear RGB) and encodes
+/// 8-bit sRGB: uint8 array (H, W, 3). The same conversion the CLI's PNG writer uses.
+#[pyfunction]
+#[pyo3(signature = (img, background=(0.0, 0.0, 0.0)))]
+fn to_srgb8<'py>(
+    py: Python<'py>,
+    img: &Bound<'py, PyAny>,
+    background: (f64, f64, f64),
+) -> PyResult<Bound<'py, PyArray3<u8>>> {
+    let im = image_from(img)?;
+    let bytes = raysplit_io::to_srgb8(&im, [background.0, background.1, background.2]);
+    PyArray1::from_vec(py, bytes).reshape([im.height, im.width, 3])
+}
+
+/// Saves an image by extension: ``.png`` (sRGB over ``background``; ``bits`` 8 or 16) or
+/// ``.npy`` (float32 premultiplied linear RGBA).
+#[pyfunction]
+#[pyo3(signature = (path, img, *, background=(0.0, 0.0, 0.0), bits=8))]
+fn save_image(
+    path: std::path::PathBuf,
+    img: &Bound<'_, PyAny>,
+    background: (f64, f64, f64),
+    bits: u32,
+) -> PyResult<()> {
+    let im = image_from(img)?;
+    let fmt = raysplit_io::ImageFormat::from_path(&path).map_err(io_err)?;
+    let fmt = match (fmt, bits) {
+        (f, 8) => f,
+        (raysplit_io::ImageFormat::Png8, 16) => raysplit_io::ImageFormat::Png16,
+        (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
+    };
+    raysplit_io::image::save_image_as(&path, &im, fmt, [background.0, background.1, background.2]).map_err(io_err)
+}
+
+/// Loads a JSON scene file (or the built-in default scene when ``path`` is None) and
+/// returns ``(volume, tf, camera, options)`` where options is a dict of render keywords.
+#[pyfunction]
+#[pyo3(signature = (path=None, *, size=None))]
+fn load_scene<'py>(
+    py: Python<'py>,
+    path: Option<std::path::PathBuf>,
+    size: Option<(usize, usize)>,
+) -> PyResult<(PyVolume, PyTf, PyCamera, Bound<'py, PyDict>)> {
+    let scene = match &path {
+        Some(p) => raysplit_io::Scene::load(p).map_err(io_err)?,
+        None => raysplit_io::Scene::default_scene(),
+    };
+    let vol = py.detach(|| scene.volume()).map_err(io_err)?;
+    let tf = scene.transfer_function().map_err(io_err)?;
+    let cam = scene.camera(&vol, size).map_err(io_err)?;
+    let o = scene.options().map_err(io_err)?;
+    let d = PyDict::new(py);
+    d.set_item("method", o.method.name())?;
+    d.set_item("tolerance", o.tolerance)?;
+    d.set_item("step", o.step)?;
+    match o.quadrature {
+        Quadrature::Adaptive => d.set_item("quadrature", "adaptive")?,
+        Quadrature::Simpson(n) => {
+            d.set_item("quadrature", "simpson")?;
+            d.set_item("samples", n)?;
+        }
+    }
+    d.set_item("precision", if o.precision == Precision::F32 { "f32" } else { "f64" })?;
+    d.set_item("emission", if o.emission == raysplit::Emission::Direct { "direct" } else { "by_parts" })?;
+    Ok((PyVolume::from_core(py, vol)?, PyTf { inner: tf }, PyCamera { inner: cam }, d))
+}
+
+/// The compiled core of the ``raysplit`` package.
+#[pymodule]
+fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyVolume>()?;
+    m.add_class::<PyTf>()?;
+    m.add_class::<PyCamera>()?;
+    m.add_function(wrap_pyfunction!(marschner_lobb, m)?)?;
+    m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(integrate_rays, m)?)?;
+    m.add_function(wrap_pyfunction!(to_srgb8, m)?)?;
+    m.add_function(wrap_pyfunction!(save_image, m)?)?;
+    m.add_function(wrap_pyfunction!(load_scene, m)?)?;
+    m.add("REFERENCE_TOLERANCE", raysplit::REFERENCE_TOLERANCE)?;
+    Ok(())
+}

@@ -1,0 +1,49 @@
+"""raysplit — direct volume rendering with controlled precision by analytic ray splitting.
+
+Quick start::
+
+    import raysplit as rs
+    vol = rs.marschner_lobb(128)
+    tf = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.05, 40.0,
+                                   [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]])
+    cam = rs.Camera.orbit(vol, yaw=30, pitch=25, width=512, height=512)
+    img = rs.render(vol, tf, cam, method="split", tolerance=1e-3)   # (512, 512, 4) float32
+    rs.save_image("ml.png", img)
+
+Images are premultiplied linear RGBA; :func:`to_srgb8` and :func:`save_image` composite them
+over a background and encode sRGB.
+"""
+
+from __future__ import annotations
+
+from . import metrics
+from ._raysplit import (
+    REFERENCE_TOLERANCE,
+    Camera,
+    TransferFunction,
+    Volume,
+    integrate_rays,
+    load_scene,
+    marschner_lobb,
+    render,
+    save_image,
+    to_srgb8,
+)
+
+METHODS = ("split", "stepping", "reference")
+"""The integration methods available in this build."""
+
+__all__ = [
+    "METHODS",
+    "REFERENCE_TOLERANCE",
+    "Camera",
+    "TransferFunction",
+    "Volume",
+    "integrate_rays",
+    "load_scene",
+    "marschner_lobb",
+    "metrics",
+    "render",
+    "save_image",
+    "to_srgb8",
+]

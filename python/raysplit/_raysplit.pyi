@@ -1,0 +1,148 @@
+# Typed stub of the compiled module; checked against it by python/tests/test_process.py.
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from typing_extensions import TypeAlias
+
+REFERENCE_TOLERANCE: float
+
+Vec3: TypeAlias = Sequence[float]
+Bounds: TypeAlias = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+class Volume:
+    def __init__(self, data: npt.ArrayLike, *, spacing: Vec3 | None = ..., origin: Vec3 | None = ...) -> None: ...
+    @staticmethod
+    def load(path: str | os.PathLike[str], *, spacing: Vec3 | None = ..., origin: Vec3 | None = ...) -> Volume: ...
+    @property
+    def data(self) -> np.ndarray: ...
+    @property
+    def shape(self) -> tuple[int, int, int]: ...
+    @property
+    def spacing(self) -> tuple[float, float, float]: ...
+    @property
+    def origin(self) -> tuple[float, float, float]: ...
+    @property
+    def dtype(self) -> str: ...
+    @property
+    def value_range(self) -> tuple[float, float]: ...
+    @property
+    def bounds(self) -> Bounds: ...
+    @property
+    def copied(self) -> bool: ...
+
+def marschner_lobb(n: int, *, fm: float = ..., alpha: float = ...) -> Volume: ...
+
+class TransferFunction:
+    def __init__(
+        self,
+        *,
+        density: Sequence[float],
+        absorption: Sequence[float],
+        color: Sequence[Vec3],
+        opacity_scale: float = ...,
+    ) -> None: ...
+    @staticmethod
+    def from_axes(
+        *, absorption: Sequence[tuple[float, float]], color: Sequence[tuple[float, Vec3]], opacity_scale: float = ...
+    ) -> TransferFunction: ...
+    @staticmethod
+    def peaks(
+        centers: Sequence[float] | float,
+        width: float,
+        absorption: Sequence[float] | float,
+        colors: Sequence[Vec3] | Vec3,
+        *,
+        opacity_scale: float = ...,
+    ) -> TransferFunction: ...
+    @staticmethod
+    def from_colormap(
+        name: str,
+        *,
+        range: tuple[float, float],
+        absorption: tuple[float, float] = ...,
+        samples: int = ...,
+        opacity_scale: float = ...,
+    ) -> TransferFunction: ...
+    @property
+    def density(self) -> list[float]: ...
+    @property
+    def absorption(self) -> list[float]: ...
+    @property
+    def color(self) -> list[tuple[float, float, float]]: ...
+    @property
+    def opacity_scale(self) -> float: ...
+    def sigma(self, v: float) -> float: ...
+    def rgb(self, v: float) -> tuple[float, float, float]: ...
+
+class Camera:
+    def __init__(
+        self, *, eye: Vec3, target: Vec3, up: Vec3 | None = ..., fov_y: float = ..., width: int = ..., height: int = ...
+    ) -> None: ...
+    @staticmethod
+    def orthographic(
+        *, eye: Vec3, target: Vec3, view_height: float, up: Vec3 | None = ..., width: int = ..., height: int = ...
+    ) -> Camera: ...
+    @staticmethod
+    def orbit(
+        volume: Volume,
+        yaw: float = ...,
+        pitch: float = ...,
+        *,
+        distance: float | None = ...,
+        fov_y: float = ...,
+        width: int = ...,
+        height: int = ...,
+    ) -> Camera: ...
+    def ray(self, x: int, y: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]: ...
+    def rays(self) -> tuple[np.ndarray, np.ndarray]: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def eye(self) -> tuple[float, float, float]: ...
+    @property
+    def target(self) -> tuple[float, float, float]: ...
+
+def render(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    *,
+    method: str = ...,
+    tolerance: float = ...,
+    step: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    backend: str = ...,
+) -> npt.NDArray[np.float32]: ...
+def integrate_rays(
+    volume: Volume,
+    tf: TransferFunction,
+    origins: npt.ArrayLike,
+    directions: npt.ArrayLike,
+    *,
+    method: str = ...,
+    tolerance: float = ...,
+    step: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    backend: str = ...,
+) -> npt.NDArray[np.float64]: ...
+def to_srgb8(img: npt.ArrayLike, background: tuple[float, float, float] = ...) -> npt.NDArray[np.uint8]: ...
+def save_image(
+    path: str | os.PathLike[str], img: npt.ArrayLike, *, background: tuple[float, float, float] = ..., bits: int = ...
+) -> None: ...
+def load_scene(
+    path: str | os.PathLike[str] | None = ..., *, size: tuple[int, int] | None = ...
+) -> tuple[Volume, TransferFunction, Camera, dict[str, Any]]: ...

@@ -1,0 +1,157 @@
+"""Process-level behaviour: GIL release, Ctrl-C, CLI ↔ Python parity, docs and the stub."""
+
+import ast
+import doctest
+import inspect
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import raysplit as rs
+from raysplit import _raysplit
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def cli_binary():
+    for profile in ("release", "debug"):
+        p = ROOT / "target" / profile / "raysplit"
+        if p.exists():
+            return p
+    pytest.skip("the raysplit CLI is not built (cargo build -p raysplit-cli)")
+
+
+def test_cli_and_python_give_the_same_image(tmp_path):
+    out = tmp_path / "cli.npy"
+    subprocess.run([cli_binary(), "render", "--size", "40x30", "-q", "-o", out], check=True, capture_output=True)
+    vol, tf, cam, opts = rs.load_scene(None, size=(40, 30))
+    img = rs.render(vol, tf, cam, **opts)
+    np.testing.assert_array_equal(np.load(out), img)
+    assert img[..., 3].max() > 0.1
+
+
+def test_scene_file_round_trip():
+    vol, _tf, cam, opts = rs.load_scene(ROOT / "examples" / "marschner_lobb.json", size=(8, 8))
+    assert vol.shape == (128, 128, 128) and cam.width == 8 and opts["method"] == "split"
+    with pytest.raises(OSError, match="no/such"):
+        rs.load_scene("/no/such/scene.json")
+
+
+def test_render_releases_the_gil():
+    vol = rs.marschner_lobb(48)
+    tf = rs.TransferFunction.peaks([0.5], 0.05, 40.0, [1, 1, 1])
+    cam = rs.Camera.orbit(vol, width=200, height=200)
+    ticks = 0
+    done = threading.Event()
+
+    def work():
+        rs.render(vol, tf, cam, method="stepping", step=0.05, threads=1)
+        done.set()
+
+    t = threading.Thread(target=work)
+    t.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    t.join()
+    assert ticks > 20, "the main thread could not run while rendering"
+
+
+def test_ctrl_c_interrupts_a_long_render():
+    code = (
+        "import raysplit as rs, sys\n"
+        "vol = rs.marschner_lobb(64)\n"
+        "tf = rs.TransferFunction.peaks([0.5], 0.05, 40.0, [1, 1, 1])\n"
+        "cam = rs.Camera.orbit(vol, width=2000, height=2000)\n"
+        "print('ready', flush=True)\n"
+        "try:\n"
+        "    rs.render(vol, tf, cam, method='stepping', step=0.001)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+        "    sys.exit(3)\n"
+        "sys.exit(0)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    rc = p.wait(timeout=30)
+    assert rc == 3, "render was not interrupted by SIGINT"
+    assert "interrupted" in p.stdout.read()
+    assert time.monotonic() - t0 < 10
+
+
+def test_docstring_examples():
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
+    objs = [rs, rs.metrics] + [getattr(_raysplit, n) for n in dir(_raysplit) if not n.startswith("_")]
+    found = 0
+    for obj in objs:
+        globs = dict(vars(obj)) if inspect.ismodule(obj) else {}
+        for test in finder.find(obj, name=getattr(obj, "__name__", repr(obj)), globs=globs):
+            if test.examples:
+                found += 1
+                runner.run(test)
+        if inspect.isclass(obj):
+            for name, member in vars(obj).items():
+                doc = getattr(member, "__doc__", None)
+                if doc and ">>>" in doc and not name.startswith("__"):
+                    test = doctest.DocTestParser().get_doctest(doc, {}, f"{obj.__name__}.{name}", None, 0)
+                    found += 1
+                    runner.run(test)
+    assert found >= 8
+    assert runner.failures == 0, f"{runner.failures} docstring example(s) failed"
+
+
+def _stub():
+    path = pathlib.Path(rs.__file__).with_name("_raysplit.pyi")
+    return ast.parse(path.read_text())
+
+
+def test_stub_matches_compiled_module():
+    tree = _stub()
+    stub_funcs = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
+    stub_classes = {n.name: n for n in tree.body if isinstance(n, ast.ClassDef)}
+    stub_vars = {
+        n.target.id
+        for n in tree.body
+        if isinstance(n, ast.AnnAssign) and not (isinstance(n.annotation, ast.Name) and n.annotation.id == "TypeAlias")
+    }
+    public = {n for n in dir(_raysplit) if not n.startswith("_")}
+    assert public == set(stub_funcs) | set(stub_classes) | stub_vars
+    for name, node in stub_funcs.items():
+        params = [a.arg for a in node.args.args + node.args.kwonlyargs]
+        assert params == list(inspect.signature(getattr(_raysplit, name)).parameters), name
+    for name, node in stub_classes.items():
+        cls = getattr(_raysplit, name)
+        members = {n.name: n for n in node.body if isinstance(n, ast.FunctionDef)}
+        actual = {n for n in vars(cls) if not n.startswith("_")}
+        assert set(members) - {"__init__"} == actual, name
+        for mname, m in members.items():
+            if mname == "__init__" or any(isinstance(d, ast.Name) and d.id == "property" for d in m.decorator_list):
+                continue
+            params = [a.arg for a in m.args.args + m.args.kwonlyargs if a.arg != "self"]
+            actual_params = [p for p in inspect.signature(getattr(cls, mname)).parameters if p != "self"]
+            assert params == actual_params, f"{name}.{mname}"
+        init = members.get("__init__")
+        if init is not None:
+            params = [a.arg for a in init.args.args + init.args.kwonlyargs if a.arg != "self"]
+            assert params == list(inspect.signature(cls).parameters), f"{name}.__init__"
+    assert pathlib.Path(rs.__file__).with_name("py.typed").exists()
+
+
+def test_quickstart_example_runs(tmp_path):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run(
+        [sys.executable, ROOT / "examples" / "quickstart.py"], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert "split 1e-3" in r.stdout and (tmp_path / "quickstart.png").exists()
