@@ -151,7 +151,12 @@ def test_stub_matches_compiled_module():
 def test_quickstart_example_runs(tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg")
     r = subprocess.run(
-        [sys.executable, ROOT / "examples" / "quickstart.py"], cwd=tmp_path, env=env, capture_output=True, text=True
+        [sys.executable, ROOT / "examples" / "quickstart.py"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert r.returncode == 0, r.stderr
     assert "split 1e-3" in r.stdout and (tmp_path / "quickstart.png").exists()
