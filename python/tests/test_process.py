@@ -65,8 +65,11 @@ def test_render_releases_the_gil():
 
 
 def test_ctrl_c_interrupts_a_long_render():
+    # A shell that starts jobs in the background leaves SIGINT ignored, and Python then keeps
+    # it ignored: install the interactive handler explicitly, as an interactive session has it.
     code = (
-        "import raysplit as rs, sys\n"
+        "import raysplit as rs, signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "vol = rs.marschner_lobb(64)\n"
         "tf = rs.TransferFunction.peaks([0.5], 0.05, 40.0, [1, 1, 1])\n"
         "cam = rs.Camera.orbit(vol, width=2000, height=2000)\n"
@@ -83,7 +86,10 @@ def test_ctrl_c_interrupts_a_long_render():
     time.sleep(0.5)
     t0 = time.monotonic()
     p.send_signal(signal.SIGINT)
-    rc = p.wait(timeout=30)
+    try:
+        rc = p.wait(timeout=30)
+    finally:
+        p.kill()
     assert rc == 3, "render was not interrupted by SIGINT"
     assert "interrupted" in p.stdout.read()
     assert time.monotonic() - t0 < 10

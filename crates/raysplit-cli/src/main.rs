@@ -25,6 +25,18 @@ enum Command {
     Render(RenderArgs),
     /// Time methods against the f64 reference on Marschner–Lobb (a harness, not a test).
     Bench(bench::BenchArgs),
+    /// Print a volume file's shape, dtype, spacing, origin, value range and histogram.
+    Info {
+        /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .npy, .cvol, .dat, .json/.raw).
+        file: PathBuf,
+    },
+    /// Convert a volume file to .nrrd (gzip) or .npy, keeping dtype, spacing and origin.
+    Convert {
+        /// Input volume file.
+        input: PathBuf,
+        /// Output file (.nrrd or .npy).
+        output: PathBuf,
+    },
 }
 
 /// Options shared by render and bench that override a scene's `render` block.
@@ -157,6 +169,66 @@ fn render(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+fn info(file: &std::path::Path) -> Result<()> {
+    let start = Instant::now();
+    let vol = raysplit_io::load_volume(file, None, None)?;
+    let secs = start.elapsed().as_secs_f64();
+    let [nz, ny, nx] = vol.shape();
+    let (lo, hi) = vol.value_range();
+    let s = vol.spacing();
+    let o = vol.origin();
+    let (b0, b1) = vol.bounds();
+    println!("file:     {}", file.display());
+    println!("shape:    ({nz}, {ny}, {nx})  (nz, ny, nx); {} voxels", nx * ny * nz);
+    println!("dtype:    {}", vol.dtype().name());
+    println!("spacing:  ({}, {}, {})  (x, y, z)", s[0], s[1], s[2]);
+    println!("origin:   ({}, {}, {})", o[0], o[1], o[2]);
+    println!("bounds:   ({:.4}, {:.4}, {:.4}) – ({:.4}, {:.4}, {:.4})", b0[0], b0[1], b0[2], b1[0], b1[1], b1[2]);
+    println!("range:    {lo} … {hi}");
+    println!("read in:  {secs:.3} s");
+    println!("histogram (16 bins):");
+    for (i, (edge, count)) in histogram(&vol, 16).iter().enumerate() {
+        let bar = "#".repeat((count * 40).div_ceil(vol_count(&vol).max(1)).min(40));
+        println!("  {i:2} ≥ {edge:>12.4}  {count:>10}  {bar}");
+    }
+    Ok(())
+}
+
+fn vol_count(vol: &raysplit::Volume) -> usize {
+    vol.dims().iter().product()
+}
+
+/// Counts per bin of `bins` equal bins over the value range; returns (left edge, count).
+fn histogram(vol: &raysplit::Volume, bins: usize) -> Vec<(f64, usize)> {
+    use raysplit::volume::Voxel;
+    let (lo, hi) = vol.value_range();
+    let width = if hi > lo { (hi - lo) / bins as f64 } else { 1.0 };
+    let mut counts = vec![0usize; bins];
+    fn add<T: Voxel>(v: &[T], lo: f64, width: f64, counts: &mut [usize]) {
+        let last = counts.len() - 1;
+        for x in v {
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let b = (((x.to_f64() - lo) / width) as usize).min(last);
+            counts[b] += 1;
+        }
+    }
+    match vol.data() {
+        raysplit::VolumeData::U8(b) => add(b.voxels(), lo, width, &mut counts),
+        raysplit::VolumeData::U16(b) => add(b.voxels(), lo, width, &mut counts),
+        raysplit::VolumeData::I16(b) => add(b.voxels(), lo, width, &mut counts),
+        raysplit::VolumeData::F32(b) => add(b.voxels(), lo, width, &mut counts),
+        raysplit::VolumeData::F64(b) => add(b.voxels(), lo, width, &mut counts),
+    }
+    counts.into_iter().enumerate().map(|(i, c)| (lo + i as f64 * width, c)).collect()
+}
+
+fn convert(input: &std::path::Path, output: &std::path::Path) -> Result<()> {
+    let vol = raysplit_io::load_volume(input, None, None)?;
+    raysplit_io::scene::save_volume(output, &vol)?;
+    eprintln!("{} → {} ({:?}, {})", input.display(), output.display(), vol.shape(), vol.dtype().name());
+    Ok(())
+}
+
 /// A short description of the options that matter for a method.
 pub fn describe(o: &RenderOptions) -> String {
     match o.method {
@@ -174,6 +246,8 @@ fn main() {
     let r = match &cli.command {
         Command::Render(a) => render(a),
         Command::Bench(a) => bench::run(a),
+        Command::Info { file } => info(file),
+        Command::Convert { input, output } => convert(input, output),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");

@@ -1,7 +1,11 @@
 //! Files for raysplit: image writers (PNG 8/16-bit, `.npy`), volume readers, JSON scenes.
 
+pub mod formats;
 pub mod image;
+pub mod nifti;
 pub mod npy;
+pub mod nrrd;
+pub mod samples;
 pub mod scene;
 
 pub use image::{save_image, to_srgb8, ImageFormat};

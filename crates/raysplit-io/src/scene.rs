@@ -346,16 +346,56 @@ pub fn emission(name: &str) -> raysplit::Result<Emission> {
     }
 }
 
-/// Loads a volume file by extension. Spacing and origin default to 1 and 0 where the
-/// format has none.
+/// The volume formats `load_volume` reads, by file name ending.
+pub const VOLUME_EXTENSIONS: &[&str] =
+    &[".nrrd", ".nhdr", ".nii", ".nii.gz", ".hdr", ".npy", ".cvol", ".dat", ".json", ".raw"];
+
+/// Loads a volume file by its name's ending: NRRD (`.nrrd`, `.nhdr`), NIfTI (`.nii`,
+/// `.nii.gz`, `.hdr`), `.npy`, `.cvol`, `.dat` (+ raw), raw + JSON sidecar (`.json`, or
+/// `.raw` with a `.json` beside it). `spacing` and `origin`, when given, replace the file's.
 pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 3]>) -> Result<Volume> {
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    match ext.as_deref() {
-        Some("npy") => crate::npy::read_volume(path, spacing.unwrap_or([1.0; 3]), origin.unwrap_or([0.0; 3])),
-        other => Err(IoError::Unsupported {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let vol = if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        crate::nrrd::read(path)?
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") || name.ends_with(".hdr.gz")
+    {
+        crate::nifti::read(path)?
+    } else if name.ends_with(".npy") {
+        crate::npy::read_volume(path, [1.0; 3], [0.0; 3])?
+    } else if name.ends_with(".cvol") {
+        crate::formats::read_cvol(path)?
+    } else if name.ends_with(".dat") {
+        crate::formats::read_dat(path)?
+    } else if name.ends_with(".json") || name.ends_with(".raw") {
+        crate::formats::read_raw_json(path)?
+    } else {
+        return Err(IoError::Unsupported {
             path: path.display().to_string(),
-            reason: format!("unknown volume extension {other:?}; supported: .npy"),
-        }),
+            reason: format!("unknown volume format; supported endings: {}", VOLUME_EXTENSIONS.join(" ")),
+        });
+    };
+    if spacing.is_none() && origin.is_none() {
+        return Ok(vol);
+    }
+    let s = spacing.unwrap_or(vol.spacing());
+    let o = origin.unwrap_or(vol.origin());
+    let dims = vol.dims();
+    Volume::new(vol.into_data(), dims, s, o)
+        .map_err(|source| IoError::Invalid { path: path.display().to_string(), source })
+}
+
+/// Saves a volume by extension: `.nrrd` (gzip), `.nhdr` is not written; `.npy`.
+pub fn save_volume(path: &Path, vol: &Volume) -> Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if name.ends_with(".nrrd") {
+        crate::nrrd::write(path, vol, true)
+    } else if name.ends_with(".npy") {
+        crate::npy::write_volume(path, vol)
+    } else {
+        Err(IoError::Unsupported {
+            path: path.display().to_string(),
+            reason: "volumes are written as .nrrd (gzip) or .npy".into(),
+        })
     }
 }
 

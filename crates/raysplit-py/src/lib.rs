@@ -141,13 +141,12 @@ impl PyVolume {
         let (spacing, origin) = (vol.spacing(), vol.origin());
         fn to_np<'py, T: Element + Copy + Send + Sync>(
             py: Python<'py>,
-            buf: Arc<dyn VoxelBuffer<T>>,
+            mut buf: Arc<dyn VoxelBuffer<T>>,
             shape: [usize; 3],
         ) -> PyResult<Bound<'py, PyAny>> {
-            let v = match Arc::clone(&buf).into_vec() {
-                Some(v) => v,
-                None => buf.voxels().to_vec(),
-            };
+            // The sole owner of a vector hands it to numpy; anything else is copied.
+            let v = Arc::get_mut(&mut buf).and_then(|b| b.take_vec()).unwrap_or_else(|| buf.voxels().to_vec());
+            drop(buf);
             Ok(PyArray1::from_vec(py, v).reshape(shape)?.into_any())
         }
         let shape = [nz, ny, nx];

@@ -78,9 +78,9 @@ voxel!(f64, F64);
 pub trait VoxelBuffer<T>: Send + Sync {
     /// The voxels, x fastest then y then z.
     fn voxels(&self) -> &[T];
-    /// The owned vector behind the buffer, if it is one and not shared: lets a caller take
-    /// the memory over (e.g. hand it to numpy) instead of copying it.
-    fn into_vec(self: Arc<Self>) -> Option<Vec<T>> {
+    /// Moves the owned vector out of the buffer (leaving it empty), if the buffer is one:
+    /// lets the sole owner hand the memory over (e.g. to numpy) instead of copying it.
+    fn take_vec(&mut self) -> Option<Vec<T>> {
         None
     }
 }
@@ -89,8 +89,8 @@ impl<T: Send + Sync> VoxelBuffer<T> for Vec<T> {
     fn voxels(&self) -> &[T] {
         self
     }
-    fn into_vec(self: Arc<Self>) -> Option<Vec<T>> {
-        Arc::try_unwrap(self).ok()
+    fn take_vec(&mut self) -> Option<Vec<T>> {
+        Some(std::mem::take(self))
     }
 }
 

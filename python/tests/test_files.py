@@ -1,0 +1,98 @@
+"""Volume files: our readers against independent ones (pynrrd, nibabel) on the real scans."""
+
+import json
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+import raysplit as rs
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+DATA = ROOT.parent / "shared" / "data"
+FIXTURES = ROOT / "tests" / "fixtures"
+
+
+def scan(name):
+    p = DATA / name
+    if not p.exists():
+        assert not os.environ.get("CI"), f"{p} missing in CI"
+        pytest.skip(f"{p} not present")
+    return p
+
+
+def test_ct_head_matches_pynrrd():
+    nrrd = pytest.importorskip("nrrd")
+    p = scan("ct-head.nrrd")
+    vol = rs.Volume.load(p)
+    data, header = nrrd.read(str(p))  # index order (x, y, z)
+    assert vol.dtype == "int16" and vol.shape == data.T.shape
+    np.testing.assert_array_equal(vol.data, data.T)
+    np.testing.assert_allclose(vol.spacing, np.abs(np.diag(header["space directions"])))
+    assert vol.value_range == (-1024.0, 2986.0)
+
+
+@pytest.mark.parametrize("name", ["mri-colin27-1mm.nii.gz", "mri-colin27-0.5mm.nii.gz"])
+def test_mri_matches_nibabel(name):
+    nib = pytest.importorskip("nibabel")
+    p = scan(name)
+    vol = rs.Volume.load(p)
+    img = nib.load(str(p))
+    arr = np.asarray(img.dataobj)
+    assert vol.dtype == str(arr.dtype) and vol.shape == arr.T.shape
+    np.testing.assert_array_equal(vol.data, arr.T)
+    np.testing.assert_allclose(vol.spacing, img.header.get_zooms()[:3])
+    np.testing.assert_allclose(vol.origin, img.affine[:3, 3])
+
+
+def test_fixtures_and_their_statistics():
+    expected = json.loads((FIXTURES / "expected.json").read_text())
+    ct = rs.Volume.load(FIXTURES / "ct-head-crop.nrrd")
+    e = expected["ct-head-crop.nrrd"]
+    assert list(ct.shape) == e["shape_zyx"] and int(ct.data.astype(np.int64).sum()) == e["sum"]
+    assert int(ct.data[5, 20, 10]) == e["value_xyz_10_20_5"]
+    mri = rs.Volume.load(FIXTURES / "mri-colin27-crop.nii.gz")
+    e = expected["mri-colin27-crop.nii.gz"]
+    assert int(mri.data[11, 7, 3]) == e["value_ijk_3_7_11"] and list(mri.origin) == e["origin"]
+
+
+def test_npy_and_overrides(tmp_path):
+    a = (np.arange(60).reshape(3, 4, 5) * 7).astype(np.uint16)
+    np.save(tmp_path / "v.npy", a)
+    v = rs.Volume.load(tmp_path / "v.npy", spacing=(1, 2, 3), origin=(4, 5, 6))
+    np.testing.assert_array_equal(v.data, a)
+    assert v.spacing == (1.0, 2.0, 3.0) and v.origin == (4.0, 5.0, 6.0)
+    np.save(tmp_path / "f.npy", np.asfortranarray(a))
+    np.testing.assert_array_equal(rs.Volume.load(tmp_path / "f.npy").data, a)
+    np.save(tmp_path / "be.npy", a.astype(">u2"))
+    np.testing.assert_array_equal(rs.Volume.load(tmp_path / "be.npy").data, a)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(OSError, match="no_such"):
+        rs.Volume.load(tmp_path / "no_such.nrrd")
+    bad = tmp_path / "bad.nrrd"
+    bad.write_bytes(b"NRRD0004\ntype: uint16\ndimension: 3\nsizes: 4 4 4\nencoding: raw\n\n" + b"\0" * 10)
+    with pytest.raises(OSError, match=r"bad\.nrrd.*truncated"):
+        rs.Volume.load(bad)
+    nan = tmp_path / "nan.npy"
+    np.save(nan, np.full((2, 2, 2), np.nan))
+    with pytest.raises(ValueError, match="not finite"):
+        rs.Volume.load(nan)
+    with pytest.raises(OSError, match="unknown volume format"):
+        rs.Volume.load(tmp_path / "x.tif")
+
+
+def test_render_real_ct_head_crop():
+    vol = rs.Volume.load(FIXTURES / "ct-head-crop.nrrd")
+    tf = rs.TransferFunction(
+        density=[-200, 0, 100, 300, 600, 1500],
+        absorption=[0.0, 0.02, 0.0, 0.0, 0.3, 0.5],
+        color=[[0.9, 0.6, 0.5]] * 3 + [[1.0, 1.0, 0.95]] * 3,
+    )
+    cam = rs.Camera.orbit(vol, width=24, height=24)
+    ref = rs.render(vol, tf, cam, method="reference")
+    img = rs.render(vol, tf, cam, tolerance=1e-3)
+    assert ref[..., 3].max() > 0.05
+    assert rs.metrics.max_abs(img, ref) <= 1e-3
