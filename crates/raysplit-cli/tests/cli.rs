@@ -141,3 +141,48 @@ fn bench_runs_at_a_tiny_size() {
     assert_eq!(report["rows"].as_array().map(Vec::len), Some(4));
     assert!(String::from_utf8_lossy(&out.stdout).contains("split adaptive"));
 }
+
+fn root() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+}
+
+#[test]
+fn info_and_convert() {
+    let fixture = root().join("tests/fixtures/ct-head-crop.nrrd");
+    let out = bin().arg("info").arg(&fixture).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("(32, 64, 64)") && text.contains("int16") && text.contains("-873 … 967"), "{text}");
+    assert!(text.contains("histogram"));
+    let npy = tmp("crop.npy");
+    let nrrd = tmp("crop.nrrd");
+    assert!(bin().arg("convert").arg(&fixture).arg(&npy).status().unwrap().success());
+    assert!(bin().arg("convert").arg(&npy).arg(&nrrd).status().unwrap().success());
+    let a = raysplit_io::load_volume(&fixture, None, None).unwrap();
+    let b = raysplit_io::load_volume(&nrrd, None, None).unwrap();
+    assert_eq!(a.dims(), b.dims());
+    for (i, j, k) in [(0, 0, 0), (5, 9, 13), (63, 63, 31)] {
+        assert_eq!(a.value(i, j, k), b.value(i, j, k));
+    }
+    fails_with(&["info", "/no/such.nii"], "/no/such.nii");
+    fails_with(&["convert", fixture.to_str().unwrap(), "out.tiff"], "written as");
+}
+
+#[test]
+fn real_scan_scenes_render() {
+    for scene in ["ct_head.json", "mri_colin27.json"] {
+        let path = root().join("examples").join(scene);
+        if !root().join("../shared/data").exists() {
+            assert!(std::env::var_os("CI").is_none(), "shared data missing in CI");
+            return;
+        }
+        let out_path = tmp(&format!("{scene}.npy"));
+        let out = bin().arg("render").arg(&path).args(["--size", "24x24", "-q", "-o"]).arg(&out_path).output().unwrap();
+        assert!(out.status.success(), "{scene}: {}", String::from_utf8_lossy(&out.stderr));
+        let bytes = std::fs::read(&out_path).unwrap();
+        // Something is visible: some alpha above 0.1 among the float32 RGBA values.
+        let alphas: Vec<f32> =
+            bytes[128..].chunks_exact(16).map(|p| f32::from_le_bytes([p[12], p[13], p[14], p[15]])).collect();
+        assert!(alphas.iter().any(|&a| a > 0.1), "{scene}: empty image");
+    }
+}
