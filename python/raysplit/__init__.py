@@ -30,7 +30,7 @@ from ._raysplit import (
     to_srgb8,
 )
 
-METHODS = ("split", "stepping", "reference")
+METHODS = ("split", "stepping", "reference", "preintegrated", "scale_invariant", "isosurfaces")
 """The integration methods available in this build."""
 
 __all__ = [

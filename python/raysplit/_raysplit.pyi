@@ -122,6 +122,11 @@ def render(
     emission: str = ...,
     threads: int | None = ...,
     backend: str = ...,
+    table_size: int = ...,
+    isovalues: Sequence[float] | None = ...,
+    iso_colors: Sequence[Sequence[float]] | None = ...,
+    shading: bool | dict[str, float] | None = ...,
+    si_stepping: bool = ...,
 ) -> npt.NDArray[np.float32]: ...
 def integrate_rays(
     volume: Volume,
@@ -138,6 +143,11 @@ def integrate_rays(
     emission: str = ...,
     threads: int | None = ...,
     backend: str = ...,
+    table_size: int = ...,
+    isovalues: Sequence[float] | None = ...,
+    iso_colors: Sequence[Sequence[float]] | None = ...,
+    shading: bool | dict[str, float] | None = ...,
+    si_stepping: bool = ...,
 ) -> npt.NDArray[np.float64]: ...
 def to_srgb8(img: npt.ArrayLike, background: tuple[float, float, float] = ...) -> npt.NDArray[np.uint8]: ...
 def save_image(

@@ -190,7 +190,6 @@ def test_bad_arguments_raise_value_error(call, match):
     "kw,match",
     [
         ({"method": "magic"}, "method"),
-        ({"method": "preintegrated"}, "not implemented"),
         ({"tolerance": 0.0}, "tolerance"),
         ({"tolerance": float("nan")}, "tolerance"),
         ({"step": 0.0}, "step"),
@@ -246,3 +245,39 @@ def test_metrics():
     assert len(x) == 61 and f[0] == pytest.approx(15 / 16) and f[-1] == 1.0
     with pytest.raises(ValueError, match="shape"):
         rs.metrics.mse(a, np.zeros((4, 4, 3)))
+
+
+def test_modes_through_python(peaks_tf):
+    vol = rs.marschner_lobb(16)
+    cam = rs.Camera.orbit(vol, width=16, height=16)
+    ref = rs.render(vol, peaks_tf, cam, method="reference")
+    pre = rs.render(vol, peaks_tf, cam, method="preintegrated", step=0.05, table_size=256)
+    assert rs.metrics.max_abs(pre, ref) < 2e-2
+    si = rs.render(vol, peaks_tf, cam, method="scale_invariant")
+    si_step = rs.render(vol, peaks_tf, cam, method="scale_invariant", si_stepping=True, step=0.01)
+    assert si[..., 3].max() > 0.1 and rs.metrics.max_abs(si, si_step) < 1e-2
+    iso = rs.render(
+        vol, peaks_tf, cam, method="isosurfaces", isovalues=[0.3, 0.6], iso_colors=[[1, 0, 0, 0.5], [0, 0, 1, 0.5]]
+    )
+    assert iso[..., 3].max() > 0.4
+    shaded = rs.render(vol, peaks_tf, cam, shading=True)
+    custom = rs.render(vol, peaks_tf, cam, shading={"ambient": 1.0, "diffuse": 0.0, "specular": 0.0})
+    np.testing.assert_allclose(custom, rs.render(vol, peaks_tf, cam), atol=2e-3)
+    assert rs.metrics.max_abs(shaded, custom) > 1e-2
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"method": "isosurfaces"}, "isovalues"),
+        ({"method": "isosurfaces", "isovalues": [0.5], "iso_colors": [[1, 1, 1]]}, "iso_colors"),
+        ({"method": "preintegrated", "table_size": 1}, "table_size"),
+        ({"shading": {"glossy": 1.0}}, "shading"),
+        ({"shading": "yes"}, "shading"),
+        ({"method": "reference", "shading": True}, "shading"),
+    ],
+)
+def test_bad_mode_options(constant_scene, kw, match):
+    vol, tf = constant_scene
+    with pytest.raises(ValueError, match=match):
+        rs.render(vol, tf, rs.Camera.orbit(vol, width=4, height=4), **kw)

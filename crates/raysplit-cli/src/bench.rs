@@ -72,16 +72,18 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let base = RenderOptions { threads: args.threads, precision: args.precision.parse()?, ..RenderOptions::default() };
     let mut methods: Vec<(String, RenderOptions)> = Vec::new();
     for &s in &args.steps {
-        methods.push((format!("stepping {s} voxel"), RenderOptions { method: Method::Stepping, step: s, ..base }));
+        methods
+            .push((format!("stepping {s} voxel"), RenderOptions { method: Method::Stepping, step: s, ..base.clone() }));
     }
-    methods.push(("split simpson-10".into(), RenderOptions { quadrature: Quadrature::Simpson(10), ..base }));
-    methods.push(("split adaptive 1e-3".into(), RenderOptions { tolerance: 1e-3, ..base }));
+    methods.push(("split simpson-10".into(), RenderOptions { quadrature: Quadrature::Simpson(10), ..base.clone() }));
+    methods.push(("split adaptive 1e-3".into(), RenderOptions { tolerance: 1e-3, ..base.clone() }));
     let mut rows = Vec::new();
     for &w in &args.widths {
         let tf = bench_tf(w)?;
         eprintln!("width {w}: reference …");
         let t0 = Instant::now();
-        let reference = raysplit::render(&vol, &tf, &cam, &RenderOptions { method: Method::Reference, ..base }, &ctrl)?;
+        let reference =
+            raysplit::render(&vol, &tf, &cam, &RenderOptions { method: Method::Reference, ..base.clone() }, &ctrl)?;
         let t_ref = t0.elapsed().as_secs_f64();
         rows.push(Row {
             width: w,

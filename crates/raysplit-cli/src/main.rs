@@ -42,7 +42,7 @@ enum Command {
 /// Options shared by render and bench that override a scene's `render` block.
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct MethodArgs {
-    /// split | stepping | reference
+    /// split | stepping | reference | preintegrated | scale_invariant | isosurfaces
     #[arg(long)]
     method: Option<String>,
     /// Step in voxels (stepping).
@@ -66,6 +66,35 @@ pub struct MethodArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Pre-integration table side (preintegrated).
+    #[arg(long)]
+    table_size: Option<usize>,
+    /// Isovalues, comma separated (isosurfaces).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    isovalues: Option<Vec<f64>>,
+    /// RGBA per isovalue, "r,g,b,a" separated by ';' (isosurfaces; default white, 0.5).
+    #[arg(long)]
+    iso_colors: Option<String>,
+    /// Phong shading with a headlight (split, stepping, isosurfaces).
+    #[arg(long)]
+    shading: bool,
+    /// scale_invariant by constant stepping instead of analytic splitting.
+    #[arg(long)]
+    si_stepping: bool,
+}
+
+fn parse_iso_colors(s: &str) -> Result<Vec<[f64; 4]>> {
+    s.split(';')
+        .map(|c| {
+            let v: Vec<f64> = c
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|_| anyhow::anyhow!("--iso-colors: {c:?} is not a list of numbers"))?;
+            <[f64; 4]>::try_from(v)
+                .map_err(|v| anyhow::anyhow!("--iso-colors: {c:?} has {} values, expected r,g,b,a", v.len()))
+        })
+        .collect()
 }
 
 impl MethodArgs {
@@ -92,6 +121,24 @@ impl MethodArgs {
         }
         if self.threads.is_some() {
             o.threads = self.threads;
+        }
+        if let Some(n) = self.table_size {
+            o.table_size = n;
+        }
+        if let Some(v) = &self.isovalues {
+            o.isovalues.clone_from(v);
+            if o.iso_colors.is_empty() {
+                o.iso_colors = vec![[1.0, 1.0, 1.0, 0.5]];
+            }
+        }
+        if let Some(c) = &self.iso_colors {
+            o.iso_colors = parse_iso_colors(c)?;
+        }
+        if self.shading {
+            o.shading = Some(raysplit::Shading::default());
+        }
+        if self.si_stepping {
+            o.si_stepping = true;
         }
         o.validate()?;
         Ok(o)
@@ -238,6 +285,10 @@ pub fn describe(o: &RenderOptions) -> String {
             raysplit::Quadrature::Simpson(n) => format!("simpson n={n}"),
             raysplit::Quadrature::Adaptive => format!("adaptive ε={:e}", o.tolerance),
         },
+        raysplit::Method::Preintegrated => format!("step {} voxel, table {}²", o.step, o.table_size),
+        raysplit::Method::ScaleInvariant if o.si_stepping => format!("stepping {} voxel", o.step),
+        raysplit::Method::ScaleInvariant => format!("analytic ε={:e}", o.tolerance),
+        raysplit::Method::Isosurfaces => format!("{} isovalues", o.isovalues.len()),
     }
 }
 

@@ -53,6 +53,22 @@ fn renders_default_scene_to_png_and_npy() {
 }
 
 #[test]
+fn every_method_renders_from_the_cli() {
+    for args in [
+        vec!["--method", "preintegrated", "--step", "0.5", "--table-size", "64"],
+        vec!["--method", "scale_invariant"],
+        vec!["--method", "scale_invariant", "--si-stepping"],
+        vec!["--method", "isosurfaces", "--isovalues", "0.3,0.6", "--iso-colors", "1,0,0,0.5;0,0,1,0.5", "--shading"],
+        vec!["--shading"],
+        vec!["--method", "stepping", "--shading"],
+        vec!["--method", "reference"],
+    ] {
+        let out = bin().args(["render", "--size", "12x12", "-q", "-o"]).arg(tmp("m.png")).args(&args).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+}
+
+#[test]
 fn example_scene_equals_embedded_default() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/marschner_lobb.json");
     let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
@@ -68,6 +84,23 @@ fn bad_input_gives_clear_errors() {
     fails_with(&["render", "--method", "magic", "--size", "4x4", "-o", "x.png"], "method");
     fails_with(&["render", "--tolerance=-1", "--size", "4x4", "-o", "x.png"], "tolerance");
     fails_with(&["render", "--size", "4x4", "-o", "x.tiff"], "extension");
+    fails_with(&["render", "--size", "4x4", "--method", "isosurfaces", "-o", "x.png"], "isovalues");
+    fails_with(
+        &[
+            "render",
+            "--size",
+            "4x4",
+            "--method",
+            "isosurfaces",
+            "--isovalues",
+            "0.5",
+            "--iso-colors",
+            "1,1",
+            "-o",
+            "x.png",
+        ],
+        "iso-colors",
+    );
     let bad_tf = tmp("bad_tf.json");
     std::fs::write(
         &bad_tf,

@@ -207,6 +207,16 @@ pub struct RenderSpec {
     pub emission: Option<String>,
     /// Linear RGB background for PNG output.
     pub background: Option<[f64; 3]>,
+    /// Pre-integration table side.
+    pub table_size: Option<usize>,
+    /// Isovalues (`isosurfaces`).
+    pub isovalues: Option<Vec<f64>>,
+    /// RGBA per isovalue.
+    pub iso_colors: Option<Vec<[f64; 4]>>,
+    /// Phong shading with default weights (`true`) or none.
+    pub shading: Option<bool>,
+    /// `scale_invariant` by stepping.
+    pub si_stepping: Option<bool>,
 }
 
 fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
@@ -308,6 +318,17 @@ impl Scene {
         if let Some(em) = &r.emission {
             o.emission = emission(em).map_err(&e)?;
         }
+        if let Some(n) = r.table_size {
+            o.table_size = n;
+        }
+        if let Some(v) = &r.isovalues {
+            o.isovalues.clone_from(v);
+            o.iso_colors = r.iso_colors.clone().unwrap_or_else(|| vec![[1.0, 1.0, 1.0, 0.5]]);
+        }
+        if r.shading == Some(true) {
+            o.shading = Some(raysplit::Shading::default());
+        }
+        o.si_stepping = r.si_stepping.unwrap_or(false);
         o.validate().map_err(e)?;
         Ok(o)
     }

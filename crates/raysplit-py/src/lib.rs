@@ -620,6 +620,42 @@ impl PyCamera {
 // ---------------------------------------------------------------------------------------------
 // Rendering
 
+/// The mode-specific keywords of `render` and `integrate_rays`.
+#[derive(Default)]
+struct ModeArgs {
+    table_size: usize,
+    isovalues: Option<Vec<f64>>,
+    iso_colors: Option<Vec<Vec<f64>>>,
+    shading: Option<raysplit::Shading>,
+    si_stepping: bool,
+}
+
+fn shading_arg(v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<raysplit::Shading>> {
+    let Some(v) = v else { return Ok(None) };
+    if v.is_none() {
+        return Ok(None);
+    }
+    if let Ok(b) = v.extract::<bool>() {
+        return Ok(b.then(raysplit::Shading::default));
+    }
+    let d = v
+        .cast::<PyDict>()
+        .map_err(|_| value_err("shading", "expected True/False or a dict of ambient, diffuse, specular, shininess"))?;
+    let mut s = raysplit::Shading::default();
+    for (k, val) in d.iter() {
+        let k: String = k.extract()?;
+        let x: f64 = val.extract().map_err(|_| value_err("shading", format!("{k} must be a number")))?;
+        match k.as_str() {
+            "ambient" => s.ambient = x,
+            "diffuse" => s.diffuse = x,
+            "specular" => s.specular = x,
+            "shininess" => s.shininess = x,
+            other => return Err(value_err("shading", format!("unknown key {other:?}"))),
+        }
+    }
+    Ok(Some(s))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn options(
     method: &str,
@@ -631,6 +667,7 @@ fn options(
     emission: &str,
     threads: Option<usize>,
     backend: &str,
+    modes: ModeArgs,
 ) -> PyResult<RenderOptions> {
     match backend {
         "cpu" => {}
@@ -650,6 +687,21 @@ fn options(
         emission: raysplit_io::scene::emission(emission).map_err(core_err)?,
         precision: precision.parse::<Precision>().map_err(core_err)?,
         threads,
+        table_size: modes.table_size,
+        isovalues: modes.isovalues.unwrap_or_default(),
+        iso_colors: modes
+            .iso_colors
+            .unwrap_or_else(|| vec![vec![1.0, 1.0, 1.0, 0.5]])
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| {
+                c.try_into().map_err(|c: Vec<f64>| {
+                    value_err("iso_colors", format!("colour {i} has {} values, expected RGBA (4)", c.len()))
+                })
+            })
+            .collect::<PyResult<_>>()?,
+        shading: modes.shading,
+        si_stepping: modes.si_stepping,
     };
     o.validate().map_err(core_err)?;
     Ok(o)
@@ -658,7 +710,12 @@ fn options(
 /// Renders ``volume`` through ``camera``: float32 premultiplied linear RGBA, shape
 /// (height, width, 4), row 0 at the top. Releases the GIL; Ctrl-C raises KeyboardInterrupt.
 ///
-/// ``method``: "split" (default), "stepping" or "reference" (f64 ground truth).
+/// ``method``: "split" (default), "stepping", "reference" (f64 ground truth),
+/// "preintegrated" (``table_size`` × ``table_size`` table, default 512), "scale_invariant"
+/// (σ per unit of data value; ``si_stepping=True`` for the stepping version) or "isosurfaces"
+/// (``isovalues=[...]``, ``iso_colors=[[r, g, b, a], ...]`` with opacity ``a`` per crossing).
+/// ``shading``: True (Phong, headlight) or a dict of ambient/diffuse/specular/shininess, for
+/// split, stepping and isosurfaces.
 /// ``tolerance``: absolute error bound per channel (split adaptive) and early termination.
 /// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
 /// ``samples``: Simpson sub-intervals (alone it implies "simpson"). ``precision``: "f64"
@@ -673,7 +730,8 @@ fn options(
 /// ((24, 32, 4), 'float32')
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, *, method="split", tolerance=1e-3, step=0.1, quadrature=None, samples=None,
-                    precision="f64", emission="by_parts", threads=None, backend="cpu"))]
+                    precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512, isovalues=None,
+                    iso_colors=None, shading=None, si_stepping=false))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -689,8 +747,14 @@ fn render<'py>(
     emission: &str,
     threads: Option<usize>,
     backend: &str,
+    table_size: usize,
+    isovalues: Option<Vec<f64>>,
+    iso_colors: Option<Vec<Vec<f64>>>,
+    shading: Option<&Bound<'_, PyAny>>,
+    si_stepping: bool,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend)?;
+    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping };
+    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
     let img = interruptible(py, |ctrl| raysplit::render(vol, tf, cam, &opts, ctrl))?;
     PyArray1::from_vec(py, img.data).reshape([img.height, img.width, 4])
@@ -728,7 +792,8 @@ fn rows3(py: Python<'_>, field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64
 /// True
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, *, method="reference", tolerance=1e-3, step=0.1, quadrature=None,
-                    samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu"))]
+                    samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512,
+                    isovalues=None, iso_colors=None, shading=None, si_stepping=false))]
 #[allow(clippy::too_many_arguments)]
 fn integrate_rays<'py>(
     py: Python<'py>,
@@ -745,8 +810,14 @@ fn integrate_rays<'py>(
     emission: &str,
     threads: Option<usize>,
     backend: &str,
+    table_size: usize,
+    isovalues: Option<Vec<f64>>,
+    iso_colors: Option<Vec<Vec<f64>>>,
+    shading: Option<&Bound<'_, PyAny>>,
+    si_stepping: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend)?;
+    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping };
+    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let o = rows3(py, "origins", origins)?;
     let d = rows3(py, "directions", directions)?;
     let (vol, tf) = (&volume.inner, &tf.inner);

@@ -74,48 +74,74 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
     [f0[0] + p[2] * h[0], f0[1] + p[2] * h[1] + d[2] * h[0], f0[2] + p[2] * h[2] + d[2] * h[1], d[2] * h[2]]
 }
 
-/// Splits `[0, len]` of a cell's cubic where it crosses TF control points (DESIGN §6.4): on
-/// each monotone piece the reachable points are crossed once each, in value order, so the
-/// roots come out in ray order with no sorting. Calls `emit(s0, s1, interval)` for each
-/// segment (pieces in the same TF interval merged); stops early when `emit` returns false.
-/// Returns false if stopped.
+/// Number of `d` values `<= v` / `< v` in a sorted slice.
+#[inline(always)]
+fn upper<T: Real>(d: &[T], v: T) -> usize {
+    d.partition_point(|&x| x <= v)
+}
+#[inline(always)]
+fn lower<T: Real>(d: &[T], v: T) -> usize {
+    d.partition_point(|&x| x < v)
+}
+
+/// Visits, in ray order, every point of `[0, len]` where a cell's cubic crosses one of the
+/// sorted values `d` (DESIGN §6.4): the cubic is cut at the roots of `v′` into monotone pieces;
+/// on each piece every value strictly between its end values is crossed exactly once, in
+/// increasing or decreasing order, so iterating the values in that order yields the roots in
+/// ray order with no sorting and no ambiguous cases. Calls `f(s, i, rising)` for a crossing of
+/// `d[i]`; stops early (returning false) when `f` returns false.
 #[inline]
-pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl FnMut(T, T, usize) -> bool) -> bool {
+pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut(T, usize, bool) -> bool) -> bool {
     let (b, nb) = monotone_pieces(c, len);
-    let mut s_start = T::zero();
-    let mut k = usize::MAX;
     for piece in 0..nb - 1 {
         let (sa, sb) = (b[piece], b[piece + 1]);
         let (va, vb) = (eval3(c, sa), eval3(c, sb));
-        if k == usize::MAX {
-            // The interval the ray starts in: on a control point, the side it moves into.
-            k = if vb >= va { tf.upper(va) } else { tf.lower(va) };
-        }
         let mut lo = sa;
         if vb > va {
-            for i in tf.upper(va)..tf.lower(vb) {
-                let r = monotone_root(c, tf.d[i], lo, sb);
-                if !emit(s_start, r, k) {
+            for i in upper(d, va)..lower(d, vb) {
+                let r = monotone_root(c, d[i], lo, sb);
+                if !f(r, i, true) {
                     return false;
                 }
-                (s_start, lo, k) = (r, r, i + 1);
+                lo = r;
             }
         } else if vb < va {
-            for i in (tf.upper(vb)..tf.lower(va)).rev() {
-                let r = monotone_root(c, tf.d[i], lo, sb);
-                if !emit(s_start, r, k) {
+            for i in (upper(d, vb)..lower(d, va)).rev() {
+                let r = monotone_root(c, d[i], lo, sb);
+                if !f(r, i, false) {
                     return false;
                 }
-                (s_start, lo, k) = (r, r, i);
+                lo = r;
             }
         }
     }
-    emit(s_start, len, k)
+    true
+}
+
+/// Splits `[0, len]` of a cell's cubic where it crosses TF control points
+/// ([`for_each_crossing`]). Calls `emit(s0, s1, interval)` for each segment, pieces in the
+/// same TF interval merged; stops early when `emit` returns false. Returns false if stopped.
+#[inline]
+pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl FnMut(T, T, usize) -> bool) -> bool {
+    // The interval the ray starts in: on a control point, the side it moves into.
+    let (b, _) = monotone_pieces(c, len);
+    let v0 = c[0];
+    let mut k = if eval3(c, b[1]) >= v0 { tf.upper(v0) } else { tf.lower(v0) };
+    let mut s_start = T::zero();
+    let go_on = for_each_crossing(c, len, &tf.d, |r, i, rising| {
+        if !emit(s_start, r, k) {
+            return false;
+        }
+        s_start = r;
+        k = if rising { i + 1 } else { i };
+        true
+    });
+    go_on && emit(s_start, len, k)
 }
 
 /// Composite Simpson of `g` over `[0, len]` with `n` (even) sub-intervals.
 #[inline]
-fn simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, n: usize) -> [T; K] {
+pub(crate) fn simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, n: usize) -> [T; K] {
     let h = len / T::c(n as f64);
     let mut acc = g(T::zero());
     let end = g(len);
@@ -148,7 +174,12 @@ struct Frame<T, const K: usize> {
 /// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: an explicit
 /// depth-first stack.
 #[inline]
-fn adaptive_simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, tol: T, max_depth: u32) -> [T; K] {
+pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
+    g: &impl Fn(T) -> [T; K],
+    len: T,
+    tol: T,
+    max_depth: u32,
+) -> [T; K] {
     let zero = T::zero();
     let sixth = T::c(1.0 / 6.0);
     let four = T::c(4.0);

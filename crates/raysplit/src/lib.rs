@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod error;
 pub mod integrate;
+pub mod modes;
 pub mod poly;
 pub mod real;
 pub mod render;
@@ -19,6 +20,7 @@ pub mod volume;
 pub use camera::{Camera, Projection};
 pub use error::{Error, Result};
 pub use integrate::{Emission, Quadrature};
+pub use modes::Shading;
 pub use real::Real;
 pub use render::{integrate_rays, render, Image, Method, Precision, RenderControl, RenderOptions, REFERENCE_TOLERANCE};
 pub use tf::TransferFunction;

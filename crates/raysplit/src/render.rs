@@ -7,6 +7,7 @@ use rayon::prelude::*;
 use crate::camera::{norm, Camera};
 use crate::error::{invalid, Error, Result};
 use crate::integrate::{integrate_ray, Emission, Quadrature, RayParams};
+use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
 use crate::traversal::box_interval;
@@ -21,6 +22,12 @@ pub enum Method {
     Stepping,
     /// f64 ground truth: splitting with adaptive quadrature to ~1e-12.
     Reference,
+    /// Constant stepping with a 2-D pre-integration table (Röttger/Engel).
+    Preintegrated,
+    /// Kraus' scale-invariant DVR, integrated in data space (σ per unit of value).
+    ScaleInvariant,
+    /// Semi-transparent isosurfaces at `isovalues`.
+    Isosurfaces,
 }
 
 impl Method {
@@ -30,6 +37,9 @@ impl Method {
             Method::Split => "split",
             Method::Stepping => "stepping",
             Method::Reference => "reference",
+            Method::Preintegrated => "preintegrated",
+            Method::ScaleInvariant => "scale_invariant",
+            Method::Isosurfaces => "isosurfaces",
         }
     }
 }
@@ -41,10 +51,15 @@ impl std::str::FromStr for Method {
             "split" => Ok(Method::Split),
             "stepping" => Ok(Method::Stepping),
             "reference" => Ok(Method::Reference),
-            "preintegrated" | "scale_invariant" | "isosurfaces" => {
-                Err(invalid("method", format!("{s:?} is not implemented yet; use split, stepping or reference")))
-            }
-            _ => Err(invalid("method", format!("{s:?}: expected one of split, stepping, reference"))),
+            "preintegrated" => Ok(Method::Preintegrated),
+            "scale_invariant" => Ok(Method::ScaleInvariant),
+            "isosurfaces" => Ok(Method::Isosurfaces),
+            _ => Err(invalid(
+                "method",
+                format!(
+                    "{s:?}: expected one of split, stepping, reference, preintegrated, scale_invariant, isosurfaces"
+                ),
+            )),
         }
     }
 }
@@ -70,7 +85,7 @@ impl std::str::FromStr for Precision {
 }
 
 /// Render options shared by every entry point. Defaults: split, adaptive, ε = 1e-3, f64.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RenderOptions {
     /// Integration method.
     pub method: Method,
@@ -87,6 +102,16 @@ pub struct RenderOptions {
     pub precision: Precision,
     /// Worker threads; `None` uses all cores.
     pub threads: Option<usize>,
+    /// Side of the pre-integration table (`preintegrated`).
+    pub table_size: usize,
+    /// Isovalues (`isosurfaces`), any order, distinct.
+    pub isovalues: Vec<f64>,
+    /// RGBA per isovalue (one for all, or one each); A is the opacity per crossing.
+    pub iso_colors: Vec<[f64; 4]>,
+    /// Phong shading (`split`, `stepping`, `isosurfaces`); `None` renders unshaded.
+    pub shading: Option<crate::modes::Shading>,
+    /// `scale_invariant` by constant stepping instead of analytic splitting.
+    pub si_stepping: bool,
 }
 
 impl Default for RenderOptions {
@@ -101,6 +126,11 @@ impl Default for RenderOptions {
             // of f32's ~1e-5 voxel position rounding, which costs ~3e-4 at 0.002-wide peaks.
             precision: Precision::F64,
             threads: None,
+            table_size: 512,
+            isovalues: Vec::new(),
+            iso_colors: Vec::new(),
+            shading: None,
+            si_stepping: false,
         }
     }
 }
@@ -128,14 +158,61 @@ impl RenderOptions {
                 return Err(invalid("threads", format!("{t}: must be in 1..=1024")));
             }
         }
+        if !(2..=4096).contains(&self.table_size) {
+            return Err(invalid("table_size", format!("{}: must be in 2..=4096", self.table_size)));
+        }
+        if let Some(sh) = &self.shading {
+            let all = [sh.ambient, sh.diffuse, sh.specular, sh.shininess];
+            if all.iter().any(|x| !x.is_finite() || *x < 0.0) {
+                return Err(invalid("shading", format!("{sh:?}: weights and shininess must be finite and ≥ 0")));
+            }
+            if matches!(self.method, Method::Reference | Method::Preintegrated | Method::ScaleInvariant) {
+                return Err(invalid("shading", format!("not available for method {}", self.method.name())));
+            }
+        }
+        if self.method == Method::Isosurfaces {
+            self.iso_table::<f64>()?;
+        }
         Ok(())
+    }
+
+    /// Sorted isovalues with their RGBA, validated.
+    fn iso_table<T: Real>(&self) -> Result<crate::modes::IsoTable<T>> {
+        let (v, c) = (&self.isovalues, &self.iso_colors);
+        if v.is_empty() {
+            return Err(invalid("isovalues", "isosurfaces needs at least one isovalue"));
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(invalid("isovalues", format!("{v:?}: must be finite")));
+        }
+        if c.len() != 1 && c.len() != v.len() {
+            return Err(invalid(
+                "iso_colors",
+                format!("{} colours for {} isovalues (give 1 or one each)", c.len(), v.len()),
+            ));
+        }
+        for (i, rgba) in c.iter().enumerate() {
+            if rgba.iter().any(|x| !(0.0..=1.0).contains(x)) {
+                return Err(invalid("iso_colors", format!("colour {i} is {rgba:?}; components must lie in [0, 1]")));
+            }
+        }
+        let mut pairs: Vec<(f64, [f64; 4])> =
+            v.iter().enumerate().map(|(i, &x)| (x, c[if c.len() == 1 { 0 } else { i }])).collect();
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if pairs.windows(2).any(|w| w[0].0 == w[1].0) {
+            return Err(invalid("isovalues", format!("{v:?}: values must be distinct")));
+        }
+        Ok(crate::modes::IsoTable {
+            values: pairs.iter().map(|p| T::c(p.0)).collect(),
+            rgba: pairs.iter().map(|p| p.1.map(T::c)).collect(),
+        })
     }
 
     fn params<T: Real>(&self, min_spacing: f64) -> RayParams<T> {
         let (tol, quadrature, emission, stepping) = match self.method {
             Method::Reference => (REFERENCE_TOLERANCE, Quadrature::Adaptive, Emission::ByParts, false),
-            Method::Split => (self.tolerance, self.quadrature, self.emission, false),
             Method::Stepping => (self.tolerance, self.quadrature, self.emission, true),
+            _ => (self.tolerance, self.quadrature, self.emission, false),
         };
         let quadrature = match quadrature {
             Quadrature::Simpson(n) => Quadrature::Simpson(n + n % 2),
@@ -222,6 +299,38 @@ impl Rays for ListRays<'_> {
     }
 }
 
+/// Everything one ray needs besides its geometry.
+struct RayCtx<'a, T> {
+    method: Method,
+    si_stepping: bool,
+    tf: &'a TfTable<T>,
+    params: RayParams<T>,
+    preint: Option<&'a PreintTable>,
+    iso: Option<&'a IsoTable<T>>,
+    shading: Option<&'a ShadeParams<T>>,
+    value_span: T,
+}
+
+/// Integrates one grid-space ray by the context's method; `dw` is the unit world direction.
+#[inline]
+fn trace<T: Real, S: Voxel>(ctx: &RayCtx<'_, T>, grid: &Grid<'_, S>, o: [T; 3], d: [T; 3], dw: [T; 3]) -> [T; 4] {
+    let zero = T::zero();
+    let d = d.map(|x| if x == zero { zero } else { x }); // −0.0 → +0.0
+    let Some((t0, t1)) = box_interval(o, d, grid.dims) else {
+        return [zero; 4];
+    };
+    let (tf, p) = (ctx.tf, &ctx.params);
+    match (ctx.method, ctx.shading, ctx.preint, ctx.iso) {
+        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, dw, o, d, t0, t1),
+        (Method::Preintegrated, _, Some(table), _) => modes::preintegrated(grid, tf, p, table, o, d, t0, t1),
+        (Method::ScaleInvariant, ..) if ctx.si_stepping => modes::scale_invariant_stepping(grid, tf, p, o, d, t0, t1),
+        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, o, d, t0, t1),
+        (Method::Stepping, Some(sh), ..) => modes::stepping_shaded(grid, tf, p, sh, dw, o, d, t0, t1),
+        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, dw, o, d, t0, t1),
+        _ => integrate_ray(grid, tf, p, o, d),
+    }
+}
+
 /// Runs `T`/`S`-generic work over all rays in chunks; output per ray via `store`.
 fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     vol: &Volume,
@@ -236,6 +345,21 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let grid = Grid { data, dims: vol.dims() };
     let table: TfTable<T> = tf.table();
     let params: RayParams<T> = opts.params(vol.min_spacing());
+    let (vmin, vmax) = vol.value_range();
+    let preint = (opts.method == Method::Preintegrated)
+        .then(|| PreintTable::get(tf, opts.step * vol.min_spacing(), vmin, vmax, opts.table_size));
+    let iso = if opts.method == Method::Isosurfaces { Some(opts.iso_table::<T>()?) } else { None };
+    let shading = opts.shading.as_ref().map(|s| ShadeParams::<T>::new(s, vol.spacing()));
+    let ctx = RayCtx {
+        method: opts.method,
+        si_stepping: opts.si_stepping,
+        tf: &table,
+        params,
+        preint: preint.as_deref(),
+        iso: iso.as_ref(),
+        shading: shading.as_ref(),
+        value_span: T::c(vmax - vmin),
+    };
     let origin = vol.origin();
     let dims = vol.dims();
     let spacing = vol.spacing();
@@ -265,7 +389,8 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                     }
                     _ => o,
                 };
-                *slot = store(integrate_ray(&grid, &table, &params, o.map(T::c), d.map(T::c)));
+                let dw: [T; 3] = std::array::from_fn(|a| T::c(d_w[a] * inv_len));
+                *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw));
             }
             let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
             if let Some(p) = ctrl.progress {

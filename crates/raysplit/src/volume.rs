@@ -180,9 +180,9 @@ impl<S: Voxel> Grid<'_, S> {
         ]
     }
 
-    /// Trilinear value at a grid-space point inside the box (clamped to it).
+    /// The cell holding a grid-space point (clamped to the box) and the local coordinates.
     #[inline(always)]
-    pub fn sample<T: Real>(&self, p: [T; 3]) -> T {
+    pub fn locate<T: Real>(&self, p: [T; 3]) -> ([usize; 3], [T; 3]) {
         let mut cell = [0usize; 3];
         let mut f = [T::zero(); 3];
         for a in 0..3 {
@@ -192,8 +192,14 @@ impl<S: Voxel> Grid<'_, S> {
             cell[a] = i;
             f[a] = (x - T::c(i as f64)).max(T::zero()).min(T::one());
         }
-        let c = self.corners::<T>(cell);
-        trilinear(&c, f)
+        (cell, f)
+    }
+
+    /// Trilinear value at a grid-space point inside the box (clamped to it).
+    #[inline(always)]
+    pub fn sample<T: Real>(&self, p: [T; 3]) -> T {
+        let (cell, f) = self.locate(p);
+        trilinear(&self.corners::<T>(cell), f)
     }
 }
 

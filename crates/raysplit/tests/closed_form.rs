@@ -8,16 +8,16 @@ use raysplit::{integrate_rays, Method, Precision, Quadrature, RenderControl, Ren
 /// All method configurations under test, with the error each must reach on a closed form.
 fn configs() -> Vec<(&'static str, RenderOptions, f64)> {
     let base = RenderOptions { tolerance: 1e-6, ..RenderOptions::default() };
-    let f32b = RenderOptions { precision: Precision::F32, tolerance: 1e-4, ..base };
-    let f64b = RenderOptions { precision: Precision::F64, ..base };
+    let f32b = RenderOptions { precision: Precision::F32, tolerance: 1e-4, ..base.clone() };
+    let f64b = RenderOptions { precision: Precision::F64, ..base.clone() };
     vec![
-        ("reference", RenderOptions { method: Method::Reference, ..base }, 1e-11),
-        ("split adaptive f64", f64b, 1e-6),
-        ("split simpson-10 f64", RenderOptions { quadrature: Quadrature::Simpson(10), ..f64b }, 1e-6),
-        ("split adaptive f32", f32b, 1e-4),
-        ("split direct f64", RenderOptions { emission: raysplit::Emission::Direct, ..f64b }, 1e-6),
-        ("stepping 0.01 f64", RenderOptions { method: Method::Stepping, step: 0.01, ..f64b }, 1e-6),
-        ("stepping 0.05 f32", RenderOptions { method: Method::Stepping, step: 0.05, ..f32b }, 2e-4),
+        ("reference", RenderOptions { method: Method::Reference, ..base.clone() }, 1e-11),
+        ("split adaptive f64", f64b.clone(), 1e-6),
+        ("split simpson-10 f64", RenderOptions { quadrature: Quadrature::Simpson(10), ..f64b.clone() }, 1e-6),
+        ("split adaptive f32", f32b.clone(), 1e-4),
+        ("split direct f64", RenderOptions { emission: raysplit::Emission::Direct, ..f64b.clone() }, 1e-6),
+        ("stepping 0.01 f64", RenderOptions { method: Method::Stepping, step: 0.01, ..f64b.clone() }, 1e-6),
+        ("stepping 0.05 f32", RenderOptions { method: Method::Stepping, step: 0.05, ..f32b.clone() }, 2e-4),
     ]
 }
 

@@ -1,0 +1,574 @@
+//! The paper's other modes (DESIGN §5): pre-integrated stepping, scale-invariant DVR in data
+//! space, multiple semi-transparent isosurfaces, and Phong shading with the analytic gradient.
+
+use std::sync::{Arc, Mutex};
+
+use crate::integrate::{for_each_crossing, segment, split_cell, Emission, Quadrature, RayParams, Rgba};
+use crate::poly::{eval3, monotone_pieces};
+use crate::real::Real;
+use crate::tf::{TfTable, TransferFunction};
+use crate::traversal::CellWalk;
+use crate::volume::{Grid, Voxel};
+
+// ---------------------------------------------------------------------------------------------
+// Shading
+
+/// Phong shading with a headlight (light at the eye, in camera space): the emitted colour is
+/// `c·(ambient + diffuse·|n·l|) + specular·|n·l|^shininess`, all of it weighted by σ like the
+/// colour (the specular term is emission too, not added independently of absorption).
+/// Two-sided (`|n·l|`), since a DVR gradient has no inside. The ε bound assumes shaded colours
+/// ≤ 1, which holds when ambient + diffuse + specular ≤ 1 (the defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shading {
+    /// Ambient weight.
+    pub ambient: f64,
+    /// Diffuse weight.
+    pub diffuse: f64,
+    /// Specular weight.
+    pub specular: f64,
+    /// Phong exponent.
+    pub shininess: f64,
+}
+
+impl Default for Shading {
+    fn default() -> Self {
+        Shading { ambient: 0.3, diffuse: 0.6, specular: 0.1, shininess: 20.0 }
+    }
+}
+
+/// Gradient of the trilinear interpolant of corners `c[x+2y+4z]` at local `f ∈ [0,1]³`, in
+/// grid units (per vertex step).
+#[inline(always)]
+pub fn trilinear_gradient<T: Real>(c: &[T; 8], f: [T; 3]) -> [T; 3] {
+    let one = T::one();
+    let (x, y, z) = (f[0], f[1], f[2]);
+    let (mx, my, mz) = (one - x, one - y, one - z);
+    [
+        my * mz * (c[1] - c[0]) + y * mz * (c[3] - c[2]) + my * z * (c[5] - c[4]) + y * z * (c[7] - c[6]),
+        mx * mz * (c[2] - c[0]) + x * mz * (c[3] - c[1]) + mx * z * (c[6] - c[4]) + x * z * (c[7] - c[5]),
+        mx * my * (c[4] - c[0]) + x * my * (c[5] - c[1]) + mx * y * (c[6] - c[2]) + x * y * (c[7] - c[3]),
+    ]
+}
+
+/// Shading in working precision, with what it needs of the ray.
+#[derive(Debug, Clone, Copy)]
+pub struct ShadeParams<T> {
+    /// Weights.
+    pub ambient: T,
+    /// Diffuse weight.
+    pub diffuse: T,
+    /// Specular weight.
+    pub specular: T,
+    /// Exponent.
+    pub shininess: T,
+    /// 1 / spacing: grid gradient → world gradient.
+    pub inv_spacing: [T; 3],
+}
+
+impl<T: Real> ShadeParams<T> {
+    /// From the public parameters and the volume's spacing.
+    pub fn new(s: &Shading, spacing: [f64; 3]) -> Self {
+        ShadeParams {
+            ambient: T::c(s.ambient),
+            diffuse: T::c(s.diffuse),
+            specular: T::c(s.specular),
+            shininess: T::c(s.shininess),
+            inv_spacing: spacing.map(|x| T::c(1.0 / x)),
+        }
+    }
+
+    /// Shaded colour for base colour `c`, grid gradient `g`, world ray direction `d_world`
+    /// (unit). With a zero gradient the colour is left unshaded.
+    #[inline(always)]
+    pub fn shade(&self, c: [T; 3], g: [T; 3], d_world: [T; 3]) -> [T; 3] {
+        let gw = [g[0] * self.inv_spacing[0], g[1] * self.inv_spacing[1], g[2] * self.inv_spacing[2]];
+        let len = (gw[0] * gw[0] + gw[1] * gw[1] + gw[2] * gw[2]).sqrt();
+        if len == T::zero() {
+            return c;
+        }
+        // Headlight: the light comes from the eye, so l = h = −d and |n·l| = |n·h|.
+        let ndl = ((gw[0] * d_world[0] + gw[1] * d_world[1] + gw[2] * d_world[2]) / len).abs();
+        let spec = self.specular * ndl.powf(self.shininess);
+        let w = self.ambient + self.diffuse * ndl;
+        [c[0] * w + spec, c[1] * w + spec, c[2] * w + spec]
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Pre-integration
+
+/// A 2-D pre-integration table (Röttger et al. 2000; Engel et al. 2001): premultiplied RGBA of
+/// one step of length Δ over which the value runs linearly from `v_front` to `v_back`,
+/// sampled on an `n × n` grid over `[vmin, vmax]²`. Entries are computed by the same exact
+/// splitting as `split` (optical depth exact, emission adaptive to 1e-9) in f64, so the only
+/// approximations are the linear-v assumption and the bilinear lookup; `v_front == v_back`
+/// needs no special case (the 1-D form divides by zero there).
+#[derive(Debug)]
+pub struct PreintTable {
+    /// Side length.
+    pub n: usize,
+    /// Value range covered.
+    pub vmin: f64,
+    /// Value range covered.
+    pub vmax: f64,
+    /// Step length (world) the table is for.
+    pub step: f64,
+    /// `n × n` entries, row = front value index.
+    pub data: Vec<[f32; 4]>,
+}
+
+/// RGBA of one linear-v step `[v_front → v_back]` of length `len`: split at the TF points it
+/// crosses, each piece integrated by [`segment`].
+#[inline]
+pub fn linear_step<T: Real>(tf: &TfTable<T>, vf: T, vb: T, len: T, p: &RayParams<T>, tol: T) -> Rgba<T> {
+    let zero = T::zero();
+    let q = [vf, (vb - vf) / len, zero, zero];
+    let n = tf.d.len();
+    let mut rgb = [zero; 3];
+    let mut a = zero;
+    let mut trans = T::one();
+    split_cell(&q, len, tf, |s0, s1, k| {
+        let l = s1 - s0;
+        let iv = &tf.intervals[k];
+        if l <= zero || iv.sigma_max == zero {
+            return true;
+        }
+        let qs = [vf + q[1] * s0, q[1], zero, zero];
+        let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol);
+        for c in 0..3 {
+            rgb[c] += trans * e[c];
+        }
+        let next = trans * (-tau).exp();
+        a += trans - next;
+        trans = next;
+        true
+    });
+    [rgb[0], rgb[1], rgb[2], a]
+}
+
+type CacheKey = (Vec<u64>, u64, u64, u64, usize);
+static CACHE: Mutex<Vec<(CacheKey, Arc<PreintTable>)>> = Mutex::new(Vec::new());
+
+impl PreintTable {
+    /// The table for `tf`, step length `step` (world), values `[vmin, vmax]` and side `n`,
+    /// from a small cache (the last 4 tables) or computed in parallel.
+    pub fn get(tf: &TransferFunction, step: f64, vmin: f64, vmax: f64, n: usize) -> Arc<PreintTable> {
+        let mut bits: Vec<u64> = tf.density().iter().chain(tf.absorption()).map(|x| x.to_bits()).collect();
+        bits.extend(tf.color().iter().flatten().map(|x| x.to_bits()));
+        bits.push(tf.opacity_scale().to_bits());
+        let key = (bits, step.to_bits(), vmin.to_bits(), vmax.to_bits(), n);
+        if let Ok(cache) = CACHE.lock() {
+            if let Some((_, t)) = cache.iter().find(|(k, _)| *k == key) {
+                return Arc::clone(t);
+            }
+        }
+        let t = Arc::new(PreintTable::compute(tf, step, vmin, vmax, n));
+        if let Ok(mut cache) = CACHE.lock() {
+            if cache.len() >= 4 {
+                cache.remove(0);
+            }
+            cache.push((key, Arc::clone(&t)));
+        }
+        t
+    }
+
+    fn compute(tf: &TransferFunction, step: f64, vmin: f64, vmax: f64, n: usize) -> PreintTable {
+        use rayon::prelude::*;
+        let table = tf.table::<f64>();
+        let p = RayParams::<f64> {
+            stepping: false,
+            quadrature: Quadrature::Adaptive,
+            emission: Emission::ByParts,
+            quad_tolerance: 1e-9,
+            ert: 0.0,
+            step,
+            max_depth: 40,
+        };
+        let h = if n > 1 { (vmax - vmin) / (n - 1) as f64 } else { 0.0 };
+        let mut data = vec![[0f32; 4]; n * n];
+        data.par_chunks_mut(n).enumerate().for_each(|(i, row)| {
+            let vf = vmin + i as f64 * h;
+            for (j, out) in row.iter_mut().enumerate() {
+                let vb = vmin + j as f64 * h;
+                #[allow(clippy::cast_possible_truncation)]
+                {
+                    *out = linear_step(&table, vf, vb, step, &p, 1e-9).map(|x| x as f32);
+                }
+            }
+        });
+        PreintTable { n, vmin, vmax, step, data }
+    }
+
+    /// Bilinear lookup.
+    #[inline(always)]
+    pub fn lookup<T: Real>(&self, vf: T, vb: T) -> Rgba<T> {
+        let span = self.vmax - self.vmin;
+        let scale = if span > 0.0 { (self.n - 1) as f64 / span } else { 0.0 };
+        let last = (self.n - 1) as f64;
+        let x = ((vf.to_f64() - self.vmin) * scale).clamp(0.0, last);
+        let y = ((vb.to_f64() - self.vmin) * scale).clamp(0.0, last);
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let (i, j) = ((x as usize).min(self.n.saturating_sub(2)), (y as usize).min(self.n.saturating_sub(2)));
+        let (fx, fy) = (x - i as f64, y - j as f64);
+        let at = |a: usize, b: usize| self.data[(a * self.n + b).min(self.data.len() - 1)];
+        let (p00, p01, p10, p11) = (at(i, j), at(i, j + 1), at(i + 1, j), at(i + 1, j + 1));
+        std::array::from_fn(|c| {
+            let v0 = f64::from(p00[c]) * (1.0 - fy) + f64::from(p01[c]) * fy;
+            let v1 = f64::from(p10[c]) * (1.0 - fy) + f64::from(p11[c]) * fy;
+            T::c(v0 * (1.0 - fx) + v1 * fx)
+        })
+    }
+}
+
+/// Pre-integrated constant stepping: values sampled at step boundaries, each full step looked
+/// up in the table, the last partial step integrated directly with the same linear-v model.
+#[allow(clippy::too_many_arguments)]
+pub fn preintegrated<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    table: &PreintTable,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let len = t_exit - t_enter;
+    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
+    let rest = len - T::c(n_full as f64) * p.step;
+    let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
+    let mut out = [zero; 4];
+    let mut trans = T::one();
+    let mut vf = at(t_enter);
+    for i in 0..=n_full {
+        let (t1, step_rgba) = if i < n_full {
+            let t1 = t_enter + T::c((i + 1) as f64) * p.step;
+            let vb = at(t1);
+            (Some((t1, vb)), table.lookup(vf, vb))
+        } else if rest > zero {
+            let vb = at(t_exit);
+            (None, linear_step(tf, vf, vb, rest, p, p.quad_tolerance))
+        } else {
+            break;
+        };
+        for c in 0..4 {
+            out[c] += trans * step_rgba[c];
+        }
+        trans *= T::one() - step_rgba[3];
+        if trans < p.ert {
+            break;
+        }
+        match t1 {
+            Some((_, vb)) => vf = vb,
+            None => break,
+        }
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scale-invariant DVR (Kraus 2005)
+
+/// Scale-invariant DVR: the integral runs over the data values a ray passes through instead of
+/// its length, σ counting per unit of data value. Each cell's cubic is split at its extrema so
+/// every piece is monotone; a piece from `va` to `vb` is the path `v = va ± x`, `x ∈ [0, |vb − va|]`,
+/// which [`split_cell`] and [`segment`] integrate exactly like a ray segment (optical depth
+/// exact, emission by parts). Stretching the volume therefore leaves the image unchanged.
+#[allow(clippy::too_many_arguments)]
+pub fn scale_invariant<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    value_span: T,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let n = tf.d.len();
+    let tol_per_value = if value_span > zero { p.quad_tolerance / value_span } else { p.quad_tolerance };
+    let mut rgb = [zero; 3];
+    let mut a = zero;
+    let mut trans = T::one();
+    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+        let len = seg.t1 - seg.t0;
+        if len <= zero {
+            continue;
+        }
+        let corners = grid.corners::<T>(seg.cell);
+        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
+        if tf.empty_on(lo, hi) {
+            continue;
+        }
+        let cubic = crate::integrate::cell_cubic(&corners, local(o, d, seg.t0, seg.cell), d);
+        let (b, nb) = monotone_pieces(&cubic, len);
+        for piece in 0..nb - 1 {
+            let (va, vb) = (eval3(&cubic, b[piece]), eval3(&cubic, b[piece + 1]));
+            let path = (vb - va).abs();
+            if path <= zero {
+                continue;
+            }
+            let sgn = if vb > va { T::one() } else { -T::one() };
+            let q = [va, sgn, zero, zero];
+            let go_on = split_cell(&q, path, tf, |x0, x1, k| {
+                let l = x1 - x0;
+                let iv = &tf.intervals[k];
+                if l <= zero || iv.sigma_max == zero {
+                    return true;
+                }
+                let qs = [va + sgn * x0, sgn, zero, zero];
+                let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol_per_value * l / trans);
+                for c in 0..3 {
+                    rgb[c] += trans * e[c];
+                }
+                let next = trans * (-tau).exp();
+                a += trans - next;
+                trans = next;
+                trans >= p.ert
+            });
+            if !go_on {
+                return [rgb[0], rgb[1], rgb[2], a];
+            }
+        }
+    }
+    [rgb[0], rgb[1], rgb[2], a]
+}
+
+/// Scale-invariant DVR by constant stepping: per step, `α = 1 − exp(−σ(v_mid)·|Δv|)` with
+/// `v_mid` the mean of the values at the step's ends.
+#[allow(clippy::too_many_arguments)]
+pub fn scale_invariant_stepping<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let len = t_exit - t_enter;
+    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
+    let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
+    let mut out = [zero; 4];
+    let mut trans = T::one();
+    let mut vf = at(t_enter);
+    for i in 0..=n_full {
+        let t1 = if i < n_full { t_enter + T::c((i + 1) as f64) * p.step } else { t_exit };
+        let vb = at(t1);
+        let (sigma, c) = tf.eval((vf + vb) * T::c(0.5));
+        let alpha = -(-sigma * (vb - vf).abs()).exp_m1();
+        let w = trans * alpha;
+        for k in 0..3 {
+            out[k] += w * c[k];
+        }
+        out[3] += w;
+        trans -= w;
+        vf = vb;
+        if trans < p.ert {
+            break;
+        }
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// Isosurfaces
+
+/// Isovalues (sorted, distinct) with their colours and opacity per crossing.
+#[derive(Debug, Clone)]
+pub struct IsoTable<T> {
+    /// Isovalues, ascending.
+    pub values: Vec<T>,
+    /// Premultiplied-to-be RGB and opacity per crossing.
+    pub rgba: Vec<[T; 4]>,
+}
+
+#[inline(always)]
+fn local<T: Real>(o: [T; 3], d: [T; 3], t: T, cell: [usize; 3]) -> [T; 3] {
+    std::array::from_fn(|a| (o[a] + t * d[a] - T::c(cell[a] as f64)).max(T::zero()).min(T::one()))
+}
+
+/// Semi-transparent isosurfaces: every crossing of an isovalue, found by the exact root
+/// finder of the splitting (so two crossings inside one cell are never missed), blends its
+/// colour front to back with its opacity; optionally shaded at the hit with the gradient.
+#[allow(clippy::too_many_arguments)]
+pub fn isosurfaces<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    iso: &IsoTable<T>,
+    p: &RayParams<T>,
+    shading: Option<&ShadeParams<T>>,
+    d_world: [T; 3],
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let mut out = [zero; 4];
+    let mut trans = T::one();
+    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+        let len = seg.t1 - seg.t0;
+        if len <= zero {
+            continue;
+        }
+        let corners = grid.corners::<T>(seg.cell);
+        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
+        let first = iso.values.partition_point(|&v| v < lo);
+        if first >= iso.values.len() || iso.values[first] > hi {
+            continue;
+        }
+        let pl = local(o, d, seg.t0, seg.cell);
+        let cubic = crate::integrate::cell_cubic(&corners, pl, d);
+        let go_on = for_each_crossing(&cubic, len, &iso.values, |s, i, _| {
+            let [r, g, b, a] = iso.rgba[i];
+            let mut rgb = [r, g, b];
+            if let Some(sh) = shading {
+                let f = [pl[0] + s * d[0], pl[1] + s * d[1], pl[2] + s * d[2]].map(|x| x.max(zero).min(T::one()));
+                rgb = sh.shade(rgb, trilinear_gradient(&corners, f), d_world);
+            }
+            let w = trans * a;
+            for c in 0..3 {
+                out[c] += w * rgb[c];
+            }
+            out[3] += w;
+            trans -= w;
+            trans >= p.ert
+        });
+        if !go_on {
+            break;
+        }
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shaded split and stepping
+
+/// `split` with shading: the emission integrand `σ(u)·shade(c(u), ∇v(u))·e^{−P(u)}` has no
+/// by-parts shortcut, so the direct form goes to the segment quadrature.
+#[allow(clippy::too_many_arguments)]
+pub fn split_shaded<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    sh: &ShadeParams<T>,
+    d_world: [T; 3],
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let n = tf.d.len();
+    let total = t_exit - t_enter;
+    let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
+    let mut rgb = [zero; 3];
+    let mut a = zero;
+    let mut trans = T::one();
+    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+        let len = seg.t1 - seg.t0;
+        if len <= zero {
+            continue;
+        }
+        let corners = grid.corners::<T>(seg.cell);
+        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
+        if tf.empty_on(lo, hi) {
+            continue;
+        }
+        let pl = local(o, d, seg.t0, seg.cell);
+        let cubic = crate::integrate::cell_cubic(&corners, pl, d);
+        let go_on = split_cell(&cubic, len, tf, |s0, s1, k| {
+            let l = s1 - s0;
+            let iv = &tf.intervals[k];
+            if l <= zero || iv.sigma_max == zero {
+                return true;
+            }
+            let constant = k == 0 || k == n;
+            let q = crate::poly::shift3(&cubic, s0);
+            let (sig0, ss) =
+                (iv.sigma0 + if constant { zero } else { iv.sigma_slope * (q[0] - iv.d0) }, iv.sigma_slope);
+            let sg = [sig0, ss * q[1], ss * q[2], ss * q[3]];
+            let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
+            let depth = move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
+            let g = |u: T| -> [T; 3] {
+                let v = eval3(&q, u);
+                let x = if constant { zero } else { v - iv.d0 };
+                let c = std::array::from_fn(|ch| iv.color0[ch] + iv.color_slope[ch] * x);
+                let f = [pl[0] + (s0 + u) * d[0], pl[1] + (s0 + u) * d[1], pl[2] + (s0 + u) * d[2]]
+                    .map(|x| x.max(zero).min(T::one()));
+                let cs = sh.shade(c, trilinear_gradient(&corners, f), d_world);
+                let sig = (((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0]).max(zero);
+                let w = sig * (-depth(u)).exp();
+                [w * cs[0], w * cs[1], w * cs[2]]
+            };
+            let e = match p.quadrature {
+                Quadrature::Simpson(m) => crate::integrate::simpson(&g, l, m),
+                Quadrature::Adaptive => crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / trans, p.max_depth),
+            };
+            let tau = depth(l).max(zero);
+            for c in 0..3 {
+                rgb[c] += trans * e[c];
+            }
+            let next = trans * (-tau).exp();
+            a += trans - next;
+            trans = next;
+            trans >= p.ert
+        });
+        if !go_on {
+            break;
+        }
+    }
+    [rgb[0], rgb[1], rgb[2], a]
+}
+
+/// Constant stepping with shading: the same [`ShadeParams::shade`] at every sample.
+#[allow(clippy::too_many_arguments)]
+pub fn stepping_shaded<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    sh: &ShadeParams<T>,
+    d_world: [T; 3],
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+) -> Rgba<T> {
+    let zero = T::zero();
+    let len = t_exit - t_enter;
+    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
+    let rest = len - T::c(n_full as f64) * p.step;
+    let n = if rest > zero { n_full + 1 } else { n_full };
+    let mut out = [zero; 4];
+    let mut trans = T::one();
+    for i in 0..n {
+        let (t, dt) = if i < n_full {
+            (t_enter + (T::c(i as f64) + T::c(0.5)) * p.step, p.step)
+        } else {
+            (t_enter + T::c(n_full as f64) * p.step + T::c(0.5) * rest, rest)
+        };
+        let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+        let (cell, f) = grid.locate(x);
+        let corners = grid.corners::<T>(cell);
+        let v = crate::volume::trilinear(&corners, f);
+        let (sigma, c) = tf.eval(v);
+        if sigma == zero {
+            continue;
+        }
+        let cs = sh.shade(c, trilinear_gradient(&corners, f), d_world);
+        let alpha = -(-sigma * dt).exp_m1();
+        let w = trans * alpha;
+        for k in 0..3 {
+            out[k] += w * cs[k];
+        }
+        out[3] += w;
+        trans -= w;
+        if trans < p.ert {
+            break;
+        }
+    }
+    out
+}
