@@ -23,6 +23,9 @@ pub struct BenchArgs {
     /// Stepping sizes in voxels, comma separated.
     #[arg(long, default_value = "0.1,0.01", value_delimiter = ',')]
     steps: Vec<f64>,
+    /// Pre-integration step sizes in voxels, comma separated (empty: none).
+    #[arg(long, default_value = "0.1,0.01", value_delimiter = ',')]
+    preint_steps: Vec<f64>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -74,6 +77,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for &s in &args.steps {
         methods
             .push((format!("stepping {s} voxel"), RenderOptions { method: Method::Stepping, step: s, ..base.clone() }));
+    }
+    for &s in &args.preint_steps {
+        methods.push((
+            format!("preintegrated {s} voxel"),
+            RenderOptions { method: Method::Preintegrated, step: s, ..base.clone() },
+        ));
     }
     methods.push(("split simpson-10".into(), RenderOptions { quadrature: Quadrature::Simpson(10), ..base.clone() }));
     methods.push(("split adaptive 1e-3".into(), RenderOptions { tolerance: 1e-3, ..base.clone() }));

@@ -164,14 +164,14 @@ fn bad_input_gives_clear_errors() {
 fn bench_runs_at_a_tiny_size() {
     let dir = tmp("bench");
     let out = bin()
-        .args(["bench", "--n", "8", "--size", "8", "--widths", "0.05", "--steps", "0.5", "--out"])
+        .args(["bench", "--n", "8", "--size", "8", "--widths", "0.05", "--steps", "0.5", "--preint-steps", "0.5", "--out"])
         .arg(&dir)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["rows"].as_array().map(Vec::len), Some(4));
+    assert_eq!(report["rows"].as_array().map(Vec::len), Some(5));
     assert!(String::from_utf8_lossy(&out.stdout).contains("split adaptive"));
 }
 
