@@ -164,7 +164,20 @@ fn bad_input_gives_clear_errors() {
 fn bench_runs_at_a_tiny_size() {
     let dir = tmp("bench");
     let out = bin()
-        .args(["bench", "--n", "8", "--size", "8", "--widths", "0.05", "--steps", "0.5", "--preint-steps", "0.5", "--out"])
+        .args([
+            "bench",
+            "--n",
+            "8",
+            "--size",
+            "8",
+            "--widths",
+            "0.05",
+            "--steps",
+            "0.5",
+            "--preint-steps",
+            "0.5",
+            "--out",
+        ])
         .arg(&dir)
         .output()
         .unwrap();
