@@ -30,6 +30,16 @@ from ._raysplit import (
     to_srgb8,
 )
 
+
+def __getattr__(name):
+    # ``rs.bench`` is imported on first use: it is a harness, not part of rendering.
+    if name == "bench":
+        import importlib
+
+        return importlib.import_module(".bench", __name__)
+    raise AttributeError(f"module 'raysplit' has no attribute {name!r}")
+
+
 METHODS = ("split", "stepping", "reference", "preintegrated", "scale_invariant", "isosurfaces")
 """The integration methods available in this build."""
 
@@ -39,6 +49,7 @@ __all__ = [
     "Camera",
     "TransferFunction",
     "Volume",
+    "bench",
     "integrate_rays",
     "load_scene",
     "marschner_lobb",

@@ -605,6 +605,28 @@ impl PyCamera {
         let e = self.inner.target();
         (e[0], e[1], e[2])
     }
+    /// The up vector as given.
+    #[getter]
+    fn up(&self) -> (f64, f64, f64) {
+        let e = self.inner.up();
+        (e[0], e[1], e[2])
+    }
+    /// Vertical field of view in degrees (None for an orthographic camera).
+    #[getter]
+    fn fov_y(&self) -> Option<f64> {
+        match self.inner.projection() {
+            Projection::Perspective { fov_y } => Some(fov_y),
+            Projection::Orthographic { .. } => None,
+        }
+    }
+    /// World height of an orthographic view (None for a perspective camera).
+    #[getter]
+    fn view_height(&self) -> Option<f64> {
+        match self.inner.projection() {
+            Projection::Orthographic { height } => Some(height),
+            Projection::Perspective { .. } => None,
+        }
+    }
     fn __repr__(&self) -> String {
         format!(
             "Camera(eye={:?}, target={:?}, {:?}, {}×{})",

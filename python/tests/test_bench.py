@@ -1,0 +1,42 @@
+"""The evaluation harness keeps working (tiny size; timings are never asserted)."""
+
+import json
+import pathlib
+
+import pytest
+
+import raysplit as rs
+
+FIXTURE = pathlib.Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "ct-head-crop.nrrd"
+
+
+def test_tiny_harness_writes_a_complete_report(tmp_path):
+    pytest.importorskip("matplotlib")
+    report = rs.bench.run(tmp_path, "tiny", ct=FIXTURE, quiet=True)
+    for f in ("report.json", "report.md", "rec_curves.png", "time_vs_step.png", "error_images.png"):
+        assert (tmp_path / f).stat().st_size > 0, f
+    saved = json.loads((tmp_path / "report.json").read_text())
+    rows = saved["marschner_lobb"]["rows"]
+    methods = {r["method"] for r in rows}
+    assert {"reference", "split adaptive 1e-3", "split simpson-10", "stepping 0.5 voxel"} <= methods
+    for r in rows:
+        if "mse" in r:
+            assert len(r["rec_x"]) == len(r["rec_fraction"]) == 61
+            assert 0 <= r["rec_fraction"][0] <= r["rec_fraction"][-1] == 1.0
+            if r["method"].startswith("split adaptive"):
+                tol = float(r["method"].split()[-1])
+                assert r["max_error"] <= tol  # the bound holds in the harness too
+    ct = saved["ct"]
+    assert ct["rows"][0]["method"] == "reference" and any(r["method"].startswith("stepping") for r in ct["rows"])
+    assert "Marschner" in (tmp_path / "report.md").read_text()
+    assert report["level"] == "tiny"
+
+
+def test_vtk_mapping_on_a_constant_volume():
+    pytest.importorskip("vtk")
+    check = rs.bench.vtk_constant_check()
+    want = check["closed_form"]
+    for key in ("raysplit", "fixed_point", "gpu"):
+        got = check[key]
+        # VTK reads back 8-bit colour: within 2/255 of the closed form.
+        assert max(abs(a - b) for a, b in zip(got, want)) <= 2 / 255, (key, got, want)
