@@ -133,6 +133,7 @@ def render(
     iso_colors: Sequence[Sequence[float]] | None = ...,
     shading: bool | dict[str, float] | None = ...,
     si_stepping: bool = ...,
+    skip_empty: bool = ...,
 ) -> npt.NDArray[np.float32]: ...
 def integrate_rays(
     volume: Volume,
@@ -154,6 +155,7 @@ def integrate_rays(
     iso_colors: Sequence[Sequence[float]] | None = ...,
     shading: bool | dict[str, float] | None = ...,
     si_stepping: bool = ...,
+    skip_empty: bool = ...,
 ) -> npt.NDArray[np.float64]: ...
 def to_srgb8(img: npt.ArrayLike, background: tuple[float, float, float] = ...) -> npt.NDArray[np.uint8]: ...
 def save_image(

@@ -353,6 +353,43 @@ def ct_section(cfg: dict, progress: Progress) -> dict:
     return {"size": [w, h], "rows": rows, "converged_stepping": converged}
 
 
+def perf_section(cfg: dict, progress: Progress) -> dict:
+    """Where the time goes: threads, pixel count, volume size, empty-space skipping."""
+    tf = peaks_tf(0.002)
+    size = cfg["perf_size"]
+    vol = rs.marschner_lobb(cfg["n"])
+    out = {"scene": f"marschner_lobb {cfg['n']}, peak width 0.002, split adaptive 1e-3"}
+
+    def t(v, cam, **kw):
+        return timed(lambda: rs.render(v, tf, cam, **kw))[1]
+
+    cam = rs.Camera.orbit(vol, width=size, height=size)
+    t(vol, cam)  # warm up: builds the macro grid once
+    one, two = t(vol, cam, threads=1), t(vol, cam, threads=2)
+    progress.step("perf: threads")
+    out["threads"] = {"1": one, "2": two, "speedup": one / two}
+    on, off = t(vol, cam), t(vol, cam, skip_empty=False)
+    progress.step("perf: empty-space skipping")
+    out["skip_empty"] = {"on": on, "off": off, "speedup": off / on}
+    rows = []
+    for px in (size // 2, size, size * 2):
+        c = rs.Camera.orbit(vol, width=px, height=px)
+        secs = t(vol, c)
+        rows.append({"pixels": px * px, "seconds": secs, "us_per_ray": 1e6 * secs / (px * px)})
+    progress.step("perf: pixel count")
+    out["pixel_count"] = rows
+    rows = []
+    for n in cfg["perf_volumes"]:
+        v = rs.marschner_lobb(n)
+        c = rs.Camera.orbit(v, width=size, height=size)
+        t(v, c)
+        secs = t(v, c)
+        rows.append({"n": n, "seconds": secs, "us_per_ray": 1e6 * secs / (size * size)})
+        progress.step(f"perf: volume {n}^3")
+    out["volume_size"] = rows
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 
 
@@ -398,6 +435,8 @@ def configs(level: str, ct: pathlib.Path | None) -> dict:
         "ct_size": (24, 16),
         "ct_simpson": [10],
         "ct_min_step": 0.25,
+        "perf_size": 16,
+        "perf_volumes": [8, 12],
     }
 
 
@@ -445,6 +484,17 @@ def markdown(report: dict) -> str:
         ]
     elif ct:
         lines += ["", f"CT section skipped: {ct.get('skipped')}"]
+    p = report.get("performance")
+    if p:
+        lines += [
+            "",
+            f"## Performance ({p['scene']})",
+            "",
+            f"- threads: 1 → {p['threads']['1']:.3f} s, 2 → {p['threads']['2']:.3f} s ({p['threads']['speedup']:.2f}×)",
+            f"- empty-space skipping: on {p['skip_empty']['on']:.3f} s, off {p['skip_empty']['off']:.3f} s ({p['skip_empty']['speedup']:.2f}×)",
+            "- pixel count: " + ", ".join(f"{r['pixels']} px {r['us_per_ray']:.2f} µs/ray" for r in p["pixel_count"]),
+            "- volume size: " + ", ".join(f"{r['n']}³ {r['us_per_ray']:.2f} µs/ray" for r in p["volume_size"]),
+        ]
     if "vtk_constant_check" in report:
         lines += [
             "",
@@ -484,6 +534,7 @@ def run(out, level: str = "quick", use_vtk: bool = True, plots: bool = True, qui
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} CPUs, {platform.system()}",
         "marschner_lobb": ml_section(cfg, out, progress, plots),
         "ct": ct_section(cfg, progress),
+        "performance": perf_section(cfg, progress),
     }
     if cfg["vtk"]:
         report["vtk_constant_check"] = vtk_constant_check()

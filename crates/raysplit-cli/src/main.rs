@@ -81,6 +81,9 @@ pub struct MethodArgs {
     /// scale_invariant by constant stepping instead of analytic splitting.
     #[arg(long)]
     si_stepping: bool,
+    /// Do not skip empty macro-cells (exact either way; for measuring what skipping saves).
+    #[arg(long)]
+    no_skip_empty: bool,
 }
 
 fn parse_iso_colors(s: &str) -> Result<Vec<[f64; 4]>> {
@@ -139,6 +142,9 @@ impl MethodArgs {
         }
         if self.si_stepping {
             o.si_stepping = true;
+        }
+        if self.no_skip_empty {
+            o.skip_empty = false;
         }
         o.validate()?;
         Ok(o)

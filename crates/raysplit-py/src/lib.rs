@@ -650,6 +650,7 @@ struct ModeArgs {
     iso_colors: Option<Vec<Vec<f64>>>,
     shading: Option<raysplit::Shading>,
     si_stepping: bool,
+    skip_empty: bool,
 }
 
 fn shading_arg(v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<raysplit::Shading>> {
@@ -724,6 +725,7 @@ fn options(
             .collect::<PyResult<_>>()?,
         shading: modes.shading,
         si_stepping: modes.si_stepping,
+        skip_empty: modes.skip_empty,
     };
     o.validate().map_err(core_err)?;
     Ok(o)
@@ -737,7 +739,8 @@ fn options(
 /// (σ per unit of data value; ``si_stepping=True`` for the stepping version) or "isosurfaces"
 /// (``isovalues=[...]``, ``iso_colors=[[r, g, b, a], ...]`` with opacity ``a`` per crossing).
 /// ``shading``: True (Phong, headlight) or a dict of ambient/diffuse/specular/shininess, for
-/// split, stepping and isosurfaces.
+/// split, stepping and isosurfaces. ``skip_empty``: skip empty macro-cells and cells (exact:
+/// the image is bit-identical either way; off only to measure what it saves).
 /// ``tolerance``: absolute error bound per channel (split adaptive) and early termination.
 /// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
 /// ``samples``: Simpson sub-intervals (alone it implies "simpson"). ``precision``: "f64"
@@ -753,7 +756,7 @@ fn options(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, *, method="split", tolerance=1e-3, step=0.1, quadrature=None, samples=None,
                     precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512, isovalues=None,
-                    iso_colors=None, shading=None, si_stepping=false))]
+                    iso_colors=None, shading=None, si_stepping=false, skip_empty=true))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -774,8 +777,9 @@ fn render<'py>(
     iso_colors: Option<Vec<Vec<f64>>>,
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
+    skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
-    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping };
+    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
     let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
     let img = interruptible(py, |ctrl| raysplit::render(vol, tf, cam, &opts, ctrl))?;
@@ -815,7 +819,7 @@ fn rows3(py: Python<'_>, field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, *, method="reference", tolerance=1e-3, step=0.1, quadrature=None,
                     samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512,
-                    isovalues=None, iso_colors=None, shading=None, si_stepping=false))]
+                    isovalues=None, iso_colors=None, shading=None, si_stepping=false, skip_empty=true))]
 #[allow(clippy::too_many_arguments)]
 fn integrate_rays<'py>(
     py: Python<'py>,
@@ -837,8 +841,9 @@ fn integrate_rays<'py>(
     iso_colors: Option<Vec<Vec<f64>>>,
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
+    skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping };
+    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
     let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let o = rows3(py, "origins", origins)?;
     let d = rows3(py, "directions", directions)?;

@@ -1,6 +1,7 @@
 //! Per-ray integrators of the emission–absorption model (DESIGN §1, §5, §6): analytic ray
 //! splitting and constant stepping, generic over the voxel type and the working precision.
 
+use crate::accel::{EmptySpace, SkippingWalk};
 use crate::poly::{eval3, monotone_pieces, monotone_root, shift3};
 use crate::real::Real;
 use crate::tf::{Interval, TfTable};
@@ -123,11 +124,19 @@ pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut
 /// same TF interval merged; stops early when `emit` returns false. Returns false if stopped.
 #[inline]
 pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl FnMut(T, T, usize) -> bool) -> bool {
-    // The interval the ray starts in: on a control point, the side it moves into.
-    let (b, _) = monotone_pieces(c, len);
+    // The interval the ray starts in: on a control point, the side it moves into, given by
+    // the first non-zero derivative at s = 0.
+    let zero = T::zero();
     let v0 = c[0];
-    let mut k = if eval3(c, b[1]) >= v0 { tf.upper(v0) } else { tf.lower(v0) };
-    let mut s_start = T::zero();
+    let falling = if c[1] != zero {
+        c[1] < zero
+    } else if c[2] != zero {
+        c[2] < zero
+    } else {
+        c[3] < zero
+    };
+    let mut k = if falling { tf.lower(v0) } else { tf.upper(v0) };
+    let mut s_start = zero;
     let go_on = for_each_crossing(c, len, &tf.d, |r, i, rising| {
         if !emit(s_start, r, k) {
             return false;
@@ -137,6 +146,25 @@ pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl F
         true
     });
     go_on && emit(s_start, len, k)
+}
+
+/// [`split_cell`] for a cell whose values lie in `[lo, hi]` (its corner range): when no control
+/// point lies strictly inside that range the whole cell is one segment of one interval, and the
+/// extrema and roots need not be computed at all (DESIGN §6.3, only reachable points).
+#[inline]
+pub fn split_cell_in<T: Real>(
+    c: &[T; 4],
+    len: T,
+    tf: &TfTable<T>,
+    lo: T,
+    hi: T,
+    mut emit: impl FnMut(T, T, usize) -> bool,
+) -> bool {
+    let k = tf.upper(lo);
+    if k == tf.d.len() || tf.d[k] >= hi {
+        return emit(T::zero(), len, k);
+    }
+    split_cell(c, len, tf, emit)
 }
 
 /// Composite Simpson of `g` over `[0, len]` with `n` (even) sub-intervals.
@@ -280,6 +308,7 @@ pub fn integrate_ray<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
+    empty: Option<EmptySpace<'_>>,
     o: [T; 3],
     d: [T; 3],
 ) -> Rgba<T> {
@@ -291,7 +320,7 @@ pub fn integrate_ray<T: Real, S: Voxel>(
     if p.stepping {
         stepping(grid, tf, p, o, d, t_enter, t_exit)
     } else {
-        split(grid, tf, p, o, d, t_enter, t_exit)
+        split(grid, tf, p, empty, o, d, t_enter, t_exit)
     }
 }
 
@@ -299,6 +328,7 @@ fn split<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
+    empty: Option<EmptySpace<'_>>,
     o: [T; 3],
     d: [T; 3],
     t_enter: T,
@@ -312,7 +342,7 @@ fn split<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             continue;
@@ -334,7 +364,7 @@ fn split<T: Real, S: Voxel>(
             local[a] = x.max(zero).min(T::one());
         }
         let cubic = cell_cubic(&corners, local, d);
-        let go_on = split_cell(&cubic, len, tf, |s0, s1, k| {
+        let go_on = split_cell_in(&cubic, len, tf, lo, hi, |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {

@@ -6,6 +6,7 @@
 //! ([`integrate::cell_cubic`]), splits it at TF control points ([`integrate::split_cell`]) and
 //! integrates each segment ([`integrate::segment`]), compositing front to back.
 
+pub mod accel;
 pub mod camera;
 pub mod error;
 pub mod integrate;

@@ -3,7 +3,8 @@
 
 use std::sync::{Arc, Mutex};
 
-use crate::integrate::{for_each_crossing, segment, split_cell, Emission, Quadrature, RayParams, Rgba};
+use crate::accel::{EmptySpace, SkippingWalk};
+use crate::integrate::{for_each_crossing, segment, split_cell, split_cell_in, Emission, Quadrature, RayParams, Rgba};
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
@@ -281,6 +282,7 @@ pub fn scale_invariant<T: Real, S: Voxel>(
     tf: &TfTable<T>,
     p: &RayParams<T>,
     value_span: T,
+    empty: Option<EmptySpace<'_>>,
     o: [T; 3],
     d: [T; 3],
     t_enter: T,
@@ -292,7 +294,7 @@ pub fn scale_invariant<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             continue;
@@ -401,6 +403,7 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     p: &RayParams<T>,
     shading: Option<&ShadeParams<T>>,
     d_world: [T; 3],
+    empty: Option<EmptySpace<'_>>,
     o: [T; 3],
     d: [T; 3],
     t_enter: T,
@@ -409,7 +412,7 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     let zero = T::zero();
     let mut out = [zero; 4];
     let mut trans = T::one();
-    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             continue;
@@ -456,6 +459,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
     p: &RayParams<T>,
     sh: &ShadeParams<T>,
     d_world: [T; 3],
+    empty: Option<EmptySpace<'_>>,
     o: [T; 3],
     d: [T; 3],
     t_enter: T,
@@ -468,7 +472,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in CellWalk::new(o, d, grid.dims, t_enter, t_exit) {
+    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             continue;
@@ -480,7 +484,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
         }
         let pl = local(o, d, seg.t0, seg.cell);
         let cubic = crate::integrate::cell_cubic(&corners, pl, d);
-        let go_on = split_cell(&cubic, len, tf, |s0, s1, k| {
+        let go_on = split_cell_in(&cubic, len, tf, lo, hi, |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {

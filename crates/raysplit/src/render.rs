@@ -4,6 +4,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
+use crate::accel::{CellMask, EmptySpace};
 use crate::camera::{norm, Camera};
 use crate::error::{invalid, Error, Result};
 use crate::integrate::{integrate_ray, Emission, Quadrature, RayParams};
@@ -112,6 +113,8 @@ pub struct RenderOptions {
     pub shading: Option<crate::modes::Shading>,
     /// `scale_invariant` by constant stepping instead of analytic splitting.
     pub si_stepping: bool,
+    /// Skip empty macro-cells (exact; off only to measure what it saves).
+    pub skip_empty: bool,
 }
 
 impl Default for RenderOptions {
@@ -131,6 +134,7 @@ impl Default for RenderOptions {
             iso_colors: Vec::new(),
             shading: None,
             si_stepping: false,
+            skip_empty: true,
         }
     }
 }
@@ -309,6 +313,7 @@ struct RayCtx<'a, T> {
     iso: Option<&'a IsoTable<T>>,
     shading: Option<&'a ShadeParams<T>>,
     value_span: T,
+    empty: Option<EmptySpace<'a>>,
 }
 
 /// Integrates one grid-space ray by the context's method; `dw` is the unit world direction.
@@ -321,13 +326,13 @@ fn trace<T: Real, S: Voxel>(ctx: &RayCtx<'_, T>, grid: &Grid<'_, S>, o: [T; 3], 
     };
     let (tf, p) = (ctx.tf, &ctx.params);
     match (ctx.method, ctx.shading, ctx.preint, ctx.iso) {
-        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, dw, o, d, t0, t1),
+        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, dw, ctx.empty, o, d, t0, t1),
         (Method::Preintegrated, _, Some(table), _) => modes::preintegrated(grid, tf, p, table, o, d, t0, t1),
         (Method::ScaleInvariant, ..) if ctx.si_stepping => modes::scale_invariant_stepping(grid, tf, p, o, d, t0, t1),
-        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, o, d, t0, t1),
+        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, ctx.empty, o, d, t0, t1),
         (Method::Stepping, Some(sh), ..) => modes::stepping_shaded(grid, tf, p, sh, dw, o, d, t0, t1),
-        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, dw, o, d, t0, t1),
-        _ => integrate_ray(grid, tf, p, o, d),
+        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, dw, ctx.empty, o, d, t0, t1),
+        _ => integrate_ray(grid, tf, p, ctx.empty, o, d),
     }
 }
 
@@ -350,6 +355,24 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         .then(|| PreintTable::get(tf, opts.step * vol.min_spacing(), vmin, vmax, opts.table_size));
     let iso = if opts.method == Method::Isosurfaces { Some(opts.iso_table::<T>()?) } else { None };
     let shading = opts.shading.as_ref().map(|s| ShadeParams::<T>::new(s, vol.spacing()));
+    let uses_cells =
+        matches!(opts.method, Method::Split | Method::Reference | Method::ScaleInvariant | Method::Isosurfaces)
+            && !(opts.method == Method::ScaleInvariant && opts.si_stepping);
+    let masks = (opts.skip_empty && uses_cells).then(|| {
+        let mg = vol.macro_grid();
+        match &iso {
+            Some(iso) => {
+                let v = &iso.values;
+                let cells = CellMask::build::<T, S>(&grid, |lo, hi| {
+                    let first = v.partition_point(|&x| x < lo);
+                    first >= v.len() || v[first] > hi
+                });
+                (mg.blocks_without(v), cells)
+            }
+            None => (mg.empty_blocks(&table), CellMask::build::<T, S>(&grid, |lo, hi| table.empty_on(lo, hi))),
+        }
+    });
+    let empty = masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c });
     let ctx = RayCtx {
         method: opts.method,
         si_stepping: opts.si_stepping,
@@ -359,6 +382,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         iso: iso.as_ref(),
         shading: shading.as_ref(),
         value_span: T::c(vmax - vmin),
+        empty,
     };
     let origin = vol.origin();
     let dims = vol.dims();

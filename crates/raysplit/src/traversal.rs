@@ -103,6 +103,48 @@ impl<T: Real> CellWalk<T> {
         w
     }
 
+    /// The cell the walk is in (the next segment's cell).
+    #[inline(always)]
+    pub fn cell(&self) -> [usize; 3] {
+        [self.cell[0] as usize, self.cell[1] as usize, self.cell[2] as usize]
+    }
+
+    /// Skips the rest of the current macro-cell block of `block` cells per edge without
+    /// yielding its segments. The walk's state afterwards is exactly the one that walking
+    /// through would have left (the same crossing-time formula, the same tie rule), so the
+    /// segments that follow are bit-identical. Returns false when the ray ends in the block.
+    #[inline]
+    pub fn skip_block(&mut self, block: usize) -> bool {
+        // The block's exit time: the nearest far block face over the moving axes.
+        let mut t_bx = T::infinity();
+        for a in 0..3 {
+            if self.step[a] == 0 {
+                continue;
+            }
+            let b0 = (self.cell[a] as usize / block * block) as isize;
+            let far = if self.step[a] > 0 { (b0 + block as isize - 1).min(self.last[a]) } else { b0 };
+            t_bx = t_bx.min(self.plane_time(a, far));
+        }
+        if self.done || t_bx >= self.t_exit {
+            self.done = true;
+            return false;
+        }
+        // Advance every axis whose crossing comes at or before the exit, as `next` would.
+        for a in 0..3 {
+            while self.step[a] != 0 && self.t_next[a] <= t_bx {
+                let c = self.cell[a] + self.step[a];
+                if c < 0 || c > self.last[a] {
+                    self.done = true;
+                    return false;
+                }
+                self.cell[a] = c;
+                self.t_next[a] = self.plane_time(a, c);
+            }
+        }
+        self.t_cur = self.t_cur.max(t_bx);
+        true
+    }
+
     /// Crossing time of the far plane of cell `c` along axis `a` (in the walk direction).
     #[inline(always)]
     fn plane_time(&self, a: usize, c: isize) -> T {

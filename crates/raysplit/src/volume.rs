@@ -222,6 +222,7 @@ pub struct Volume {
     spacing: [f64; 3],
     origin: [f64; 3],
     range: (f64, f64),
+    macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
 }
 
 impl std::fmt::Debug for Volume {
@@ -294,13 +295,28 @@ impl Volume {
             VolumeData::F32(b) => scan(b.voxels())?,
             VolumeData::F64(b) => scan(b.voxels())?,
         };
-        Ok(Volume { data, dims, spacing, origin, range })
+        Ok(Volume { data, dims, spacing, origin, range, macro_grid: Arc::default() })
     }
 
     /// The storage.
     pub fn data(&self) -> &VolumeData {
         &self.data
     }
+    /// The min/max grid of macro-cells, built on first use and kept with the volume.
+    pub fn macro_grid(&self) -> &crate::accel::MacroGrid {
+        self.macro_grid.get_or_init(|| {
+            use crate::accel::MacroGrid;
+            let dims = self.dims;
+            match &self.data {
+                VolumeData::U8(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+                VolumeData::U16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+                VolumeData::I16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+                VolumeData::F32(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+                VolumeData::F64(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+            }
+        })
+    }
+
     /// Takes the storage out (e.g. to hand its memory to another owner).
     pub fn into_data(self) -> VolumeData {
         self.data

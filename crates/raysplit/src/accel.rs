@@ -1,0 +1,180 @@
+//! Exact empty-space skipping (DESIGN §6.3): a min/max grid of macro-cells (blocks of
+//! `BLOCK³` cells) and, per render, which blocks the transfer function leaves empty. A block is
+//! empty when σ = 0 on its whole value range; the trilinear interpolant stays inside that
+//! range, so such a block neither absorbs nor emits and skipping it changes nothing.
+
+use crate::real::Real;
+use crate::tf::TfTable;
+use crate::volume::{Grid, Voxel};
+
+/// Cells per block edge. 8³ cells keeps the grid small (1/512 of the cells) while blocks stay
+/// fine enough to hug surfaces.
+pub const BLOCK: usize = 8;
+
+/// Min/max of the vertex values of each block (vertices `b·BLOCK ..= b·BLOCK + BLOCK`).
+#[derive(Debug, Clone)]
+pub struct MacroGrid {
+    /// Blocks per axis.
+    pub bdims: [usize; 3],
+    /// Per block (x fastest): (min, max).
+    pub range: Vec<(f64, f64)>,
+}
+
+impl MacroGrid {
+    /// Builds the grid in one pass over the voxels.
+    pub fn build<S: Voxel>(grid: &Grid<'_, S>) -> MacroGrid {
+        let [nx, ny, nz] = grid.dims;
+        let cells = [nx - 1, ny - 1, nz - 1];
+        let bdims = cells.map(|c| c.div_ceil(BLOCK));
+        let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); bdims[0] * bdims[1] * bdims[2]];
+        for k in 0..nz {
+            // A vertex on a block boundary belongs to both blocks.
+            let bks = blocks_of(k, bdims[2]);
+            for j in 0..ny {
+                let bjs = blocks_of(j, bdims[1]);
+                let row = &grid.data[nx * (j + ny * k)..nx * (j + ny * k) + nx];
+                for (i, v) in row.iter().enumerate() {
+                    let v = v.to_f64();
+                    for bi in blocks_of(i, bdims[0]) {
+                        for &bj in &bjs {
+                            for &bk in &bks {
+                                let r = &mut range[bi + bdims[0] * (bj + bdims[1] * bk)];
+                                r.0 = r.0.min(v);
+                                r.1 = r.1.max(v);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        MacroGrid { bdims, range }
+    }
+
+    /// Which blocks `tf` leaves empty.
+    pub fn empty_blocks<T: Real>(&self, tf: &TfTable<T>) -> Vec<bool> {
+        self.range.iter().map(|&(lo, hi)| tf.empty_on(T::c(lo), T::c(hi))).collect()
+    }
+
+    /// Which blocks contain none of the sorted `values` (for isosurfaces).
+    pub fn blocks_without<T: Real>(&self, values: &[T]) -> Vec<bool> {
+        self.range
+            .iter()
+            .map(|&(lo, hi)| {
+                let first = values.partition_point(|&v| v.to_f64() < lo);
+                first >= values.len() || values[first].to_f64() > hi
+            })
+            .collect()
+    }
+}
+
+/// The blocks a vertex index belongs to (one, or two on a block boundary).
+fn blocks_of(v: usize, nblocks: usize) -> Vec<usize> {
+    let b = v / BLOCK;
+    let mut out = Vec::with_capacity(2);
+    if v % BLOCK == 0 && b > 0 {
+        out.push(b - 1);
+    }
+    if b < nblocks {
+        out.push(b);
+    }
+    out
+}
+
+/// Per-cell emptiness as a bit set, one padded row of 64-bit words per (y, z) cell row: bit set
+/// when σ = 0 on the cell's corner range, computed with the same arithmetic as the per-cell test
+/// of the integrators, so consulting it instead skips the same cells.
+#[derive(Debug, Clone)]
+pub struct CellMask {
+    /// Words per row of cells along x.
+    pub words_per_row: usize,
+    /// Cells along y.
+    pub ny: usize,
+    /// The bits.
+    pub bits: Vec<u64>,
+}
+
+impl CellMask {
+    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows.
+    pub fn build<T: Real, S: Voxel>(grid: &Grid<'_, S>, empty: impl Fn(T, T) -> bool + Sync) -> CellMask {
+        use rayon::prelude::*;
+        let [nx, ny, nz] = grid.dims;
+        let (cx, cy, cz) = (nx - 1, ny - 1, nz - 1);
+        let wpr = cx.div_ceil(64);
+        let mut bits = vec![0u64; wpr * cy * cz];
+        bits.par_chunks_mut(wpr).enumerate().for_each(|(row, words)| {
+            let (j, k) = (row % cy, row / cy);
+            for i in 0..cx {
+                let c = grid.corners::<T>([i, j, k]);
+                let (lo, hi) = c.iter().fold((c[0], c[0]), |(l, h), &v| (l.min(v), h.max(v)));
+                if empty(lo, hi) {
+                    words[i / 64] |= 1 << (i % 64);
+                }
+            }
+        });
+        CellMask { words_per_row: wpr, ny: cy, bits }
+    }
+}
+
+/// Per-render empty space: blocks to jump over and cells to skip.
+#[derive(Debug, Clone, Copy)]
+pub struct EmptySpace<'a> {
+    /// Blocks per axis.
+    pub bdims: [usize; 3],
+    /// Per block: nothing to integrate there.
+    pub empty: &'a [bool],
+    /// Per cell: nothing to integrate there.
+    pub cells: &'a CellMask,
+}
+
+impl EmptySpace<'_> {
+    /// Whether the block holding `cell` is empty.
+    #[inline(always)]
+    pub fn is_empty(&self, cell: [usize; 3]) -> bool {
+        let b = [cell[0] / BLOCK, cell[1] / BLOCK, cell[2] / BLOCK];
+        self.empty[b[0] + self.bdims[0] * (b[1] + self.bdims[1] * b[2])]
+    }
+
+    /// Whether `cell` itself is empty.
+    #[inline(always)]
+    pub fn cell_empty(&self, cell: [usize; 3]) -> bool {
+        let m = self.cells;
+        let w = m.bits[(cell[1] + m.ny * cell[2]) * m.words_per_row + cell[0] / 64];
+        (w >> (cell[0] % 64)) & 1 == 1
+    }
+}
+
+/// A [`CellWalk`](crate::traversal::CellWalk) that jumps over empty blocks: it yields the same
+/// segments as the plain walk minus those in empty blocks, bit for bit.
+#[derive(Debug, Clone, Copy)]
+pub struct SkippingWalk<'a, T> {
+    walk: crate::traversal::CellWalk<T>,
+    empty: Option<EmptySpace<'a>>,
+}
+
+impl<'a, T: Real> SkippingWalk<'a, T> {
+    /// Wraps `walk`; with `empty = None` it is the plain walk.
+    #[inline]
+    pub fn new(walk: crate::traversal::CellWalk<T>, empty: Option<EmptySpace<'a>>) -> Self {
+        SkippingWalk { walk, empty }
+    }
+}
+
+impl<T: Real> Iterator for SkippingWalk<'_, T> {
+    type Item = crate::traversal::CellSegment<T>;
+
+    #[inline]
+    fn next(&mut self) -> Option<Self::Item> {
+        let Some(es) = self.empty else { return self.walk.next() };
+        loop {
+            while es.is_empty(self.walk.cell()) {
+                if !self.walk.skip_block(BLOCK) {
+                    return None;
+                }
+            }
+            let seg = self.walk.next()?;
+            if !es.cell_empty(seg.cell) {
+                return Some(seg);
+            }
+        }
+    }
+}
