@@ -407,6 +407,8 @@ def configs(level: str, ct: pathlib.Path | None) -> dict:
             "ct_size": (1920, 1080),
             "ct_simpson": [10, 4, 2],
             "ct_min_step": 1 / 256,
+            "perf_size": 512,
+            "perf_volumes": [64, 128, 256, 512],
         }
     if level == "quick":
         return {
@@ -421,6 +423,8 @@ def configs(level: str, ct: pathlib.Path | None) -> dict:
             "ct_size": (480, 270),
             "ct_simpson": [10],
             "ct_min_step": 1 / 64,
+            "perf_size": 256,
+            "perf_volumes": [64, 128, 256],
         }
     # tiny: keeps the harness working in the test suite (seconds).
     return {
