@@ -410,6 +410,23 @@ def configs(level: str, ct: pathlib.Path | None) -> dict:
             "perf_size": 512,
             "perf_volumes": [64, 128, 256, 512],
         }
+    if level == "standard":
+        # The README's run: paper sizes for ML (two widths, one yaw) and the CT head at 1920×1080.
+        return {
+            "n": 128,
+            "size": 512,
+            "widths": [0.05, 0.002],
+            "yaws": [30],
+            "steps": [0.1, 0.01],
+            "preint_steps": [0.1],
+            "vtk_steps": [1.0, 0.5, 0.25, 0.1],
+            "ct_path": ct,
+            "ct_size": (1920, 1080),
+            "ct_simpson": [10],
+            "ct_min_step": 1 / 64,
+            "perf_size": 512,
+            "perf_volumes": [64, 128, 256, 512],
+        }
     if level == "quick":
         return {
             "n": 64,
@@ -517,7 +534,7 @@ def default_ct() -> pathlib.Path | None:
 
 
 def run(out, level: str = "quick", use_vtk: bool = True, plots: bool = True, quiet: bool = False, ct=None) -> dict:
-    """Runs the harness at ``level`` ("full", "quick" or "tiny") and writes the report to
+    """Runs the harness at ``level`` ("full", "standard", "quick" or "tiny") and writes the report to
     ``out``. ``ct``: path of the CT head (default: looked for in ``../shared/data``)."""
     import platform
 
@@ -552,14 +569,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m raysplit.bench", description=__doc__.split("\n")[0])
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="a few minutes on 2 cores (default)")
-    g.add_argument("--full", action="store_true", help="the paper's sizes (may take an hour)")
+    g.add_argument("--standard", action="store_true", help="the README's run: paper sizes, two widths (~5 min)")
+    g.add_argument("--full", action="store_true", help="the paper's sizes, all widths and yaws (may take an hour)")
     g.add_argument("--tiny", action="store_true", help="seconds; for tests")
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--no-vtk", action="store_true", help="skip the VTK peers")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--ct", help="CT head volume (default: ../shared/data/ct-head.nrrd if present)")
     a = ap.parse_args(argv)
-    level = "full" if a.full else "tiny" if a.tiny else "quick"
+    level = "full" if a.full else "standard" if a.standard else "tiny" if a.tiny else "quick"
     run(a.out, level, use_vtk=not a.no_vtk, plots=not a.no_plots, ct=a.ct)
     print((pathlib.Path(a.out) / "report.md").read_text())
 

@@ -40,3 +40,8 @@ def test_vtk_mapping_on_a_constant_volume():
         got = check[key]
         # VTK reads back 8-bit colour: within 2/255 of the closed form.
         assert max(abs(a - b) for a, b in zip(got, want)) <= 2 / 255, (key, got, want)
+
+
+def test_every_level_configures_every_section():
+    keys = {level: set(rs.bench.configs(level, None)) for level in ("tiny", "quick", "standard", "full")}
+    assert keys["tiny"] == keys["quick"] == keys["standard"] == keys["full"], keys

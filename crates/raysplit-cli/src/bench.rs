@@ -11,12 +11,23 @@ use raysplit::{Camera, Method, Quadrature, RenderControl, RenderOptions, Transfe
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Marschner–Lobb vertices per axis.
-    #[arg(long, default_value_t = 128)]
-    n: usize,
-    /// Image side in pixels.
-    #[arg(long, default_value_t = 512)]
-    size: usize,
+    /// Smaller scene (64³ → 128²): seconds instead of a minute.
+    #[arg(long)]
+    quick: bool,
+    /// Run the evaluation harness of the Python package (`python -m raysplit.bench`), which
+    /// writes report.json, report.md and PNG plots into --out: Marschner–Lobb with REC curves,
+    /// the CT head Table 1 with converged stepping, VTK peers. Needs `pip install .`.
+    #[arg(long)]
+    report: bool,
+    /// Harness size with --report: tiny | quick | standard | full.
+    #[arg(long, default_value = "quick")]
+    level: String,
+    /// Marschner–Lobb vertices per axis (default 128; 64 with --quick).
+    #[arg(long)]
+    n: Option<usize>,
+    /// Image side in pixels (default 512; 128 with --quick).
+    #[arg(long)]
+    size: Option<usize>,
     /// Peak widths to run, comma separated.
     #[arg(long, default_value = "0.05,0.002", value_delimiter = ',')]
     widths: Vec<f64>,
@@ -68,9 +79,32 @@ fn errors(a: &raysplit::Image, reference: &raysplit::Image) -> (f64, f64) {
     (max, sum / a.data.len() as f64)
 }
 
+/// Runs the Python harness with this process's arguments.
+fn report(args: &BenchArgs) -> Result<()> {
+    let out = args.out.as_ref().ok_or_else(|| anyhow::anyhow!("--report needs --out DIR"))?;
+    if !["tiny", "quick", "standard", "full"].contains(&args.level.as_str()) {
+        anyhow::bail!("--level {:?}: expected tiny, quick, standard or full", args.level);
+    }
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let status = std::process::Command::new(&python)
+        .args(["-m", "raysplit.bench", &format!("--{}", args.level), "--out"])
+        .arg(out)
+        .status()
+        .with_context(|| format!("starting {python} (set PYTHON to the interpreter that has raysplit installed)"))?;
+    if !status.success() {
+        anyhow::bail!("the harness failed ({status}); is the Python package installed (pip install .)?");
+    }
+    Ok(())
+}
+
 pub fn run(args: &BenchArgs) -> Result<()> {
-    let vol = raysplit::marschner_lobb(args.n, 6.0, 0.25)?;
-    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, args.size, args.size)?;
+    if args.report {
+        return report(args);
+    }
+    let n = args.n.unwrap_or(if args.quick { 64 } else { 128 });
+    let size = args.size.unwrap_or(if args.quick { 128 } else { 512 });
+    let vol = raysplit::marschner_lobb(n, 6.0, 0.25)?;
+    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, size, size)?;
     let ctrl = RenderControl::default();
     let base = RenderOptions { threads: args.threads, precision: args.precision.parse()?, ..RenderOptions::default() };
     let mut methods: Vec<(String, RenderOptions)> = Vec::new();
@@ -122,8 +156,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut md = format!(
         "Marschner–Lobb {n}³ → {s}×{s}, three peaks, {threads} threads; errors are per channel against `reference`.\n\n\
          | peak width | method | time (s) | time / stepping {fine} | max error | mean error |\n|---|---|---|---|---|---|\n",
-        n = args.n,
-        s = args.size,
+        n = n,
+        s = size,
         fine = args.steps.iter().copied().fold(f64::INFINITY, f64::min),
     );
     for w in &args.widths {
@@ -154,7 +188,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                                    "max_error": r.max_err, "mean_error": r.mean_err})
             })
             .collect();
-        let doc = serde_json::json!({"volume": format!("marschner_lobb {}", args.n), "size": args.size,
+        let doc = serde_json::json!({"volume": format!("marschner_lobb {n}"), "size": size,
                                      "threads": threads, "rows": json});
         std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&doc)?)?;
         std::fs::write(dir.join("report.md"), &md)?;

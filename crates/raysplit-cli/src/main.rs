@@ -24,6 +24,7 @@ enum Command {
     /// Render a scene (or the built-in Marschner–Lobb scene) to an image.
     Render(RenderArgs),
     /// Time methods against the f64 reference on Marschner–Lobb (a harness, not a test).
+    /// `--report` runs the full evaluation harness instead (plots, CT Table 1, VTK peers).
     Bench(bench::BenchArgs),
     /// Print a volume file's shape, dtype, spacing, origin, value range and histogram.
     Info {

@@ -232,3 +232,9 @@ fn real_scan_scenes_render() {
         assert!(alphas.iter().any(|&a| a > 0.1), "{scene}: empty image");
     }
 }
+
+#[test]
+fn bench_report_needs_out_and_a_known_level() {
+    fails_with(&["bench", "--report"], "--out");
+    fails_with(&["bench", "--report", "--level", "huge", "--out", "x"], "--level");
+}
