@@ -324,6 +324,58 @@ pub fn integrate_ray<T: Real, S: Voxel>(
     }
 }
 
+/// A cell a ray crosses, with what the per-cell integrators need.
+#[derive(Debug, Clone, Copy)]
+pub struct CellPiece<T> {
+    /// Cell index.
+    pub cell: [usize; 3],
+    /// Length of the ray inside the cell (world).
+    pub len: T,
+    /// Corner values `c[x + 2y + 4z]`.
+    pub corners: [T; 8],
+    /// Corner range: the interpolant stays inside it.
+    pub lo: T,
+    /// Corner range.
+    pub hi: T,
+    /// Cell-local entry point in `[0, 1]³`.
+    pub local: [T; 3],
+    /// `v(s)` from the cell entry ([`cell_cubic`]).
+    pub cubic: [T; 4],
+}
+
+/// The cells of a ray over `[t_enter, t_exit]` front to back, without zero-length pieces,
+/// empty blocks and cells (`empty`), and cells whose corner range `skip(lo, hi)` rejects.
+#[inline]
+pub fn cells<'a, T: Real, S: Voxel>(
+    grid: &'a Grid<'a, S>,
+    empty: Option<EmptySpace<'a>>,
+    o: [T; 3],
+    d: [T; 3],
+    t_enter: T,
+    t_exit: T,
+    skip: impl Fn(T, T) -> bool + 'a,
+) -> impl Iterator<Item = CellPiece<T>> + 'a {
+    let zero = T::zero();
+    SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty).filter_map(move |seg| {
+        let len = seg.t1 - seg.t0;
+        if len <= zero {
+            return None;
+        }
+        let corners = grid.corners::<T>(seg.cell);
+        let (mut lo, mut hi) = (corners[0], corners[0]);
+        for &c in &corners[1..] {
+            lo = lo.min(c);
+            hi = hi.max(c);
+        }
+        if skip(lo, hi) {
+            return None;
+        }
+        let local: [T; 3] =
+            std::array::from_fn(|a| (o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64)).max(zero).min(T::one()));
+        Some(CellPiece { cell: seg.cell, len, corners, lo, hi, local, cubic: cell_cubic(&corners, local, d) })
+    })
+}
+
 fn split<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
@@ -342,29 +394,11 @@ fn split<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
-        let len = seg.t1 - seg.t0;
-        if len <= zero {
-            continue;
-        }
-        let corners = grid.corners::<T>(seg.cell);
-        let (mut lo, mut hi) = (corners[0], corners[0]);
-        for &c in &corners[1..] {
-            lo = lo.min(c);
-            hi = hi.max(c);
-        }
-        // The trilinear interpolant stays within the corner range: σ = 0 there means the
-        // cell neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
-        if tf.empty_on(lo, hi) {
-            continue;
-        }
-        let mut local = [zero; 3];
-        for a in 0..3 {
-            let x = o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64);
-            local[a] = x.max(zero).min(T::one());
-        }
-        let cubic = cell_cubic(&corners, local, d);
-        let go_on = split_cell_in(&cubic, len, tf, lo, hi, |s0, s1, k| {
+    // The trilinear interpolant stays within the corner range: σ = 0 there means the cell
+    // neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
+    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+        let cubic = piece.cubic;
+        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {

@@ -3,12 +3,13 @@
 
 use std::sync::{Arc, Mutex};
 
-use crate::accel::{EmptySpace, SkippingWalk};
-use crate::integrate::{for_each_crossing, segment, split_cell, split_cell_in, Emission, Quadrature, RayParams, Rgba};
+use crate::accel::EmptySpace;
+use crate::integrate::{
+    cells, for_each_crossing, segment, split_cell, split_cell_in, Emission, Quadrature, RayParams, Rgba,
+};
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
-use crate::traversal::CellWalk;
 use crate::volume::{Grid, Voxel};
 
 // ---------------------------------------------------------------------------------------------
@@ -294,17 +295,8 @@ pub fn scale_invariant<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
-        let len = seg.t1 - seg.t0;
-        if len <= zero {
-            continue;
-        }
-        let corners = grid.corners::<T>(seg.cell);
-        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
-        if tf.empty_on(lo, hi) {
-            continue;
-        }
-        let cubic = crate::integrate::cell_cubic(&corners, local(o, d, seg.t0, seg.cell), d);
+    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+        let (cubic, len) = (piece.cubic, piece.len);
         let (b, nb) = monotone_pieces(&cubic, len);
         for piece in 0..nb - 1 {
             let (va, vb) = (eval3(&cubic, b[piece]), eval3(&cubic, b[piece + 1]));
@@ -388,11 +380,6 @@ pub struct IsoTable<T> {
     pub rgba: Vec<[T; 4]>,
 }
 
-#[inline(always)]
-fn local<T: Real>(o: [T; 3], d: [T; 3], t: T, cell: [usize; 3]) -> [T; 3] {
-    std::array::from_fn(|a| (o[a] + t * d[a] - T::c(cell[a] as f64)).max(T::zero()).min(T::one()))
-}
-
 /// Semi-transparent isosurfaces: every crossing of an isovalue, found by the exact root
 /// finder of the splitting (so two crossings inside one cell are never missed), blends its
 /// colour front to back with its opacity; optionally shaded at the hit with the gradient.
@@ -412,19 +399,12 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     let zero = T::zero();
     let mut out = [zero; 4];
     let mut trans = T::one();
-    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
-        let len = seg.t1 - seg.t0;
-        if len <= zero {
-            continue;
-        }
-        let corners = grid.corners::<T>(seg.cell);
-        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
+    let no_isovalue = |lo: T, hi: T| {
         let first = iso.values.partition_point(|&v| v < lo);
-        if first >= iso.values.len() || iso.values[first] > hi {
-            continue;
-        }
-        let pl = local(o, d, seg.t0, seg.cell);
-        let cubic = crate::integrate::cell_cubic(&corners, pl, d);
+        first >= iso.values.len() || iso.values[first] > hi
+    };
+    for piece in cells(grid, empty, o, d, t_enter, t_exit, no_isovalue) {
+        let (cubic, len, pl, corners) = (piece.cubic, piece.len, piece.local, piece.corners);
         let go_on = for_each_crossing(&cubic, len, &iso.values, |s, i, _| {
             let [r, g, b, a] = iso.rgba[i];
             let mut rgb = [r, g, b];
@@ -472,19 +452,9 @@ pub fn split_shaded<T: Real, S: Voxel>(
     let mut rgb = [zero; 3];
     let mut a = zero;
     let mut trans = T::one();
-    for seg in SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty) {
-        let len = seg.t1 - seg.t0;
-        if len <= zero {
-            continue;
-        }
-        let corners = grid.corners::<T>(seg.cell);
-        let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(l, h), &c| (l.min(c), h.max(c)));
-        if tf.empty_on(lo, hi) {
-            continue;
-        }
-        let pl = local(o, d, seg.t0, seg.cell);
-        let cubic = crate::integrate::cell_cubic(&corners, pl, d);
-        let go_on = split_cell_in(&cubic, len, tf, lo, hi, |s0, s1, k| {
+    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+        let (cubic, pl, corners) = (piece.cubic, piece.local, piece.corners);
+        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {
