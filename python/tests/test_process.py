@@ -3,6 +3,7 @@
 import ast
 import doctest
 import inspect
+import json
 import os
 import pathlib
 import signal
@@ -166,3 +167,31 @@ def test_quickstart_example_runs(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "split 1e-3" in r.stdout and (tmp_path / "quickstart.png").exists()
+
+
+def test_example_scenes_follow_the_schema_and_load():
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads((ROOT / "docs" / "scene.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    scenes = sorted((ROOT / "examples").glob("*.json"))
+    assert len(scenes) >= 4
+    for p in scenes:
+        jsonschema.validate(json.loads(p.read_text()), schema)
+        if "shared/data" in p.read_text() and not (ROOT.parent / "shared" / "data").exists():
+            continue
+        _vol, _tf, cam, opts = rs.load_scene(p, size=(4, 4))
+        assert cam.width == 4 and opts["method"] in rs.METHODS
+    # The schema rejects what the loader rejects.
+    bad = {
+        "volume": {"type": "marschner_lobb"},
+        "transfer_function": {
+            "type": "peaks",
+            "centers": [0.5],
+            "width": 0.1,
+            "absorption": [1],
+            "colors": [[1, 1, 1]],
+        },
+        "rendr": {},
+    }
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema)
