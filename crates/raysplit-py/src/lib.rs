@@ -46,13 +46,21 @@ fn interruptible<R: Send>(
     py: Python<'_>,
     work: impl FnOnce(&RenderControl<'_>) -> raysplit::Result<R> + Send,
 ) -> PyResult<R> {
-    let cancel = AtomicBool::new(false);
+    let cancel_flag = AtomicBool::new(false);
+    let cancel = &cancel_flag;
     let mut signal: Option<PyErr> = None;
     let joined = py.detach(|| {
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
         std::thread::scope(|s| {
-            let handle = s.spawn(|| work(&RenderControl { cancel: Some(&cancel), progress: None }));
-            while !handle.is_finished() {
-                std::thread::sleep(Duration::from_millis(10));
+            let handle = s.spawn(move || {
+                let r = work(&RenderControl { cancel: Some(cancel), progress: None });
+                let _ = done_tx.send(());
+                r
+            });
+            // Wake as soon as the work ends (or its thread panics and drops the sender); every
+            // 10 ms in between, look for Ctrl-C.
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = done_rx.recv_timeout(Duration::from_millis(10))
+            {
                 if signal.is_none() {
                     if let Err(e) = Python::attach(|py| py.check_signals()) {
                         signal = Some(e);
