@@ -36,8 +36,8 @@ impl MacroGrid {
                 for (i, v) in row.iter().enumerate() {
                     let v = v.to_f64();
                     for bi in blocks_of(i, bdims[0]) {
-                        for &bj in &bjs {
-                            for &bk in &bks {
+                        for bj in bjs.clone() {
+                            for bk in bks.clone() {
                                 let r = &mut range[bi + bdims[0] * (bj + bdims[1] * bk)];
                                 r.0 = r.0.min(v);
                                 r.1 = r.1.max(v);
@@ -67,17 +67,12 @@ impl MacroGrid {
     }
 }
 
-/// The blocks a vertex index belongs to (one, or two on a block boundary).
-fn blocks_of(v: usize, nblocks: usize) -> Vec<usize> {
+/// The blocks a vertex index belongs to (one, or two on a block boundary), as a range.
+#[inline(always)]
+fn blocks_of(v: usize, nblocks: usize) -> std::ops::Range<usize> {
     let b = v / BLOCK;
-    let mut out = Vec::with_capacity(2);
-    if v % BLOCK == 0 && b > 0 {
-        out.push(b - 1);
-    }
-    if b < nblocks {
-        out.push(b);
-    }
-    out
+    let first = if v % BLOCK == 0 && b > 0 { b - 1 } else { b };
+    first..(b + 1).min(nblocks)
 }
 
 /// Per-cell emptiness as a bit set, one padded row of 64-bit words per (y, z) cell row: bit set
@@ -122,8 +117,8 @@ pub struct EmptySpace<'a> {
     pub bdims: [usize; 3],
     /// Per block: nothing to integrate there.
     pub empty: &'a [bool],
-    /// Per cell: nothing to integrate there.
-    pub cells: &'a CellMask,
+    /// Per cell: nothing to integrate there (built only when enough rays share it).
+    pub cells: Option<&'a CellMask>,
 }
 
 impl EmptySpace<'_> {
@@ -137,7 +132,7 @@ impl EmptySpace<'_> {
     /// Whether `cell` itself is empty.
     #[inline(always)]
     pub fn cell_empty(&self, cell: [usize; 3]) -> bool {
-        let m = self.cells;
+        let Some(m) = self.cells else { return false };
         let w = m.bits[(cell[1] + m.ny * cell[2]) * m.words_per_row + cell[0] / 64];
         (w >> (cell[0] % 64)) & 1 == 1
     }

@@ -358,21 +358,29 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let uses_cells =
         matches!(opts.method, Method::Split | Method::Reference | Method::ScaleInvariant | Method::Isosurfaces)
             && !(opts.method == Method::ScaleInvariant && opts.si_stepping);
+    // The cell mask costs one pass over all cells: worth it only when the rays will visit many
+    // more cells than that (an image), not for a handful of rays through a large volume.
+    let cells_total: usize = grid.dims.iter().map(|n| n - 1).product();
+    let longest = *grid.dims.iter().max().unwrap_or(&2);
+    let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
     let masks = (opts.skip_empty && uses_cells).then(|| {
         let mg = vol.macro_grid();
         match &iso {
             Some(iso) => {
                 let v = &iso.values;
-                let cells = CellMask::build::<T, S>(&grid, |lo, hi| {
+                let none_in = |lo: T, hi: T| {
                     let first = v.partition_point(|&x| x < lo);
                     first >= v.len() || v[first] > hi
-                });
-                (mg.blocks_without(v), cells)
+                };
+                (mg.blocks_without(v), mask_pays.then(|| CellMask::build::<T, S>(&grid, none_in)))
             }
-            None => (mg.empty_blocks(&table), CellMask::build::<T, S>(&grid, |lo, hi| table.empty_on(lo, hi))),
+            None => (
+                mg.empty_blocks(&table),
+                mask_pays.then(|| CellMask::build::<T, S>(&grid, |lo, hi| table.empty_on(lo, hi))),
+            ),
         }
     });
-    let empty = masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c });
+    let empty = masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_ref() });
     let ctx = RayCtx {
         method: opts.method,
         si_stepping: opts.si_stepping,

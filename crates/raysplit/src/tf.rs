@@ -216,6 +216,8 @@ pub struct TfTable<T> {
     pub sigma: Vec<T>,
     /// The N + 1 intervals.
     pub intervals: Vec<Interval<T>>,
+    /// The set where σ > 0, as sorted disjoint pieces (`lo`, `lo` included, `hi`, `hi` included).
+    support: Vec<(T, bool, T, bool)>,
 }
 
 impl<T: Real> TfTable<T> {
@@ -248,7 +250,30 @@ impl<T: Real> TfTable<T> {
             });
         }
         intervals.push(constant(n - 1));
-        TfTable { d, sigma, intervals }
+        // Where σ > 0: per interval, its span with each end included when σ > 0 there; pieces
+        // that meet at an included point merge.
+        let mut support: Vec<(T, bool, T, bool)> = Vec::new();
+        let zero = T::zero();
+        let mut push = |lo: T, lo_in: bool, hi: T, hi_in: bool| match support.last_mut() {
+            Some(last) if last.2 == lo && (last.3 || lo_in) => {
+                last.2 = hi;
+                last.3 = hi_in;
+            }
+            _ => support.push((lo, lo_in, hi, hi_in)),
+        };
+        if sigma[0] > zero {
+            push(T::neg_infinity(), false, d[0], true);
+        }
+        for k in 1..n {
+            let (s0, s1) = (sigma[k - 1], sigma[k]);
+            if s0 > zero || s1 > zero {
+                push(d[k - 1], s0 > zero, d[k], s1 > zero);
+            }
+        }
+        if sigma[n - 1] > zero {
+            push(d[n - 1], true, T::infinity(), false);
+        }
+        TfTable { d, sigma, intervals, support }
     }
 
     /// Number of control points whose position is `<= v` (interval index just above `v`).
@@ -265,14 +290,13 @@ impl<T: Real> TfTable<T> {
     /// True when σ = 0 on all of `[lo, hi]`: nothing there absorbs or emits.
     #[inline]
     pub fn empty_on(&self, lo: T, hi: T) -> bool {
-        // Intervals meeting [lo, hi]; an interval holds its end points, so a value exactly on
-        // a control point needs no neighbour.
-        let (a, b) = (self.upper(lo), self.lower(hi));
-        if a > b {
-            // lo == hi == d[b]: a single value on a control point.
-            return self.sigma[b] == T::zero();
+        // The first piece of the support that does not end before lo; [lo, hi] meets the
+        // support iff that piece starts at or before hi.
+        let i = self.support.partition_point(|p| p.2 < lo || (p.2 == lo && !p.3));
+        match self.support.get(i) {
+            None => true,
+            Some(p) => !(p.0 < hi || (p.0 == hi && p.1)),
         }
-        self.intervals[a..=b].iter().all(|iv| iv.sigma_max == T::zero())
     }
 
     /// σ and c at value `v` (scaled σ).
@@ -336,6 +360,55 @@ mod tests {
             assert!((tf.sigma(v) - sa).abs() < 1e-15);
             for k in 0..3 {
                 assert!((tf.rgb(v)[k] - sc[k]).abs() < 1e-15);
+            }
+        }
+    }
+
+    /// The emptiness test by definition, interval by interval: σ > 0 somewhere on [lo, hi]?
+    fn empty_by_intervals(tf: &TransferFunction, lo: f64, hi: f64) -> bool {
+        let (d, a) = (tf.density(), tf.absorption());
+        let n = d.len();
+        if a[0] > 0.0 && lo <= d[0] || a[n - 1] > 0.0 && hi >= d[n - 1] {
+            return false;
+        }
+        for k in 1..n {
+            let (x0, x1) = (lo.max(d[k - 1]), hi.min(d[k]));
+            if x0 > x1 {
+                continue;
+            }
+            // σ is linear on [d[k−1], d[k]]: positive somewhere on [x0, x1] iff at an end.
+            if tf.sigma(x0) > 0.0 || tf.sigma(x1) > 0.0 {
+                return false;
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn empty_on_matches_its_definition() {
+        let tfs = [
+            TransferFunction::peaks(&[0.2, 0.5, 0.8], 0.1, &[3.0], &[[1.0; 3]]).unwrap(),
+            TransferFunction::new(vec![0.0, 0.3, 0.6, 1.0], vec![1.0, 0.0, 2.0, 2.0], vec![[0.5; 3]; 4]).unwrap(),
+            TransferFunction::new(vec![0.0, 0.5, 1.0], vec![2.0, 0.0, 3.0], vec![[0.5; 3]; 3]).unwrap(),
+        ];
+        let mut x = 0.123_456_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        for tf in &tfs {
+            let t = tf.table::<f64>();
+            let mut probes: Vec<f64> = tf.density().to_vec();
+            probes.extend([-0.5, 1.5]);
+            for _ in 0..400 {
+                probes.push(next() * 1.4 - 0.2);
+            }
+            for &lo in &probes {
+                for &hi in &probes {
+                    if lo <= hi {
+                        assert_eq!(t.empty_on(lo, hi), empty_by_intervals(tf, lo, hi), "[{lo}, {hi}] with {tf:?}");
+                    }
+                }
             }
         }
     }

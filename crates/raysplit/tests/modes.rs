@@ -280,34 +280,41 @@ fn mode_options_are_validated() {
 
 #[test]
 fn empty_space_skipping_is_bit_identical() {
-    // Narrow peaks leave most blocks and cells empty; skipping them must change no bit.
-    let vol = raysplit::marschner_lobb(40, 6.0, 0.25).unwrap();
-    let tf = TransferFunction::peaks(
-        &[0.25, 0.5, 0.75],
-        0.002,
-        &[1000.0],
-        &[[1.0, 0.3, 0.1], [0.2, 0.9, 0.3], [0.1, 0.3, 1.0]],
-    )
-    .unwrap();
-    let cam = raysplit::Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 48, 40).unwrap();
-    let ctrl = RenderControl::default();
-    let iso = RenderOptions {
-        isovalues: vec![0.3, 0.6],
-        iso_colors: vec![[1.0, 0.5, 0.2, 0.5]],
-        ..opts(Method::Isosurfaces)
-    };
-    for base in [
-        opts(Method::Split),
-        RenderOptions { precision: Precision::F32, tolerance: 1e-3, ..opts(Method::Split) },
-        opts(Method::Reference),
-        opts(Method::ScaleInvariant),
-        RenderOptions { shading: Some(Shading::default()), tolerance: 1e-3, ..opts(Method::Split) },
-        iso,
-    ] {
-        let on = raysplit::render(&vol, &tf, &cam, &base, &ctrl).unwrap();
-        let off =
-            raysplit::render(&vol, &tf, &cam, &RenderOptions { skip_empty: false, ..base.clone() }, &ctrl).unwrap();
-        assert!(on.data.iter().any(|&x| x > 0.05), "{:?}: empty image", base.method);
-        assert!(on.data.iter().zip(&off.data).all(|(a, b)| a.to_bits() == b.to_bits()), "{:?} differs", base.method);
+    // Narrow peaks leave most blocks and cells empty; skipping them must change no bit. The
+    // small volume under a large image also builds the per-render cell mask.
+    for (n, w, h) in [(40, 48, 40), (12, 64, 48)] {
+        let vol = raysplit::marschner_lobb(n, 6.0, 0.25).unwrap();
+        let tf = TransferFunction::peaks(
+            &[0.25, 0.5, 0.75],
+            0.002,
+            &[1000.0],
+            &[[1.0, 0.3, 0.1], [0.2, 0.9, 0.3], [0.1, 0.3, 1.0]],
+        )
+        .unwrap();
+        let cam = raysplit::Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, w, h).unwrap();
+        let ctrl = RenderControl::default();
+        let iso = RenderOptions {
+            isovalues: vec![0.3, 0.6],
+            iso_colors: vec![[1.0, 0.5, 0.2, 0.5]],
+            ..opts(Method::Isosurfaces)
+        };
+        for base in [
+            opts(Method::Split),
+            RenderOptions { precision: Precision::F32, tolerance: 1e-3, ..opts(Method::Split) },
+            opts(Method::Reference),
+            opts(Method::ScaleInvariant),
+            RenderOptions { shading: Some(Shading::default()), tolerance: 1e-3, ..opts(Method::Split) },
+            iso,
+        ] {
+            let on = raysplit::render(&vol, &tf, &cam, &base, &ctrl).unwrap();
+            let off =
+                raysplit::render(&vol, &tf, &cam, &RenderOptions { skip_empty: false, ..base.clone() }, &ctrl).unwrap();
+            assert!(on.data.iter().any(|&x| x > 0.05), "{:?}: empty image", base.method);
+            assert!(
+                on.data.iter().zip(&off.data).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{:?} differs",
+                base.method
+            );
+        }
     }
 }
