@@ -49,6 +49,66 @@ pub struct RayParams<T> {
 /// Premultiplied RGBA of one ray.
 pub type Rgba<T> = [T; 4];
 
+/// Front-to-back compositing of premultiplied colour (DESIGN §6.6): colour `C`, opacity `A` and
+/// the transmittance `T` in front of what comes next.
+#[derive(Debug, Clone, Copy)]
+pub struct Composite<T> {
+    /// Premultiplied colour so far.
+    pub rgb: [T; 3],
+    /// Opacity so far (accumulated as `Σ T·α`, accurate where it is small).
+    pub a: T,
+    /// Transmittance in front.
+    pub trans: T,
+}
+
+impl<T: Real> Composite<T> {
+    /// Nothing composited yet.
+    #[inline(always)]
+    pub fn new() -> Self {
+        Composite { rgb: [T::zero(); 3], a: T::zero(), trans: T::one() }
+    }
+    /// A segment with emission `e` (before the transmittance in front) and optical depth `tau`.
+    #[inline(always)]
+    pub fn segment(&mut self, e: [T; 3], tau: T) {
+        for c in 0..3 {
+            self.rgb[c] += self.trans * e[c];
+        }
+        let next = self.trans * (-tau).exp();
+        self.a += self.trans - next;
+        self.trans = next;
+    }
+    /// A sample of colour `c` (not premultiplied) with opacity `alpha`.
+    #[inline(always)]
+    pub fn sample(&mut self, c: [T; 3], alpha: T) {
+        let w = self.trans * alpha;
+        for k in 0..3 {
+            self.rgb[k] += w * c[k];
+        }
+        self.a += w;
+        self.trans -= w;
+    }
+    /// A step given as premultiplied RGBA.
+    #[inline(always)]
+    pub fn step(&mut self, rgba: Rgba<T>) {
+        for c in 0..3 {
+            self.rgb[c] += self.trans * rgba[c];
+        }
+        self.a += self.trans * rgba[3];
+        self.trans *= T::one() - rgba[3];
+    }
+    /// The result.
+    #[inline(always)]
+    pub fn rgba(&self) -> Rgba<T> {
+        [self.rgb[0], self.rgb[1], self.rgb[2], self.a]
+    }
+}
+
+impl<T: Real> Default for Composite<T> {
+    fn default() -> Self {
+        Composite::new()
+    }
+}
+
 /// The cubic `v(s)` along the ray inside a cell (Parker et al. 1998): `p` is the cell-local
 /// entry point in `[0,1]³`, `d` the grid-space direction per world length, corners `c[x+2y+4z]`.
 /// Equal to trilinear interpolation at `p + s·d` exactly (up to rounding).
@@ -391,9 +451,7 @@ fn split<T: Real, S: Voxel>(
     let total = t_exit - t_enter;
     // Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
     let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
-    let mut rgb = [zero; 3];
-    let mut a = zero;
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     // The trilinear interpolant stays within the corner range: σ = 0 there means the cell
     // neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
     for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
@@ -405,21 +463,35 @@ fn split<T: Real, S: Voxel>(
                 return true;
             }
             let q = shift3(&cubic, s0);
-            let tol = tol_per_len * l / trans;
+            let tol = tol_per_len * l / acc.trans;
             let (e, tau) = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
-            for c in 0..3 {
-                rgb[c] += trans * e[c];
-            }
-            let t_next = trans * (-tau).exp();
-            a += trans - t_next;
-            trans = t_next;
-            trans >= p.ert
+            acc.segment(e, tau);
+            acc.trans >= p.ert
         });
         if !go_on {
             break;
         }
     }
-    [rgb[0], rgb[1], rgb[2], a]
+    acc.rgba()
+}
+
+/// The constant-step samples of `[t_enter, t_exit]`: each step's midpoint and length, a last
+/// partial step at its own midpoint (DESIGN §5, `stepping`). Positions are computed from the
+/// step index, not accumulated.
+#[inline]
+pub fn midpoints<T: Real>(t_enter: T, t_exit: T, step: T) -> impl Iterator<Item = (T, T)> {
+    let len = t_exit - t_enter;
+    let n_full = (len / step).floor().to_usize().unwrap_or(0);
+    let rest = len - T::c(n_full as f64) * step;
+    let n = if rest > T::zero() { n_full + 1 } else { n_full };
+    let half = T::c(0.5);
+    (0..n).map(move |i| {
+        if i < n_full {
+            (t_enter + (T::c(i as f64) + half) * step, step)
+        } else {
+            (t_enter + T::c(n_full as f64) * step + half * rest, rest)
+        }
+    })
 }
 
 fn stepping<T: Real, S: Voxel>(
@@ -431,41 +503,20 @@ fn stepping<T: Real, S: Voxel>(
     t_enter: T,
     t_exit: T,
 ) -> Rgba<T> {
-    let zero = T::zero();
-    let len = t_exit - t_enter;
-    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
-    let rest = len - T::c(n_full as f64) * p.step;
-    let mut rgb = [zero; 3];
-    let mut a = zero;
-    let mut trans = T::one();
-    let half = T::c(0.5);
-    let n = if rest > zero { n_full + 1 } else { n_full };
-    for i in 0..n {
-        // Sample at the step's midpoint; the last partial step at its own midpoint, weighted
-        // by its length.
-        let (t, dt) = if i < n_full {
-            (t_enter + (T::c(i as f64) + half) * p.step, p.step)
-        } else {
-            (t_enter + T::c(n_full as f64) * p.step + half * rest, rest)
-        };
-        let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-        let v = grid.sample::<T>(x);
+    let mut acc = Composite::new();
+    for (t, dt) in midpoints(t_enter, t_exit, p.step) {
+        let v = grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
         let (sigma, c) = tf.eval(v);
-        if sigma == zero {
+        if sigma == T::zero() {
             continue;
         }
-        let alpha = -(-sigma * dt).exp_m1();
-        let w = trans * alpha;
-        for k in 0..3 {
-            rgb[k] += w * c[k];
-        }
-        a += w;
-        trans -= w;
-        if trans < p.ert {
+        // α_i = 1 − exp(−σ_i Δ_i)
+        acc.sample(c, -(-sigma * dt).exp_m1());
+        if acc.trans < p.ert {
             break;
         }
     }
-    [rgb[0], rgb[1], rgb[2], a]
+    acc.rgba()
 }
 
 #[cfg(test)]

@@ -5,7 +5,8 @@ use std::sync::{Arc, Mutex};
 
 use crate::accel::EmptySpace;
 use crate::integrate::{
-    cells, for_each_crossing, segment, split_cell, split_cell_in, Emission, Quadrature, RayParams, Rgba,
+    cells, for_each_crossing, midpoints, segment, split_cell, split_cell_in, Composite, Emission, Quadrature,
+    RayParams, Rgba,
 };
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
@@ -126,9 +127,7 @@ pub fn linear_step<T: Real>(tf: &TfTable<T>, vf: T, vb: T, len: T, p: &RayParams
     let zero = T::zero();
     let q = [vf, (vb - vf) / len, zero, zero];
     let n = tf.d.len();
-    let mut rgb = [zero; 3];
-    let mut a = zero;
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     split_cell(&q, len, tf, |s0, s1, k| {
         let l = s1 - s0;
         let iv = &tf.intervals[k];
@@ -137,15 +136,10 @@ pub fn linear_step<T: Real>(tf: &TfTable<T>, vf: T, vb: T, len: T, p: &RayParams
         }
         let qs = [vf + q[1] * s0, q[1], zero, zero];
         let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol);
-        for c in 0..3 {
-            rgb[c] += trans * e[c];
-        }
-        let next = trans * (-tau).exp();
-        a += trans - next;
-        trans = next;
+        acc.segment(e, tau);
         true
     });
-    [rgb[0], rgb[1], rgb[2], a]
+    acc.rgba()
 }
 
 type CacheKey = (Vec<u64>, u64, u64, u64, usize);
@@ -240,8 +234,7 @@ pub fn preintegrated<T: Real, S: Voxel>(
     let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
     let rest = len - T::c(n_full as f64) * p.step;
     let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
-    let mut out = [zero; 4];
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     let mut vf = at(t_enter);
     for i in 0..=n_full {
         let (t1, step_rgba) = if i < n_full {
@@ -254,11 +247,8 @@ pub fn preintegrated<T: Real, S: Voxel>(
         } else {
             break;
         };
-        for c in 0..4 {
-            out[c] += trans * step_rgba[c];
-        }
-        trans *= T::one() - step_rgba[3];
-        if trans < p.ert {
+        acc.step(step_rgba);
+        if acc.trans < p.ert {
             break;
         }
         match t1 {
@@ -266,7 +256,7 @@ pub fn preintegrated<T: Real, S: Voxel>(
             None => break,
         }
     }
-    out
+    acc.rgba()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -292,9 +282,7 @@ pub fn scale_invariant<T: Real, S: Voxel>(
     let zero = T::zero();
     let n = tf.d.len();
     let tol_per_value = if value_span > zero { p.quad_tolerance / value_span } else { p.quad_tolerance };
-    let mut rgb = [zero; 3];
-    let mut a = zero;
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
         let (cubic, len) = (piece.cubic, piece.len);
         let (b, nb) = monotone_pieces(&cubic, len);
@@ -313,21 +301,16 @@ pub fn scale_invariant<T: Real, S: Voxel>(
                     return true;
                 }
                 let qs = [va + sgn * x0, sgn, zero, zero];
-                let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol_per_value * l / trans);
-                for c in 0..3 {
-                    rgb[c] += trans * e[c];
-                }
-                let next = trans * (-tau).exp();
-                a += trans - next;
-                trans = next;
-                trans >= p.ert
+                let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol_per_value * l / acc.trans);
+                acc.segment(e, tau);
+                acc.trans >= p.ert
             });
             if !go_on {
-                return [rgb[0], rgb[1], rgb[2], a];
+                return acc.rgba();
             }
         }
     }
-    [rgb[0], rgb[1], rgb[2], a]
+    acc.rgba()
 }
 
 /// Scale-invariant DVR by constant stepping: per step, `α = 1 − exp(−σ(v_mid)·|Δv|)` with
@@ -342,30 +325,23 @@ pub fn scale_invariant_stepping<T: Real, S: Voxel>(
     t_enter: T,
     t_exit: T,
 ) -> Rgba<T> {
-    let zero = T::zero();
     let len = t_exit - t_enter;
     let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
     let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
-    let mut out = [zero; 4];
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     let mut vf = at(t_enter);
     for i in 0..=n_full {
         let t1 = if i < n_full { t_enter + T::c((i + 1) as f64) * p.step } else { t_exit };
         let vb = at(t1);
         let (sigma, c) = tf.eval((vf + vb) * T::c(0.5));
         let alpha = -(-sigma * (vb - vf).abs()).exp_m1();
-        let w = trans * alpha;
-        for k in 0..3 {
-            out[k] += w * c[k];
-        }
-        out[3] += w;
-        trans -= w;
+        acc.sample(c, alpha);
         vf = vb;
-        if trans < p.ert {
+        if acc.trans < p.ert {
             break;
         }
     }
-    out
+    acc.rgba()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -397,8 +373,7 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     t_exit: T,
 ) -> Rgba<T> {
     let zero = T::zero();
-    let mut out = [zero; 4];
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     let no_isovalue = |lo: T, hi: T| {
         let first = iso.values.partition_point(|&v| v < lo);
         first >= iso.values.len() || iso.values[first] > hi
@@ -412,19 +387,14 @@ pub fn isosurfaces<T: Real, S: Voxel>(
                 let f = [pl[0] + s * d[0], pl[1] + s * d[1], pl[2] + s * d[2]].map(|x| x.max(zero).min(T::one()));
                 rgb = sh.shade(rgb, trilinear_gradient(&corners, f), d_world);
             }
-            let w = trans * a;
-            for c in 0..3 {
-                out[c] += w * rgb[c];
-            }
-            out[3] += w;
-            trans -= w;
-            trans >= p.ert
+            acc.sample(rgb, a);
+            acc.trans >= p.ert
         });
         if !go_on {
             break;
         }
     }
-    out
+    acc.rgba()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -449,9 +419,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
     let n = tf.d.len();
     let total = t_exit - t_enter;
     let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
-    let mut rgb = [zero; 3];
-    let mut a = zero;
-    let mut trans = T::one();
+    let mut acc = Composite::new();
     for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
         let (cubic, pl, corners) = (piece.cubic, piece.local, piece.corners);
         let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
@@ -480,22 +448,19 @@ pub fn split_shaded<T: Real, S: Voxel>(
             };
             let e = match p.quadrature {
                 Quadrature::Simpson(m) => crate::integrate::simpson(&g, l, m),
-                Quadrature::Adaptive => crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / trans, p.max_depth),
+                Quadrature::Adaptive => {
+                    crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, p.max_depth)
+                }
             };
             let tau = depth(l).max(zero);
-            for c in 0..3 {
-                rgb[c] += trans * e[c];
-            }
-            let next = trans * (-tau).exp();
-            a += trans - next;
-            trans = next;
-            trans >= p.ert
+            acc.segment(e, tau);
+            acc.trans >= p.ert
         });
         if !go_on {
             break;
         }
     }
-    [rgb[0], rgb[1], rgb[2], a]
+    acc.rgba()
 }
 
 /// Constant stepping with shading: the same [`ShadeParams::shade`] at every sample.
@@ -511,38 +476,22 @@ pub fn stepping_shaded<T: Real, S: Voxel>(
     t_enter: T,
     t_exit: T,
 ) -> Rgba<T> {
-    let zero = T::zero();
-    let len = t_exit - t_enter;
-    let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
-    let rest = len - T::c(n_full as f64) * p.step;
-    let n = if rest > zero { n_full + 1 } else { n_full };
-    let mut out = [zero; 4];
-    let mut trans = T::one();
-    for i in 0..n {
-        let (t, dt) = if i < n_full {
-            (t_enter + (T::c(i as f64) + T::c(0.5)) * p.step, p.step)
-        } else {
-            (t_enter + T::c(n_full as f64) * p.step + T::c(0.5) * rest, rest)
-        };
+    let mut acc = Composite::new();
+    for (t, dt) in midpoints(t_enter, t_exit, p.step) {
         let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
         let (cell, f) = grid.locate(x);
         let corners = grid.corners::<T>(cell);
         let v = crate::volume::trilinear(&corners, f);
         let (sigma, c) = tf.eval(v);
-        if sigma == zero {
+        if sigma == T::zero() {
             continue;
         }
         let cs = sh.shade(c, trilinear_gradient(&corners, f), d_world);
         let alpha = -(-sigma * dt).exp_m1();
-        let w = trans * alpha;
-        for k in 0..3 {
-            out[k] += w * cs[k];
-        }
-        out[3] += w;
-        trans -= w;
-        if trans < p.ert {
+        acc.sample(cs, alpha);
+        if acc.trans < p.ert {
             break;
         }
     }
-    out
+    acc.rgba()
 }
