@@ -49,6 +49,32 @@ pub struct RayParams<T> {
 /// Premultiplied RGBA of one ray.
 pub type Rgba<T> = [T; 4];
 
+/// A ray in grid space over its part inside the box: `p(t) = o + t·d` with `o`, `d` in grid
+/// units and `t` in world length (`d` is the unit world direction divided by the spacing).
+#[derive(Debug, Clone, Copy)]
+pub struct Ray<T> {
+    /// Origin (grid units).
+    pub o: [T; 3],
+    /// Direction (grid units per world length).
+    pub d: [T; 3],
+    /// Unit world direction (for shading).
+    pub d_world: [T; 3],
+    /// Box entry (`t ≥ 0`).
+    pub t_enter: T,
+    /// Box exit.
+    pub t_exit: T,
+}
+
+impl<T: Real> Ray<T> {
+    /// Clips `o + t·d` (±0 components normalised) to the closed box of `dims`; `None` if it misses.
+    #[inline]
+    pub fn clip(o: [T; 3], d: [T; 3], d_world: [T; 3], dims: [usize; 3]) -> Option<Self> {
+        let d = d.map(|x| if x == T::zero() { T::zero() } else { x }); // −0.0 → +0.0
+        let (t_enter, t_exit) = box_interval(o, d, dims)?;
+        Some(Ray { o, d, d_world, t_enter, t_exit })
+    }
+}
+
 /// Front-to-back compositing of premultiplied colour (DESIGN §6.6): colour `C`, opacity `A` and
 /// the transmittance `T` in front of what comes next.
 #[derive(Debug, Clone, Copy)]
@@ -309,6 +335,38 @@ pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
     out
 }
 
+/// σ along a segment in TF interval `iv` whose value cubic (re-expanded at the segment start)
+/// is `q`: σ is linear in v and v cubic in u, so σ(u) is a cubic and its integral, the optical
+/// depth P(u), a quartic — integrated exactly (DESIGN §6.5).
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentSigma<T> {
+    /// σ(u) coefficients, lowest degree first.
+    pub sg: [T; 4],
+}
+
+impl<T: Real> SegmentSigma<T> {
+    /// For interval `iv`; `constant` for the extrapolation intervals (σ independent of v).
+    #[inline(always)]
+    pub fn new(q: &[T; 4], iv: &Interval<T>, constant: bool) -> Self {
+        let x0 = if constant { T::zero() } else { q[0] - iv.d0 };
+        let ss = iv.sigma_slope;
+        SegmentSigma { sg: [iv.sigma0 + ss * x0, ss * q[1], ss * q[2], ss * q[3]] }
+    }
+    /// σ(u).
+    #[inline(always)]
+    pub fn sigma(&self, u: T) -> T {
+        let sg = &self.sg;
+        ((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0]
+    }
+    /// P(u) = ∫₀ᵘ σ.
+    #[inline(always)]
+    pub fn depth(&self, u: T) -> T {
+        let sg = &self.sg;
+        let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
+        (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u
+    }
+}
+
 /// Emission `E` (premultiplied RGB, before the transmittance in front) and optical depth `τ`
 /// of one segment `[0, len]` whose value cubic (re-expanded at its start) is `q` and lies in
 /// TF interval `iv`. `tol` bounds the absolute quadrature error of each channel of `E`.
@@ -316,11 +374,8 @@ pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
 pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p: &RayParams<T>, tol: T) -> ([T; 3], T) {
     let zero = T::zero();
     let x0 = if constant { zero } else { q[0] - iv.d0 };
-    let ss = iv.sigma_slope;
-    // σ(u) is a cubic in u (σ linear in v, v cubic in u); its integral P(u) a quartic.
-    let sg = [iv.sigma0 + ss * x0, ss * q[1], ss * q[2], ss * q[3]];
-    let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
-    let optical_depth = move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
+    let sigma = SegmentSigma::new(q, iv, constant);
+    let optical_depth = move |u: T| sigma.depth(u);
     let tau = optical_depth(len).max(zero);
     let alpha = -(-tau).exp_m1();
     let c0: [T; 3] = std::array::from_fn(|k| iv.color0[k] + iv.color_slope[k] * x0);
@@ -347,7 +402,7 @@ pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p:
         Emission::Direct => {
             let g = move |u: T| {
                 let pu = optical_depth(u);
-                let sig = ((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0];
+                let sig = sigma.sigma(u);
                 let dv = eval3(q, u) - q[0];
                 let w = sig * (-pu).exp();
                 std::array::from_fn(|k| w * (c0[k] + sc[k] * dv))
@@ -372,15 +427,13 @@ pub fn integrate_ray<T: Real, S: Voxel>(
     o: [T; 3],
     d: [T; 3],
 ) -> Rgba<T> {
-    let zero = T::zero();
-    let d = d.map(|x| if x == zero { zero } else { x }); // −0.0 → +0.0
-    let Some((t_enter, t_exit)) = box_interval(o, d, grid.dims) else {
-        return [zero; 4];
+    let Some(ray) = Ray::clip(o, d, [T::zero(); 3], grid.dims) else {
+        return [T::zero(); 4];
     };
     if p.stepping {
-        stepping(grid, tf, p, o, d, t_enter, t_exit)
+        stepping(grid, tf, p, &ray)
     } else {
-        split(grid, tf, p, empty, o, d, t_enter, t_exit)
+        split(grid, tf, p, empty, &ray)
     }
 }
 
@@ -403,19 +456,17 @@ pub struct CellPiece<T> {
     pub cubic: [T; 4],
 }
 
-/// The cells of a ray over `[t_enter, t_exit]` front to back, without zero-length pieces,
+/// The cells of a ray over its `[t_enter, t_exit]` front to back, without zero-length pieces,
 /// empty blocks and cells (`empty`), and cells whose corner range `skip(lo, hi)` rejects.
 #[inline]
 pub fn cells<'a, T: Real, S: Voxel>(
     grid: &'a Grid<'a, S>,
     empty: Option<EmptySpace<'a>>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
     skip: impl Fn(T, T) -> bool + 'a,
 ) -> impl Iterator<Item = CellPiece<T>> + 'a {
     let zero = T::zero();
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
     SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty).filter_map(move |seg| {
         let len = seg.t1 - seg.t0;
         if len <= zero {
@@ -441,11 +492,9 @@ fn split<T: Real, S: Voxel>(
     tf: &TfTable<T>,
     p: &RayParams<T>,
     empty: Option<EmptySpace<'_>>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { t_enter, t_exit, .. } = *ray;
     let zero = T::zero();
     let n_points = tf.d.len();
     let total = t_exit - t_enter;
@@ -454,7 +503,7 @@ fn split<T: Real, S: Voxel>(
     let mut acc = Composite::new();
     // The trilinear interpolant stays within the corner range: σ = 0 there means the cell
     // neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
-    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+    for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
         let cubic = piece.cubic;
         let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
             let l = s1 - s0;
@@ -494,15 +543,8 @@ pub fn midpoints<T: Real>(t_enter: T, t_exit: T, step: T) -> impl Iterator<Item 
     })
 }
 
-fn stepping<T: Real, S: Voxel>(
-    grid: &Grid<'_, S>,
-    tf: &TfTable<T>,
-    p: &RayParams<T>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
-) -> Rgba<T> {
+fn stepping<T: Real, S: Voxel>(grid: &Grid<'_, S>, tf: &TfTable<T>, p: &RayParams<T>, ray: &Ray<T>) -> Rgba<T> {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
     let mut acc = Composite::new();
     for (t, dt) in midpoints(t_enter, t_exit, p.step) {
         let v = grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);

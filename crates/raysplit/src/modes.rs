@@ -5,8 +5,8 @@ use std::sync::{Arc, Mutex};
 
 use crate::accel::EmptySpace;
 use crate::integrate::{
-    cells, for_each_crossing, midpoints, segment, split_cell, split_cell_in, Composite, Emission, Quadrature,
-    RayParams, Rgba,
+    cells, for_each_crossing, midpoints, segment, split_cell, split_cell_in, Composite, Emission, Quadrature, Ray,
+    RayParams, Rgba, SegmentSigma,
 };
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
@@ -218,17 +218,14 @@ impl PreintTable {
 
 /// Pre-integrated constant stepping: values sampled at step boundaries, each full step looked
 /// up in the table, the last partial step integrated directly with the same linear-v model.
-#[allow(clippy::too_many_arguments)]
 pub fn preintegrated<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
     table: &PreintTable,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
     let zero = T::zero();
     let len = t_exit - t_enter;
     let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
@@ -267,23 +264,19 @@ pub fn preintegrated<T: Real, S: Voxel>(
 /// every piece is monotone; a piece from `va` to `vb` is the path `v = va ± x`, `x ∈ [0, |vb − va|]`,
 /// which [`split_cell`] and [`segment`] integrate exactly like a ray segment (optical depth
 /// exact, emission by parts). Stretching the volume therefore leaves the image unchanged.
-#[allow(clippy::too_many_arguments)]
 pub fn scale_invariant<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
     value_span: T,
     empty: Option<EmptySpace<'_>>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
     let zero = T::zero();
     let n = tf.d.len();
     let tol_per_value = if value_span > zero { p.quad_tolerance / value_span } else { p.quad_tolerance };
     let mut acc = Composite::new();
-    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+    for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
         let (cubic, len) = (piece.cubic, piece.len);
         let (b, nb) = monotone_pieces(&cubic, len);
         for piece in 0..nb - 1 {
@@ -315,16 +308,13 @@ pub fn scale_invariant<T: Real, S: Voxel>(
 
 /// Scale-invariant DVR by constant stepping: per step, `α = 1 − exp(−σ(v_mid)·|Δv|)` with
 /// `v_mid` the mean of the values at the step's ends.
-#[allow(clippy::too_many_arguments)]
 pub fn scale_invariant_stepping<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
     let len = t_exit - t_enter;
     let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
     let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
@@ -359,26 +349,23 @@ pub struct IsoTable<T> {
 /// Semi-transparent isosurfaces: every crossing of an isovalue, found by the exact root
 /// finder of the splitting (so two crossings inside one cell are never missed), blends its
 /// colour front to back with its opacity; optionally shaded at the hit with the gradient.
-#[allow(clippy::too_many_arguments)]
 pub fn isosurfaces<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     iso: &IsoTable<T>,
     p: &RayParams<T>,
     shading: Option<&ShadeParams<T>>,
-    d_world: [T; 3],
     empty: Option<EmptySpace<'_>>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { d, .. } = *ray;
+    let d_world = ray.d_world;
     let zero = T::zero();
     let mut acc = Composite::new();
     let no_isovalue = |lo: T, hi: T| {
         let first = iso.values.partition_point(|&v| v < lo);
         first >= iso.values.len() || iso.values[first] > hi
     };
-    for piece in cells(grid, empty, o, d, t_enter, t_exit, no_isovalue) {
+    for piece in cells(grid, empty, ray, no_isovalue) {
         let (cubic, len, pl, corners) = (piece.cubic, piece.len, piece.local, piece.corners);
         let go_on = for_each_crossing(&cubic, len, &iso.values, |s, i, _| {
             let [r, g, b, a] = iso.rgba[i];
@@ -402,25 +389,22 @@ pub fn isosurfaces<T: Real, S: Voxel>(
 
 /// `split` with shading: the emission integrand `σ(u)·shade(c(u), ∇v(u))·e^{−P(u)}` has no
 /// by-parts shortcut, so the direct form goes to the segment quadrature.
-#[allow(clippy::too_many_arguments)]
 pub fn split_shaded<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
     sh: &ShadeParams<T>,
-    d_world: [T; 3],
     empty: Option<EmptySpace<'_>>,
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { d, t_enter, t_exit, .. } = *ray;
+    let d_world = ray.d_world;
     let zero = T::zero();
     let n = tf.d.len();
     let total = t_exit - t_enter;
     let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
     let mut acc = Composite::new();
-    for piece in cells(grid, empty, o, d, t_enter, t_exit, |lo, hi| tf.empty_on(lo, hi)) {
+    for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
         let (cubic, pl, corners) = (piece.cubic, piece.local, piece.corners);
         let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
             let l = s1 - s0;
@@ -430,11 +414,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
             }
             let constant = k == 0 || k == n;
             let q = crate::poly::shift3(&cubic, s0);
-            let (sig0, ss) =
-                (iv.sigma0 + if constant { zero } else { iv.sigma_slope * (q[0] - iv.d0) }, iv.sigma_slope);
-            let sg = [sig0, ss * q[1], ss * q[2], ss * q[3]];
-            let (half, third, quarter) = (T::c(0.5), T::c(1.0 / 3.0), T::c(0.25));
-            let depth = move |u: T| (((sg[3] * quarter * u + sg[2] * third) * u + sg[1] * half) * u + sg[0]) * u;
+            let sigma = SegmentSigma::new(&q, iv, constant);
             let g = |u: T| -> [T; 3] {
                 let v = eval3(&q, u);
                 let x = if constant { zero } else { v - iv.d0 };
@@ -442,8 +422,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
                 let f = [pl[0] + (s0 + u) * d[0], pl[1] + (s0 + u) * d[1], pl[2] + (s0 + u) * d[2]]
                     .map(|x| x.max(zero).min(T::one()));
                 let cs = sh.shade(c, trilinear_gradient(&corners, f), d_world);
-                let sig = (((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0]).max(zero);
-                let w = sig * (-depth(u)).exp();
+                let w = sigma.sigma(u).max(zero) * (-sigma.depth(u)).exp();
                 [w * cs[0], w * cs[1], w * cs[2]]
             };
             let e = match p.quadrature {
@@ -452,8 +431,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
                     crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, p.max_depth)
                 }
             };
-            let tau = depth(l).max(zero);
-            acc.segment(e, tau);
+            acc.segment(e, sigma.depth(l).max(zero));
             acc.trans >= p.ert
         });
         if !go_on {
@@ -464,18 +442,15 @@ pub fn split_shaded<T: Real, S: Voxel>(
 }
 
 /// Constant stepping with shading: the same [`ShadeParams::shade`] at every sample.
-#[allow(clippy::too_many_arguments)]
 pub fn stepping_shaded<T: Real, S: Voxel>(
     grid: &Grid<'_, S>,
     tf: &TfTable<T>,
     p: &RayParams<T>,
     sh: &ShadeParams<T>,
-    d_world: [T; 3],
-    o: [T; 3],
-    d: [T; 3],
-    t_enter: T,
-    t_exit: T,
+    ray: &Ray<T>,
 ) -> Rgba<T> {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
+    let d_world = ray.d_world;
     let mut acc = Composite::new();
     for (t, dt) in midpoints(t_enter, t_exit, p.step) {
         let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use crate::accel::{CellMask, EmptySpace};
 use crate::camera::{norm, Camera};
 use crate::error::{invalid, Error, Result};
-use crate::integrate::{integrate_ray, Emission, Quadrature, RayParams};
+use crate::integrate::{integrate_ray, Emission, Quadrature, Ray, RayParams};
 use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
@@ -319,19 +319,17 @@ struct RayCtx<'a, T> {
 /// Integrates one grid-space ray by the context's method; `dw` is the unit world direction.
 #[inline]
 fn trace<T: Real, S: Voxel>(ctx: &RayCtx<'_, T>, grid: &Grid<'_, S>, o: [T; 3], d: [T; 3], dw: [T; 3]) -> [T; 4] {
-    let zero = T::zero();
-    let d = d.map(|x| if x == zero { zero } else { x }); // −0.0 → +0.0
-    let Some((t0, t1)) = box_interval(o, d, grid.dims) else {
-        return [zero; 4];
+    let Some(ray) = Ray::clip(o, d, dw, grid.dims) else {
+        return [T::zero(); 4];
     };
-    let (tf, p) = (ctx.tf, &ctx.params);
+    let (tf, p, r) = (ctx.tf, &ctx.params, &ray);
     match (ctx.method, ctx.shading, ctx.preint, ctx.iso) {
-        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, dw, ctx.empty, o, d, t0, t1),
-        (Method::Preintegrated, _, Some(table), _) => modes::preintegrated(grid, tf, p, table, o, d, t0, t1),
-        (Method::ScaleInvariant, ..) if ctx.si_stepping => modes::scale_invariant_stepping(grid, tf, p, o, d, t0, t1),
-        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, ctx.empty, o, d, t0, t1),
-        (Method::Stepping, Some(sh), ..) => modes::stepping_shaded(grid, tf, p, sh, dw, o, d, t0, t1),
-        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, dw, ctx.empty, o, d, t0, t1),
+        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, ctx.empty, r),
+        (Method::Preintegrated, _, Some(table), _) => modes::preintegrated(grid, tf, p, table, r),
+        (Method::ScaleInvariant, ..) if ctx.si_stepping => modes::scale_invariant_stepping(grid, tf, p, r),
+        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, ctx.empty, r),
+        (Method::Stepping, Some(sh), ..) => modes::stepping_shaded(grid, tf, p, sh, r),
+        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, ctx.empty, r),
         _ => integrate_ray(grid, tf, p, ctx.empty, o, d),
     }
 }
