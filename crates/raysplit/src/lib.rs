@@ -23,6 +23,8 @@ pub use error::{Error, Result};
 pub use integrate::{Emission, Quadrature};
 pub use modes::Shading;
 pub use real::Real;
-pub use render::{integrate_rays, render, Image, Method, Precision, RenderControl, RenderOptions, REFERENCE_TOLERANCE};
+pub use render::{
+    grid_ray, integrate_rays, render, Image, Method, Precision, RenderControl, RenderOptions, REFERENCE_TOLERANCE,
+};
 pub use tf::TransferFunction;
 pub use volume::{marschner_lobb, marschner_lobb_value, DType, Volume, VolumeData, VoxelBuffer};

@@ -212,7 +212,9 @@ impl RenderOptions {
         })
     }
 
-    fn params<T: Real>(&self, min_spacing: f64) -> RayParams<T> {
+    /// The per-ray parameters in working precision `T` for a volume whose smallest spacing is
+    /// `min_spacing`: tolerance shares, termination threshold, step in world length.
+    pub fn params<T: Real>(&self, min_spacing: f64) -> RayParams<T> {
         let (tol, quadrature, emission, stepping) = match self.method {
             Method::Reference => (REFERENCE_TOLERANCE, Quadrature::Adaptive, Emission::ByParts, false),
             Method::Stepping => (self.tolerance, self.quadrature, self.emission, true),
@@ -334,6 +336,31 @@ fn trace<T: Real, S: Voxel>(ctx: &RayCtx<'_, T>, grid: &Grid<'_, S>, o: [T; 3], 
     }
 }
 
+/// A world-space ray (`o_w`, direction `d_w` of any non-zero length) in grid space: origin and
+/// direction in grid units with `t` still counting world length (`d` is the unit world direction
+/// divided by the spacing), and the unit world direction. A ray starting outside the box is
+/// moved to its box entry here, in f64: in f32, a far-away eye would cost its distance's rounding
+/// (~1e-5 voxel) in every position along the ray, which is visible at narrow TF peaks.
+#[inline]
+pub fn grid_ray(
+    origin: [f64; 3],
+    spacing: [f64; 3],
+    dims: [usize; 3],
+    o_w: [f64; 3],
+    d_w: [f64; 3],
+) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let inv_len = 1.0 / norm(d_w);
+    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
+    let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
+    let o = match box_interval(o, d, dims) {
+        Some((t_enter, _)) if t_enter > 0.0 => {
+            std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
+        }
+        _ => o,
+    };
+    (o, d, d_w.map(|x| x * inv_len))
+}
+
 /// Runs `T`/`S`-generic work over all rays in chunks; output per ray via `store`.
 fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     vol: &Volume,
@@ -405,22 +432,8 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             }
             for (j, slot) in chunk.iter_mut().enumerate() {
                 let (o_w, d_w) = rays.ray(ci * CHUNK + j);
-                // Grid space: t stays world length because d is the unit world direction
-                // divided by the spacing.
-                let inv_len = 1.0 / norm(d_w);
-                let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
-                let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
-                // Move the origin to the box entry in f64 first: in f32, a far-away eye would
-                // cost its distance's rounding (~1e-5 voxel) in every position along the ray,
-                // which is visible at narrow TF peaks. t still counts world length.
-                let o = match box_interval(o, d, dims) {
-                    Some((t_enter, _)) if t_enter > 0.0 => {
-                        std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
-                    }
-                    _ => o,
-                };
-                let dw: [T; 3] = std::array::from_fn(|a| T::c(d_w[a] * inv_len));
-                *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw));
+                let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
+                *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw.map(T::c)));
             }
             let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
             if let Some(p) = ctrl.progress {

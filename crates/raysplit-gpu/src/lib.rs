@@ -1,0 +1,725 @@
+//! GPU backend of raysplit: analytic ray splitting (Simpson-n and adaptive) and constant
+//! stepping as WGSL compute kernels on wgpu, one thread per ray, in f32.
+//!
+//! The host does what needs f64: each ray is mapped to grid space and moved to its box entry
+//! exactly as the CPU does ([`raysplit::grid_ray`]), and the macro-block emptiness is decided on
+//! the CPU's f64 min/max grid. The kernels (`raysplit.wgsl`) port the CPU integrators line by
+//! line: the stable cell walk with exact block skipping, the per-cell cubic, split points in ray
+//! order on monotone pieces, exact optical depth, emission by parts, early termination. The
+//! volume lives in a 3-D `r32float` texture read with `textureLoad` and interpolated by hand
+//! (never hardware filtering); the TF and the block grid live in storage buffers. Work is cut into
+//! tiles, one submission each, so no single submission runs long enough to trip a driver's
+//! watchdog.
+
+mod layout;
+
+use std::sync::atomic::Ordering;
+use std::sync::{mpsc, Arc, OnceLock};
+
+use raysplit::camera::Camera;
+use raysplit::integrate::{Emission, Quadrature};
+use raysplit::render::{Image, Method, RenderControl, RenderOptions};
+use raysplit::tf::TransferFunction;
+use raysplit::traversal::box_interval;
+use raysplit::volume::{Volume, VolumeData, Voxel};
+use wgpu::util::DeviceExt;
+
+pub use layout::{GpuInterval, Params, NO_RAY};
+
+/// The WGSL source of both kernels.
+pub const SHADER: &str = include_str!("raysplit.wgsl");
+
+/// Threads per workgroup (`@workgroup_size` in the shader).
+pub const WORKGROUP: u32 = 64;
+
+/// Rays uploaded at once: 32 bytes each, so a chunk's ray buffer stays at 32 MiB, well under
+/// the 128 MiB a storage binding may always hold.
+const CHUNK_RAYS: usize = 1 << 20;
+
+/// Everything the GPU backend can refuse.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    /// A bad argument, as the CPU renderer reports it.
+    #[error(transparent)]
+    Core(#[from] raysplit::Error),
+    /// No usable adapter (no Vulkan/Metal/DX12 driver, or none matching the request).
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    /// The request exceeds what the device allows.
+    #[error("{what} is {value}, above the device limit {limit} ({adapter})")]
+    Limit {
+        /// The quantity.
+        what: String,
+        /// Its value.
+        value: String,
+        /// The device's limit.
+        limit: String,
+        /// The adapter's name.
+        adapter: String,
+    },
+    /// An option the GPU backend does not implement.
+    #[error("invalid {field}: {reason}")]
+    Unsupported {
+        /// The option as the public API spells it.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// The device failed (lost, out of memory while rendering, a driver error).
+    #[error("GPU device error: {0}")]
+    Device(String),
+}
+
+/// Result with [`GpuError`].
+pub type Result<T> = std::result::Result<T, GpuError>;
+
+fn unsupported(field: &str, reason: impl Into<String>) -> GpuError {
+    GpuError::Unsupported { field: field.into(), reason: reason.into() }
+}
+
+/// A wgpu device with the two compute pipelines.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    layout: wgpu::BindGroupLayout,
+    split: wgpu::ComputePipeline,
+    stepping: wgpu::ComputePipeline,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu").field("adapter", &self.adapter_name()).finish()
+    }
+}
+
+static SHARED: OnceLock<std::result::Result<Arc<Gpu>, String>> = OnceLock::new();
+
+impl Gpu {
+    /// The process-wide device, created on first use (adapter discovery and shader compilation
+    /// take a moment; every later call reuses them).
+    pub fn shared() -> Result<Arc<Gpu>> {
+        SHARED.get_or_init(|| Gpu::new().map(Arc::new).map_err(|e| e.to_string())).clone().map_err(GpuError::NoAdapter)
+    }
+
+    /// Opens a device: Vulkan, Metal or DX12 (or what `WGPU_BACKEND` names), the high-performance
+    /// adapter unless `RAYSPLIT_GPU_ADAPTER` names part of another's name.
+    pub fn new() -> Result<Gpu> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        if std::env::var_os("WGPU_BACKEND").is_none() {
+            desc.backends = wgpu::Backends::PRIMARY;
+        }
+        let instance = wgpu::Instance::new(desc);
+        let adapter = match std::env::var("RAYSPLIT_GPU_ADAPTER") {
+            Ok(want) => {
+                let all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+                let names: Vec<String> = all.iter().map(|a| a.get_info().name).collect();
+                all.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&want.to_lowercase())).ok_or_else(
+                    || {
+                        GpuError::NoAdapter(format!(
+                            "RAYSPLIT_GPU_ADAPTER={want:?} matches none of the adapters {names:?}"
+                        ))
+                    },
+                )?
+            }
+            Err(_) => pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                ..Default::default()
+            }))
+            .map_err(|e| {
+                GpuError::NoAdapter(format!(
+                    "{e} (install a Vulkan driver, e.g. Mesa's lavapipe: apt-get install mesa-vulkan-drivers libvulkan1)"
+                ))
+            })?,
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("raysplit"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::NoAdapter(format!("{}: {e}", info.name)))?;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("raysplit.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("raysplit"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D3,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                storage(2, true),
+                storage(3, true),
+                storage(4, true),
+                storage(5, true),
+                storage(6, false),
+                storage(7, false),
+            ],
+        });
+        let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("raysplit"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = |entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let split = pipeline("split_main");
+        let stepping = pipeline("stepping_main");
+        Ok(Gpu { device, queue, info, limits, layout, split, stepping })
+    }
+
+    /// The adapter's name and backend, e.g. `"llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)"`.
+    pub fn adapter_name(&self) -> String {
+        format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// The longest volume side the device takes (its largest 3-D texture).
+    pub fn max_volume_side(&self) -> usize {
+        self.limits.max_texture_dimension_3d as usize
+    }
+
+    /// The adapter's description.
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+
+    fn limit(&self, what: &str, value: impl ToString, limit: impl ToString) -> GpuError {
+        GpuError::Limit {
+            what: what.into(),
+            value: value.to_string(),
+            limit: limit.to_string(),
+            adapter: self.adapter_name(),
+        }
+    }
+
+    /// Uploads a volume into a 3-D `r32float` texture (values in data units; u8/u16/i16 are
+    /// exact in f32, f64 rounds). Errors name the limit a too-large volume exceeds.
+    pub fn upload(&self, vol: &Volume) -> Result<GpuVolume> {
+        let [nx, ny, nz] = vol.dims();
+        let max3d = self.limits.max_texture_dimension_3d as usize;
+        for (axis, n) in [("x", nx), ("y", ny), ("z", nz)] {
+            if n > max3d {
+                return Err(self.limit(
+                    &format!("volume size along {axis}"),
+                    n,
+                    format!("{max3d} (max 3-D texture side)"),
+                ));
+            }
+        }
+        let bytes = (nx * ny * nz * 4) as u64;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let texture = self.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("volume"),
+            size: wgpu::Extent3d { width: nx as u32, height: ny as u32, depth_or_array_layers: nz as u32 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D3,
+            format: wgpu::TextureFormat::R32Float,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(self.limit("volume memory", format!("{bytes} bytes as f32 ({e})"), "free device memory"));
+        }
+        // Upload in slabs of whole z-slices (~64 MiB) so the staging copy stays small.
+        let slice = nx * ny;
+        let per_slab = (64 << 20) / (4 * slice).max(1);
+        let per_slab = per_slab.clamp(1, nz);
+        let mut z = 0;
+        while z < nz {
+            let n = per_slab.min(nz - z);
+            let vals = to_f32(vol.data(), z * slice, (z + n) * slice);
+            self.queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d { x: 0, y: 0, z: z as u32 },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                bytemuck::cast_slice(&vals),
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(4 * nx as u32),
+                    rows_per_image: Some(ny as u32),
+                },
+                wgpu::Extent3d { width: nx as u32, height: ny as u32, depth_or_array_layers: n as u32 },
+            );
+            z += n;
+        }
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        Ok(GpuVolume { dims: vol.dims(), view, _texture: texture, bytes })
+    }
+
+    /// Renders `vol` through `cam` (uploading the volume first): float32 premultiplied linear
+    /// RGBA, row 0 at the top, as [`raysplit::render`].
+    pub fn render(
+        &self,
+        vol: &Volume,
+        tf: &TransferFunction,
+        cam: &Camera,
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+    ) -> Result<Image> {
+        check_options(opts)?;
+        let gv = self.upload(vol)?;
+        self.render_uploaded(&gv, vol, tf, cam, opts, ctrl)
+    }
+
+    /// [`Gpu::render`] with the volume already on the device (`gv` uploaded from `vol`): what an
+    /// interactive viewer does per frame.
+    pub fn render_uploaded(
+        &self,
+        gv: &GpuVolume,
+        vol: &Volume,
+        tf: &TransferFunction,
+        cam: &Camera,
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+    ) -> Result<Image> {
+        let w = cam.width();
+        let rays = |i: usize| cam.ray(i % w, i / w);
+        let out = self.run(gv, vol, tf, opts, ctrl, w * cam.height(), &rays, None)?;
+        Ok(Image { width: w, height: cam.height(), data: out.into_iter().flatten().collect() })
+    }
+
+    /// Integrates arbitrary world-space rays (`t ≥ 0` from each origin; directions need not be
+    /// unit length), as [`raysplit::integrate_rays`]; f32 results widened to f64.
+    pub fn integrate_rays(
+        &self,
+        vol: &Volume,
+        tf: &TransferFunction,
+        origins: &[[f64; 3]],
+        directions: &[[f64; 3]],
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+    ) -> Result<Vec<[f64; 4]>> {
+        check_rays(origins, directions)?;
+        check_options(opts)?;
+        let gv = self.upload(vol)?;
+        let rays = |i: usize| (origins[i], directions[i]);
+        let out = self.run(&gv, vol, tf, opts, ctrl, origins.len(), &rays, None)?;
+        Ok(out.into_iter().map(|p| p.map(f64::from)).collect())
+    }
+
+    /// The segments the split kernel integrates along one ray, in order (a debugging and
+    /// parity aid): `[t0, t1]` in world length from the box entry, TF interval, optical depth,
+    /// emission (before the transmittance in front) and the transmittance in front. At most
+    /// `max` are kept.
+    pub fn trace_segments(
+        &self,
+        vol: &Volume,
+        tf: &TransferFunction,
+        origin: [f64; 3],
+        direction: [f64; 3],
+        opts: &RenderOptions,
+        max: usize,
+    ) -> Result<Vec<SegmentRecord>> {
+        check_rays(&[origin], &[direction])?;
+        check_options(opts)?;
+        if opts.method != Method::Split {
+            return Err(unsupported("method", "segment traces exist for split only"));
+        }
+        let gv = self.upload(vol)?;
+        let rays = |_: usize| (origin, direction);
+        let mut recs = Vec::new();
+        self.run(&gv, vol, tf, opts, &RenderControl::default(), 1, &rays, Some((max, &mut recs)))?;
+        Ok(recs)
+    }
+
+    fn run(
+        &self,
+        gv: &GpuVolume,
+        vol: &Volume,
+        tf: &TransferFunction,
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+        n_rays: usize,
+        rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
+        mut debug: Option<(usize, &mut Vec<SegmentRecord>)>,
+    ) -> Result<Vec<[f32; 4]>> {
+        check_options(opts)?;
+        if gv.dims != vol.dims() {
+            return Err(unsupported("volume", "the uploaded volume does not match the one given"));
+        }
+        let dims = vol.dims();
+        let p = opts.params::<f32>(vol.min_spacing());
+        let table = tf.table::<f32>();
+        let n_points = table.d.len();
+        // Interval k carries how many points below d[k] have σ > 0: the exact emptiness test
+        // of the kernel compares two of these counts.
+        let mut positive_below = 0u32;
+        let intervals: Vec<GpuInterval> = table
+            .intervals
+            .iter()
+            .enumerate()
+            .map(|(k, iv)| {
+                let g = GpuInterval::new(iv, positive_below);
+                if k < n_points && table.sigma[k] > 0.0 {
+                    positive_below += 1;
+                }
+                g
+            })
+            .collect();
+        let mg = vol.macro_grid();
+        let skip = opts.skip_empty && opts.method == Method::Split;
+        let blocks: Vec<u32> = if skip {
+            mg.empty_blocks(&tf.table::<f64>()).into_iter().map(u32::from).collect()
+        } else {
+            vec![0; mg.range.len()]
+        };
+        let (quadrature, simpson_n) = match p.quadrature {
+            Quadrature::Simpson(n) => (0, n as u32),
+            Quadrature::Adaptive => (1, 2),
+        };
+        let mut params = Params {
+            dims: [dims[0] as u32, dims[1] as u32, dims[2] as u32, n_points as u32],
+            bdims: [mg.bdims[0] as u32, mg.bdims[1] as u32, mg.bdims[2] as u32, raysplit::accel::BLOCK as u32],
+            n_rays: 0,
+            ray_offset: 0,
+            quadrature,
+            simpson_n,
+            max_depth: p.max_depth,
+            skip_empty: u32::from(skip),
+            debug_ray: if debug.is_some() { 0 } else { NO_RAY },
+            max_records: debug.as_ref().map_or(0, |d| d.0 as u32),
+            quad_tol: p.quad_tolerance,
+            ert: p.ert,
+            step: p.step,
+            _pad: 0,
+        };
+        let dev = &self.device;
+        let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
+            dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage })
+        };
+        let storage = wgpu::BufferUsages::STORAGE;
+        let points_buf = init("tf points", bytemuck::cast_slice(&table.d), storage);
+        let intervals_buf = init("tf intervals", bytemuck::cast_slice(&intervals), storage);
+        let blocks_buf = init("blocks", bytemuck::cast_slice(&blocks), storage);
+        let params_buf =
+            init("params", bytemuck::bytes_of(&params), wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST);
+        let n_rec = 1 + 2 * debug.as_ref().map_or(0, |d| d.0);
+        let rec_bytes = (16 * n_rec) as u64;
+        let records_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("records"),
+            size: rec_bytes,
+            usage: storage | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let chunk = n_rays.clamp(1, CHUNK_RAYS);
+        let max_binding = self.limits.max_storage_buffer_binding_size;
+        if (32 * chunk) as u64 > max_binding {
+            return Err(self.limit("ray buffer", 32 * chunk, max_binding));
+        }
+        let rays_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("rays"),
+            size: (32 * chunk) as u64,
+            usage: storage | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let out_bytes = (16 * chunk) as u64;
+        let out_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("out"),
+            size: out_bytes,
+            usage: storage | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let readback = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: out_bytes + rec_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind = dev.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raysplit"),
+            layout: &self.layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: params_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&gv.view) },
+                wgpu::BindGroupEntry { binding: 2, resource: rays_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: points_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: intervals_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 5, resource: blocks_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 6, resource: out_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 7, resource: records_buf.as_entire_binding() },
+            ],
+        });
+        let pipeline = if opts.method == Method::Stepping { &self.stepping } else { &self.split };
+        let tile = tile_rays(opts, vol);
+        let mut out = vec![[0f32; 4]; n_rays];
+        let (origin, spacing) = (vol.origin(), vol.spacing());
+        let mut done = 0usize;
+        let mut start = 0usize;
+        while start < n_rays {
+            let end = (start + chunk).min(n_rays);
+            let packed = pack_rays(start, end, rays, origin, spacing, dims);
+            self.queue.write_buffer(&rays_buf, 0, bytemuck::cast_slice(&packed));
+            let mut pending: Option<(wgpu::SubmissionIndex, usize)> = None;
+            let mut off = 0usize;
+            while off < end - start {
+                if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    let _ = dev.poll(wgpu::PollType::wait_indefinitely());
+                    return Err(raysplit::Error::Cancelled.into());
+                }
+                let n = tile.min(end - start - off);
+                params.ray_offset = off as u32;
+                params.n_rays = (off + n) as u32;
+                self.queue.write_buffer(&params_buf, 0, bytemuck::bytes_of(&params));
+                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("tile") });
+                {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("tile"),
+                        timestamp_writes: None,
+                    });
+                    pass.set_pipeline(pipeline);
+                    pass.set_bind_group(0, &bind, &[]);
+                    pass.dispatch_workgroups((n as u32).div_ceil(WORKGROUP), 1, 1);
+                }
+                let idx = self.queue.submit([enc.finish()]);
+                // Keep one tile queued behind the running one; wait for the one before.
+                if let Some((prev, pn)) = pending.replace((idx, n)) {
+                    self.wait(Some(prev))?;
+                    done += pn;
+                    if let Some(cb) = ctrl.progress {
+                        cb(done, n_rays);
+                    }
+                }
+                off += n;
+            }
+            let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+            let used = (16 * (end - start)) as u64;
+            enc.copy_buffer_to_buffer(&out_buf, 0, &readback, 0, used);
+            if debug.is_some() {
+                enc.copy_buffer_to_buffer(&records_buf, 0, &readback, out_bytes, rec_bytes);
+            }
+            self.queue.submit([enc.finish()]);
+            let slice = readback.slice(..);
+            let (tx, rx) = mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            self.wait(None)?;
+            rx.recv()
+                .map_err(|e| GpuError::Device(format!("readback never completed: {e}")))?
+                .map_err(|e| GpuError::Device(format!("readback failed: {e}")))?;
+            {
+                let view = slice.get_mapped_range().map_err(|e| GpuError::Device(format!("readback: {e}")))?;
+                let px: &[[f32; 4]] = bytemuck::cast_slice(&view[..used as usize]);
+                out[start..end].copy_from_slice(px);
+                if let Some((max, recs)) = debug.as_mut() {
+                    let r: &[[f32; 4]] = bytemuck::cast_slice(&view[out_bytes as usize..]);
+                    let count = (r[0][0] as usize).min(*max);
+                    recs.extend((0..count).map(|i| SegmentRecord::from_raw(r[1 + 2 * i], r[2 + 2 * i])));
+                }
+            }
+            readback.unmap();
+            if let Some((_, pn)) = pending {
+                done += pn;
+                if let Some(cb) = ctrl.progress {
+                    cb(done, n_rays);
+                }
+            }
+            start = end;
+        }
+        Ok(out)
+    }
+
+    fn wait(&self, idx: Option<wgpu::SubmissionIndex>) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: idx, timeout: None })
+            .map(|_| ())
+            .map_err(|e| GpuError::Device(e.to_string()))
+    }
+}
+
+/// A volume resident on the device.
+#[derive(Debug)]
+pub struct GpuVolume {
+    dims: [usize; 3],
+    view: wgpu::TextureView,
+    _texture: wgpu::Texture,
+    bytes: u64,
+}
+
+impl GpuVolume {
+    /// Device memory the texture takes.
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+}
+
+/// One segment of a split trace ([`Gpu::trace_segments`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentRecord {
+    /// Start, world length from the box entry.
+    pub t0: f64,
+    /// End.
+    pub t1: f64,
+    /// TF interval (0 and N are the extrapolations).
+    pub interval: usize,
+    /// Optical depth.
+    pub tau: f64,
+    /// Emission before the transmittance in front (premultiplied RGB).
+    pub emission: [f64; 3],
+    /// Transmittance in front of the segment.
+    pub trans: f64,
+}
+
+impl SegmentRecord {
+    fn from_raw(a: [f32; 4], b: [f32; 4]) -> Self {
+        SegmentRecord {
+            t0: a[0].into(),
+            t1: a[1].into(),
+            interval: a[2] as usize,
+            tau: a[3].into(),
+            emission: [b[0].into(), b[1].into(), b[2].into()],
+            trans: b[3].into(),
+        }
+    }
+}
+
+/// What the GPU kernels implement; everything else is refused by name.
+pub fn check_options(opts: &RenderOptions) -> Result<()> {
+    opts.validate()?;
+    if !matches!(opts.method, Method::Split | Method::Stepping) {
+        return Err(unsupported(
+            "method",
+            format!(
+                "{:?} is not available on the GPU backend (split and stepping are); use backend='cpu'",
+                opts.method.name()
+            ),
+        ));
+    }
+    if opts.shading.is_some() {
+        return Err(unsupported("shading", "not available on the GPU backend; use backend='cpu'"));
+    }
+    if opts.method == Method::Split && opts.emission == Emission::Direct {
+        return Err(unsupported("emission", "'direct' is not available on the GPU backend (it integrates by parts)"));
+    }
+    Ok(())
+}
+
+fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
+    if origins.len() != directions.len() {
+        return Err(unsupported(
+            "directions",
+            format!("{} directions for {} origins", directions.len(), origins.len()),
+        ));
+    }
+    for (i, o) in origins.iter().enumerate() {
+        if o.iter().any(|x| !x.is_finite()) {
+            return Err(unsupported("origins", format!("row {i} is {o:?}: must be finite")));
+        }
+    }
+    for (i, d) in directions.iter().enumerate() {
+        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        if !(n.is_finite() && n > 0.0) {
+            return Err(unsupported("directions", format!("row {i} is {d:?}: must be finite and non-zero")));
+        }
+    }
+    Ok(())
+}
+
+/// Rays per submission: about 2^26 sample-equivalents of work, so a tile takes well under a
+/// second even on a software rasteriser and far less on a GPU, whatever the step.
+fn tile_rays(opts: &RenderOptions, vol: &Volume) -> usize {
+    let d = vol.dims();
+    let diag = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
+    let per_ray = match opts.method {
+        Method::Stepping => diag / opts.step,
+        // Cells along the ray, each a few dozen sample-equivalents.
+        _ => diag * 32.0,
+    };
+    let n = ((1u64 << 26) as f64 / per_ray.max(1.0)) as usize;
+    (n.clamp(256, 1 << 16) / WORKGROUP as usize) * WORKGROUP as usize
+}
+
+/// Rays `start..end` in grid space, clipped to the box in f64: (entry, length), (direction, 0);
+/// a ray that misses gets length −1.
+fn pack_rays(
+    start: usize,
+    end: usize,
+    rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
+    origin: [f64; 3],
+    spacing: [f64; 3],
+    dims: [usize; 3],
+) -> Vec<[f32; 8]> {
+    use rayon::prelude::*;
+    (start..end)
+        .into_par_iter()
+        .map(|i| {
+            let (o_w, d_w) = rays(i);
+            let (o, d, _) = raysplit::grid_ray(origin, spacing, dims, o_w, d_w);
+            let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
+            match box_interval(o, d, dims) {
+                Some((t0, t1)) => {
+                    let e: [f64; 3] = std::array::from_fn(|a| (o[a] + t0 * d[a]).clamp(0.0, (dims[a] - 1) as f64));
+                    #[allow(clippy::cast_possible_truncation)]
+                    [
+                        e[0] as f32,
+                        e[1] as f32,
+                        e[2] as f32,
+                        (t1 - t0) as f32,
+                        d[0] as f32,
+                        d[1] as f32,
+                        d[2] as f32,
+                        0.0,
+                    ]
+                }
+                None => [0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
+            }
+        })
+        .collect()
+}
+
+/// Voxels `a..b` as f32.
+fn to_f32(data: &VolumeData, a: usize, b: usize) -> Vec<f32> {
+    fn conv<S: Voxel>(v: &[S]) -> Vec<f32> {
+        v.iter().map(|x| x.to_real::<f32>()).collect()
+    }
+    match data {
+        VolumeData::U8(v) => conv(&v.voxels()[a..b]),
+        VolumeData::U16(v) => conv(&v.voxels()[a..b]),
+        VolumeData::I16(v) => conv(&v.voxels()[a..b]),
+        VolumeData::F32(v) => v.voxels()[a..b].to_vec(),
+        VolumeData::F64(v) => conv(&v.voxels()[a..b]),
+    }
+}
