@@ -22,6 +22,7 @@ from ._raysplit import (
     Camera,
     TransferFunction,
     Volume,
+    gpu_info,
     integrate_rays,
     load_scene,
     marschner_lobb,
@@ -43,13 +44,18 @@ def __getattr__(name):
 METHODS = ("split", "stepping", "reference", "preintegrated", "scale_invariant", "isosurfaces")
 """The integration methods available in this build."""
 
+GPU_METHODS = ("split", "stepping")
+"""The methods ``backend="gpu"`` implements."""
+
 __all__ = [
+    "GPU_METHODS",
     "METHODS",
     "REFERENCE_TOLERANCE",
     "Camera",
     "TransferFunction",
     "Volume",
     "bench",
+    "gpu_info",
     "integrate_rays",
     "load_scene",
     "marschner_lobb",

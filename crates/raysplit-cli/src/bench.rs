@@ -43,9 +43,16 @@ pub struct BenchArgs {
     /// Working precision of the methods under test (f32 | f64); the reference is always f64.
     #[arg(long, default_value = "f64")]
     precision: String,
-    /// Write report.json and report.md into this directory.
+    /// Write report.json and report.md (gpu-bench.json/.md with --gpu) into this directory.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The GPU backend beside the CPU: Marschner–Lobb 128³ → 512² and, with --ct, the CT head
+    /// → 1920×1080; errors against the CPU reference (smaller scenes with --quick).
+    #[arg(long)]
+    gpu: bool,
+    /// CT head volume for --gpu (e.g. ../shared/data/ct-head.nrrd).
+    #[arg(long)]
+    ct: Option<PathBuf>,
 }
 
 /// Peak TF of the benchmark: three peaks at 0.25, 0.5, 0.75. Height 2/width keeps each
@@ -100,6 +107,9 @@ fn report(args: &BenchArgs) -> Result<()> {
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.report {
         return report(args);
+    }
+    if args.gpu {
+        return crate::bench_gpu::run(args.quick, args.ct.as_deref(), args.out.as_ref());
     }
     let n = args.n.unwrap_or(if args.quick { 64 } else { 128 });
     let size = args.size.unwrap_or(if args.quick { 128 } else { 512 });

@@ -1,6 +1,7 @@
 //! The `raysplit` command-line tool: render scenes, benchmark methods.
 
 mod bench;
+mod bench_gpu;
 mod progress;
 
 use std::path::PathBuf;
@@ -167,6 +168,9 @@ struct RenderArgs {
     size: Option<(usize, usize)>,
     #[command(flatten)]
     method: MethodArgs,
+    /// cpu | gpu (split and stepping in f32 on a Vulkan/Metal/DX12 device).
+    #[arg(long, default_value = "cpu")]
+    backend: String,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
@@ -200,11 +204,24 @@ fn render(args: &RenderArgs) -> Result<()> {
     let tf = scene.transfer_function()?;
     let cam = scene.camera(&vol, args.size)?;
     let opts = args.method.apply(scene.options()?)?;
+    let gpu = match args.backend.as_str() {
+        "cpu" => None,
+        "gpu" => {
+            raysplit_gpu::check_options(&opts)?;
+            let g = raysplit_gpu::Gpu::shared()?;
+            eprintln!("GPU: {}", g.adapter_name());
+            Some(g)
+        }
+        other => bail!("--backend {other:?}: expected cpu or gpu"),
+    };
     let bar = progress::Bar::new(!args.quiet, "render");
     let report = |done: usize, total: usize| bar.update(done, total);
     let ctrl = RenderControl { cancel: None, progress: Some(&report) };
     let start = Instant::now();
-    let img = raysplit::render(&vol, &tf, &cam, &opts, &ctrl)?;
+    let img = match &gpu {
+        Some(g) => g.render(&vol, &tf, &cam, &opts, &ctrl)?,
+        None => raysplit::render(&vol, &tf, &cam, &opts, &ctrl)?,
+    };
     let secs = start.elapsed().as_secs_f64();
     bar.finish();
     raysplit_io::image::save_image_as(&args.output, &img, format, scene.background())

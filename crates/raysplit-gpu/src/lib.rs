@@ -84,7 +84,8 @@ pub struct Gpu {
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
     layout: wgpu::BindGroupLayout,
-    split: wgpu::ComputePipeline,
+    split_simpson: wgpu::ComputePipeline,
+    split_adaptive: wgpu::ComputePipeline,
     stepping: wgpu::ComputePipeline,
 }
 
@@ -192,19 +193,23 @@ impl Gpu {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipeline = |entry: &str| {
+        let pipeline = |entry: &str, quadrature: f64| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
                 layout: Some(&pl),
                 module: &module,
                 entry_point: Some(entry),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[("QUADRATURE", quadrature)],
+                    ..Default::default()
+                },
                 cache: None,
             })
         };
-        let split = pipeline("split_main");
-        let stepping = pipeline("stepping_main");
-        Ok(Gpu { device, queue, info, limits, layout, split, stepping })
+        let split_simpson = pipeline("split_main", 0.0);
+        let split_adaptive = pipeline("split_main", 1.0);
+        let stepping = pipeline("stepping_main", 1.0);
+        Ok(Gpu { device, queue, info, limits, layout, split_simpson, split_adaptive, stepping })
     }
 
     /// The adapter's name and backend, e.g. `"llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)"`.
@@ -482,8 +487,14 @@ impl Gpu {
                 wgpu::BindGroupEntry { binding: 7, resource: records_buf.as_entire_binding() },
             ],
         });
-        let pipeline = if opts.method == Method::Stepping { &self.stepping } else { &self.split };
-        let tile = tile_rays(opts, vol);
+        let pipeline = match (opts.method, quadrature) {
+            (Method::Stepping, _) => &self.stepping,
+            (_, 0) => &self.split_simpson,
+            _ => &self.split_adaptive,
+        };
+        // Tiles: the first sized from an estimate of the work per ray, then resized from the
+        // measured time so that each submission takes about TILE_SECONDS.
+        let mut tile = first_tile(opts, vol);
         let mut out = vec![[0f32; 4]; n_rays];
         let (origin, spacing) = (vol.origin(), vol.spacing());
         let mut done = 0usize;
@@ -492,11 +503,9 @@ impl Gpu {
             let end = (start + chunk).min(n_rays);
             let packed = pack_rays(start, end, rays, origin, spacing, dims);
             self.queue.write_buffer(&rays_buf, 0, bytemuck::cast_slice(&packed));
-            let mut pending: Option<(wgpu::SubmissionIndex, usize)> = None;
             let mut off = 0usize;
             while off < end - start {
                 if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                    let _ = dev.poll(wgpu::PollType::wait_indefinitely());
                     return Err(raysplit::Error::Cancelled.into());
                 }
                 let n = tile.min(end - start - off);
@@ -513,16 +522,19 @@ impl Gpu {
                     pass.set_bind_group(0, &bind, &[]);
                     pass.dispatch_workgroups((n as u32).div_ceil(WORKGROUP), 1, 1);
                 }
+                let t = std::time::Instant::now();
                 let idx = self.queue.submit([enc.finish()]);
-                // Keep one tile queued behind the running one; wait for the one before.
-                if let Some((prev, pn)) = pending.replace((idx, n)) {
-                    self.wait(Some(prev))?;
-                    done += pn;
-                    if let Some(cb) = ctrl.progress {
-                        cb(done, n_rays);
-                    }
+                self.wait(Some(idx))?;
+                let secs = t.elapsed().as_secs_f64().max(1e-6);
+                if n == tile {
+                    let scaled = (tile as f64 * (TILE_SECONDS / secs).clamp(0.25, 4.0)) as usize;
+                    tile = (scaled.clamp(MIN_TILE, CHUNK_RAYS) / WORKGROUP as usize) * WORKGROUP as usize;
                 }
                 off += n;
+                done += n;
+                if let Some(cb) = ctrl.progress {
+                    cb(done, n_rays);
+                }
             }
             let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
             let used = (16 * (end - start)) as u64;
@@ -551,12 +563,6 @@ impl Gpu {
                 }
             }
             readback.unmap();
-            if let Some((_, pn)) = pending {
-                done += pn;
-                if let Some(cb) = ctrl.progress {
-                    cb(done, n_rays);
-                }
-            }
             start = end;
         }
         Ok(out)
@@ -658,9 +664,17 @@ fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
     Ok(())
 }
 
-/// Rays per submission: about 2^26 sample-equivalents of work, so a tile takes well under a
-/// second even on a software rasteriser and far less on a GPU, whatever the step.
-fn tile_rays(opts: &RenderOptions, vol: &Volume) -> usize {
+/// Target time of one submission: far below any driver watchdog (Windows resets a GPU after
+/// 2 s) and long enough that waiting between submissions costs nothing.
+const TILE_SECONDS: f64 = 0.1;
+
+/// Smallest tile.
+const MIN_TILE: usize = 1024;
+
+/// Rays in the first tile: about 2^27 sample-equivalents of work, a fraction of a second on a
+/// software rasteriser and far less on a GPU, whatever the step; later tiles follow the
+/// measured time.
+fn first_tile(opts: &RenderOptions, vol: &Volume) -> usize {
     let d = vol.dims();
     let diag = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt();
     let per_ray = match opts.method {
@@ -668,8 +682,8 @@ fn tile_rays(opts: &RenderOptions, vol: &Volume) -> usize {
         // Cells along the ray, each a few dozen sample-equivalents.
         _ => diag * 32.0,
     };
-    let n = ((1u64 << 26) as f64 / per_ray.max(1.0)) as usize;
-    (n.clamp(256, 1 << 16) / WORKGROUP as usize) * WORKGROUP as usize
+    let n = ((1u64 << 27) as f64 / per_ray.max(1.0)) as usize;
+    (n.clamp(MIN_TILE, 1 << 16) / WORKGROUP as usize) * WORKGROUP as usize
 }
 
 /// Rays `start..end` in grid space, clipped to the box in f64: (entry, length), (direction, 0);

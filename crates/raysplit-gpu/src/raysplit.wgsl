@@ -8,7 +8,7 @@ struct Params {
     bdims: vec4<u32>,    // macro blocks per axis (xyz); w: cells per block edge
     n_rays: u32,         // end of this tile (index into the ray buffer)
     ray_offset: u32,     // start of this tile
-    quadrature: u32,     // 0: composite Simpson, 1: adaptive Simpson
+    quadrature: u32,     // as QUADRATURE (checked by the host)
     simpson_n: u32,      // even
     max_depth: u32,      // adaptive bisection depth limit
     skip_empty: u32,     // 1: jump over empty macro blocks
@@ -35,6 +35,10 @@ struct Interval {
 @group(0) @binding(5) var<storage, read> blocks: array<u32>;          // 1: macro block empty under the TF
 @group(0) @binding(6) var<storage, read_write> out: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> records: array<vec4<f32>>; // [0]: count; then 2 per segment
+
+// 0: composite Simpson, 1: adaptive Simpson. A pipeline constant, so each pipeline carries only
+// its own quadrature (the adaptive rule's stack would otherwise cost every thread local memory).
+override QUADRATURE: u32 = 1u;
 
 const BIG: f32 = 3.0e38;
 const EPS: f32 = 1.1920929e-7;
@@ -504,7 +508,7 @@ fn emit_segment(acc: ptr<function, Acc>, cubic: vec4<f32>, s0: f32, s1: f32, k: 
         // variation goes to quadrature.
         let seg = Seg(q, sg, tau);
         var j: f32;
-        if P.quadrature == 0u {
+        if QUADRATURE == 0u {
             j = simpson(seg, l, P.simpson_n);
         } else {
             let tol = tol_per_len * l / (*acc).trans;

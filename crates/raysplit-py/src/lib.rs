@@ -14,6 +14,7 @@ use pyo3::types::{IntoPyDict, PyDict};
 use raysplit::{
     Error, Method, Precision, Projection, Quadrature, RenderControl, RenderOptions, VolumeData, VoxelBuffer,
 };
+use raysplit_gpu::{Gpu, GpuError};
 use raysplit_io::IoError;
 
 mod buffer;
@@ -36,16 +37,23 @@ fn io_err(e: IoError) -> PyErr {
     }
 }
 
+/// Maps a GPU backend error: bad or unsupported arguments and device limits → ValueError,
+/// no adapter or a failing device → RuntimeError.
+fn gpu_err(e: GpuError) -> PyErr {
+    match e {
+        GpuError::Core(e) => core_err(e),
+        GpuError::Limit { .. } | GpuError::Unsupported { .. } => PyValueError::new_err(e.to_string()),
+        GpuError::NoAdapter(_) | GpuError::Device(_) => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
 fn value_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("invalid {field}: {reason}"))
 }
 
 /// Runs `work` with the GIL released on a worker thread while this thread watches for
 /// signals; Ctrl-C cancels the render and raises KeyboardInterrupt.
-fn interruptible<R: Send>(
-    py: Python<'_>,
-    work: impl FnOnce(&RenderControl<'_>) -> raysplit::Result<R> + Send,
-) -> PyResult<R> {
+fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) -> PyResult<R> + Send) -> PyResult<R> {
     let cancel_flag = AtomicBool::new(false);
     let cancel = &cancel_flag;
     let mut signal: Option<PyErr> = None;
@@ -75,7 +83,7 @@ fn interruptible<R: Send>(
         return Err(e);
     }
     match joined {
-        Ok(r) => r.map_err(core_err),
+        Ok(r) => r,
         Err(_) => Err(PyRuntimeError::new_err("internal error: the render thread panicked (please report this)")),
     }
 }
@@ -699,12 +707,12 @@ fn options(
     threads: Option<usize>,
     backend: &str,
     modes: ModeArgs,
-) -> PyResult<RenderOptions> {
-    match backend {
-        "cpu" => {}
-        "gpu" => return Err(value_err("backend", "'gpu' is not available in this build yet; use backend='cpu'")),
+) -> PyResult<(RenderOptions, bool)> {
+    let gpu = match backend {
+        "cpu" => false,
+        "gpu" => true,
         other => return Err(value_err("backend", format!("{other:?}: expected 'cpu' or 'gpu'"))),
-    }
+    };
     let quadrature = match (quadrature, samples) {
         (Some(q), n) => raysplit_io::scene::quadrature(Some(q), n).map_err(core_err)?,
         (None, Some(n)) => Quadrature::Simpson(n),
@@ -736,7 +744,10 @@ fn options(
         skip_empty: modes.skip_empty,
     };
     o.validate().map_err(core_err)?;
-    Ok(o)
+    if gpu {
+        raysplit_gpu::check_options(&o).map_err(gpu_err)?;
+    }
+    Ok((o, gpu))
 }
 
 /// Renders ``volume`` through ``camera``: float32 premultiplied linear RGBA, shape
@@ -753,7 +764,9 @@ fn options(
 /// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
 /// ``samples``: Simpson sub-intervals (alone it implies "simpson"). ``precision``: "f64"
 /// (default) or "f32". ``emission``: "by_parts" (default) or "direct". ``threads``: worker
-/// threads (default all cores). ``backend``: "cpu".
+/// threads (default all cores). ``backend``: "cpu" (default) or "gpu" (split and stepping in
+/// f32 on any Vulkan/Metal/DX12 device; ``precision`` and ``threads`` do not apply there; no
+/// device raises RuntimeError, a volume beyond the device's limits ValueError).
 ///
 /// >>> import raysplit as rs
 /// >>> vol = rs.marschner_lobb(16)
@@ -788,9 +801,16 @@ fn render<'py>(
     skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
     let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
-    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
+    let (opts, gpu) =
+        options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
-    let img = interruptible(py, |ctrl| raysplit::render(vol, tf, cam, &opts, ctrl))?;
+    let img = interruptible(py, |ctrl| {
+        if gpu {
+            Gpu::shared().and_then(|g| g.render(vol, tf, cam, &opts, ctrl)).map_err(gpu_err)
+        } else {
+            raysplit::render(vol, tf, cam, &opts, ctrl).map_err(core_err)
+        }
+    })?;
     PyArray1::from_vec(py, img.data).reshape([img.height, img.width, 4])
 }
 
@@ -852,11 +872,18 @@ fn integrate_rays<'py>(
     skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
-    let opts = options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
+    let (opts, gpu) =
+        options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let o = rows3(py, "origins", origins)?;
     let d = rows3(py, "directions", directions)?;
     let (vol, tf) = (&volume.inner, &tf.inner);
-    let out = interruptible(py, |ctrl| raysplit::integrate_rays(vol, tf, &o, &d, &opts, ctrl))?;
+    let out = interruptible(py, |ctrl| {
+        if gpu {
+            Gpu::shared().and_then(|g| g.integrate_rays(vol, tf, &o, &d, &opts, ctrl)).map_err(gpu_err)
+        } else {
+            raysplit::integrate_rays(vol, tf, &o, &d, &opts, ctrl).map_err(core_err)
+        }
+    })?;
     let n = out.len();
     PyArray1::from_vec(py, out.into_iter().flatten().collect()).reshape([n, 4])
 }
@@ -946,6 +973,13 @@ fn load_scene<'py>(
     Ok((PyVolume::from_core(py, vol)?, PyTf { inner: tf }, PyCamera { inner: cam }, d))
 }
 
+/// The GPU adapter ``backend="gpu"`` uses, e.g. "NVIDIA H100 (Vulkan)"; RuntimeError when there
+/// is none. The device is opened once per process.
+#[pyfunction]
+fn gpu_info(py: Python<'_>) -> PyResult<String> {
+    py.detach(Gpu::shared).map(|g| g.adapter_name()).map_err(gpu_err)
+}
+
 /// The compiled core of the ``raysplit`` package.
 #[pymodule]
 fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -955,6 +989,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(marschner_lobb, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(integrate_rays, m)?)?;
+    m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(to_srgb8, m)?)?;
     m.add_function(wrap_pyfunction!(save_image, m)?)?;
     m.add_function(wrap_pyfunction!(load_scene, m)?)?;
