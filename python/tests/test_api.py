@@ -198,7 +198,8 @@ def test_bad_arguments_raise_value_error(call, match):
         ({"precision": "f16"}, "precision"),
         ({"emission": "x"}, "emission"),
         ({"threads": 0}, "threads"),
-        ({"backend": "gpu"}, "backend"),
+        ({"backend": "gpu", "method": "reference"}, "method"),
+        ({"backend": "gpu", "shading": True}, "shading"),
         ({"backend": "tpu"}, "backend"),
     ],
 )

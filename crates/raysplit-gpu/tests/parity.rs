@@ -55,8 +55,12 @@ fn random_scene(seed: u64, n: usize) -> (Volume, TransferFunction) {
 }
 
 fn ct_scene() -> (Volume, TransferFunction) {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let vol = raysplit_io::scene::load_volume(&root.join("tests/fixtures/ct-head-crop.nrrd"), None, None).unwrap();
+    // RAYSPLIT_FIXTURES: where a prebuilt test binary finds the fixtures on another machine.
+    let dir = std::env::var_os("RAYSPLIT_FIXTURES").map_or_else(
+        || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures"),
+        std::path::PathBuf::from,
+    );
+    let vol = raysplit_io::scene::load_volume(&dir.join("ct-head-crop.nrrd"), None, None).unwrap();
     // Soft tissue faint, bone bright (Hounsfield units).
     let tf = TransferFunction::new(
         vec![-200.0, 0.0, 60.0, 300.0, 600.0, 1000.0],
