@@ -47,7 +47,9 @@ def test_stepping_matches_cpu_stepping(gpu, peaks_tf):
 def test_integrate_rays_on_the_gpu(gpu, constant_scene):
     vol, tf = constant_scene
     # Along x through the constant box [0, 3]: α = 1 − e^{−0.8·3}, C = c·α.
-    rgba = rs.integrate_rays(vol, tf, [[-1, 1, 0.5], [-1, 5, 0.5]], [[2, 0, 0], [1, 0, 0]], method="split", backend="gpu")
+    rgba = rs.integrate_rays(
+        vol, tf, [[-1, 1, 0.5], [-1, 5, 0.5]], [[2, 0, 0], [1, 0, 0]], method="split", backend="gpu"
+    )
     assert rgba.shape == (2, 4) and rgba.dtype == np.float64
     a = 1 - np.exp(-2.4)
     np.testing.assert_allclose(rgba[0], [0.2 * a, 0.4 * a, 0.6 * a, a], atol=1e-5)
