@@ -238,3 +238,30 @@ fn bench_report_needs_out_and_a_known_level() {
     fails_with(&["bench", "--report"], "--out");
     fails_with(&["bench", "--report", "--level", "huge", "--out", "x"], "--level");
 }
+
+/// `--backend gpu` renders the same image as the CPU to the error bound (on whatever adapter
+/// there is; CI has lavapipe), and refuses what the GPU does not do by name.
+#[test]
+fn gpu_backend_from_the_cli() {
+    fails_with(&["render", "--backend", "tpu", "-o", "x.png"], "--backend");
+    fails_with(&["render", "--backend", "gpu", "--method", "reference", "-o", "x.png"], "method");
+    let (g, c) = (tmp("gpu.npy"), tmp("cpu.npy"));
+    let out = bin().args(["render", "--backend", "gpu", "--size", "32x24", "-q", "-o"]).arg(&g).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() && err.contains("no GPU adapter") && std::env::var_os("RAYSPLIT_REQUIRE_GPU").is_none() {
+        eprintln!("skipping: {err}");
+        return;
+    }
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("GPU: "), "{err}");
+    let out = bin().args(["render", "--size", "32x24", "-q", "-o"]).arg(&c).output().unwrap();
+    assert!(out.status.success());
+    let read = |p: &PathBuf| -> Vec<f32> {
+        std::fs::read(p).unwrap()[128..].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+    };
+    let (a, b) = (read(&g), read(&c));
+    assert_eq!(a.len(), 32 * 24 * 4);
+    let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    // Both within ε = 1e-3 of the exact image (the default scene's tolerance).
+    assert!(err < 2e-3, "GPU and CPU differ by {err}");
+}
