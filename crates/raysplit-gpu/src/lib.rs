@@ -101,7 +101,15 @@ impl Gpu {
     /// The process-wide device, created on first use (adapter discovery and shader compilation
     /// take a moment; every later call reuses them).
     pub fn shared() -> Result<Arc<Gpu>> {
-        SHARED.get_or_init(|| Gpu::new().map(Arc::new).map_err(|e| e.to_string())).clone().map_err(GpuError::NoAdapter)
+        SHARED
+            .get_or_init(|| {
+                Gpu::new().map(Arc::new).map_err(|e| match e {
+                    GpuError::NoAdapter(m) => m,
+                    e => e.to_string(),
+                })
+            })
+            .clone()
+            .map_err(GpuError::NoAdapter)
     }
 
     /// Opens a device: Vulkan, Metal or DX12 (or what `WGPU_BACKEND` names), the high-performance
@@ -143,6 +151,9 @@ impl Gpu {
             ..Default::default()
         }))
         .map_err(|e| GpuError::NoAdapter(format!("{}: {e}", info.name)))?;
+        // wgpu's default reaction to an error nothing captured is a panic; every operation of a
+        // render runs inside error scopes (`run`), so anything left is reported, not fatal.
+        device.on_uncaptured_error(Arc::new(|e| eprintln!("raysplit: GPU error: {e}")));
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raysplit.wgsl"),
             source: wgpu::ShaderSource::Wgsl(SHADER.into()),
@@ -370,7 +381,34 @@ impl Gpu {
         Ok(recs)
     }
 
+    /// [`Gpu::run_tiles`] inside error scopes: a validation error or running out of device
+    /// memory becomes an error, not a panic.
     fn run(
+        &self,
+        gv: &GpuVolume,
+        vol: &Volume,
+        tf: &TransferFunction,
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+        n_rays: usize,
+        rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
+        debug: Option<(usize, &mut Vec<SegmentRecord>)>,
+    ) -> Result<Vec<[f32; 4]>> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let invalid = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let r = self.run_tiles(gv, vol, tf, opts, ctrl, n_rays, rays, debug);
+        let invalid = pollster::block_on(invalid.pop());
+        let oom = pollster::block_on(oom.pop());
+        if let Some(e) = oom {
+            return Err(self.limit("render memory", format!("more than the device has ({e})"), "free device memory"));
+        }
+        if let Some(e) = invalid {
+            return Err(GpuError::Device(format!("{e}")));
+        }
+        r
+    }
+
+    fn run_tiles(
         &self,
         gv: &GpuVolume,
         vol: &Volume,
@@ -735,5 +773,36 @@ fn to_f32(data: &VolumeData, a: usize, b: usize) -> Vec<f32> {
         VolumeData::I16(v) => conv(&v.voxels()[a..b]),
         VolumeData::F32(v) => v.voxels()[a..b].to_vec(),
         VolumeData::F64(v) => conv(&v.voxels()[a..b]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rays_are_clipped_on_the_host() {
+        // Box [0, 4]³ in grid units; spacing 2 and origin 1 in world units.
+        let rays = |i: usize| match i {
+            0 => ([-9.0, 3.0, 3.0], [1.0, 0.0, 0.0]),  // enters at the x = 1 face
+            1 => ([3.0, 3.0, 3.0], [0.0, 0.0, -2.0]),  // starts inside
+            _ => ([-9.0, 3.0, 3.0], [-1.0, 0.0, 0.0]), // points away
+        };
+        let p = pack_rays(0, 3, &rays, [1.0; 3], [2.0; 3], [5, 5, 5]);
+        assert_eq!(p[0][..4], [0.0, 1.0, 1.0, 8.0]); // entry (grid), length 8 world units
+        assert_eq!(p[0][4..7], [0.5, 0.0, 0.0]); // unit world direction / spacing
+        assert_eq!(p[1][..4], [1.0, 1.0, 1.0, 2.0]);
+        assert_eq!(p[1][4..7], [0.0, 0.0, -0.5]);
+        assert_eq!(p[2][3], -1.0);
+    }
+
+    #[test]
+    fn first_tiles_shrink_with_the_work_per_ray() {
+        let vol = raysplit::marschner_lobb(65, 6.0, 0.25).unwrap_or_else(|e| panic!("{e}"));
+        let coarse = RenderOptions { method: Method::Stepping, step: 1.0, ..RenderOptions::default() };
+        let fine = RenderOptions { step: 1e-4, ..coarse.clone() };
+        let (a, b) = (first_tile(&coarse, &vol), first_tile(&fine, &vol));
+        assert!(a > b && b >= MIN_TILE && a <= 1 << 16, "{a} {b}");
+        assert_eq!(a % WORKGROUP as usize, 0);
     }
 }
