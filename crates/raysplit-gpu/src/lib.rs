@@ -394,6 +394,22 @@ impl Gpu {
         rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
         debug: Option<(usize, &mut Vec<SegmentRecord>)>,
     ) -> Result<Vec<[f32; 4]>> {
+        if opts.method == Method::Stepping {
+            // One ray is one thread and cannot be cut into tiles: bound its samples so a tile
+            // stays far from driver time limits.
+            let d = vol.dims();
+            let samples = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt() / opts.step;
+            if samples > MAX_SAMPLES_PER_RAY {
+                return Err(unsupported(
+                    "step",
+                    format!(
+                        "{} voxels needs up to {samples:.3e} samples per ray here; the GPU backend takes at most \
+                         {MAX_SAMPLES_PER_RAY:.3e} (one ray is one GPU thread); use a larger step or backend='cpu'",
+                        opts.step
+                    ),
+                ));
+            }
+        }
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let invalid = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let r = self.run_tiles(gv, vol, tf, opts, ctrl, n_rays, rays, debug);
@@ -705,6 +721,10 @@ fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
 /// Target time of one submission: far below any driver watchdog (Windows resets a GPU after
 /// 2 s) and long enough that waiting between submissions costs nothing.
 const TILE_SECONDS: f64 = 0.1;
+
+/// Most stepping samples one ray (one GPU thread) may take: 2^24, well under a second per
+/// thread on a current GPU.
+const MAX_SAMPLES_PER_RAY: f64 = 16_777_216.0;
 
 /// Smallest tile.
 const MIN_TILE: usize = 1024;

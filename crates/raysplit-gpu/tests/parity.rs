@@ -408,6 +408,9 @@ fn unsupported_options_and_oversized_volumes_are_refused_by_name() {
         let e = g.render(&vol, &peaks(0.05), &cam, &opts, &ctrl).unwrap_err().to_string();
         assert!(e.contains(field), "{field}: {e}");
     }
+    let fine = RenderOptions { method: Method::Stepping, step: 1e-7, ..RenderOptions::default() };
+    let e = g.render(&vol, &peaks(0.05), &cam, &fine, &ctrl).unwrap_err().to_string();
+    assert!(e.contains("step") && e.contains("samples per ray"), "{e}");
     // One side longer than the device's largest 3-D texture.
     let side = g.max_volume_side() + 1;
     let big = Volume::new(vec![0u8; side * 2 * 2], [side, 2, 2], [1.0; 3], [0.0; 3]).unwrap();
