@@ -37,8 +37,25 @@ pub struct Params {
     pub ert: f32,
     /// Step (world length), stepping only.
     pub step: f32,
+    /// Cells (split) or samples (stepping) one pass may take a ray further.
+    pub pass_budget: u32,
+    /// 1 on a tile's first pass: every ray starts afresh.
+    pub first_pass: u32,
     /// Padding to the struct's 16-byte alignment.
-    pub _pad: u32,
+    pub _pad: [u32; 3],
+}
+
+/// WGSL `RayState`: what a ray carries from one pass to the next (read back by nobody but the
+/// kernel; the host only sizes the buffer).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub struct RayState {
+    /// Premultiplied RGB and alpha so far.
+    pub s0: [f32; 4],
+    /// Transmittance, walk time, next sample (bits), done (bits).
+    pub s1: [f32; 4],
+    /// The walk's cell; `[3]`: segment records so far.
+    pub cell: [i32; 4],
 }
 
 /// WGSL `Interval` (storage array element).
@@ -67,5 +84,6 @@ impl GpuInterval {
     }
 }
 
-const _: () = assert!(std::mem::size_of::<Params>() == 80);
+const _: () = assert!(std::mem::size_of::<Params>() == 96);
+const _: () = assert!(std::mem::size_of::<RayState>() == 48);
 const _: () = assert!(std::mem::size_of::<GpuInterval>() == 48);

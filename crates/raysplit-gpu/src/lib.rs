@@ -24,7 +24,7 @@ use raysplit::traversal::box_interval;
 use raysplit::volume::{Volume, VolumeData, Voxel};
 use wgpu::util::DeviceExt;
 
-pub use layout::{GpuInterval, Params, NO_RAY};
+pub use layout::{GpuInterval, Params, RayState, NO_RAY};
 
 /// The WGSL source of both kernels.
 pub const SHADER: &str = include_str!("raysplit.wgsl");
@@ -87,6 +87,8 @@ pub struct Gpu {
     split_simpson: wgpu::ComputePipeline,
     split_adaptive: wgpu::ComputePipeline,
     stepping: wgpu::ComputePipeline,
+    /// Cells (split) and samples (stepping) per ray and pass.
+    budget: (u32, u32),
 }
 
 impl std::fmt::Debug for Gpu {
@@ -197,6 +199,7 @@ impl Gpu {
                 storage(5, true),
                 storage(6, false),
                 storage(7, false),
+                storage(8, false),
             ],
         });
         let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -220,12 +223,24 @@ impl Gpu {
         let split_simpson = pipeline("split_main", 0.0);
         let split_adaptive = pipeline("split_main", 1.0);
         let stepping = pipeline("stepping_main", 1.0);
-        Ok(Gpu { device, queue, info, limits, layout, split_simpson, split_adaptive, stepping })
+        // Mesa's llvmpipe (lavapipe, a CPU adapter) ends any loop nest after 65535 iterations:
+        // there rays go in passes of a bounded number of cells or samples. Other devices take
+        // a ray in one pass (tiles keep submissions short).
+        let budget = if info.device_type == wgpu::DeviceType::Cpu { CPU_PASS_BUDGET } else { (u32::MAX, u32::MAX) };
+        Ok(Gpu { device, queue, info, limits, layout, split_simpson, split_adaptive, stepping, budget })
     }
 
     /// The adapter's name and backend, e.g. `"llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)"`.
     pub fn adapter_name(&self) -> String {
         format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// This device with another pass budget: `cells` per ray and pass for split, `samples` for
+    /// stepping. Images do not depend on it (bit for bit, tested); it exists to test that.
+    pub fn with_pass_budget(cells: u32, samples: u32) -> Result<Gpu> {
+        let mut g = Gpu::new()?;
+        g.budget = (cells.max(1), samples.max(1));
+        Ok(g)
     }
 
     /// The longest volume side the device takes (its largest 3-D texture).
@@ -483,7 +498,9 @@ impl Gpu {
             quad_tol: p.quad_tolerance,
             ert: p.ert,
             step: p.step,
-            _pad: 0,
+            pass_budget: 0,
+            first_pass: 1,
+            _pad: [0; 3],
         };
         let dev = &self.device;
         let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
@@ -514,6 +531,12 @@ impl Gpu {
             usage: storage | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        let state_buf = dev.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("ray state"),
+            size: (std::mem::size_of::<RayState>() * chunk) as u64,
+            usage: storage,
+            mapped_at_creation: false,
+        });
         let out_bytes = (16 * chunk) as u64;
         let out_buf = dev.create_buffer(&wgpu::BufferDescriptor {
             label: Some("out"),
@@ -539,6 +562,7 @@ impl Gpu {
                 wgpu::BindGroupEntry { binding: 5, resource: blocks_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 6, resource: out_buf.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 7, resource: records_buf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 8, resource: state_buf.as_entire_binding() },
             ],
         });
         let pipeline = match (opts.method, quadrature) {
@@ -557,6 +581,16 @@ impl Gpu {
             let end = (start + chunk).min(n_rays);
             let packed = pack_rays(start, end, rays, origin, spacing, dims);
             self.queue.write_buffer(&rays_buf, 0, bytemuck::cast_slice(&packed));
+            // Passes per tile: enough for the longest ray of the chunk at this pass budget.
+            let (budget, work) = match opts.method {
+                Method::Stepping => {
+                    let longest = packed.iter().map(|r| f64::from(r[3])).fold(0.0, f64::max);
+                    (self.budget.1, longest / f64::from(p.step) + 2.0)
+                }
+                _ => (self.budget.0, (dims[0] + dims[1] + dims[2]) as f64),
+            };
+            params.pass_budget = budget;
+            let passes = (work / f64::from(budget)).ceil().max(1.0) as u32;
             let mut off = 0usize;
             while off < end - start {
                 if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
@@ -565,20 +599,23 @@ impl Gpu {
                 let n = tile.min(end - start - off);
                 params.ray_offset = off as u32;
                 params.n_rays = (off + n) as u32;
-                self.queue.write_buffer(&params_buf, 0, bytemuck::bytes_of(&params));
-                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("tile") });
-                {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some("tile"),
-                        timestamp_writes: None,
-                    });
-                    pass.set_pipeline(pipeline);
-                    pass.set_bind_group(0, &bind, &[]);
-                    pass.dispatch_workgroups((n as u32).div_ceil(WORKGROUP), 1, 1);
-                }
                 let t = std::time::Instant::now();
-                let idx = self.queue.submit([enc.finish()]);
-                self.wait(Some(idx))?;
+                for pass_index in 0..passes {
+                    params.first_pass = u32::from(pass_index == 0);
+                    self.queue.write_buffer(&params_buf, 0, bytemuck::bytes_of(&params));
+                    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("tile") });
+                    {
+                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                            label: Some("tile"),
+                            timestamp_writes: None,
+                        });
+                        pass.set_pipeline(pipeline);
+                        pass.set_bind_group(0, &bind, &[]);
+                        pass.dispatch_workgroups((n as u32).div_ceil(WORKGROUP), 1, 1);
+                    }
+                    let idx = self.queue.submit([enc.finish()]);
+                    self.wait(Some(idx))?;
+                }
                 let secs = t.elapsed().as_secs_f64().max(1e-6);
                 if n == tile {
                     let scaled = (tile as f64 * (TILE_SECONDS / secs).clamp(0.25, 4.0)) as usize;
@@ -725,6 +762,10 @@ const TILE_SECONDS: f64 = 0.1;
 /// Most stepping samples one ray (one GPU thread) may take: 2^24, well under a second per
 /// thread on a current GPU.
 const MAX_SAMPLES_PER_RAY: f64 = 16_777_216.0;
+
+/// Cells (split) and samples (stepping) per ray and pass on a CPU adapter: a few thousand loop
+/// iterations at most, far from llvmpipe's 65535.
+const CPU_PASS_BUDGET: (u32, u32) = (64, 4096);
 
 /// Smallest tile.
 const MIN_TILE: usize = 1024;

@@ -17,7 +17,18 @@ struct Params {
     quad_tol: f32,       // quadrature share of the tolerance, per channel and ray
     ert: f32,            // early ray termination threshold on transmittance
     step: f32,           // stepping: world length per step
-    _pad: u32,
+    pass_budget: u32,    // cells (split) or samples (stepping) one pass may go
+    first_pass: u32,     // 1: start every ray afresh
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+// What a ray carries from one pass to the next.
+struct RayState {
+    s0: vec4<f32>,    // premultiplied rgb, alpha so far
+    s1: vec4<f32>,    // transmittance, t of the walk (split), next sample (stepping, bits), done (bits)
+    cell: vec4<i32>,  // the walk's cell (split); w: segment records so far
 }
 
 // TF interval k spans [d[k-1], d[k]] (k = 0 and k = N are the constant extrapolations).
@@ -35,6 +46,7 @@ struct Interval {
 @group(0) @binding(5) var<storage, read> blocks: array<u32>;          // 1: macro block empty under the TF
 @group(0) @binding(6) var<storage, read_write> out: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> records: array<vec4<f32>>; // [0]: count; then 2 per segment
+@group(0) @binding(8) var<storage, read_write> state: array<RayState>;
 
 // 0: composite Simpson, 1: adaptive Simpson. A pipeline constant, so each pipeline carries only
 // its own quadrature (the adaptive rule's stack would otherwise cost every thread local memory).
@@ -586,6 +598,34 @@ fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, lo: f32, hi: 
 }
 
 // ---- entry points --------------------------------------------------------------------------
+//
+// A ray may take several passes (dispatches): each pass goes at most `pass_budget` cells (split)
+// or samples (stepping) further and leaves the ray's state in `state`. Some drivers bound the
+// loop iterations of one invocation (Mesa's llvmpipe stops after 65535, counting nested loops),
+// which would cut long rays short; on GPUs without such a bound the host uses one pass. The walk
+// resumes bit-identically: it only needs its cell and current time, since each axis' next
+// crossing is always `plane_time` of the current cell.
+
+fn load_state(i: u32) -> RayState {
+    if P.first_pass != 0u {
+        return RayState(vec4<f32>(0.0), vec4<f32>(1.0, 0.0, 0.0, 0.0), vec4<i32>(0));
+    }
+    return state[i];
+}
+
+fn walk_resume(o: vec3<f32>, d: vec3<f32>, len: f32, st: RayState) -> Walk {
+    var w = walk_new(o, d, len);
+    if P.first_pass == 0u {
+        w.cell = st.cell.xyz;
+        w.t_cur = st.s1.y;
+        for (var a = 0u; a < 3u; a++) {
+            if w.step[a] != 0 {
+                w.t_next[a] = plane_time(&w, a, w.cell[a]);
+            }
+        }
+    }
+    return w;
+}
 
 @compute @workgroup_size(64)
 fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -593,17 +633,33 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if i >= P.n_rays {
         return;
     }
+    var st = load_state(i);
+    if bitcast<u32>(st.s1.w) != 0u {
+        return; // finished in an earlier pass
+    }
     let r0 = rays[2u * i];
     let r1 = rays[2u * i + 1u];
     let o = r0.xyz;
     let len = r0.w;
     let d = r1.xyz;
-    var acc = Acc(vec3<f32>(0.0), 0.0, 1.0, 0u, i == P.debug_ray);
+    var acc = Acc(st.s0.xyz, st.s0.w, st.s1.x, u32(st.cell.w), i == P.debug_ray);
+    var finished = true;
     if len >= 0.0 {
-        var w = walk_new(o, d, len);
+        var w = walk_resume(o, d, len, st);
         // Per unit length of the ray, share of the quadrature budget (§6.7).
         let tol_per_len = select(P.quad_tol, P.quad_tol / len, len > 0.0);
+        var cells = 0u;
         loop {
+            if w.done {
+                break;
+            }
+            if cells >= P.pass_budget {
+                finished = false;
+                st.cell = vec4<i32>(w.cell, 0);
+                st.s1.y = w.t_cur;
+                break;
+            }
+            cells += 1u;
             if P.skip_empty != 0u {
                 var alive = true;
                 while block_empty(w.cell) {
@@ -643,10 +699,17 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
-    out[i] = vec4<f32>(acc.rgb, acc.a);
-    if acc.rec {
-        records[0] = vec4<f32>(f32(acc.nrec), 0.0, 0.0, 0.0);
+    st.s0 = vec4<f32>(acc.rgb, acc.a);
+    st.s1.x = acc.trans;
+    st.cell.w = i32(acc.nrec);
+    if finished {
+        st.s1.w = bitcast<f32>(1u);
+        out[i] = vec4<f32>(acc.rgb, acc.a);
+        if acc.rec {
+            records[0] = vec4<f32>(f32(acc.nrec), 0.0, 0.0, 0.0);
+        }
     }
+    state[i] = st;
 }
 
 // Constant stepping (DESIGN §5): each step sampled at its midpoint, a last partial step at its
@@ -657,20 +720,28 @@ fn stepping_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if i >= P.n_rays {
         return;
     }
+    var st = load_state(i);
+    if bitcast<u32>(st.s1.w) != 0u {
+        return;
+    }
     let r0 = rays[2u * i];
     let r1 = rays[2u * i + 1u];
     let o = r0.xyz;
     let len = r0.w;
     let d = r1.xyz;
-    var rgb = vec3<f32>(0.0);
-    var a = 0.0;
-    var trans = 1.0;
+    var rgb = st.s0.xyz;
+    var a = st.s0.w;
+    var trans = st.s1.x;
+    var k = bitcast<u32>(st.s1.z);
+    var finished = true;
     if len >= 0.0 {
         let step = P.step;
         let n_full = u32(floor(len / step));
         let rest = len - f32(n_full) * step;
         let n = select(n_full, n_full + 1u, rest > 0.0);
-        for (var k = 0u; k < n; k++) {
+        let k_end = min(n, k + min(P.pass_budget, n));
+        var stop = false;
+        for (; k < k_end; k++) {
             var t: f32;
             var dt: f32;
             if k < n_full {
@@ -689,9 +760,18 @@ fn stepping_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             a += w;
             trans -= w;
             if trans < P.ert {
+                stop = true;
                 break;
             }
         }
+        finished = stop || k >= n;
     }
-    out[i] = vec4<f32>(rgb, a);
+    st.s0 = vec4<f32>(rgb, a);
+    st.s1.x = trans;
+    st.s1.z = bitcast<f32>(k);
+    if finished {
+        st.s1.w = bitcast<f32>(1u);
+        out[i] = vec4<f32>(rgb, a);
+    }
+    state[i] = st;
 }

@@ -417,3 +417,41 @@ fn unsupported_options_and_oversized_volumes_are_refused_by_name() {
     let e = g.upload(&big).unwrap_err().to_string();
     assert!(e.contains("volume size along x") && e.contains(&(side - 1).to_string()), "{e}");
 }
+
+/// Rays go in passes of a bounded number of cells or samples where a driver bounds loop
+/// iterations (llvmpipe); the images do not depend on the pass budget, bit for bit.
+#[test]
+fn passes_do_not_change_the_image() {
+    if gpu().is_none() {
+        return;
+    }
+    let short = Gpu::with_pass_budget(3, 50).unwrap();
+    let whole = Gpu::with_pass_budget(u32::MAX, u32::MAX).unwrap();
+    let ctrl = RenderControl::default();
+    let vol = raysplit::marschner_lobb(33, 6.0, 0.25).unwrap();
+    let cam = camera(&vol, 32, 50.0);
+    for o in [
+        RenderOptions::default(),
+        RenderOptions { quadrature: Quadrature::Simpson(10), ..RenderOptions::default() },
+        RenderOptions { method: Method::Stepping, step: 0.3, ..RenderOptions::default() },
+    ] {
+        let a = short.render(&vol, &peaks(0.05), &cam, &o, &ctrl).unwrap();
+        let b = whole.render(&vol, &peaks(0.05), &cam, &o, &ctrl).unwrap();
+        assert!(a.data.iter().any(|&x| x > 0.1));
+        assert!(a.data == b.data, "{:?}: the pass budget changed the image", o.method);
+    }
+}
+
+/// A long ray: 70 000 stepping samples through a constant slab against the closed form (llvmpipe
+/// alone would stop a loop nest after 65535 iterations).
+#[test]
+fn long_rays_are_integrated_to_the_end() {
+    let Some(g) = gpu() else { return };
+    let vol = Volume::new(vec![0.5f32; 8 * 8 * 8], [8, 8, 8], [1.0; 3], [0.0; 3]).unwrap();
+    let tf = TransferFunction::new(vec![0.0, 1.0], vec![0.1, 0.1], vec![[1.0; 3]; 2]).unwrap();
+    let o = RenderOptions { method: Method::Stepping, step: 1e-4, ..RenderOptions::default() };
+    let rgba =
+        g.integrate_rays(&vol, &tf, &[[-1.0, 3.5, 3.5]], &[[1.0, 0.0, 0.0]], &o, &RenderControl::default()).unwrap();
+    let exact = 1.0 - (-0.7f64).exp();
+    assert!((rgba[0][3] - exact).abs() < 1e-4, "α {} vs {exact}", rgba[0][3]);
+}

@@ -2,7 +2,7 @@
 //! checked member by member against naga's layout of the shader's structs.
 
 use naga::valid::{Capabilities, ValidationFlags, Validator};
-use raysplit_gpu::{GpuInterval, Params, SHADER};
+use raysplit_gpu::{GpuInterval, Params, RayState, SHADER};
 
 fn module() -> naga::Module {
     naga::front::wgsl::parse_str(SHADER).unwrap_or_else(|e| panic!("{}", e.emit_to_string(SHADER)))
@@ -52,7 +52,21 @@ fn host_structs_match_the_shader_layout() {
         ("quad_tol", std::mem::offset_of!(Params, quad_tol)),
         ("ert", std::mem::offset_of!(Params, ert)),
         ("step", std::mem::offset_of!(Params, step)),
-        ("_pad", std::mem::offset_of!(Params, _pad)),
+        ("pass_budget", std::mem::offset_of!(Params, pass_budget)),
+        ("first_pass", std::mem::offset_of!(Params, first_pass)),
+        ("_pad0", std::mem::offset_of!(Params, _pad)),
+        ("_pad1", std::mem::offset_of!(Params, _pad) + 4),
+        ("_pad2", std::mem::offset_of!(Params, _pad) + 8),
+    ];
+    let host: Vec<(String, u32)> = host.iter().map(|(n, o)| ((*n).to_string(), *o as u32)).collect();
+    assert_eq!(members, host);
+
+    let (members, span) = wgsl_layout(&m, "RayState");
+    assert_eq!(span as usize, std::mem::size_of::<RayState>());
+    let host = [
+        ("s0", std::mem::offset_of!(RayState, s0)),
+        ("s1", std::mem::offset_of!(RayState, s1)),
+        ("cell", std::mem::offset_of!(RayState, cell)),
     ];
     let host: Vec<(String, u32)> = host.iter().map(|(n, o)| ((*n).to_string(), *o as u32)).collect();
     assert_eq!(members, host);
