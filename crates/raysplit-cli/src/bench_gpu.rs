@@ -120,24 +120,27 @@ fn scene_rows(g: &Gpu, s: &Scene<'_>, gpu_methods: &[(String, RenderOptions)], r
 }
 
 /// Halves the GPU stepping size from 1 voxel until no pixel changes by more than 1/256
-/// (the paper's "converged stepping"); returns the converged step.
-fn converged_step(g: &Gpu, s: &Scene<'_>, min_step: f64) -> Result<f64> {
+/// (the paper's "converged stepping"); returns the step and whether it converged before
+/// `min_step`.
+fn converged_step(g: &Gpu, s: &Scene<'_>, min_step: f64) -> Result<(f64, bool)> {
     let ctrl = RenderControl::default();
     let gv = g.upload(s.vol)?;
     let mut step = 1.0;
     let mut prev: Option<Image> = None;
-    while step >= min_step {
+    loop {
         let o = RenderOptions { method: Method::Stepping, step, ..RenderOptions::default() };
         let img = g.render_uploaded(&gv, s.vol, s.tf, s.cam, &o, &ctrl)?;
         if let Some(p) = &prev {
             if errors(&img, p).0 <= 1.0 / 256.0 {
-                return Ok(step);
+                return Ok((step, true));
             }
+        }
+        if step / 2.0 < min_step {
+            return Ok((step, false));
         }
         prev = Some(img);
         step /= 2.0;
     }
-    Ok(step * 2.0)
 }
 
 pub fn run(quick: bool, ct: Option<&Path>, out: Option<&PathBuf>) -> Result<()> {
@@ -170,12 +173,13 @@ pub fn run(quick: bool, ct: Option<&Path>, out: Option<&PathBuf>) -> Result<()> 
             let cam = Camera::orbit(vol.bounds(), -60.0, 20.0, None, 35.0, w, h)?;
             let tf = ct_tf()?;
             let scene = Scene { name: format!("CT head → {w}×{h}"), vol: &vol, tf: &tf, cam: &cam };
-            let step = converged_step(&g, &scene, 1.0 / 64.0)?;
+            let (step, converged) = converged_step(&g, &scene, 1.0 / 64.0)?;
+            let label = if converged { "converged" } else { "finest tried, not converged" };
             let methods = vec![
                 ("split simpson-10".to_string(), split(Quadrature::Simpson(10))),
                 ("split adaptive 1e-3".to_string(), split(Quadrature::Adaptive)),
                 (
-                    format!("stepping {step} voxel (converged)"),
+                    format!("stepping {step} voxel ({label})"),
                     RenderOptions { method: Method::Stepping, step, ..RenderOptions::default() },
                 ),
             ];
