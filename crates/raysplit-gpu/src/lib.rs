@@ -374,7 +374,7 @@ impl Gpu {
     /// The segments the split kernel integrates along one ray, in order (a debugging and
     /// parity aid): `[t0, t1]` in world length from the box entry, TF interval, optical depth,
     /// emission (before the transmittance in front) and the transmittance in front. At most
-    /// `max` are kept.
+    /// `max` (and 2^20) are kept.
     pub fn trace_segments(
         &self,
         vol: &Volume,
@@ -389,6 +389,7 @@ impl Gpu {
         if opts.method != Method::Split {
             return Err(unsupported("method", "segment traces exist for split only"));
         }
+        let max = max.min(1 << 20);
         let gv = self.upload(vol)?;
         let rays = |_: usize| (origin, direction);
         let mut recs = Vec::new();
@@ -410,10 +411,12 @@ impl Gpu {
         debug: Option<(usize, &mut Vec<SegmentRecord>)>,
     ) -> Result<Vec<[f32; 4]>> {
         if opts.method == Method::Stepping {
-            // One ray is one thread and cannot be cut into tiles: bound its samples so a tile
-            // stays far from driver time limits.
-            let d = vol.dims();
-            let samples = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64).sqrt() / opts.step;
+            // One ray is one thread, its samples run one after another: bound them so a tile
+            // stays far from driver time limits. The longest ray is the box diagonal, in units
+            // of the smallest spacing (what a step in voxels counts).
+            let (d, sp, min) = (vol.dims(), vol.spacing(), vol.min_spacing());
+            let diag = (0..3).map(|a| ((d[a] - 1) as f64 * sp[a] / min).powi(2)).sum::<f64>().sqrt();
+            let samples = diag / opts.step;
             if samples > MAX_SAMPLES_PER_RAY {
                 return Err(unsupported(
                     "step",

@@ -8,7 +8,7 @@ struct Params {
     bdims: vec4<u32>,    // macro blocks per axis (xyz); w: cells per block edge
     n_rays: u32,         // end of this tile (index into the ray buffer)
     ray_offset: u32,     // start of this tile
-    quadrature: u32,     // as QUADRATURE (checked by the host)
+    quadrature: u32,     // as QUADRATURE, for the record (the kernels use the constant)
     simpson_n: u32,      // even
     max_depth: u32,      // adaptive bisection depth limit
     skip_empty: u32,     // 1: jump over empty macro blocks
