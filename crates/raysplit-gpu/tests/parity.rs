@@ -91,9 +91,9 @@ fn check_split(name: &str, vol: &Volume, tf: &TransferFunction, cam: &Camera, q:
     let got = g.render(vol, tf, cam, &opts(Method::Split, q, eps), &ctrl).unwrap();
     let err = max_err(&got.data, &reference.data);
     let peak = reference.data.iter().fold(0f32, |m, &x| m.max(x));
-    eprintln!("{name}: {q:?} ε={eps}: max error {err:.2e} (bound {bound:.0e}, image max {peak:.3})");
+    eprintln!("{name}: {q:?} ε={eps}: max error {err:.2e} (bound {bound:.1e}, image max {peak:.3})");
     assert!(peak > 0.05, "{name}: the scene should not be empty");
-    assert!(err <= bound, "{name}: max error {err:.3e} above {bound:.0e}");
+    assert!(err <= bound, "{name}: max error {err:.3e} above {bound:.1e}");
 }
 
 #[test]
