@@ -74,7 +74,7 @@ run() {
   export VK_ICD_FILENAMES="$icd" VK_DRIVER_FILES="$icd"
   echo "Vulkan ICD: $icd"
   nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null || true
-  export RAYSPLIT_REQUIRE_GPU=1 RAYSPLIT_FIXTURES="$dir/fixtures"
+  export RAYSPLIT_REQUIRE_GPU=1 RAYSPLIT_FIXTURES="$dir/fixtures" RAYSPLIT_DATA="$dir/data"
   for t in "$dir"/bin/test-*; do
     echo "== $(basename "$t")"
     timeout 120 "$t" --test-threads 1 -q

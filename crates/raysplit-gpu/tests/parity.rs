@@ -455,3 +455,39 @@ fn long_rays_are_integrated_to_the_end() {
     let exact = 1.0 - (-0.7f64).exp();
     assert!((rgba[0][3] - exact).abs() < 1e-4, "α {} vs {exact}", rgba[0][3]);
 }
+
+/// The real CT head (`../shared/data`, or `RAYSPLIT_DATA`), skin and bone TF of
+/// examples/ct_head.json: the paper's kind of scene at a small image size.
+#[test]
+fn full_ct_head_matches_the_reference() {
+    let Some(g) = gpu() else { return };
+    let dir = std::env::var_os("RAYSPLIT_DATA").map_or_else(
+        || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+        std::path::PathBuf::from,
+    );
+    let path = dir.join("ct-head.nrrd");
+    if !path.exists() {
+        // CI lays shared/ beside the checkout; there the scan must be found.
+        assert!(std::env::var_os("CI").is_none(), "{} missing in CI", path.display());
+        eprintln!("skipping: {} not present", path.display());
+        return;
+    }
+    let vol = raysplit_io::scene::load_volume(&path, None, None).unwrap();
+    let skin = [0.95, 0.62, 0.5];
+    let tf = TransferFunction::new(
+        vec![-600.0, -400.0, -300.0, -200.0, 250.0, 600.0, 1200.0, 2500.0],
+        vec![0.0, 0.0, 0.5, 0.0, 0.0, 0.03, 0.12, 0.3],
+        vec![skin, skin, skin, skin, skin, [1.0, 0.93, 0.8], [1.0, 0.97, 0.92], [1.0, 1.0, 1.0]],
+    )
+    .unwrap();
+    let cam = Camera::orbit(vol.bounds(), -60.0, 20.0, None, 35.0, 96, 54).unwrap();
+    check_split("CT head", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 1.2e-3);
+    check_split("CT head", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
+    let ctrl = RenderControl::default();
+    let o = RenderOptions { method: Method::Stepping, step: 0.5, ..RenderOptions::default() };
+    let cpu = raysplit::render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+    let got = g.render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+    let err = max_err(&got.data, &cpu.data);
+    eprintln!("CT head stepping 0.5: GPU f32 vs CPU f64 max diff {err:.2e}");
+    assert!(err < 2e-4, "stepping differs by {err:.3e}");
+}
