@@ -34,7 +34,7 @@ struct RayState {
 // TF interval k spans [d[k-1], d[k]] (k = 0 and k = N are the constant extrapolations).
 struct Interval {
     a: vec4<f32>,   // (d0, sigma0, sigma_slope, sigma_max)
-    c0: vec4<f32>,  // colour at d0; w: number of control points below d[k] with sigma > 0 (exact small integer)
+    c0: vec4<f32>,  // colour at d0; w: how many points d[j], j < k, have sigma > 0 (a small integer, exact)
     cs: vec4<f32>,  // colour slope per unit of value; w unused
 }
 
