@@ -494,7 +494,9 @@ impl Gpu {
             ray_offset: 0,
             quadrature,
             simpson_n,
-            max_depth: p.max_depth,
+            // Levels of the stack-free adaptive rule: 2^12 sub-intervals of a segment resolve
+            // any smooth segment integrand far below f32's resolution.
+            max_depth: p.max_depth.min(GPU_ADAPTIVE_LEVELS),
             skip_empty: u32::from(skip),
             debug_ray: if debug.is_some() { 0 } else { NO_RAY },
             max_records: debug.as_ref().map_or(0, |d| d.0 as u32),
@@ -769,6 +771,9 @@ const MAX_SAMPLES_PER_RAY: f64 = 16_777_216.0;
 /// Cells (split) and samples (stepping) per ray and pass on a CPU adapter: a few thousand loop
 /// iterations at most, far from llvmpipe's 65535.
 const CPU_PASS_BUDGET: (u32, u32) = (64, 4096);
+
+/// Most doublings of the GPU's adaptive Simpson rule (4097 samples).
+const GPU_ADAPTIVE_LEVELS: u32 = 12;
 
 /// Smallest tile.
 const MIN_TILE: usize = 1024;

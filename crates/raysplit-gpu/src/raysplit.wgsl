@@ -10,7 +10,7 @@ struct Params {
     ray_offset: u32,     // start of this tile
     quadrature: u32,     // as QUADRATURE, for the record (the kernels use the constant)
     simpson_n: u32,      // even
-    max_depth: u32,      // adaptive bisection depth limit
+    max_depth: u32,      // adaptive: at most 2^max_depth sub-intervals
     skip_empty: u32,     // 1: jump over empty macro blocks
     debug_ray: u32,      // ray whose segments are recorded, or 0xffffffff
     max_records: u32,    // capacity of `records` in segments
@@ -49,12 +49,11 @@ struct Interval {
 @group(0) @binding(8) var<storage, read_write> state: array<RayState>;
 
 // 0: composite Simpson, 1: adaptive Simpson. A pipeline constant, so each pipeline carries only
-// its own quadrature (the adaptive rule's stack would otherwise cost every thread local memory).
+// its own quadrature.
 override QUADRATURE: u32 = 1u;
 
 const BIG: f32 = 3.0e38;
 const EPS: f32 = 1.1920929e-7;
-const STACK: u32 = 24u;
 
 // ---- small numerics ------------------------------------------------------------------------
 
@@ -449,45 +448,35 @@ fn simpson(s: Seg, len: f32, n: u32) -> f32 {
     return acc * h / 3.0;
 }
 
-struct Frame {
-    a: f32,
-    b: f32,
-    fa: f32,
-    fm: f32,
-    fb: f32,
-    whole: f32,
-    tol: f32,
-    depth: u32,
-}
-
-// Adaptive Simpson to absolute tolerance tol (Lyness 1969), an explicit depth-first stack.
+// Adaptive Simpson to absolute tolerance tol, stack-free for the GPU: composite Simpson with
+// n = 2, 4, 8, … sub-intervals, each doubling reusing every earlier sample, until two successive
+// estimates agree to 15·tol (Lyness' acceptance test, here on the whole segment, whose integrand
+// is smooth: segments end at TF points); the accepted value is Richardson-corrected. At most
+// 2^max_depth + 1 samples. (The CPU bisects locally with a stack; per-thread stacks would put
+// every GPU thread's registers in local memory.)
 fn adaptive(s: Seg, len: f32, tol: f32) -> f32 {
-    var stack: array<Frame, STACK>;
-    let fa = g(s, 0.0);
-    let fm = g(s, 0.5 * len);
-    let fb = g(s, len);
-    stack[0] = Frame(0.0, len, fa, fm, fb, len / 6.0 * (fa + 4.0 * fm + fb), tol, 0u);
-    var sp = 1u;
-    var total = 0.0;
-    while sp > 0u {
-        sp -= 1u;
-        let f = stack[sp];
-        let m = 0.5 * (f.a + f.b);
-        let flm = g(s, 0.5 * (f.a + m));
-        let frm = g(s, 0.5 * (m + f.b));
-        let h = 0.5 * (f.b - f.a);
-        let left = h / 6.0 * (f.fa + 4.0 * flm + f.fm);
-        let right = h / 6.0 * (f.fm + 4.0 * frm + f.fb);
-        let s2 = left + right;
-        if abs(s2 - f.whole) <= 15.0 * f.tol || f.depth >= P.max_depth || sp + 2u > STACK {
-            total += s2 + (s2 - f.whole) / 15.0;
-        } else {
-            stack[sp] = Frame(m, f.b, f.fm, frm, f.fb, right, 0.5 * f.tol, f.depth + 1u);
-            stack[sp + 1u] = Frame(f.a, m, f.fa, flm, f.fm, left, 0.5 * f.tol, f.depth + 1u);
-            sp += 2u;
+    let ends = g(s, 0.0) + g(s, len);
+    var h = 0.5 * len;
+    var odd = g(s, h);    // samples new at this level
+    var even = 0.0;       // interior samples of the levels before
+    var prev = h / 3.0 * (ends + 4.0 * odd);
+    var n = 2u;
+    for (var level = 1u; level <= P.max_depth; level++) {
+        even += odd;
+        h *= 0.5;
+        var sum = 0.0;
+        for (var i = 0u; i < n; i++) {
+            sum += g(s, f32(2u * i + 1u) * h);
         }
+        odd = sum;
+        n *= 2u;
+        let cur = h / 3.0 * (ends + 4.0 * odd + 2.0 * even);
+        if abs(cur - prev) <= 15.0 * tol {
+            return cur + (cur - prev) / 15.0;
+        }
+        prev = cur;
     }
-    return total;
+    return prev;
 }
 
 struct Acc {

@@ -491,3 +491,30 @@ fn full_ct_head_matches_the_reference() {
     eprintln!("CT head stepping 0.5: GPU f32 vs CPU f64 max diff {err:.2e}");
     assert!(err < 2e-4, "stepping differs by {err:.3e}");
 }
+
+/// The adaptive rule does its work: where colour varies strongly along segments, two Simpson
+/// panels miss ε = 1e-4 and the adaptive rule reaches it.
+#[test]
+fn adaptive_quadrature_reaches_a_tight_tolerance() {
+    let Some(g) = gpu() else { return };
+    let vol = raysplit::marschner_lobb(17, 6.0, 0.25).unwrap();
+    // Few points, strong colour ramps, moderate absorption: long segments with varying colour.
+    let tf = TransferFunction::new(
+        vec![0.0, 0.5, 1.0],
+        vec![4.0, 8.0, 4.0],
+        vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    )
+    .unwrap();
+    let cam = camera(&vol, 24, 35.0);
+    let ctrl = RenderControl::default();
+    let reference =
+        raysplit::render(&vol, &tf, &cam, &opts(Method::Reference, Quadrature::Adaptive, 1e-3), &ctrl).unwrap();
+    let err = |q| {
+        let img = g.render(&vol, &tf, &cam, &opts(Method::Split, q, 1e-4), &ctrl).unwrap();
+        max_err(&img.data, &reference.data)
+    };
+    let (coarse, adaptive) = (err(Quadrature::Simpson(2)), err(Quadrature::Adaptive));
+    eprintln!("ε = 1e-4: Simpson-2 max error {coarse:.2e}, adaptive {adaptive:.2e}");
+    assert!(coarse > 1e-4, "the scene should need quadrature: Simpson-2 error {coarse:.2e}");
+    assert!(adaptive <= 1.2e-4, "adaptive error {adaptive:.2e}");
+}
