@@ -13,7 +13,7 @@
 
 mod layout;
 
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, OnceLock};
 
 use raysplit::camera::Camera;
@@ -89,6 +89,9 @@ pub struct Gpu {
     stepping: wgpu::ComputePipeline,
     /// Cells (split) and samples (stepping) per ray and pass.
     budget: (u32, u32),
+    /// Rays per second each pipeline (Simpson, adaptive, stepping) last managed, as f64 bits
+    /// (0: not yet run): sizes the next render's first tile.
+    rate: [AtomicU64; 3],
 }
 
 impl std::fmt::Debug for Gpu {
@@ -227,7 +230,18 @@ impl Gpu {
         // there rays go in passes of a bounded number of cells or samples. Other devices take
         // a ray in one pass (tiles keep submissions short).
         let budget = if info.device_type == wgpu::DeviceType::Cpu { CPU_PASS_BUDGET } else { (u32::MAX, u32::MAX) };
-        Ok(Gpu { device, queue, info, limits, layout, split_simpson, split_adaptive, stepping, budget })
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            layout,
+            split_simpson,
+            split_adaptive,
+            stepping,
+            budget,
+            rate: Default::default(),
+        })
     }
 
     /// The adapter's name and backend, e.g. `"llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan)"`.
@@ -570,14 +584,22 @@ impl Gpu {
                 wgpu::BindGroupEntry { binding: 8, resource: state_buf.as_entire_binding() },
             ],
         });
-        let pipeline = match (opts.method, quadrature) {
-            (Method::Stepping, _) => &self.stepping,
-            (_, 0) => &self.split_simpson,
-            _ => &self.split_adaptive,
+        let (pipeline, which) = match (opts.method, quadrature) {
+            (Method::Stepping, _) => (&self.stepping, 2),
+            (_, 0) => (&self.split_simpson, 0),
+            _ => (&self.split_adaptive, 1),
         };
-        // Tiles: the first sized from an estimate of the work per ray, then resized from the
-        // measured time so that each submission takes about TILE_SECONDS.
-        let mut tile = first_tile(opts, vol);
+        // Tiles: the first sized from the rate this pipeline last reached (at most 8 times an
+        // estimate of this scene's work per ray), later ones from the measured time, so that
+        // each submission takes about TILE_SECONDS.
+        let estimate = first_tile(opts, vol);
+        let rate = f64::from_bits(self.rate[which].load(Ordering::Relaxed));
+        let mut tile = if rate > 0.0 {
+            let n = ((rate * TILE_SECONDS) as usize).clamp(MIN_TILE, (8 * estimate).min(CHUNK_RAYS));
+            n / WORKGROUP as usize * WORKGROUP as usize
+        } else {
+            estimate
+        };
         let mut out = vec![[0f32; 4]; n_rays];
         let (origin, spacing) = (vol.origin(), vol.spacing());
         let mut done = 0usize;
@@ -623,6 +645,7 @@ impl Gpu {
                 }
                 let secs = t.elapsed().as_secs_f64().max(1e-6);
                 if n == tile {
+                    self.rate[which].store((n as f64 / secs).to_bits(), Ordering::Relaxed);
                     let scaled = (tile as f64 * (TILE_SECONDS / secs).clamp(0.25, 4.0)) as usize;
                     tile = (scaled.clamp(MIN_TILE, CHUNK_RAYS) / WORKGROUP as usize) * WORKGROUP as usize;
                 }
