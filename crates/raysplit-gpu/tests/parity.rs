@@ -177,7 +177,7 @@ fn arbitrary_rays_match_the_reference() {
     let got = g.integrate_rays(&vol, &tf, &o, &d, &opts(Method::Split, Quadrature::Adaptive, 1e-3), &ctrl).unwrap();
     let err = got.iter().flatten().zip(reference.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     eprintln!("200 arbitrary rays: max error {err:.2e}");
-    assert!(err < 2e-3, "max error {err:.3e}");
+    assert!(err <= 1.2e-3, "max error {err:.3e}");
 }
 
 /// The CPU's segments of one ray in f64, with the same bookkeeping the kernel records.
