@@ -53,6 +53,12 @@ for line in sys.stdin:
   du -sh "$dir"
 }
 
+# Whether a shared library is installed (ldconfig may be outside PATH there).
+has_lib() {
+  { ldconfig -p 2>/dev/null || /sbin/ldconfig -p 2>/dev/null; } | grep -q "$1" ||
+    ls /usr/lib/x86_64-linux-gnu/"$1"* /usr/lib64/"$1"* /usr/lib/"$1"* >/dev/null 2>&1
+}
+
 run() {
   export LD_LIBRARY_PATH="$dir/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
@@ -62,7 +68,7 @@ run() {
     [ -z "$icd" ] && [ -f "$f" ] && icd="$f"
   done
   if [ -z "$icd" ]; then
-    if ldconfig -p | grep -q 'libGLX_nvidia.so.0'; then
+    if has_lib libGLX_nvidia.so.0; then
       icd="$dir/nvidia_icd.json"
       printf '{"file_format_version": "1.0.0", "ICD": {"library_path": "libGLX_nvidia.so.0", "api_version": "1.3.0"}}\n' >"$icd"
     else
@@ -83,7 +89,7 @@ run() {
   ct_args=()
   [ -f "$dir/data/ct-head.nrrd" ] && ct_args=(--ct "$dir/data/ct-head.nrrd")
   echo "== raysplit bench --gpu"
-  timeout 420 "$dir/bin/raysplit" bench --gpu "${ct_args[@]}" --out "$out"
+  timeout 420 "$dir/bin/raysplit" bench --gpu ${ct_args[@]+"${ct_args[@]}"} --out "$out"
 }
 
 case "$mode" in
