@@ -20,7 +20,6 @@ use raysplit::camera::Camera;
 use raysplit::integrate::{Emission, Quadrature};
 use raysplit::render::{Image, Method, RenderControl, RenderOptions};
 use raysplit::tf::TransferFunction;
-use raysplit::traversal::box_interval;
 use raysplit::volume::{Volume, VolumeData, Voxel};
 use wgpu::util::DeviceExt;
 
@@ -344,14 +343,28 @@ impl Gpu {
         opts: &RenderOptions,
         ctrl: &RenderControl<'_>,
     ) -> Result<Image> {
-        check_options(opts)?;
+        check_scene(opts, vol)?;
         let gv = self.upload(vol)?;
-        self.render_uploaded(&gv, vol, tf, cam, opts, ctrl)
+        self.frame(&gv, vol, tf, cam, opts, ctrl)
     }
 
     /// [`Gpu::render`] with the volume already on the device (`gv` uploaded from `vol`): what an
     /// interactive viewer does per frame.
     pub fn render_uploaded(
+        &self,
+        gv: &GpuVolume,
+        vol: &Volume,
+        tf: &TransferFunction,
+        cam: &Camera,
+        opts: &RenderOptions,
+        ctrl: &RenderControl<'_>,
+    ) -> Result<Image> {
+        check_scene(opts, vol)?;
+        self.frame(gv, vol, tf, cam, opts, ctrl)
+    }
+
+    /// One image from a resident volume, options checked.
+    fn frame(
         &self,
         gv: &GpuVolume,
         vol: &Volume,
@@ -377,8 +390,8 @@ impl Gpu {
         opts: &RenderOptions,
         ctrl: &RenderControl<'_>,
     ) -> Result<Vec<[f64; 4]>> {
-        check_rays(origins, directions)?;
-        check_options(opts)?;
+        raysplit::render::check_rays(origins, directions)?;
+        check_scene(opts, vol)?;
         let gv = self.upload(vol)?;
         let rays = |i: usize| (origins[i], directions[i]);
         let out = self.run(&gv, vol, tf, opts, ctrl, origins.len(), &rays, None)?;
@@ -398,8 +411,8 @@ impl Gpu {
         opts: &RenderOptions,
         max: usize,
     ) -> Result<Vec<SegmentRecord>> {
-        check_rays(&[origin], &[direction])?;
-        check_options(opts)?;
+        raysplit::render::check_rays(&[origin], &[direction])?;
+        check_scene(opts, vol)?;
         if opts.method != Method::Split {
             return Err(unsupported("method", "segment traces exist for split only"));
         }
@@ -412,7 +425,8 @@ impl Gpu {
     }
 
     /// [`Gpu::run_tiles`] inside error scopes: a validation error or running out of device
-    /// memory becomes an error, not a panic.
+    /// memory becomes an error, not a panic. Options are checked by the callers
+    /// ([`check_scene`]).
     fn run(
         &self,
         gv: &GpuVolume,
@@ -424,24 +438,6 @@ impl Gpu {
         rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
         debug: Option<(usize, &mut Vec<SegmentRecord>)>,
     ) -> Result<Vec<[f32; 4]>> {
-        if opts.method == Method::Stepping {
-            // One ray is one thread, its samples run one after another: bound them so a tile
-            // stays far from driver time limits. The longest ray is the box diagonal, in units
-            // of the smallest spacing (what a step in voxels counts).
-            let (d, sp, min) = (vol.dims(), vol.spacing(), vol.min_spacing());
-            let diag = (0..3).map(|a| ((d[a] - 1) as f64 * sp[a] / min).powi(2)).sum::<f64>().sqrt();
-            let samples = diag / opts.step;
-            if samples > MAX_SAMPLES_PER_RAY {
-                return Err(unsupported(
-                    "step",
-                    format!(
-                        "{} voxels needs up to {samples:.3e} samples per ray here; the GPU backend takes at most \
-                         {MAX_SAMPLES_PER_RAY:.3e} (one ray is one GPU thread); use a larger step or backend='cpu'",
-                        opts.step
-                    ),
-                ));
-            }
-        }
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let invalid = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let r = self.run_tiles(gv, vol, tf, opts, ctrl, n_rays, rays, debug);
@@ -467,7 +463,6 @@ impl Gpu {
         rays: &(dyn Fn(usize) -> ([f64; 3], [f64; 3]) + Sync),
         mut debug: Option<(usize, &mut Vec<SegmentRecord>)>,
     ) -> Result<Vec<[f32; 4]>> {
-        check_options(opts)?;
         if gv.dims != vol.dims() {
             return Err(unsupported("volume", "the uploaded volume does not match the one given"));
         }
@@ -762,22 +757,26 @@ pub fn check_options(opts: &RenderOptions) -> Result<()> {
     Ok(())
 }
 
-fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
-    if origins.len() != directions.len() {
-        return Err(unsupported(
-            "directions",
-            format!("{} directions for {} origins", directions.len(), origins.len()),
-        ));
-    }
-    for (i, o) in origins.iter().enumerate() {
-        if o.iter().any(|x| !x.is_finite()) {
-            return Err(unsupported("origins", format!("row {i} is {o:?}: must be finite")));
-        }
-    }
-    for (i, d) in directions.iter().enumerate() {
-        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        if !(n.is_finite() && n > 0.0) {
-            return Err(unsupported("directions", format!("row {i} is {d:?}: must be finite and non-zero")));
+/// [`check_options`] and what depends on the volume: a stepping ray must stay within
+/// [`MAX_SAMPLES_PER_RAY`].
+fn check_scene(opts: &RenderOptions, vol: &Volume) -> Result<()> {
+    check_options(opts)?;
+    if opts.method == Method::Stepping {
+        // One ray is one thread, its samples run one after another: bound them so a tile
+        // stays far from driver time limits. The longest ray is the box diagonal, in units
+        // of the smallest spacing (what a step in voxels counts).
+        let (d, sp, min) = (vol.dims(), vol.spacing(), vol.min_spacing());
+        let diag = (0..3).map(|a| ((d[a] - 1) as f64 * sp[a] / min).powi(2)).sum::<f64>().sqrt();
+        let samples = diag / opts.step;
+        if samples > MAX_SAMPLES_PER_RAY {
+            return Err(unsupported(
+                "step",
+                format!(
+                    "{} voxels needs up to {samples:.3e} samples per ray here; the GPU backend takes at most \
+                     {MAX_SAMPLES_PER_RAY:.3e} (one ray is one GPU thread); use a larger step or backend='cpu'",
+                    opts.step
+                ),
+            ));
         }
     }
     Ok(())
@@ -831,22 +830,10 @@ fn pack_rays(
         .into_par_iter()
         .map(|i| {
             let (o_w, d_w) = rays(i);
-            let (o, d, _) = raysplit::grid_ray(origin, spacing, dims, o_w, d_w);
-            let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
-            match box_interval(o, d, dims) {
-                Some((t0, t1)) => {
-                    let e: [f64; 3] = std::array::from_fn(|a| (o[a] + t0 * d[a]).clamp(0.0, (dims[a] - 1) as f64));
-                    #[allow(clippy::cast_possible_truncation)]
-                    [
-                        e[0] as f32,
-                        e[1] as f32,
-                        e[2] as f32,
-                        (t1 - t0) as f32,
-                        d[0] as f32,
-                        d[1] as f32,
-                        d[2] as f32,
-                        0.0,
-                    ]
+            match raysplit::render::clipped_grid_ray(origin, spacing, dims, o_w, d_w) {
+                #[allow(clippy::cast_possible_truncation)]
+                Some((e, d, len)) => {
+                    [e[0] as f32, e[1] as f32, e[2] as f32, len as f32, d[0] as f32, d[1] as f32, d[2] as f32, 0.0]
                 }
                 None => [0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0],
             }

@@ -222,7 +222,11 @@ struct TfSample {
 }
 
 fn tf_eval(v: f32) -> TfSample {
-    let k = upper(v);
+    return tf_in(upper(v), v);
+}
+
+// σ and c at v, given its interval k = upper(v).
+fn tf_in(k: u32, v: f32) -> TfSample {
     let iv = intervals[k];
     let x = select(v - iv.a.x, 0.0, is_constant(k));
     return TfSample(max(iv.a.y + iv.a.z * x, 0.0), iv.c0.xyz + iv.cs.xyz * x);
@@ -231,12 +235,12 @@ fn tf_eval(v: f32) -> TfSample {
 // σ = 0 on all of [lo, hi] (§6.3): σ is piecewise linear and ≥ 0, so it vanishes on the range iff
 // it vanishes at both ends and at every control point strictly inside; the points inside are
 // [upper(lo), lower(hi)) and the per-interval prefix counts of points with σ > 0 say whether
-// any of them has σ > 0. Exact, O(log N).
-fn empty_on(lo: f32, hi: f32) -> bool {
-    if tf_eval(lo).sigma > 0.0 || tf_eval(hi).sigma > 0.0 {
+// any of them has σ > 0. Exact, O(log N). `k_lo` = upper(lo), which the caller needs as well.
+fn empty_on(lo: f32, hi: f32, k_lo: u32) -> bool {
+    if tf_in(k_lo, lo).sigma > 0.0 || tf_in(upper(hi), hi).sigma > 0.0 {
         return false;
     }
-    let i0 = upper(lo);
+    let i0 = k_lo;
     let i1 = lower(hi);
     if i1 <= i0 {
         return true;
@@ -533,8 +537,7 @@ fn emit_segment(acc: ptr<function, Acc>, cubic: vec4<f32>, s0: f32, s1: f32, k: 
 // Splits one cell at the TF control points its cubic crosses (§6.4): only points strictly inside
 // the corner range can be crossed; on each monotone piece they are crossed once each, in value
 // order, which is ray order.
-fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, lo: f32, hi: f32, tol_per_len: f32, t_cell: f32) -> bool {
-    let k_lo = upper(lo);
+fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, k_lo: u32, hi: f32, tol_per_len: f32, t_cell: f32) -> bool {
     if k_lo == P.dims.w || points[k_lo] >= hi {
         return emit_segment(acc, cubic, 0.0, len, k_lo, tol_per_len, t_cell);
     }
@@ -595,6 +598,18 @@ fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, lo: f32, hi: 
 // resumes bit-identically: it only needs its cell and current time, since each axis' next
 // crossing is always `plane_time` of the current cell.
 
+struct GridRay {
+    o: vec3<f32>,   // box entry, grid units
+    len: f32,       // length inside the box (world), −1 for a miss
+    d: vec3<f32>,   // direction, grid units per world length
+}
+
+fn load_ray(i: u32) -> GridRay {
+    let r0 = rays[2u * i];
+    let r1 = rays[2u * i + 1u];
+    return GridRay(r0.xyz, r0.w, r1.xyz);
+}
+
 fn load_state(i: u32) -> RayState {
     if P.first_pass != 0u {
         return RayState(vec4<f32>(0.0), vec4<f32>(1.0, 0.0, 0.0, 0.0), vec4<i32>(0));
@@ -626,11 +641,10 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if bitcast<u32>(st.s1.w) != 0u {
         return; // finished in an earlier pass
     }
-    let r0 = rays[2u * i];
-    let r1 = rays[2u * i + 1u];
-    let o = r0.xyz;
-    let len = r0.w;
-    let d = r1.xyz;
+    let ray = load_ray(i);
+    let o = ray.o;
+    let len = ray.len;
+    let d = ray.d;
     var acc = Acc(st.s0.xyz, st.s0.w, st.s1.x, u32(st.cell.w), i == P.debug_ray);
     var finished = true;
     if len >= 0.0 {
@@ -678,12 +692,13 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             // The interpolant stays inside the corner range: σ = 0 there means no absorption
             // and no emission, so skipping is exact (§6.3).
-            if empty_on(lo, hi) {
+            let k_lo = upper(lo);
+            if empty_on(lo, hi, k_lo) {
                 continue;
             }
             let local = clamp(o + seg.t0 * d - vec3<f32>(seg.cell), vec3<f32>(0.0), vec3<f32>(1.0));
             let cubic = cell_cubic(c, local, d);
-            if !split_cell(&acc, cubic, l, lo, hi, tol_per_len, seg.t0) {
+            if !split_cell(&acc, cubic, l, k_lo, hi, tol_per_len, seg.t0) {
                 break;
             }
         }
@@ -713,11 +728,10 @@ fn stepping_main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if bitcast<u32>(st.s1.w) != 0u {
         return;
     }
-    let r0 = rays[2u * i];
-    let r1 = rays[2u * i + 1u];
-    let o = r0.xyz;
-    let len = r0.w;
-    let d = r1.xyz;
+    let ray = load_ray(i);
+    let o = ray.o;
+    let len = ray.len;
+    let d = ray.d;
     var rgb = st.s0.xyz;
     var a = st.s0.w;
     var trans = st.s1.x;

@@ -349,9 +349,7 @@ pub fn grid_ray(
     o_w: [f64; 3],
     d_w: [f64; 3],
 ) -> ([f64; 3], [f64; 3], [f64; 3]) {
-    let inv_len = 1.0 / norm(d_w);
-    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
-    let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
+    let (o, d, inv_len) = to_grid(origin, spacing, o_w, d_w);
     let o = match box_interval(o, d, dims) {
         Some((t_enter, _)) if t_enter > 0.0 => {
             std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
@@ -359,6 +357,52 @@ pub fn grid_ray(
         _ => o,
     };
     (o, d, d_w.map(|x| x * inv_len))
+}
+
+/// [`grid_ray`] clipped to the box in one go: the entry point (grid units), the direction
+/// (±0 components as +0) and the length inside the box (world); `None` when the ray misses.
+#[inline]
+pub fn clipped_grid_ray(
+    origin: [f64; 3],
+    spacing: [f64; 3],
+    dims: [usize; 3],
+    o_w: [f64; 3],
+    d_w: [f64; 3],
+) -> Option<([f64; 3], [f64; 3], f64)> {
+    let (o, d, _) = to_grid(origin, spacing, o_w, d_w);
+    let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
+    let (t0, t1) = box_interval(o, d, dims)?;
+    Some((std::array::from_fn(|a| (o[a] + t0 * d[a]).clamp(0.0, (dims[a] - 1) as f64)), d, t1 - t0))
+}
+
+/// Origin and direction in grid units (`d` the unit world direction divided by the spacing)
+/// and the inverse length of `d_w`.
+#[inline(always)]
+fn to_grid(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
+    let inv_len = 1.0 / norm(d_w);
+    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
+    let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
+    (o, d, inv_len)
+}
+
+/// Checks a batch of world-space rays: as many directions as origins, finite origins, finite
+/// non-zero directions. Errors name the field and the row.
+pub fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
+    if origins.len() != directions.len() {
+        return Err(invalid("directions", format!("{} directions for {} origins", directions.len(), origins.len())));
+    }
+    for (i, o) in origins.iter().enumerate() {
+        if o.iter().any(|x| !x.is_finite()) {
+            return Err(invalid("origins", format!("row {i} is {o:?}: must be finite")));
+        }
+    }
+    for (i, d) in directions.iter().enumerate() {
+        let n = norm(*d);
+        if !(n.is_finite() && n > 0.0) {
+            return Err(invalid("directions", format!("row {i} is {d:?}: must be finite and non-zero")));
+        }
+    }
+    Ok(())
 }
 
 /// Runs `T`/`S`-generic work over all rays in chunks; output per ray via `store`.
@@ -500,20 +544,7 @@ pub fn integrate_rays(
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
 ) -> Result<Vec<[f64; 4]>> {
-    if origins.len() != directions.len() {
-        return Err(invalid("directions", format!("{} directions for {} origins", directions.len(), origins.len())));
-    }
-    for (i, o) in origins.iter().enumerate() {
-        if o.iter().any(|x| !x.is_finite()) {
-            return Err(invalid("origins", format!("row {i} is {o:?}: must be finite")));
-        }
-    }
-    for (i, d) in directions.iter().enumerate() {
-        let n = norm(*d);
-        if !(n.is_finite() && n > 0.0) {
-            return Err(invalid("directions", format!("row {i} is {d:?}: must be finite and non-zero")));
-        }
-    }
+    check_rays(origins, directions)?;
     let mut out = vec![[0f64; 4]; origins.len()];
     dispatch(vol, tf, opts, &ListRays(origins, directions), ctrl, &mut out, |c| c.map(f64::from), |c| c)?;
     Ok(out)
