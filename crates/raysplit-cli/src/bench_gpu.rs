@@ -11,14 +11,12 @@ use anyhow::{Context, Result};
 use raysplit::{Camera, Image, Method, Quadrature, RenderControl, RenderOptions, TransferFunction, Volume};
 use raysplit_gpu::Gpu;
 
-/// The skin + bone TF of examples/ct_head.json (HU; σ per mm).
-fn ct_tf() -> raysplit::Result<TransferFunction> {
-    let skin = [0.95, 0.62, 0.5];
-    TransferFunction::new(
-        vec![-600.0, -400.0, -300.0, -200.0, 250.0, 600.0, 1200.0, 2500.0],
-        vec![0.0, 0.0, 0.5, 0.0, 0.0, 0.03, 0.12, 0.3],
-        vec![skin, skin, skin, skin, skin, [1.0, 0.93, 0.8], [1.0, 0.97, 0.92], [1.0, 1.0, 1.0]],
-    )
+/// The skin + bone TF of examples/ct_head.json (HU; σ per mm), from that file (embedded: the
+/// bench runs where the checkout is not).
+fn ct_tf() -> Result<TransferFunction> {
+    let p = Path::new("examples/ct_head.json");
+    Ok(raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), p, Path::new("."))?
+        .transfer_function()?)
 }
 
 #[derive(serde::Serialize)]

@@ -130,18 +130,21 @@ fn ct_head_matches_the_reference() {
 
 /// Stepping is the same algorithm on both: the GPU in f32 against the CPU in f64 differs by
 /// f32 rounding only, far below the method's own error.
+fn check_stepping(g: &Gpu, name: &str, vol: &Volume, tf: &TransferFunction, cam: &Camera, step: f64) {
+    let ctrl = RenderControl::default();
+    let o = RenderOptions { method: Method::Stepping, step, ..RenderOptions::default() };
+    let cpu = raysplit::render(vol, tf, cam, &o, &ctrl).unwrap();
+    let got = g.render(vol, tf, cam, &o, &ctrl).unwrap();
+    let err = max_err(&got.data, &cpu.data);
+    eprintln!("{name} {step}: GPU f32 vs CPU f64 max diff {err:.2e}");
+    assert!(err < 2e-4, "{name}: stepping differs by {err:.3e}");
+}
+
 #[test]
 fn stepping_matches_cpu_stepping() {
     let Some(g) = gpu() else { return };
-    let ctrl = RenderControl::default();
     for (vol, tf) in [random_scene(7, 12), (raysplit::marschner_lobb(33, 6.0, 0.25).unwrap(), peaks(0.05))] {
-        let cam = camera(&vol, 40, 75.0);
-        let o = RenderOptions { method: Method::Stepping, step: 0.25, ..RenderOptions::default() };
-        let cpu = raysplit::render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-        let got = g.render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-        let err = max_err(&got.data, &cpu.data);
-        eprintln!("stepping 0.25: GPU f32 vs CPU f64 max diff {err:.2e}");
-        assert!(err < 2e-4, "stepping differs by {err:.3e}");
+        check_stepping(&g, "stepping", &vol, &tf, &camera(&vol, 40, 75.0), 0.25);
     }
 }
 
@@ -456,7 +459,7 @@ fn long_rays_are_integrated_to_the_end() {
     assert!((rgba[0][3] - exact).abs() < 1e-4, "α {} vs {exact}", rgba[0][3]);
 }
 
-/// The real CT head (`../shared/data`, or `RAYSPLIT_DATA`), skin and bone TF of
+/// The real CT head (`../shared/data`, or `RAYSPLIT_DATA`) with the skin and bone TF of
 /// examples/ct_head.json: the paper's kind of scene at a small image size.
 #[test]
 fn full_ct_head_matches_the_reference() {
@@ -473,23 +476,16 @@ fn full_ct_head_matches_the_reference() {
         return;
     }
     let vol = raysplit_io::scene::load_volume(&path, None, None).unwrap();
-    let skin = [0.95, 0.62, 0.5];
-    let tf = TransferFunction::new(
-        vec![-600.0, -400.0, -300.0, -200.0, 250.0, 600.0, 1200.0, 2500.0],
-        vec![0.0, 0.0, 0.5, 0.0, 0.0, 0.03, 0.12, 0.3],
-        vec![skin, skin, skin, skin, skin, [1.0, 0.93, 0.8], [1.0, 0.97, 0.92], [1.0, 1.0, 1.0]],
-    )
-    .unwrap();
+    // The TF of examples/ct_head.json, embedded so that a prebuilt test binary has it too.
+    let scene = std::path::Path::new("examples/ct_head.json");
+    let tf = raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), scene, &dir)
+        .unwrap()
+        .transfer_function()
+        .unwrap();
     let cam = Camera::orbit(vol.bounds(), -60.0, 20.0, None, 35.0, 96, 54).unwrap();
     check_split("CT head", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 1.2e-3);
     check_split("CT head", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
-    let ctrl = RenderControl::default();
-    let o = RenderOptions { method: Method::Stepping, step: 0.5, ..RenderOptions::default() };
-    let cpu = raysplit::render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-    let got = g.render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-    let err = max_err(&got.data, &cpu.data);
-    eprintln!("CT head stepping 0.5: GPU f32 vs CPU f64 max diff {err:.2e}");
-    assert!(err < 2e-4, "stepping differs by {err:.3e}");
+    check_stepping(&g, "CT head stepping", &vol, &tf, &cam, 0.5);
 }
 
 /// The adaptive rule does its work: where colour varies strongly along segments, two Simpson

@@ -33,51 +33,29 @@ fn wgsl_layout(m: &naga::Module, name: &str) -> (Vec<(String, u32)>, u32) {
     panic!("struct {name} not in the shader");
 }
 
+/// (name, offset) of the listed members of host struct `$t`.
+macro_rules! host_layout {
+    ($t:ty; $($f:ident),*) => {
+        vec![$((stringify!($f).to_string(), std::mem::offset_of!($t, $f) as u32)),*]
+    };
+}
+
+/// The WGSL struct `name` has the host struct's size and exactly these members at these offsets.
+fn assert_layout(m: &naga::Module, name: &str, size: usize, host: Vec<(String, u32)>) {
+    let (members, span) = wgsl_layout(m, name);
+    assert_eq!(span as usize, size, "{name}: size");
+    assert_eq!(members, host, "{name}: members");
+}
+
 #[test]
 fn host_structs_match_the_shader_layout() {
     let m = module();
-    let (members, span) = wgsl_layout(&m, "Params");
-    assert_eq!(span as usize, std::mem::size_of::<Params>());
-    let host = [
-        ("dims", std::mem::offset_of!(Params, dims)),
-        ("bdims", std::mem::offset_of!(Params, bdims)),
-        ("n_rays", std::mem::offset_of!(Params, n_rays)),
-        ("ray_offset", std::mem::offset_of!(Params, ray_offset)),
-        ("quadrature", std::mem::offset_of!(Params, quadrature)),
-        ("simpson_n", std::mem::offset_of!(Params, simpson_n)),
-        ("max_depth", std::mem::offset_of!(Params, max_depth)),
-        ("skip_empty", std::mem::offset_of!(Params, skip_empty)),
-        ("debug_ray", std::mem::offset_of!(Params, debug_ray)),
-        ("max_records", std::mem::offset_of!(Params, max_records)),
-        ("quad_tol", std::mem::offset_of!(Params, quad_tol)),
-        ("ert", std::mem::offset_of!(Params, ert)),
-        ("step", std::mem::offset_of!(Params, step)),
-        ("pass_budget", std::mem::offset_of!(Params, pass_budget)),
-        ("first_pass", std::mem::offset_of!(Params, first_pass)),
-        ("_pad0", std::mem::offset_of!(Params, _pad)),
-        ("_pad1", std::mem::offset_of!(Params, _pad) + 4),
-        ("_pad2", std::mem::offset_of!(Params, _pad) + 8),
-    ];
-    let host: Vec<(String, u32)> = host.iter().map(|(n, o)| ((*n).to_string(), *o as u32)).collect();
-    assert_eq!(members, host);
-
-    let (members, span) = wgsl_layout(&m, "RayState");
-    assert_eq!(span as usize, std::mem::size_of::<RayState>());
-    let host = [
-        ("s0", std::mem::offset_of!(RayState, s0)),
-        ("s1", std::mem::offset_of!(RayState, s1)),
-        ("cell", std::mem::offset_of!(RayState, cell)),
-    ];
-    let host: Vec<(String, u32)> = host.iter().map(|(n, o)| ((*n).to_string(), *o as u32)).collect();
-    assert_eq!(members, host);
-
-    let (members, span) = wgsl_layout(&m, "Interval");
-    assert_eq!(span as usize, std::mem::size_of::<GpuInterval>());
-    let host = [
-        ("a", std::mem::offset_of!(GpuInterval, a)),
-        ("c0", std::mem::offset_of!(GpuInterval, c0)),
-        ("cs", std::mem::offset_of!(GpuInterval, cs)),
-    ];
-    let host: Vec<(String, u32)> = host.iter().map(|(n, o)| ((*n).to_string(), *o as u32)).collect();
-    assert_eq!(members, host);
+    let mut params = host_layout!(Params; dims, bdims, n_rays, ray_offset, quadrature, simpson_n, max_depth,
+        skip_empty, debug_ray, max_records, quad_tol, ert, step, pass_budget, first_pass);
+    // The host's `_pad: [u32; 3]` is the shader's three scalar pads.
+    let pad = std::mem::offset_of!(Params, _pad) as u32;
+    params.extend((0..3).map(|i| (format!("_pad{i}"), pad + 4 * i)));
+    assert_layout(&m, "Params", std::mem::size_of::<Params>(), params);
+    assert_layout(&m, "RayState", std::mem::size_of::<RayState>(), host_layout!(RayState; s0, s1, cell));
+    assert_layout(&m, "Interval", std::mem::size_of::<GpuInterval>(), host_layout!(GpuInterval; a, c0, cs));
 }
