@@ -75,15 +75,17 @@ struct Row {
     mean_err: f64,
 }
 
-fn errors(a: &raysplit::Image, reference: &raysplit::Image) -> (f64, f64) {
-    let mut max = 0f64;
-    let mut sum = 0f64;
+/// Per-channel differences from `reference`: (max, mean absolute, mean square).
+pub fn errors(a: &raysplit::Image, reference: &raysplit::Image) -> (f64, f64, f64) {
+    let (mut max, mut sum, mut sq) = (0f64, 0f64, 0f64);
     for (x, y) in a.data.iter().zip(&reference.data) {
         let e = (f64::from(*x) - f64::from(*y)).abs();
         max = max.max(e);
         sum += e;
+        sq += e * e;
     }
-    (max, sum / a.data.len() as f64)
+    let n = a.data.len() as f64;
+    (max, sum / n, sq / n)
 }
 
 /// Runs the Python harness with this process's arguments.
@@ -150,7 +152,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let t0 = Instant::now();
             let img = raysplit::render(&vol, &tf, &cam, o, &ctrl)?;
             let secs = t0.elapsed().as_secs_f64();
-            let (max_err, mean_err) = errors(&img, &reference);
+            let (max_err, mean_err, _) = errors(&img, &reference);
             eprintln!("width {w}: {name}: {secs:.3} s, max error {max_err:.2e}");
             rows.push(Row {
                 width: w,

@@ -11,6 +11,8 @@ use anyhow::{Context, Result};
 use raysplit::{Camera, Image, Method, Quadrature, RenderControl, RenderOptions, TransferFunction, Volume};
 use raysplit_gpu::Gpu;
 
+use crate::bench::errors;
+
 /// The skin + bone TF of examples/ct_head.json (HU; σ per mm), from that file (embedded: the
 /// bench runs where the checkout is not).
 fn ct_tf() -> Result<TransferFunction> {
@@ -28,17 +30,6 @@ struct Row {
     frames: usize,
     max_error: Option<f64>,
     mse: Option<f64>,
-}
-
-fn errors(a: &Image, r: &Image) -> (f64, f64) {
-    let mut max = 0f64;
-    let mut sq = 0f64;
-    for (x, y) in a.data.iter().zip(&r.data) {
-        let e = f64::from(*x) - f64::from(*y);
-        max = max.max(e.abs());
-        sq += e * e;
-    }
-    (max, sq / a.data.len() as f64)
 }
 
 /// Median frame time (ms) of `f` after one warm-up (which may include the driver compiling the
@@ -94,7 +85,7 @@ fn scene_rows(g: &Gpu, s: &Scene<'_>, gpu_methods: &[(String, RenderOptions)], r
             ms,
             frames,
             max_error: e.map(|e| e.0),
-            mse: e.map(|e| e.1),
+            mse: e.map(|e| e.2),
         }
     };
     rows.push(row("cpu", "reference (f64)", None, t.elapsed().as_secs_f64() * 1e3, 1));
