@@ -2,7 +2,7 @@
 //! splitting and constant stepping, generic over the voxel type and the working precision.
 
 use crate::accel::{EmptySpace, SkippingWalk};
-use crate::poly::{eval3, monotone_pieces, monotone_root, shift3};
+use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root, shift3};
 use crate::real::Real;
 use crate::tf::{Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
@@ -446,9 +446,10 @@ pub struct CellPiece<T> {
     pub len: T,
     /// Corner values `c[x + 2y + 4z]`.
     pub corners: [T; 8],
-    /// Corner range: the interpolant stays inside it.
+    /// Value range along the piece: the corner range (the interpolant stays inside it) cut
+    /// down to the bounds of the cubic on `[0, len]` ([`cubic_range`]).
     pub lo: T,
-    /// Corner range.
+    /// Upper end of the value range.
     pub hi: T,
     /// Cell-local entry point in `[0, 1]³`.
     pub local: [T; 3],
@@ -457,7 +458,9 @@ pub struct CellPiece<T> {
 }
 
 /// The cells of a ray over its `[t_enter, t_exit]` front to back, without zero-length pieces,
-/// empty blocks and cells (`empty`), and cells whose corner range `skip(lo, hi)` rejects.
+/// empty blocks and cells (`empty`), and cells whose value range `skip(lo, hi)` rejects: first
+/// the corner range (before the cubic is formed), then the range of the cubic along the ray,
+/// which is much tighter where the ray only clips a cell's corner or runs along an isosurface.
 #[inline]
 pub fn cells<'a, T: Real, S: Voxel>(
     grid: &'a Grid<'a, S>,
@@ -483,7 +486,15 @@ pub fn cells<'a, T: Real, S: Voxel>(
         }
         let local: [T; 3] =
             std::array::from_fn(|a| (o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64)).max(zero).min(T::one()));
-        Some(CellPiece { cell: seg.cell, len, corners, lo, hi, local, cubic: cell_cubic(&corners, local, d) })
+        let cubic = cell_cubic(&corners, local, d);
+        // Both ranges bound the values; they can only fail to overlap by rounding, and then the
+        // cubic's own range is the one the integrators see.
+        let (rlo, rhi) = cubic_range(&cubic, len);
+        let (lo, hi) = if rlo > hi || rhi < lo { (rlo, rhi) } else { (lo.max(rlo), hi.min(rhi)) };
+        if skip(lo, hi) {
+            return None;
+        }
+        Some(CellPiece { cell: seg.cell, len, corners, lo, hi, local, cubic })
     })
 }
 

@@ -28,6 +28,21 @@ pub fn shift3<T: Real>(c: &[T; 4], s0: T) -> [T; 4] {
     [eval3(c, s0), (three * c[3] * s0 + two * c[2]) * s0 + c[1], three * c[3] * s0 + c[2], c[3]]
 }
 
+/// Bounds on a cubic over `[0, len]`: the min and max of its Bernstein coefficients on that
+/// interval (the convex-hull property, Farin 2002 §5), widened by a bound on the rounding of
+/// both their computation and [`eval3`] (Higham 2002 §5.1: Horner's error is at most
+/// γ₂ₙ·Σ|cᵢ tⁱ|), so every `eval3(c, s)` with `s` in `[0, len]` lies inside.
+#[inline(always)]
+pub fn cubic_range<T: Real>(c: &[T; 4], len: T) -> (T, T) {
+    let (a1, a2, a3) = (c[1] * len, c[2] * len * len, c[3] * len * len * len);
+    let third = T::c(1.0 / 3.0);
+    let b1 = c[0] + a1 * third;
+    let b2 = c[0] + (T::c(2.0) * a1 + a2) * third;
+    let b3 = c[0] + a1 + a2 + a3;
+    let margin = T::c(16.0) * T::EPS * (c[0].abs() + a1.abs() + a2.abs() + a3.abs());
+    (c[0].min(b1).min(b2).min(b3) - margin, c[0].max(b1).max(b2).max(b3) + margin)
+}
+
 /// Real roots of `a t² + b t + c = 0` by the stable form `q = −(b + sign(b)√D)/2`,
 /// roots `q/a` and `c/q` (no cancellation). Handles `a = 0` (linear) and `D < 0` (none).
 /// Returns the roots in ascending order; a double root is returned once.
@@ -192,6 +207,42 @@ mod tests {
         for (g, w) in got.iter().zip(want) {
             assert!((g - w).abs() <= tol * (1.0 + w.abs()), "got {got:?}, want {want:?}");
         }
+    }
+
+    #[test]
+    fn cubic_range_holds_every_evaluation() {
+        // Cubics with wild coefficients, including near-cancelling ones, sampled densely.
+        let mut x = 0.271_828_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x * 2.0 - 1.0
+        };
+        let mut tight = 0;
+        for case in 0..2000 {
+            let scale = [1.0, 1e-3, 1e3][case % 3];
+            let c = [next() * scale, next() * 4.0, next() * 8.0, next() * 16.0];
+            let len = 1.8 * next().abs();
+            let (lo, hi) = cubic_range(&c, len);
+            let (mut vlo, mut vhi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..=400 {
+                let v = eval3(&c, len * f64::from(i) / 400.0);
+                assert!(v >= lo && v <= hi, "{c:?} on [0, {len}]: {v} outside [{lo}, {hi}]");
+                vlo = vlo.min(v);
+                vhi = vhi.max(v);
+            }
+            // The same in f32 arithmetic.
+            let c32 = c.map(|v| v as f32);
+            let (lo32, hi32) = cubic_range(&c32, len as f32);
+            for i in 0..=400 {
+                let v = eval3(&c32, len as f32 * i as f32 / 400.0);
+                assert!(v >= lo32 && v <= hi32, "f32 {c32:?}: {v} outside [{lo32}, {hi32}]");
+            }
+            if hi - lo <= 2.0 * (vhi - vlo) + 1e-9 {
+                tight += 1;
+            }
+        }
+        // A bound, not a blanket: mostly within twice the sampled range.
+        assert!(tight > 1500, "only {tight} of 2000 bounds within 2× the range");
     }
 
     #[test]
