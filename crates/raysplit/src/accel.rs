@@ -157,7 +157,7 @@ impl<'a, T: Real> SkippingWalk<'a, T> {
 impl<T: Real> Iterator for SkippingWalk<'_, T> {
     type Item = crate::traversal::CellSegment<T>;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<Self::Item> {
         let Some(es) = self.empty else { return self.walk.next() };
         loop {

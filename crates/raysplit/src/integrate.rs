@@ -5,7 +5,7 @@ use crate::accel::{EmptySpace, SkippingWalk};
 use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root, shift3};
 use crate::real::Real;
 use crate::tf::{Interval, TfTable};
-use crate::traversal::{box_interval, CellWalk};
+use crate::traversal::{box_interval, fmax, fmin, CellWalk};
 use crate::volume::{Grid, Voxel};
 
 /// Quadrature of the emission on each split segment.
@@ -478,8 +478,8 @@ pub fn cells<'a, T: Real, S: Voxel>(
         let corners = grid.corners::<T>(seg.cell);
         let (mut lo, mut hi) = (corners[0], corners[0]);
         for &c in &corners[1..] {
-            lo = lo.min(c);
-            hi = hi.max(c);
+            lo = fmin(lo, c);
+            hi = fmax(hi, c);
         }
         if skip(lo, hi) {
             return None;
@@ -490,7 +490,7 @@ pub fn cells<'a, T: Real, S: Voxel>(
         // Both ranges bound the values; they can only fail to overlap by rounding, and then the
         // cubic's own range is the one the integrators see.
         let (rlo, rhi) = cubic_range(&cubic, len);
-        let (lo, hi) = if rlo > hi || rhi < lo { (rlo, rhi) } else { (lo.max(rlo), hi.min(rhi)) };
+        let (lo, hi) = if rlo > hi || rhi < lo { (rlo, rhi) } else { (fmax(lo, rlo), fmin(hi, rhi)) };
         if skip(lo, hi) {
             return None;
         }

@@ -5,6 +5,7 @@
 //! `c0 + c1 t + c2 t² + c3 t³`.
 
 use crate::real::Real;
+use crate::traversal::{fmax, fmin};
 
 /// Evaluates a cubic `[c0, c1, c2, c3]` at `t` (Horner).
 #[inline(always)]
@@ -40,7 +41,8 @@ pub fn cubic_range<T: Real>(c: &[T; 4], len: T) -> (T, T) {
     let b2 = c[0] + (T::c(2.0) * a1 + a2) * third;
     let b3 = c[0] + a1 + a2 + a3;
     let margin = T::c(16.0) * T::EPS * (c[0].abs() + a1.abs() + a2.abs() + a3.abs());
-    (c[0].min(b1).min(b2).min(b3) - margin, c[0].max(b1).max(b2).max(b3) + margin)
+    let (lo, hi) = (fmin(fmin(c[0], b1), fmin(b2, b3)), fmax(fmax(c[0], b1), fmax(b2, b3)));
+    (lo - margin, hi + margin)
 }
 
 /// Real roots of `a t² + b t + c = 0` by the stable form `q = −(b + sign(b)√D)/2`,
@@ -93,7 +95,12 @@ pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T 
     }
     // Orient so that f(lo) < 0 < f(hi).
     let rising = f_lo < zero;
-    let mut t = half * (lo + hi);
+    // Start from the secant through the bracket's ends (false position): inside one cell the
+    // cubic is nearly linear, so Newton starts close and needs fewer steps than from the middle.
+    let mut t = lo + (hi - lo) * (f_lo / (f_lo - f_hi));
+    if !(t > lo && t < hi) {
+        t = half * (lo + hi);
+    }
     let mut dx_old = (hi - lo).abs();
     let mut dx = dx_old;
     let mut f = eval3(c, t) - target;

@@ -156,30 +156,28 @@ impl<T: Real> CellWalk<T> {
 impl<T: Real> Iterator for CellWalk<T> {
     type Item = CellSegment<T>;
 
-    #[inline]
+    #[inline(always)]
     fn next(&mut self) -> Option<CellSegment<T>> {
         loop {
             if self.done {
                 return None;
             }
-            let cell = [self.cell[0] as usize, self.cell[1] as usize, self.cell[2] as usize];
-            // Find the axis (or axes, on ties) of the next cell crossing
-            let tn = self.t_next[0].min(self.t_next[1]).min(self.t_next[2]);
-            let leaves = (0..3).any(|a| {
-                self.t_next[a] == tn && {
-                    let c = self.cell[a] + self.step[a];
-                    c < 0 || c > self.last[a]
-                }
-            });
-            if tn >= self.t_exit || leaves {
+            let cell = self.cell();
+            // The next crossing (every axis whose crossing time equals it advances together).
+            let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
+            if tn >= self.t_exit {
                 // Last segment: ends exactly at the box exit.
-                self.done = true;
-                return Some(CellSegment { cell, t0: self.t_cur, t1: self.t_exit.max(self.t_cur) });
+                return Some(self.last_segment(cell));
             }
             for a in 0..3 {
                 if self.t_next[a] == tn {
-                    self.cell[a] += self.step[a];
-                    self.t_next[a] = self.plane_time(a, self.cell[a]);
+                    let c = self.cell[a] + self.step[a];
+                    if c < 0 || c > self.last[a] {
+                        // Leaving the box through this face (rounding put it before t_exit).
+                        return Some(self.last_segment(cell));
+                    }
+                    self.cell[a] = c;
+                    self.t_next[a] = self.plane_time(a, c);
                 }
             }
             if tn > self.t_cur {
@@ -189,6 +187,35 @@ impl<T: Real> Iterator for CellWalk<T> {
             }
             // A crossing at or before the current point (rounding at the entry): no segment.
         }
+    }
+}
+
+impl<T: Real> CellWalk<T> {
+    /// Ends the walk with the segment of `cell` up to the box exit.
+    #[inline(always)]
+    fn last_segment(&mut self, cell: [usize; 3]) -> CellSegment<T> {
+        self.done = true;
+        CellSegment { cell, t0: self.t_cur, t1: fmax(self.t_exit, self.t_cur) }
+    }
+}
+
+/// `min` for values known not to be NaN (one instruction, where `Float::min` needs several).
+#[inline(always)]
+pub(crate) fn fmin<T: Real>(a: T, b: T) -> T {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// `max` for values known not to be NaN.
+#[inline(always)]
+pub(crate) fn fmax<T: Real>(a: T, b: T) -> T {
+    if b > a {
+        b
+    } else {
+        a
     }
 }
 
