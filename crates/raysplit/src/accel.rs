@@ -5,6 +5,7 @@
 
 use crate::real::Real;
 use crate::tf::TfTable;
+use crate::traversal::{fmax, fmin};
 use crate::volume::{Grid, Voxel};
 
 /// Cells per block edge. 8³ cells keeps the grid small (1/512 of the cells) while blocks stay
@@ -21,33 +22,34 @@ pub struct MacroGrid {
 }
 
 impl MacroGrid {
-    /// Builds the grid in one pass over the voxels.
+    /// Builds the grid, one slab of blocks per task: each block's vertex rows are read in
+    /// order (boundary vertices once per block that shares them, ~1.4 reads per voxel).
     pub fn build<S: Voxel>(grid: &Grid<'_, S>) -> MacroGrid {
+        use rayon::prelude::*;
         let [nx, ny, nz] = grid.dims;
-        let cells = [nx - 1, ny - 1, nz - 1];
-        let bdims = cells.map(|c| c.div_ceil(BLOCK));
-        let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); bdims[0] * bdims[1] * bdims[2]];
-        for k in 0..nz {
-            // A vertex on a block boundary belongs to both blocks.
-            let bks = blocks_of(k, bdims[2]);
-            for j in 0..ny {
-                let bjs = blocks_of(j, bdims[1]);
-                let row = &grid.data[nx * (j + ny * k)..nx * (j + ny * k) + nx];
-                for (i, v) in row.iter().enumerate() {
-                    let v = v.to_f64();
-                    for bi in blocks_of(i, bdims[0]) {
-                        for bj in bjs.clone() {
-                            for bk in bks.clone() {
-                                let r = &mut range[bi + bdims[0] * (bj + bdims[1] * bk)];
-                                r.0 = r.0.min(v);
-                                r.1 = r.1.max(v);
-                            }
+        let bdims = [nx - 1, ny - 1, nz - 1].map(|c| c.div_ceil(BLOCK));
+        // Vertices of block b along an axis with n vertices: b·BLOCK ..= min(b·BLOCK + BLOCK, n − 1).
+        let span = |b: usize, n: usize| b * BLOCK..=(b * BLOCK + BLOCK).min(n - 1);
+        let slab = |bk: usize| {
+            let mut r = vec![(f64::INFINITY, f64::NEG_INFINITY); bdims[0] * bdims[1]];
+            for k in span(bk, nz) {
+                for bj in 0..bdims[1] {
+                    for j in span(bj, ny) {
+                        let row = &grid.data[nx * (j + ny * k)..nx * (j + ny * k) + nx];
+                        for bi in 0..bdims[0] {
+                            let (lo, hi) = row[span(bi, nx)].iter().fold(r[bi + bdims[0] * bj], |(l, h), v| {
+                                let v = v.to_f64();
+                                (fmin(l, v), fmax(h, v))
+                            });
+                            r[bi + bdims[0] * bj] = (lo, hi);
                         }
                     }
                 }
             }
-        }
-        MacroGrid { bdims, range }
+            r
+        };
+        let slabs: Vec<Vec<(f64, f64)>> = (0..bdims[2]).into_par_iter().map(slab).collect();
+        MacroGrid { bdims, range: slabs.concat() }
     }
 
     /// Which blocks `tf` leaves empty.
@@ -65,14 +67,6 @@ impl MacroGrid {
             })
             .collect()
     }
-}
-
-/// The blocks a vertex index belongs to (one, or two on a block boundary), as a range.
-#[inline(always)]
-fn blocks_of(v: usize, nblocks: usize) -> std::ops::Range<usize> {
-    let b = v / BLOCK;
-    let first = if v % BLOCK == 0 && b > 0 { b - 1 } else { b };
-    first..(b + 1).min(nblocks)
 }
 
 /// Per-cell emptiness as a bit set, one padded row of 64-bit words per (y, z) cell row: bit set
@@ -169,6 +163,46 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
             let seg = self.walk.next()?;
             if !es.cell_empty(seg.cell) {
                 return Some(seg);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn macro_grid_holds_each_blocks_vertex_range() {
+        // Sides that are not multiples of the block, one of them a single block.
+        let dims = [19, 6, 27];
+        let mut x = 0.577_215_f64;
+        let data: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                x = (x * 9301.0 + 0.49297).fract();
+                (x * 200.0 - 100.0) as f32
+            })
+            .collect();
+        let grid = Grid { data: &data[..], dims };
+        let mg = MacroGrid::build(&grid);
+        assert_eq!(mg.bdims, [3, 1, 4]);
+        for bk in 0..mg.bdims[2] {
+            for bj in 0..mg.bdims[1] {
+                for bi in 0..mg.bdims[0] {
+                    // By definition: every vertex of every cell of the block.
+                    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+                    for k in bk * BLOCK..((bk + 1) * BLOCK).min(dims[2] - 1) {
+                        for j in bj * BLOCK..((bj + 1) * BLOCK).min(dims[1] - 1) {
+                            for i in bi * BLOCK..((bi + 1) * BLOCK).min(dims[0] - 1) {
+                                for c in grid.corners::<f64>([i, j, k]) {
+                                    lo = lo.min(c);
+                                    hi = hi.max(c);
+                                }
+                            }
+                        }
+                    }
+                    assert_eq!(mg.range[bi + mg.bdims[0] * (bj + mg.bdims[1] * bk)], (lo, hi), "block {bi} {bj} {bk}");
+                }
             }
         }
     }
