@@ -83,23 +83,32 @@ pub struct CellMask {
 }
 
 impl CellMask {
-    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows.
+    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows. Each
+    /// row first takes the range of the four vertices above each x (shared by the two cells on
+    /// either side), so a cell costs two comparisons instead of fourteen.
     pub fn build<T: Real, S: Voxel>(grid: &Grid<'_, S>, empty: impl Fn(T, T) -> bool + Sync) -> CellMask {
         use rayon::prelude::*;
         let [nx, ny, nz] = grid.dims;
         let (cx, cy, cz) = (nx - 1, ny - 1, nz - 1);
         let wpr = cx.div_ceil(64);
         let mut bits = vec![0u64; wpr * cy * cz];
-        bits.par_chunks_mut(wpr).enumerate().for_each(|(row, words)| {
-            let (j, k) = (row % cy, row / cy);
-            for i in 0..cx {
-                let c = grid.corners::<T>([i, j, k]);
-                let (lo, hi) = c.iter().fold((c[0], c[0]), |(l, h), &v| (l.min(v), h.max(v)));
-                if empty(lo, hi) {
-                    words[i / 64] |= 1 << (i % 64);
+        bits.par_chunks_mut(wpr).enumerate().for_each_init(
+            || vec![(T::zero(), T::zero()); nx],
+            |cols, (row, words)| {
+                let (j, k) = (row % cy, row / cy);
+                let rows = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)].map(|(j, k)| nx * (j + ny * k));
+                for (i, col) in cols.iter_mut().enumerate() {
+                    let v = rows.map(|r| grid.data[r + i].to_real::<T>());
+                    *col = (fmin(fmin(v[0], v[1]), fmin(v[2], v[3])), fmax(fmax(v[0], v[1]), fmax(v[2], v[3])));
                 }
-            }
-        });
+                for i in 0..cx {
+                    let (lo, hi) = (fmin(cols[i].0, cols[i + 1].0), fmax(cols[i].1, cols[i + 1].1));
+                    if empty(lo, hi) {
+                        words[i / 64] |= 1 << (i % 64);
+                    }
+                }
+            },
+        );
         CellMask { words_per_row: wpr, ny: cy, bits }
     }
 }
@@ -171,6 +180,37 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_mask_holds_each_cells_test() {
+        let dims = [70, 5, 4];
+        let mut x = 0.141_421_f64;
+        // A ramp along x with noise: some cells' ranges meet the band, some do not.
+        let data: Vec<u16> = (0..dims[0] * dims[1] * dims[2])
+            .map(|n| {
+                x = (x * 9301.0 + 0.49297).fract();
+                ((n % dims[0]) * 13) as u16 + (x * 40.0) as u16
+            })
+            .collect();
+        let grid = Grid { data: &data[..], dims };
+        // Empty where the range misses [420, 480]: a cell's full corner range decides.
+        let test = |lo: f32, hi: f32| hi < 420.0 || lo > 480.0;
+        let m = CellMask::build::<f32, _>(&grid, test);
+        let es = EmptySpace { bdims: [1; 3], empty: &[false], cells: Some(&m) };
+        let mut n_empty = 0;
+        for k in 0..dims[2] - 1 {
+            for j in 0..dims[1] - 1 {
+                for i in 0..dims[0] - 1 {
+                    let c = grid.corners::<f32>([i, j, k]);
+                    let lo = c.iter().copied().fold(f32::INFINITY, f32::min);
+                    let hi = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    assert_eq!(es.cell_empty([i, j, k]), test(lo, hi), "cell {i} {j} {k}");
+                    n_empty += usize::from(test(lo, hi));
+                }
+            }
+        }
+        assert!(n_empty > 10 && n_empty < 69 * 4 * 3 - 10, "{n_empty} empty: a test of both outcomes");
+    }
 
     #[test]
     fn macro_grid_holds_each_blocks_vertex_range() {
