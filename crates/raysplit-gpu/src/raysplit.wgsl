@@ -127,6 +127,19 @@ fn monotone_pieces(c: vec4<f32>, len: f32) -> Pieces {
     return p;
 }
 
+// Bounds on a cubic over [0, len]: its Bernstein coefficients' range (convex hull), widened by the
+// rounding of their computation and of eval3 (as `poly::cubic_range`).
+fn cubic_range(c: vec4<f32>, len: f32) -> vec2<f32> {
+    let a1 = c.y * len;
+    let a2 = c.z * len * len;
+    let a3 = c.w * len * len * len;
+    let b1 = c.x + a1 * (1.0 / 3.0);
+    let b2 = c.x + (2.0 * a1 + a2) * (1.0 / 3.0);
+    let b3 = c.x + a1 + a2 + a3;
+    let margin = 16.0 * EPS * (abs(c.x) + abs(a1) + abs(a2) + abs(a3));
+    return vec2<f32>(min(min(c.x, b1), min(b2, b3)) - margin, max(max(c.x, b1), max(b2, b3)) + margin);
+}
+
 // Root of c(t) = value on [lo, hi] where c is monotone and the root bracketed: Newton with
 // bisection whenever Newton leaves the bracket or stalls (rtsafe).
 fn monotone_root(c: vec4<f32>, value: f32, lo_in: f32, hi_in: f32) -> f32 {
@@ -141,7 +154,11 @@ fn monotone_root(c: vec4<f32>, value: f32, lo_in: f32, hi_in: f32) -> f32 {
         return hi;
     }
     let rising = f_lo < 0.0;
-    var t = 0.5 * (lo + hi);
+    // Start from the secant through the bracket's ends (as on the CPU).
+    var t = lo + (hi - lo) * (f_lo / (f_lo - f_hi));
+    if !(t > lo && t < hi) {
+        t = 0.5 * (lo + hi);
+    }
     var dx_old = abs(hi - lo);
     var dx = dx_old;
     var f = eval3(c, t) - value;
@@ -692,12 +709,24 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             // The interpolant stays inside the corner range: σ = 0 there means no absorption
             // and no emission, so skipping is exact (§6.3).
-            let k_lo = upper(lo);
-            if empty_on(lo, hi, k_lo) {
+            if empty_on(lo, hi, upper(lo)) {
                 continue;
             }
             let local = clamp(o + seg.t0 * d - vec3<f32>(seg.cell), vec3<f32>(0.0), vec3<f32>(1.0));
             let cubic = cell_cubic(c, local, d);
+            // Then the cubic's own range along the ray, as on the CPU (`cells`).
+            let r = cubic_range(cubic, l);
+            if r.x > hi || r.y < lo {
+                lo = r.x;
+                hi = r.y;
+            } else {
+                lo = max(lo, r.x);
+                hi = min(hi, r.y);
+            }
+            let k_lo = upper(lo);
+            if empty_on(lo, hi, k_lo) {
+                continue;
+            }
             if !split_cell(&acc, cubic, l, k_lo, hi, tol_per_len, seg.t0) {
                 break;
             }
