@@ -224,7 +224,8 @@ fn cpu_segments_in<S: Voxel>(
             let iv = &table.intervals[k];
             if s1 - s0 > 0.0 && iv.sigma_max > 0.0 {
                 let q = shift3(&cubic, s0);
-                let (e, tau) = segment(&q, s1 - s0, iv, k == 0 || k == n, &p, 1e-9);
+                let r = segment(&q, s1 - s0, iv, k == 0 || k == n, &p, 1e-9);
+                let (e, tau) = (r.e, r.tau);
                 let t0 = seg.t0 - ray.t_enter;
                 out.push((t0 + s0, t0 + s1, k, tau, e));
             }

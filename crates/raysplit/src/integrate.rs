@@ -93,15 +93,16 @@ impl<T: Real> Composite<T> {
     pub fn new() -> Self {
         Composite { rgb: [T::zero(); 3], a: T::zero(), trans: T::one() }
     }
-    /// A segment with emission `e` (before the transmittance in front) and optical depth `tau`.
+    /// A segment with emission `e` (before the transmittance in front) and opacity
+    /// `alpha = 1 − e^{−τ}` (from `expm1`, so accurate for thin segments too).
     #[inline(always)]
-    pub fn segment(&mut self, e: [T; 3], tau: T) {
+    pub fn segment(&mut self, e: [T; 3], alpha: T) {
         for c in 0..3 {
             self.rgb[c] += self.trans * e[c];
         }
-        let next = self.trans * (-tau).exp();
-        self.a += self.trans - next;
-        self.trans = next;
+        let w = self.trans * alpha;
+        self.a += w;
+        self.trans -= w;
     }
     /// A sample of colour `c` (not premultiplied) with opacity `alpha`.
     #[inline(always)]
@@ -367,11 +368,30 @@ impl<T: Real> SegmentSigma<T> {
     }
 }
 
-/// Emission `E` (premultiplied RGB, before the transmittance in front) and optical depth `τ`
-/// of one segment `[0, len]` whose value cubic (re-expanded at its start) is `q` and lies in
-/// TF interval `iv`. `tol` bounds the absolute quadrature error of each channel of `E`.
+/// What one segment contributes: emission `e` (premultiplied RGB, before the transmittance in
+/// front), optical depth `tau` and opacity `alpha = 1 − e^{−τ}`.
+#[derive(Debug, Clone, Copy)]
+pub struct SegmentResult<T> {
+    /// Emission.
+    pub e: [T; 3],
+    /// Optical depth.
+    pub tau: T,
+    /// Opacity.
+    pub alpha: T,
+}
+
+/// Emission, optical depth and opacity of one segment `[0, len]` whose value cubic
+/// (re-expanded at its start) is `q` and lies in TF interval `iv`. `tol` bounds the absolute
+/// quadrature error of each channel of the emission.
 #[inline]
-pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p: &RayParams<T>, tol: T) -> ([T; 3], T) {
+pub fn segment<T: Real>(
+    q: &[T; 4],
+    len: T,
+    iv: &Interval<T>,
+    constant: bool,
+    p: &RayParams<T>,
+    tol: T,
+) -> SegmentResult<T> {
     let zero = T::zero();
     let x0 = if constant { zero } else { q[0] - iv.d0 };
     let sigma = SegmentSigma::new(q, iv, constant);
@@ -384,7 +404,7 @@ pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p:
     let e = match p.emission {
         Emission::ByParts => {
             if slope_max == zero {
-                return (c0.map(|c| c * alpha), tau);
+                return SegmentResult { e: c0.map(|c| c * alpha), tau, alpha };
             }
             // J = ∫ v′(u) (e^{−P(u)} − e^{−τ}) du; E = c(0)·α + c′_v·J (DESIGN §6.5, by parts).
             let (two, three) = (T::c(2.0), T::c(3.0));
@@ -413,7 +433,7 @@ pub fn segment<T: Real>(q: &[T; 4], len: T, iv: &Interval<T>, constant: bool, p:
             }
         }
     };
-    (e, tau)
+    SegmentResult { e, tau, alpha }
 }
 
 /// Integrates one ray given in grid space (`o`, `d`: grid units, `t` in world length; `d` is
@@ -524,8 +544,8 @@ fn split<T: Real, S: Voxel>(
             }
             let q = shift3(&cubic, s0);
             let tol = tol_per_len * l / acc.trans;
-            let (e, tau) = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
-            acc.segment(e, tau);
+            let r = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
+            acc.segment(r.e, r.alpha);
             acc.trans >= p.ert
         });
         if !go_on {

@@ -135,8 +135,8 @@ pub fn linear_step<T: Real>(tf: &TfTable<T>, vf: T, vb: T, len: T, p: &RayParams
             return true;
         }
         let qs = [vf + q[1] * s0, q[1], zero, zero];
-        let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol);
-        acc.segment(e, tau);
+        let r = segment(&qs, l, iv, k == 0 || k == n, p, tol);
+        acc.segment(r.e, r.alpha);
         true
     });
     acc.rgba()
@@ -294,8 +294,8 @@ pub fn scale_invariant<T: Real, S: Voxel>(
                     return true;
                 }
                 let qs = [va + sgn * x0, sgn, zero, zero];
-                let (e, tau) = segment(&qs, l, iv, k == 0 || k == n, p, tol_per_value * l / acc.trans);
-                acc.segment(e, tau);
+                let r = segment(&qs, l, iv, k == 0 || k == n, p, tol_per_value * l / acc.trans);
+                acc.segment(r.e, r.alpha);
                 acc.trans >= p.ert
             });
             if !go_on {
@@ -431,7 +431,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
                     crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, p.max_depth)
                 }
             };
-            acc.segment(e, sigma.depth(l).max(zero));
+            acc.segment(e, -(-sigma.depth(l).max(zero)).exp_m1());
             acc.trans >= p.ert
         });
         if !go_on {
