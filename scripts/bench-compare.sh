@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Before/after timings of two `raysplit` binaries, side by side in one run: each scene is
+# rendered by both, interleaved, RUNS times (default 5), and the fastest time of each is kept
+# (this machine is noisy; the minimum is the most repeatable statistic). Prints a markdown table.
+#
+#   scripts/bench-compare.sh OLD_BINARY NEW_BINARY [THREADS]
+#
+# Build the old binary from an earlier commit with e.g.
+#   git worktree add /tmp/old REV && cargo build --release -p raysplit-cli --manifest-path /tmp/old/Cargo.toml
+# The CT rows need ../shared/data/ct-head.nrrd (examples/ct_head.json points there).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+old=$1
+new=$2
+threads=${3:-1}
+runs=${RUNS:-5}
+
+# name | scene | extra arguments
+scenes=(
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split adaptive 1e-3|examples/marschner_lobb_narrow.json|"
+  "Marschner–Lobb 128³ → 512², peaks 0.05, split adaptive 1e-3|examples/marschner_lobb.json|"
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split f32|examples/marschner_lobb_narrow.json|--precision f32"
+  "CT head → 960×540, split adaptive 1e-3|examples/ct_head.json|--size 960x540"
+)
+
+seconds() { # binary scene args...
+  local bin=$1 scene=$2
+  shift 2
+  "$bin" render "$scene" --threads "$threads" -q -o "${TMPDIR:-/tmp}/bench-compare.npy" "$@" 2>&1 |
+    sed -n 's/.* in \([0-9.]*\) s .*/\1/p'
+}
+
+unit=threads
+[ "$threads" = 1 ] && unit=thread
+echo "| scene ($threads $unit, fastest of $runs) | before (s) | after (s) | speed-up |"
+echo "|---|---|---|---|"
+for row in "${scenes[@]}"; do
+  IFS='|' read -r name scene extra <<<"$row"
+  [ -f "$scene" ] || continue
+  # shellcheck disable=SC2206
+  args=($extra)
+  best_old=1e9
+  best_new=1e9
+  for _ in $(seq "$runs"); do
+    t=$(seconds "$old" "$scene" ${args[@]+"${args[@]}"}) || t=""
+    [ -n "$t" ] || { echo "| $name | (failed) | | |"; continue 2; }
+    best_old=$(awk -v a="$best_old" -v b="$t" 'BEGIN { print (b < a) ? b : a }')
+    t=$(seconds "$new" "$scene" ${args[@]+"${args[@]}"})
+    best_new=$(awk -v a="$best_new" -v b="$t" 'BEGIN { print (b < a) ? b : a }')
+  done
+  awk -v n="$name" -v a="$best_old" -v b="$best_new" 'BEGIN { printf "| %s | %.3f | %.3f | %.2f× |\n", n, a, b, a / b }'
+done
