@@ -469,24 +469,21 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
     // Each ray's result depends on that ray alone, so any thread count gives the same image.
     const CHUNK: usize = 256;
-    let work = || {
-        out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
-            if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                return Err(Error::Cancelled);
-            }
-            for (j, slot) in chunk.iter_mut().enumerate() {
-                let (o_w, d_w) = rays.ray(ci * CHUNK + j);
-                let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
-                *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw.map(T::c)));
-            }
-            let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
-            if let Some(p) = ctrl.progress {
-                p(n, total);
-            }
-            Ok(())
-        })
-    };
-    with_pool(opts.threads, work)?
+    out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
+        if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Err(Error::Cancelled);
+        }
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            let (o_w, d_w) = rays.ray(ci * CHUNK + j);
+            let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
+            *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw.map(T::c)));
+        }
+        let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
+        if let Some(p) = ctrl.progress {
+            p(n, total);
+        }
+        Ok(())
+    })
 }
 
 fn dispatch<O: Send + Copy + Default>(
@@ -504,19 +501,21 @@ fn dispatch<O: Send + Copy + Default>(
     macro_rules! go {
         ($buf:expr) => {
             if f64_path {
-                run_rays::<f64, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, store64)
+                run_rays::<f64, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, &store64)
             } else {
-                run_rays::<f32, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, store32)
+                run_rays::<f32, _, O>(vol, $buf.voxels(), tf, opts, rays, ctrl, out, &store32)
             }
         };
     }
-    match vol.data() {
+    // Everything parallel (the macro grid on first use, the cell mask, the rays) runs in the
+    // requested number of threads.
+    with_pool(opts.threads, || match vol.data() {
         VolumeData::U8(b) => go!(b),
         VolumeData::U16(b) => go!(b),
         VolumeData::I16(b) => go!(b),
         VolumeData::F32(b) => go!(b),
         VolumeData::F64(b) => go!(b),
-    }
+    })?
 }
 
 /// Renders `vol` through `cam`: float32 premultiplied linear RGBA, `height × width × 4`.
