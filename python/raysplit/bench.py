@@ -61,10 +61,21 @@ def peaks_tf(width: float) -> rs.TransferFunction:
     return rs.TransferFunction.peaks([0.25, 0.5, 0.75], width, 2.0 / width, COLORS)
 
 
-def timed(fn):
+REPEAT_BELOW = 1.0  # seconds: faster runs are repeated and the fastest time kept
+
+
+def timed(fn, repeats: int = 3):
+    """``(fn(), seconds)``. A run under ``REPEAT_BELOW`` is repeated ``repeats`` times in all and the
+    fastest time kept: this machine is noisy, and the same rule holds for every method and peer."""
     t0 = time.perf_counter()
     out = fn()
-    return out, time.perf_counter() - t0
+    best = time.perf_counter() - t0
+    if best < REPEAT_BELOW:
+        for _ in range(repeats - 1):
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+    return out, best
 
 
 def error_row(img, ref) -> dict:
@@ -142,9 +153,7 @@ def vtk_render(vol: rs.Volume, tf: rs.TransferFunction, cam: rs.Camera, mapper: 
     win.AddRenderer(ren)
     win.SetSize(cam.width, cam.height)
     win.Render()  # first render builds textures and shaders: not timed
-    t0 = time.perf_counter()
-    win.Render()
-    secs = time.perf_counter() - t0
+    _, secs = timed(win.Render)
     w2i = vtk.vtkWindowToImageFilter()
     w2i.SetInput(win)
     w2i.SetInputBufferTypeToRGBA()
@@ -364,7 +373,7 @@ def perf_section(cfg: dict, progress: Progress) -> dict:
         return timed(lambda: rs.render(v, tf, cam, **kw))[1]
 
     cam = rs.Camera.orbit(vol, width=size, height=size)
-    t(vol, cam)  # warm up: builds the macro grid once
+    rs.render(vol, tf, cam)  # warm up: builds the macro grid once
     one, two = t(vol, cam, threads=1), t(vol, cam, threads=2)
     progress.step("perf: threads")
     out["threads"] = {"1": one, "2": two, "speedup": one / two}
@@ -382,7 +391,7 @@ def perf_section(cfg: dict, progress: Progress) -> dict:
     for n in cfg["perf_volumes"]:
         v = rs.marschner_lobb(n)
         c = rs.Camera.orbit(v, width=size, height=size)
-        t(v, c)
+        rs.render(v, tf, c)  # builds this volume's macro grid
         secs = t(v, c)
         rows.append({"n": n, "seconds": secs, "us_per_ray": 1e6 * secs / (size * size)})
         progress.step(f"perf: volume {n}^3")
@@ -510,6 +519,8 @@ def markdown(report: dict) -> str:
         lines += [
             "",
             f"## Performance ({p['scene']})",
+            "",
+            "Times under 1 s here and above are the fastest of three runs.",
             "",
             f"- threads: 1 → {p['threads']['1']:.3f} s, 2 → {p['threads']['2']:.3f} s ({p['threads']['speedup']:.2f}×)",
             f"- empty-space skipping: on {p['skip_empty']['on']:.3f} s, off {p['skip_empty']['off']:.3f} s ({p['skip_empty']['speedup']:.2f}×)",

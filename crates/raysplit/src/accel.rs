@@ -3,9 +3,8 @@
 //! empty when σ = 0 on its whole value range; the trilinear interpolant stays inside that
 //! range, so such a block neither absorbs nor emits and skipping it changes nothing.
 
-use crate::real::Real;
+use crate::real::{fmax, fmin, Real};
 use crate::tf::TfTable;
-use crate::traversal::{fmax, fmin};
 use crate::volume::{Grid, Voxel};
 
 /// Cells per block edge. 8³ cells keeps the grid small (1/512 of the cells) while blocks stay

@@ -3,9 +3,9 @@
 
 use crate::accel::{EmptySpace, SkippingWalk};
 use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root, shift3};
-use crate::real::Real;
+use crate::real::{fmax, fmin, Real};
 use crate::tf::{Interval, TfTable};
-use crate::traversal::{box_interval, fmax, fmin, CellWalk};
+use crate::traversal::{box_interval, CellWalk};
 use crate::volume::{Grid, Voxel};
 
 /// Quadrature of the emission on each split segment.

@@ -4,8 +4,7 @@
 //! Coefficients are stored lowest degree first: `[c0, c1, c2, c3]` means
 //! `c0 + c1 t + c2 t² + c3 t³`.
 
-use crate::real::Real;
-use crate::traversal::{fmax, fmin};
+use crate::real::{fmax, fmin, Real};
 
 /// Evaluates a cubic `[c0, c1, c2, c3]` at `t` (Horner).
 #[inline(always)]

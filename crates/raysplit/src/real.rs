@@ -47,3 +47,23 @@ impl Real for f64 {
         self
     }
 }
+
+/// `min` for values known not to be NaN (one instruction, where `Float::min` needs several).
+#[inline(always)]
+pub(crate) fn fmin<T: Real>(a: T, b: T) -> T {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+/// `max` for values known not to be NaN.
+#[inline(always)]
+pub(crate) fn fmax<T: Real>(a: T, b: T) -> T {
+    if b > a {
+        b
+    } else {
+        a
+    }
+}

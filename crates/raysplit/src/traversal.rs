@@ -7,7 +7,7 @@
 //! rays through edges and corners produce no zero-length segments. Like pbrt-v4's
 //! `DDAMajorantIterator`, the walk is a small `Copy` state that yields one segment per `next()`.
 
-use crate::real::Real;
+use crate::real::{fmax, fmin, Real};
 
 /// One piece of a ray inside one cell: `cell` spans vertices `cell..=cell+1` on each axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -196,26 +196,6 @@ impl<T: Real> CellWalk<T> {
     fn last_segment(&mut self, cell: [usize; 3]) -> CellSegment<T> {
         self.done = true;
         CellSegment { cell, t0: self.t_cur, t1: fmax(self.t_exit, self.t_cur) }
-    }
-}
-
-/// `min` for values known not to be NaN (one instruction, where `Float::min` needs several).
-#[inline(always)]
-pub(crate) fn fmin<T: Real>(a: T, b: T) -> T {
-    if b < a {
-        b
-    } else {
-        a
-    }
-}
-
-/// `max` for values known not to be NaN.
-#[inline(always)]
-pub(crate) fn fmax<T: Real>(a: T, b: T) -> T {
-    if b > a {
-        b
-    } else {
-        a
     }
 }
 
