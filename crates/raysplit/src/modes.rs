@@ -346,6 +346,16 @@ pub struct IsoTable<T> {
     pub rgba: Vec<[T; 4]>,
 }
 
+impl<T: Real> IsoTable<T> {
+    /// True when no isovalue lies in `[lo, hi]`: nothing there to hit. The one test of both the
+    /// per-render cell mask and the per-cell skip, which must agree.
+    #[inline(always)]
+    pub fn none_in(&self, lo: T, hi: T) -> bool {
+        let first = self.values.partition_point(|&v| v < lo);
+        first >= self.values.len() || self.values[first] > hi
+    }
+}
+
 /// Semi-transparent isosurfaces: every crossing of an isovalue, found by the exact root
 /// finder of the splitting (so two crossings inside one cell are never missed), blends its
 /// colour front to back with its opacity; optionally shaded at the hit with the gradient.
@@ -361,11 +371,7 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     let d_world = ray.d_world;
     let zero = T::zero();
     let mut acc = Composite::new();
-    let no_isovalue = |lo: T, hi: T| {
-        let first = iso.values.partition_point(|&v| v < lo);
-        first >= iso.values.len() || iso.values[first] > hi
-    };
-    for piece in cells(grid, empty, ray, no_isovalue) {
+    for piece in cells(grid, empty, ray, |lo, hi| iso.none_in(lo, hi)) {
         let (cubic, len, pl, corners) = (piece.cubic, piece.len, piece.local, piece.corners);
         let go_on = for_each_crossing(&cubic, len, &iso.values, |s, i, _| {
             let [r, g, b, a] = iso.rgba[i];

@@ -435,14 +435,10 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let masks = (opts.skip_empty && uses_cells).then(|| {
         let mg = vol.macro_grid();
         match &iso {
-            Some(iso) => {
-                let v = &iso.values;
-                let none_in = |lo: T, hi: T| {
-                    let first = v.partition_point(|&x| x < lo);
-                    first >= v.len() || v[first] > hi
-                };
-                (mg.blocks_without(v), mask_pays.then(|| CellMask::build::<T, S>(&grid, none_in)))
-            }
+            Some(iso) => (
+                mg.blocks_without(&iso.values),
+                mask_pays.then(|| CellMask::build::<T, S>(&grid, |lo, hi| iso.none_in(lo, hi))),
+            ),
             None => (
                 mg.empty_blocks(&table),
                 mask_pays.then(|| CellMask::build::<T, S>(&grid, |lo, hi| table.empty_on(lo, hi))),
