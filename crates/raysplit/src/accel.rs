@@ -68,47 +68,85 @@ impl MacroGrid {
     }
 }
 
-/// Per-cell emptiness as a bit set, one padded row of 64-bit words per (y, z) cell row: bit set
+/// Per-cell emptiness as bit sets, one padded row of 64-bit words per (y, z) cell row: bit set
 /// when σ = 0 on the cell's corner range, computed with the same arithmetic as the per-cell test
-/// of the integrators, so consulting it instead skips the same cells.
+/// of the integrators, so consulting it instead skips the same cells. Beside each row lie the
+/// same cells' bits of "the block is empty" (set cells only), so a walk learns both from one
+/// running bit index.
 #[derive(Debug, Clone)]
 pub struct CellMask {
-    /// Words per row of cells along x.
+    /// Words per row of cells along x (of each of the two bit sets).
     pub words_per_row: usize,
     /// Cells along y.
     pub ny: usize,
-    /// The bits.
+    /// Per row: `words_per_row` words of cell bits, then as many of block bits.
     pub bits: Vec<u64>,
 }
 
 impl CellMask {
-    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows. Each
-    /// row first takes the range of the four vertices above each x (shared by the two cells on
-    /// either side), so a cell costs two comparisons instead of fourteen.
-    pub fn build<T: Real, S: Voxel>(grid: &Grid<'_, S>, empty: impl Fn(T, T) -> bool + Sync) -> CellMask {
+    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows, and
+    /// marks the cells of the blocks `empty_blocks` leaves empty ([`MacroGrid::empty_blocks`]
+    /// order); those cells are empty too. Each row first takes the range of the four vertices
+    /// above each x (shared by the two cells on either side), so a cell costs two comparisons
+    /// instead of fourteen.
+    pub fn build<T: Real, S: Voxel>(
+        grid: &Grid<'_, S>,
+        empty_blocks: &[bool],
+        empty: impl Fn(T, T) -> bool + Sync,
+    ) -> CellMask {
         use rayon::prelude::*;
         let [nx, ny, nz] = grid.dims;
         let (cx, cy, cz) = (nx - 1, ny - 1, nz - 1);
+        let bdims = [cx, cy, cz].map(|c| c.div_ceil(BLOCK));
         let wpr = cx.div_ceil(64);
-        let mut bits = vec![0u64; wpr * cy * cz];
-        bits.par_chunks_mut(wpr).enumerate().for_each_init(
+        let mut bits = vec![0u64; 2 * wpr * cy * cz];
+        bits.par_chunks_mut(2 * wpr).enumerate().for_each_init(
             || vec![(T::zero(), T::zero()); nx],
             |cols, (row, words)| {
                 let (j, k) = (row % cy, row / cy);
+                let (cells, blocks) = words.split_at_mut(wpr);
                 let rows = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)].map(|(j, k)| nx * (j + ny * k));
                 for (i, col) in cols.iter_mut().enumerate() {
                     let v = rows.map(|r| grid.data[r + i].to_real::<T>());
                     *col = (fmin(fmin(v[0], v[1]), fmin(v[2], v[3])), fmax(fmax(v[0], v[1]), fmax(v[2], v[3])));
                 }
+                let block_row = bdims[0] * (j / BLOCK + bdims[1] * (k / BLOCK));
                 for i in 0..cx {
+                    let bit = 1 << (i % 64);
+                    if empty_blocks[block_row + i / BLOCK] {
+                        blocks[i / 64] |= bit;
+                        cells[i / 64] |= bit;
+                        continue;
+                    }
                     let (lo, hi) = (fmin(cols[i].0, cols[i + 1].0), fmax(cols[i].1, cols[i + 1].1));
                     if empty(lo, hi) {
-                        words[i / 64] |= 1 << (i % 64);
+                        cells[i / 64] |= bit;
                     }
                 }
             },
         );
         CellMask { words_per_row: wpr, ny: cy, bits }
+    }
+
+    /// Bit positions per cell step along x, y, z: bit `Σ cell[a]·strides[a]` is the cell's.
+    pub fn strides(&self) -> [usize; 3] {
+        [1, 128 * self.words_per_row, 128 * self.words_per_row * self.ny]
+    }
+    /// Whether the cell at bit position `pos` (see [`CellMask::strides`]) is empty.
+    #[inline(always)]
+    pub fn bit(&self, pos: usize) -> bool {
+        (self.bits[pos / 64] >> (pos % 64)) & 1 == 1
+    }
+    /// Whether the block of the cell at bit position `pos` is empty.
+    #[inline(always)]
+    pub fn block_bit(&self, pos: usize) -> bool {
+        (self.bits[pos / 64 + self.words_per_row] >> (pos % 64)) & 1 == 1
+    }
+    /// Whether `cell` is empty.
+    #[inline(always)]
+    pub fn get(&self, cell: [usize; 3]) -> bool {
+        let [s0, s1, s2] = self.strides();
+        self.bit(cell[0] * s0 + cell[1] * s1 + cell[2] * s2)
     }
 }
 
@@ -134,9 +172,7 @@ impl EmptySpace<'_> {
     /// Whether `cell` itself is empty.
     #[inline(always)]
     pub fn cell_empty(&self, cell: [usize; 3]) -> bool {
-        let Some(m) = self.cells else { return false };
-        let w = m.bits[(cell[1] + m.ny * cell[2]) * m.words_per_row + cell[0] / 64];
-        (w >> (cell[0] % 64)) & 1 == 1
+        self.cells.is_some_and(|m| m.get(cell))
     }
 }
 
@@ -152,6 +188,10 @@ impl<'a, T: Real> SkippingWalk<'a, T> {
     /// Wraps `walk`; with `empty = None` it is the plain walk.
     #[inline]
     pub fn new(walk: crate::traversal::CellWalk<T>, empty: Option<EmptySpace<'a>>) -> Self {
+        let walk = match empty.and_then(|e| e.cells) {
+            Some(m) => walk.with_strides(m.strides()),
+            None => walk,
+        };
         SkippingWalk { walk, empty }
     }
 }
@@ -162,6 +202,27 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
     #[inline(always)]
     fn next(&mut self) -> Option<Self::Item> {
         let Some(es) = self.empty else { return self.walk.next() };
+        if let Some(m) = es.cells {
+            // Most steps land in cells the mask marks empty (a cell in an empty block is
+            // masked too): test the mask first, by the walk's running bit index, and the
+            // block, to jump over it, only then.
+            loop {
+                if self.walk.is_done() {
+                    return None;
+                }
+                let pos = self.walk.lin();
+                if !m.bit(pos) {
+                    return self.walk.next();
+                }
+                if m.block_bit(pos) {
+                    if !self.walk.skip_block(BLOCK) {
+                        return None;
+                    }
+                } else {
+                    self.walk.next()?;
+                }
+            }
+        }
         loop {
             while es.is_empty(self.walk.cell()) {
                 if !self.walk.skip_block(BLOCK) {
@@ -194,8 +255,11 @@ mod tests {
         let grid = Grid { data: &data[..], dims };
         // Empty where the range misses [420, 480]: a cell's full corner range decides.
         let test = |lo: f32, hi: f32| hi < 420.0 || lo > 480.0;
-        let m = CellMask::build::<f32, _>(&grid, test);
-        let es = EmptySpace { bdims: [1; 3], empty: &[false], cells: Some(&m) };
+        // 9 × 1 × 1 blocks; blocks 1 and 6 (cells 8..16 and 48..56 along x) given as empty.
+        let blocks: Vec<bool> = (0..9).map(|b| b == 1 || b == 6).collect();
+        let m = CellMask::build::<f32, _>(&grid, &blocks, test);
+        let es = EmptySpace { bdims: [9, 1, 1], empty: &blocks, cells: Some(&m) };
+        let [sx, sy, sz] = m.strides();
         let mut n_empty = 0;
         for k in 0..dims[2] - 1 {
             for j in 0..dims[1] - 1 {
@@ -203,8 +267,12 @@ mod tests {
                     let c = grid.corners::<f32>([i, j, k]);
                     let lo = c.iter().copied().fold(f32::INFINITY, f32::min);
                     let hi = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    assert_eq!(es.cell_empty([i, j, k]), test(lo, hi), "cell {i} {j} {k}");
-                    n_empty += usize::from(test(lo, hi));
+                    let in_empty_block = blocks[i / BLOCK];
+                    let pos = i * sx + j * sy + k * sz;
+                    assert_eq!(es.cell_empty([i, j, k]), test(lo, hi) || in_empty_block, "cell {i} {j} {k}");
+                    assert_eq!(m.bit(pos), es.cell_empty([i, j, k]), "cell {i} {j} {k} by position");
+                    assert_eq!(m.block_bit(pos), in_empty_block, "block of cell {i} {j} {k}");
+                    n_empty += usize::from(test(lo, hi) && !in_empty_block);
                 }
             }
         }

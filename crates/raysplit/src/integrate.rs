@@ -466,8 +466,7 @@ pub struct CellPiece<T> {
     pub len: T,
     /// Corner values `c[x + 2y + 4z]`.
     pub corners: [T; 8],
-    /// Value range along the piece: the corner range (the interpolant stays inside it) cut
-    /// down to the bounds of the cubic on `[0, len]` ([`cubic_range`]).
+    /// Value range along the piece: the bounds of the cubic on `[0, len]` ([`cubic_range`]).
     pub lo: T,
     /// Upper end of the value range.
     pub hi: T,
@@ -479,8 +478,9 @@ pub struct CellPiece<T> {
 
 /// The cells of a ray over its `[t_enter, t_exit]` front to back, without zero-length pieces,
 /// empty blocks and cells (`empty`), and cells whose value range `skip(lo, hi)` rejects: first
-/// the corner range (before the cubic is formed), then the range of the cubic along the ray,
-/// which is much tighter where the ray only clips a cell's corner or runs along an isosurface.
+/// the corner range (before the cubic is formed; the cell mask holds that outcome when there is
+/// one), then the range of the cubic along the ray, which is much tighter where the ray only
+/// clips a cell's corner or runs along an isosurface.
 #[inline]
 pub fn cells<'a, T: Real, S: Voxel>(
     grid: &'a Grid<'a, S>,
@@ -490,27 +490,28 @@ pub fn cells<'a, T: Real, S: Voxel>(
 ) -> impl Iterator<Item = CellPiece<T>> + 'a {
     let zero = T::zero();
     let Ray { o, d, t_enter, t_exit, .. } = *ray;
+    // A cell mask holds the corner-range test's outcome for every cell already.
+    let masked = empty.is_some_and(|e| e.cells.is_some());
     SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty).filter_map(move |seg| {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             return None;
         }
         let corners = grid.corners::<T>(seg.cell);
-        let (mut lo, mut hi) = (corners[0], corners[0]);
-        for &c in &corners[1..] {
-            lo = fmin(lo, c);
-            hi = fmax(hi, c);
-        }
-        if skip(lo, hi) {
-            return None;
+        if !masked {
+            let (mut lo, mut hi) = (corners[0], corners[0]);
+            for &c in &corners[1..] {
+                lo = fmin(lo, c);
+                hi = fmax(hi, c);
+            }
+            if skip(lo, hi) {
+                return None;
+            }
         }
         let local: [T; 3] =
             std::array::from_fn(|a| (o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64)).max(zero).min(T::one()));
         let cubic = cell_cubic(&corners, local, d);
-        // Both ranges bound the values; they can only fail to overlap by rounding, and then the
-        // cubic's own range is the one the integrators see.
-        let (rlo, rhi) = cubic_range(&cubic, len);
-        let (lo, hi) = if rlo > hi || rhi < lo { (rlo, rhi) } else { (fmax(lo, rlo), fmin(hi, rhi)) };
+        let (lo, hi) = cubic_range(&cubic, len);
         if skip(lo, hi) {
             return None;
         }

@@ -434,16 +434,15 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
     let masks = (opts.skip_empty && uses_cells).then(|| {
         let mg = vol.macro_grid();
-        match &iso {
-            Some(iso) => (
-                mg.blocks_without(&iso.values),
-                mask_pays.then(|| CellMask::build::<T, S>(&grid, |lo, hi| iso.none_in(lo, hi))),
-            ),
-            None => (
-                mg.empty_blocks(&table),
-                mask_pays.then(|| CellMask::build::<T, S>(&grid, |lo, hi| table.empty_on(lo, hi))),
-            ),
-        }
+        let blocks = match &iso {
+            Some(iso) => mg.blocks_without(&iso.values),
+            None => mg.empty_blocks(&table),
+        };
+        let cells = mask_pays.then(|| match &iso {
+            Some(iso) => CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi)),
+            None => CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi)),
+        });
+        (blocks, cells)
     });
     let empty = masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_ref() });
     let ctx = RayCtx {

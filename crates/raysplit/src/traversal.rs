@@ -63,10 +63,18 @@ pub struct CellWalk<T> {
     cell: [isize; 3],
     step: [isize; 3],
     last: [isize; 3],
+    /// The index one step past the box in the walk direction (`last + 1` or `−1`): cells
+    /// move by one, so reaching it is the only way out.
+    out: [isize; 3],
     t_next: [T; 3],
     t_cur: T,
     t_exit: T,
     done: bool,
+    /// `Σ cell[a]·stride[a]` for strides given by [`CellWalk::with_strides`] (else 0), kept
+    /// up to date by every step so a per-cell table is read without an index computation.
+    lin: isize,
+    /// Change of `lin` per step on each axis (`step · stride`).
+    dlin: [isize; 3],
 }
 
 impl<T: Real> CellWalk<T> {
@@ -80,10 +88,13 @@ impl<T: Real> CellWalk<T> {
             cell: [0; 3],
             step: [0; 3],
             last: [0; 3],
+            out: [isize::MIN; 3],
             t_next: [T::infinity(); 3],
             t_cur: t_enter,
             t_exit,
             done: false,
+            lin: 0,
+            dlin: [0; 3],
         };
         for a in 0..3 {
             let last = dims[a] as isize - 2;
@@ -97,10 +108,64 @@ impl<T: Real> CellWalk<T> {
             if d[a] != zero {
                 w.inv[a] = T::one() / d[a];
                 w.step[a] = if d[a] > zero { 1 } else { -1 };
+                w.out[a] = if d[a] > zero { last + 1 } else { -1 };
                 w.t_next[a] = w.plane_time(a, c);
             }
         }
+        w.pass_entry();
         w
+    }
+
+    /// Passes the crossings at or before the entry point (rounding puts some there), so that
+    /// every later crossing lies strictly after the current point and each step yields a
+    /// segment of non-zero length. A crossing out of the box here leaves only the current
+    /// cell, up to the exit.
+    fn pass_entry(&mut self) {
+        loop {
+            let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
+            if tn >= self.t_exit || tn > self.t_cur {
+                return;
+            }
+            let mut cell = self.cell;
+            for a in 0..3 {
+                if self.t_next[a] == tn {
+                    cell[a] += self.step[a];
+                    if cell[a] == self.out[a] {
+                        // The next step ends the walk in the current cell.
+                        self.t_next = [T::infinity(); 3];
+                        return;
+                    }
+                }
+            }
+            for a in 0..3 {
+                if cell[a] != self.cell[a] {
+                    self.cell[a] = cell[a];
+                    self.t_next[a] = self.plane_time(a, cell[a]);
+                }
+            }
+        }
+    }
+
+    /// Keeps [`CellWalk::lin`] as `Σ cell[a]·strides[a]` from here on.
+    #[inline]
+    pub fn with_strides(mut self, strides: [usize; 3]) -> Self {
+        for a in 0..3 {
+            self.dlin[a] = self.step[a] * strides[a] as isize;
+        }
+        self.lin = (0..3).map(|a| self.cell[a] * strides[a] as isize).sum();
+        self
+    }
+
+    /// The current cell's `Σ cell[a]·stride[a]` (see [`CellWalk::with_strides`]).
+    #[inline(always)]
+    pub fn lin(&self) -> usize {
+        self.lin as usize
+    }
+
+    /// Whether the walk has ended.
+    #[inline(always)]
+    pub fn is_done(&self) -> bool {
+        self.done
     }
 
     /// The cell the walk is in (the next segment's cell).
@@ -133,11 +198,12 @@ impl<T: Real> CellWalk<T> {
         for a in 0..3 {
             while self.step[a] != 0 && self.t_next[a] <= t_bx {
                 let c = self.cell[a] + self.step[a];
-                if c < 0 || c > self.last[a] {
+                if c == self.out[a] {
                     self.done = true;
                     return false;
                 }
                 self.cell[a] = c;
+                self.lin += self.dlin[a];
                 self.t_next[a] = self.plane_time(a, c);
             }
         }
@@ -158,35 +224,37 @@ impl<T: Real> Iterator for CellWalk<T> {
 
     #[inline(always)]
     fn next(&mut self) -> Option<CellSegment<T>> {
-        loop {
-            if self.done {
-                return None;
-            }
-            let cell = self.cell();
-            // The next crossing (every axis whose crossing time equals it advances together).
-            let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
-            if tn >= self.t_exit {
-                // Last segment: ends exactly at the box exit.
-                return Some(self.last_segment(cell));
-            }
-            for a in 0..3 {
-                if self.t_next[a] == tn {
-                    let c = self.cell[a] + self.step[a];
-                    if c < 0 || c > self.last[a] {
-                        // Leaving the box through this face (rounding put it before t_exit).
-                        return Some(self.last_segment(cell));
-                    }
-                    self.cell[a] = c;
-                    self.t_next[a] = self.plane_time(a, c);
-                }
-            }
-            if tn > self.t_cur {
-                let seg = CellSegment { cell, t0: self.t_cur, t1: tn };
-                self.t_cur = tn;
-                return Some(seg);
-            }
-            // A crossing at or before the current point (rounding at the entry): no segment.
+        if self.done {
+            return None;
         }
+        let cell = self.cell();
+        // The next crossing (every axis whose crossing time equals it advances together). It
+        // lies after the current point: the entry's early crossings are passed in `new`, and
+        // each later crossing time is that of a farther plane.
+        let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
+        if tn >= self.t_exit {
+            // Last segment: ends exactly at the box exit.
+            return Some(self.last_segment(cell));
+        }
+        // Every axis is updated by selects, not branches: which axis a ray crosses next is
+        // what a branch predictor cannot learn.
+        let mut leave = false;
+        for a in 0..3 {
+            let hit = self.t_next[a] == tn;
+            let c = self.cell[a] + if hit { self.step[a] } else { 0 };
+            leave |= hit & (c == self.out[a]);
+            let t = self.plane_time(a, c);
+            self.cell[a] = c;
+            self.lin += if hit { self.dlin[a] } else { 0 };
+            self.t_next[a] = if hit { t } else { self.t_next[a] };
+        }
+        if leave {
+            // Leaving the box through a face (rounding put it before t_exit).
+            return Some(self.last_segment(cell));
+        }
+        let seg = CellSegment { cell, t0: self.t_cur, t1: tn };
+        self.t_cur = tn;
+        Some(seg)
     }
 }
 

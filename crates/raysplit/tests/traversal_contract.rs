@@ -45,6 +45,8 @@ fn check<T: Real>(o: [f64; 3], d: [f64; 3], dims: [usize; 3], data: &[f32]) -> R
     let eps = T::c(if T::EPS.to_f64() > 1e-10 { 1e-4 } else { 1e-10 });
     for (i, s) in segs.iter().enumerate() {
         prop_assert!(s.t1 >= s.t0);
+        // Only the last segment may be empty (a ray that merely touches the box).
+        prop_assert!(s.t1 > s.t0 || i + 1 == segs.len(), "segment {i} of {} has zero length", segs.len());
         if i > 0 {
             prop_assert_eq!(s.t0, segs[i - 1].t1, "gap between segments {} and {}", i - 1, i);
         }
