@@ -2,7 +2,7 @@
 //! splitting and constant stepping, generic over the voxel type and the working precision.
 
 use crate::accel::{EmptySpace, SkippingWalk};
-use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root, shift3};
+use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_from, shift3};
 use crate::real::{fmax, fmin, Real};
 use crate::tf::{Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
@@ -184,22 +184,31 @@ pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut
     for piece in 0..nb - 1 {
         let (sa, sb) = (b[piece], b[piece + 1]);
         let (va, vb) = (eval3(c, sa), eval3(c, sb));
+        // The first root starts from the secant through the piece's ends, each next one from
+        // the tangent at the root before (control points are often close: a peak's three).
+        let secant = |v: T| sa + (sb - sa) * ((v - va) / (vb - va));
         let mut lo = sa;
         if vb > va {
-            for i in upper(d, va)..lower(d, vb) {
-                let r = monotone_root(c, d[i], lo, sb);
+            let range = upper(d, va)..lower(d, vb);
+            let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
+            for i in range {
+                let (r, dv) = monotone_root_from(c, d[i], lo, sb, true, guess);
                 if !f(r, i, true) {
                     return false;
                 }
                 lo = r;
+                guess = d.get(i + 1).map_or(sb, |&next| r + (next - d[i]) / dv);
             }
         } else if vb < va {
-            for i in (upper(d, vb)..lower(d, va)).rev() {
-                let r = monotone_root(c, d[i], lo, sb);
+            let range = (upper(d, vb)..lower(d, va)).rev();
+            let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
+            for i in range {
+                let (r, dv) = monotone_root_from(c, d[i], lo, sb, false, guess);
                 if !f(r, i, false) {
                     return false;
                 }
                 lo = r;
+                guess = if i > 0 { r + (d[i - 1] - d[i]) / dv } else { sb };
             }
         }
     }

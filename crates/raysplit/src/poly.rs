@@ -81,9 +81,8 @@ pub fn quadratic_roots<T: Real>(a: T, b: T, c: T) -> ([T; 2], usize) {
 /// root bracketed (f(lo) − target and f(hi) − target of opposite sign or zero).
 /// Newton steps with bisection whenever Newton leaves the bracket or stalls
 /// (Numerical Recipes' `rtsafe`). Always returns a point inside `[lo, hi]`.
-pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T {
+pub fn monotone_root<T: Real>(c: &[T; 4], target: T, lo: T, hi: T) -> T {
     let zero = T::zero();
-    let half = T::c(0.5);
     let f_lo = eval3(c, lo) - target;
     if f_lo == zero {
         return lo;
@@ -92,14 +91,20 @@ pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T 
     if f_hi == zero {
         return hi;
     }
-    // Orient so that f(lo) < 0 < f(hi).
-    let rising = f_lo < zero;
     // Start from the secant through the bracket's ends (false position): inside one cell the
     // cubic is nearly linear, so Newton starts close and needs fewer steps than from the middle.
-    let mut t = lo + (hi - lo) * (f_lo / (f_lo - f_hi));
-    if !(t > lo && t < hi) {
-        t = half * (lo + hi);
-    }
+    let guess = lo + (hi - lo) * (f_lo / (f_lo - f_hi));
+    monotone_root_from(c, target, lo, hi, f_lo < zero, guess).0
+}
+
+/// [`monotone_root`] for a cubic known to be rising (or falling) on `[lo, hi]`, from a starting
+/// point `guess` (the middle where it lies outside): callers that know the ends' values or a
+/// nearby root start closer than the secant. Returns the root and the derivative there.
+#[inline]
+pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T, rising: bool, guess: T) -> (T, T) {
+    let zero = T::zero();
+    let half = T::c(0.5);
+    let mut t = if guess > lo && guess < hi { guess } else { half * (lo + hi) };
     let mut dx_old = (hi - lo).abs();
     let mut dx = dx_old;
     let mut f = eval3(c, t) - target;
@@ -113,7 +118,16 @@ pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T 
         dx_old = dx;
         if newton_ok {
             dx = f / df;
+            let t_old = t;
             t -= dx;
+            // The residual after this step is exactly f″(t_old)/2·dx² − c₃·dx³ (Taylor, for a
+            // cubic), so the next step would be about that over f′: once that is below the
+            // resolution the test below asks of dx, the step that would confirm it is not taken.
+            let half_f2 = T::c(3.0) * c[3] * t_old + c[2];
+            let residual = (half_f2.abs() + (c[3] * dx).abs()) * dx * dx;
+            if residual <= T::c(2.0) * T::EPS * t.abs().max(hi - lo) * df.abs() {
+                break;
+            }
         } else {
             dx = half * (hi - lo);
             t = lo + dx;
@@ -135,7 +149,7 @@ pub fn monotone_root<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T) -> T 
             break;
         }
     }
-    t.max(lo).min(hi)
+    (t.max(lo).min(hi), df)
 }
 
 /// Splits `[0, len]` at the extrema of a cubic that lie strictly inside, so each piece is
@@ -249,6 +263,54 @@ mod tests {
         }
         // A bound, not a blanket: mostly within twice the sampled range.
         assert!(tight > 1500, "only {tight} of 2000 bounds within 2× the range");
+    }
+
+    #[test]
+    fn monotone_root_from_any_start_reaches_the_root() {
+        let mut x = 0.271_828_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            2.0 * x - 1.0
+        };
+        let mut checked = 0;
+        for _ in 0..500 {
+            let c = [next(), next() * 4.0, next() * 8.0, next() * 16.0];
+            let len = 0.1 + 1.7 * next().abs();
+            let (b, nb) = monotone_pieces(&c, len);
+            for p in 0..nb - 1 {
+                let (sa, sb) = (b[p], b[p + 1]);
+                let (va, vb) = (eval3(&c, sa), eval3(&c, sb));
+                if va == vb {
+                    continue;
+                }
+                let rising = vb > va;
+                let target = va + (vb - va) * (0.5 + 0.49 * next());
+                // Reference: plain bisection to the last bit.
+                let (mut lo, mut hi) = (sa, sb);
+                for _ in 0..200 {
+                    let m = 0.5 * (lo + hi);
+                    if (eval3(&c, m) < target) == rising {
+                        lo = m;
+                    } else {
+                        hi = m;
+                    }
+                }
+                let want = 0.5 * (lo + hi);
+                let secant = sa + (sb - sa) * (target - va) / (vb - va);
+                for guess in [secant, 0.5 * (sa + sb), sa, sb, sa - 1.0, sb + 5.0, f64::NAN, want + 1e-9] {
+                    let (got, dv) = monotone_root_from(&c, target, sa, sb, rising, guess);
+                    assert!(got >= sa && got <= sb, "{c:?} from {guess}: {got} outside [{sa}, {sb}]");
+                    // Within a few ulps of the value (Horner's rounding), or of the position.
+                    let horner: f64 = (0..4).map(|i| (c[i] * got.powi(i as i32)).abs()).sum();
+                    let near_value = (eval3(&c, got) - target).abs() <= 64.0 * f64::EPSILON * (horner + target.abs());
+                    let near_position = (got - want).abs() <= 1e-12 * len;
+                    assert!(near_value || near_position, "{c:?} = {target} from {guess}: {got}, want {want}");
+                    assert!((dv - deriv3(&c, got)).abs() <= 1e-6 * (1.0 + dv.abs()), "derivative at the root");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 3000, "{checked} roots checked");
     }
 
     #[test]
