@@ -347,6 +347,13 @@ pub struct IsoTable<T> {
 }
 
 impl<T: Real> IsoTable<T> {
+    /// Identifies [`IsoTable::none_in`], like [`TfTable::empty_key`] (another first word).
+    pub fn empty_key(&self) -> Vec<u64> {
+        let mut key = vec![1, T::EPS.to_f64().to_bits()];
+        key.extend(self.values.iter().map(|&v| Real::to_f64(v).to_bits()));
+        key
+    }
+
     /// True when no isovalue lies in `[lo, hi]`: nothing there to hit. The one test of both the
     /// per-render cell mask and the per-cell skip, which must agree.
     #[inline(always)]

@@ -439,12 +439,17 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             None => mg.empty_blocks(&table),
         };
         let cells = mask_pays.then(|| match &iso {
-            Some(iso) => CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi)),
-            None => CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi)),
+            Some(iso) => {
+                vol.cell_mask(iso.empty_key(), || CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi)))
+            }
+            None => vol.cell_mask(table.empty_key(), || {
+                CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
+            }),
         });
         (blocks, cells)
     });
-    let empty = masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_ref() });
+    let empty =
+        masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_deref() });
     let ctx = RayCtx {
         method: opts.method,
         si_stepping: opts.si_stepping,

@@ -287,6 +287,16 @@ impl<T: Real> TfTable<T> {
         self.d.partition_point(|&x| x < v)
     }
 
+    /// Identifies [`TfTable::empty_on`] (the support, in this precision): equal keys, equal
+    /// answers. Keys the cell mask a volume keeps between renders.
+    pub fn empty_key(&self) -> Vec<u64> {
+        let mut key = vec![0, T::EPS.to_f64().to_bits()];
+        for &(lo, lo_in, hi, hi_in) in &self.support {
+            key.extend([lo.to_f64().to_bits(), u64::from(lo_in), hi.to_f64().to_bits(), u64::from(hi_in)]);
+        }
+        key
+    }
+
     /// True when σ = 0 on all of `[lo, hi]`: nothing there absorbs or emits.
     #[inline]
     pub fn empty_on(&self, lo: T, hi: T) -> bool {

@@ -223,6 +223,8 @@ pub struct Volume {
     origin: [f64; 3],
     range: (f64, f64),
     macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
+    /// The last cell mask built, with the key of its emptiness test.
+    cell_mask: Arc<std::sync::Mutex<Option<(Vec<u64>, Arc<crate::accel::CellMask>)>>>,
 }
 
 impl std::fmt::Debug for Volume {
@@ -295,7 +297,7 @@ impl Volume {
             VolumeData::F32(b) => scan(b.voxels())?,
             VolumeData::F64(b) => scan(b.voxels())?,
         };
-        Ok(Volume { data, dims, spacing, origin, range, macro_grid: Arc::default() })
+        Ok(Volume { data, dims, spacing, origin, range, macro_grid: Arc::default(), cell_mask: Arc::default() })
     }
 
     /// The storage.
@@ -315,6 +317,28 @@ impl Volume {
                 VolumeData::F64(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
             }
         })
+    }
+
+    /// The cell mask for the emptiness test identified by `key`: the one kept from the last
+    /// render when the key matches (a new camera over the same volume and transfer function),
+    /// else built by `build` and kept in its place.
+    pub(crate) fn cell_mask(
+        &self,
+        key: Vec<u64>,
+        build: impl FnOnce() -> crate::accel::CellMask,
+    ) -> Arc<crate::accel::CellMask> {
+        if let Ok(kept) = self.cell_mask.lock() {
+            if let Some((k, m)) = kept.as_ref() {
+                if *k == key {
+                    return Arc::clone(m);
+                }
+            }
+        }
+        let m = Arc::new(build());
+        if let Ok(mut kept) = self.cell_mask.lock() {
+            *kept = Some((key, Arc::clone(&m)));
+        }
+        m
     }
 
     /// Takes the storage out (e.g. to hand its memory to another owner).

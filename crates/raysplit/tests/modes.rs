@@ -279,6 +279,43 @@ fn mode_options_are_validated() {
 }
 
 #[test]
+fn kept_cell_mask_serves_only_its_own_test() {
+    // A volume keeps its last cell mask between renders: each render after another transfer
+    // function, precision or mode must equal the same render on a fresh volume, bit for bit.
+    let n = 12;
+    let make = || raysplit::marschner_lobb(n, 6.0, 0.25).unwrap();
+    let peaks =
+        |c: f64| TransferFunction::peaks(&[c, c + 0.3], 0.01, &[300.0], &[[1.0, 0.3, 0.1], [0.2, 0.9, 0.3]]).unwrap();
+    let (tf_a, tf_b) = (peaks(0.2), peaks(0.35));
+    // A large image over a small volume: the mask is built.
+    let cam = raysplit::Camera::orbit(make().bounds(), 30.0, 25.0, None, 45.0, 64, 48).unwrap();
+    let ctrl = RenderControl::default();
+    let split = opts(Method::Split);
+    let f32 = RenderOptions { precision: Precision::F32, tolerance: 1e-3, ..opts(Method::Split) };
+    let iso = |v: f64| RenderOptions {
+        isovalues: vec![v],
+        iso_colors: vec![[1.0, 0.5, 0.2, 0.5]],
+        ..opts(Method::Isosurfaces)
+    };
+    let kept = make();
+    let sequence = [
+        (&tf_a, split.clone()),
+        (&tf_b, split.clone()),
+        (&tf_b, f32.clone()),
+        (&tf_a, iso(0.3)),
+        (&tf_a, iso(0.6)),
+        (&tf_a, split.clone()),
+        (&tf_a, split),
+    ];
+    for (i, (tf, o)) in sequence.iter().enumerate() {
+        let got = raysplit::render(&kept, tf, &cam, o, &ctrl).unwrap();
+        let fresh = raysplit::render(&make(), tf, &cam, o, &ctrl).unwrap();
+        assert!(got.data.iter().any(|&x| x > 0.02), "render {i}: empty image");
+        assert!(got.data.iter().zip(&fresh.data).all(|(a, b)| a.to_bits() == b.to_bits()), "render {i} differs");
+    }
+}
+
+#[test]
 fn empty_space_skipping_is_bit_identical() {
     // Narrow peaks leave most blocks and cells empty; skipping them must change no bit. The
     // small volume under a large image also builds the per-render cell mask.
