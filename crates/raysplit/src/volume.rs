@@ -214,6 +214,9 @@ pub fn trilinear<T: Real>(c: &[T; 8], f: [T; 3]) -> T {
     lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
 }
 
+/// A cell mask and the key of the emptiness test it was built for.
+type KeptMask = (Vec<u64>, Arc<crate::accel::CellMask>);
+
 /// A scalar volume: values at grid vertices, placed in the world by spacing and origin.
 #[derive(Clone)]
 pub struct Volume {
@@ -224,7 +227,7 @@ pub struct Volume {
     range: (f64, f64),
     macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
     /// The last cell mask built, with the key of its emptiness test.
-    cell_mask: Arc<std::sync::Mutex<Option<(Vec<u64>, Arc<crate::accel::CellMask>)>>>,
+    cell_mask: Arc<std::sync::Mutex<Option<KeptMask>>>,
 }
 
 impl std::fmt::Debug for Volume {
