@@ -30,6 +30,9 @@ pub struct Camera {
     forward: [f64; 3],
     right: [f64; 3],
     true_up: [f64; 3],
+    /// Half the view's extent at unit distance: `tan(fov_y / 2)` (perspective) or half the
+    /// view height (orthographic), computed once instead of per pixel.
+    half_h: f64,
 }
 
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -108,7 +111,11 @@ impl Camera {
         }
         let right = scale(r, 1.0 / rl);
         let true_up = cross(right, forward);
-        Ok(Camera { eye, target, up, projection, width, height, forward, right, true_up })
+        let half_h = match projection {
+            Projection::Perspective { fov_y } => (fov_y.to_radians() / 2.0).tan(),
+            Projection::Orthographic { height } => height / 2.0,
+        };
+        Ok(Camera { eye, target, up, projection, width, height, forward, right, true_up, half_h })
     }
 
     /// Frames a world box: orbit around its centre by `yaw` (about +z, from +x towards +y) and
@@ -187,8 +194,8 @@ impl Camera {
         let sx = 2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0;
         let sy = 1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64;
         match self.projection {
-            Projection::Perspective { fov_y } => {
-                let h = (fov_y.to_radians() / 2.0).tan();
+            Projection::Perspective { .. } => {
+                let h = self.half_h;
                 let (u, v) = (sx * h * aspect, sy * h);
                 let d = [
                     self.forward[0] + u * self.right[0] + v * self.true_up[0],
@@ -197,8 +204,9 @@ impl Camera {
                 ];
                 (self.eye, scale(d, 1.0 / norm(d)))
             }
-            Projection::Orthographic { height } => {
-                let (u, v) = (sx * height / 2.0 * aspect, sy * height / 2.0);
+            Projection::Orthographic { .. } => {
+                let h = self.half_h;
+                let (u, v) = (sx * h * aspect, sy * h);
                 let o = [
                     self.eye[0] + u * self.right[0] + v * self.true_up[0],
                     self.eye[1] + u * self.right[1] + v * self.true_up[1],
