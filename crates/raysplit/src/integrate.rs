@@ -4,7 +4,7 @@
 use crate::accel::{EmptySpace, SkippingWalk};
 use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_from, shift3};
 use crate::real::{fmax, fmin, Real};
-use crate::tf::{Interval, TfTable};
+use crate::tf::{count_sorted, Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
 use crate::volume::{Grid, Voxel};
 
@@ -165,11 +165,11 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
 /// Number of `d` values `<= v` / `< v` in a sorted slice.
 #[inline(always)]
 fn upper<T: Real>(d: &[T], v: T) -> usize {
-    d.partition_point(|&x| x <= v)
+    count_sorted(d, |x| x <= v)
 }
 #[inline(always)]
 fn lower<T: Real>(d: &[T], v: T) -> usize {
-    d.partition_point(|&x| x < v)
+    count_sorted(d, |x| x < v)
 }
 
 /// Visits, in ray order, every point of `[0, len]` where a cell's cubic crosses one of the
@@ -392,7 +392,7 @@ pub struct SegmentResult<T> {
 /// Emission, optical depth and opacity of one segment `[0, len]` whose value cubic
 /// (re-expanded at its start) is `q` and lies in TF interval `iv`. `tol` bounds the absolute
 /// quadrature error of each channel of the emission.
-#[inline]
+#[inline(always)]
 pub fn segment<T: Real>(
     q: &[T; 4],
     len: T,

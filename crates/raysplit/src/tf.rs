@@ -206,6 +206,18 @@ pub struct Interval<T> {
     pub sigma_max: T,
 }
 
+/// The length of the prefix of sorted `d` where `pred` holds (`partition_point`): counted
+/// without branches for the short lists transfer functions have, where a binary search's
+/// unpredictable steps cost more than a pass.
+#[inline(always)]
+pub fn count_sorted<T: Copy>(d: &[T], pred: impl Fn(T) -> bool) -> usize {
+    if d.len() <= 16 {
+        d.iter().map(|&x| usize::from(pred(x))).sum()
+    } else {
+        d.partition_point(|&x| pred(x))
+    }
+}
+
 /// A TF prepared for integration: points in working precision and N + 1 intervals, interval
 /// `k` spanning `[d[k−1], d[k]]` (interval 0 and N are the constant extrapolations).
 #[derive(Debug, Clone)]
@@ -279,12 +291,12 @@ impl<T: Real> TfTable<T> {
     /// Number of control points whose position is `<= v` (interval index just above `v`).
     #[inline(always)]
     pub fn upper(&self, v: T) -> usize {
-        self.d.partition_point(|&x| x <= v)
+        count_sorted(&self.d, |x| x <= v)
     }
     /// Number of control points whose position is `< v` (interval index just below `v`).
     #[inline(always)]
     pub fn lower(&self, v: T) -> usize {
-        self.d.partition_point(|&x| x < v)
+        count_sorted(&self.d, |x| x < v)
     }
 
     /// Identifies [`TfTable::empty_on`] (the support, in this precision): equal keys, equal
@@ -302,7 +314,7 @@ impl<T: Real> TfTable<T> {
     pub fn empty_on(&self, lo: T, hi: T) -> bool {
         // The first piece of the support that does not end before lo; [lo, hi] meets the
         // support iff that piece starts at or before hi.
-        let i = self.support.partition_point(|p| p.2 < lo || (p.2 == lo && !p.3));
+        let i = count_sorted(&self.support, |p| p.2 < lo || (p.2 == lo && !p.3));
         match self.support.get(i) {
             None => true,
             Some(p) => !(p.0 < hi || (p.0 == hi && p.1)),
@@ -392,6 +404,20 @@ mod tests {
             }
         }
         true
+    }
+
+    #[test]
+    fn count_sorted_is_partition_point() {
+        // Both sides of the 16-element switch, probes on, between and outside the points.
+        for n in [0usize, 1, 2, 9, 16, 17, 40] {
+            let d: Vec<f64> = (0..n).map(|i| (i / 2) as f64 * 0.5).collect(); // with repeats
+            for k in -2..(n as i32 + 2) {
+                let v = f64::from(k) * 0.25;
+                assert_eq!(count_sorted(&d, |x| x <= v), d.partition_point(|&x| x <= v), "n {n}, <= {v}");
+                assert_eq!(count_sorted(&d, |x| x < v), d.partition_point(|&x| x < v), "n {n}, < {v}");
+            }
+            assert_eq!(count_sorted(&d, |x| x <= f64::NAN), 0);
+        }
     }
 
     #[test]
