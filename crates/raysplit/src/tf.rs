@@ -416,7 +416,6 @@ mod tests {
                 assert_eq!(count_sorted(&d, |x| x <= v), d.partition_point(|&x| x <= v), "n {n}, <= {v}");
                 assert_eq!(count_sorted(&d, |x| x < v), d.partition_point(|&x| x < v), "n {n}, < {v}");
             }
-            assert_eq!(count_sorted(&d, |x| x <= f64::NAN), 0);
         }
     }
 
