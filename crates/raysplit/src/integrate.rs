@@ -266,9 +266,20 @@ pub fn split_cell_in<T: Real>(
 /// Composite Simpson of `g` over `[0, len]` with `n` (even) sub-intervals.
 #[inline]
 pub(crate) fn simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T, n: usize) -> [T; K] {
+    simpson_ends(g, len, n, g(T::zero()), g(len))
+}
+
+/// [`simpson`] with the end values `g(0)`, `g(len)` given (known in closed form).
+#[inline]
+pub(crate) fn simpson_ends<T: Real, const K: usize>(
+    g: &impl Fn(T) -> [T; K],
+    len: T,
+    n: usize,
+    start: [T; K],
+    end: [T; K],
+) -> [T; K] {
     let h = len / T::c(n as f64);
-    let mut acc = g(T::zero());
-    let end = g(len);
+    let mut acc = start;
     for k in 0..K {
         acc[k] += end[k];
     }
@@ -282,21 +293,9 @@ pub(crate) fn simpson<T: Real, const K: usize>(g: &impl Fn(T) -> [T; K], len: T,
     acc.map(|x| x * h / T::c(3.0))
 }
 
-#[derive(Clone, Copy)]
-struct Frame<T, const K: usize> {
-    a: T,
-    b: T,
-    fa: [T; K],
-    fm: [T; K],
-    fb: [T; K],
-    whole: [T; K],
-    tol: T,
-    depth: u32,
-}
-
 /// Adaptive Simpson of `g` over `[0, len]` to absolute tolerance `tol` (max over components):
-/// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: an explicit
-/// depth-first stack.
+/// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: depth-first
+/// recursion, at most `max_depth` (and never more than 62) levels deep.
 #[inline]
 pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
@@ -304,45 +303,73 @@ pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
     tol: T,
     max_depth: u32,
 ) -> [T; K] {
-    let zero = T::zero();
-    let sixth = T::c(1.0 / 6.0);
-    let four = T::c(4.0);
-    let simp = |h: T, fa: &[T; K], fm: &[T; K], fb: &[T; K]| -> [T; K] {
-        std::array::from_fn(|k| h * sixth * (fa[k] + four * fm[k] + fb[k]))
-    };
-    let (fa, fm, fb) = (g(zero), g(len * T::c(0.5)), g(len));
-    let whole = simp(len, &fa, &fm, &fb);
-    let mut out = [zero; K];
-    let first = Frame { a: zero, b: len, fa, fm, fb, whole, tol, depth: 0 };
-    let mut stack: [Frame<T, K>; 64] = [first; 64];
-    let mut sp = 1;
-    while sp > 0 {
-        sp -= 1;
-        let f = stack[sp];
-        let m = (f.a + f.b) * T::c(0.5);
-        let flm = g((f.a + m) * T::c(0.5));
-        let frm = g((m + f.b) * T::c(0.5));
-        let h = (f.b - f.a) * T::c(0.5);
-        let left = simp(h, &f.fa, &flm, &f.fm);
-        let right = simp(h, &f.fm, &frm, &f.fb);
-        let mut err = zero;
-        for k in 0..K {
-            err = err.max((left[k] + right[k] - f.whole[k]).abs());
-        }
-        if err <= T::c(15.0) * f.tol || f.depth >= max_depth || sp + 2 > stack.len() {
-            for k in 0..K {
-                let s2 = left[k] + right[k];
-                out[k] += s2 + (s2 - f.whole[k]) / T::c(15.0);
-            }
-        } else {
-            let tol = f.tol * T::c(0.5);
-            let depth = f.depth + 1;
-            stack[sp] = Frame { a: m, b: f.b, fa: f.fm, fm: frm, fb: f.fb, whole: right, tol, depth };
-            stack[sp + 1] = Frame { a: f.a, b: m, fa: f.fa, fm: flm, fb: f.fm, whole: left, tol, depth };
-            sp += 2;
-        }
-    }
+    adaptive_simpson_ends(g, len, g(T::zero()), g(len), tol, max_depth)
+}
+
+/// [`adaptive_simpson`] with the end values `g(0)`, `g(len)` given (known in closed form).
+#[inline]
+pub(crate) fn adaptive_simpson_ends<T: Real, const K: usize>(
+    g: &impl Fn(T) -> [T; K],
+    len: T,
+    fa: [T; K],
+    fb: [T; K],
+    tol: T,
+    max_depth: u32,
+) -> [T; K] {
+    let fm = g(len * T::c(0.5));
+    let whole = simpson_rule(len, &fa, &fm, &fb);
+    let mut out = [T::zero(); K];
+    let panel = Panel { a: T::zero(), b: len, fa, fm, fb, whole };
+    refine(g, &panel, tol, max_depth.min(62), &mut out);
     out
+}
+
+/// One panel of [`adaptive_simpson`]: its ends, its values at the ends and the middle, and
+/// Simpson's rule over it.
+struct Panel<T, const K: usize> {
+    a: T,
+    b: T,
+    fa: [T; K],
+    fm: [T; K],
+    fb: [T; K],
+    whole: [T; K],
+}
+
+/// Simpson's rule over a panel of width `h` from its end and middle values.
+#[inline(always)]
+fn simpson_rule<T: Real, const K: usize>(h: T, fa: &[T; K], fm: &[T; K], fb: &[T; K]) -> [T; K] {
+    std::array::from_fn(|k| h * T::c(1.0 / 6.0) * (fa[k] + T::c(4.0) * fm[k] + fb[k]))
+}
+
+/// Halves `p`, accepts the halves' sum with Richardson's correction when it agrees with `p`'s
+/// rule to `15·tol` (or no depth is left), else refines each half, left first, to `tol/2`.
+fn refine<T: Real, const K: usize>(
+    g: &impl Fn(T) -> [T; K],
+    p: &Panel<T, K>,
+    tol: T,
+    depth_left: u32,
+    out: &mut [T; K],
+) {
+    let m = (p.a + p.b) * T::c(0.5);
+    let flm = g((p.a + m) * T::c(0.5));
+    let frm = g((m + p.b) * T::c(0.5));
+    let h = (p.b - p.a) * T::c(0.5);
+    let left = simpson_rule(h, &p.fa, &flm, &p.fm);
+    let right = simpson_rule(h, &p.fm, &frm, &p.fb);
+    let mut err = T::zero();
+    for k in 0..K {
+        err = err.max((left[k] + right[k] - p.whole[k]).abs());
+    }
+    if err <= T::c(15.0) * tol || depth_left == 0 {
+        for k in 0..K {
+            let s2 = left[k] + right[k];
+            out[k] += s2 + (s2 - p.whole[k]) / T::c(15.0);
+        }
+    } else {
+        let tol = tol * T::c(0.5);
+        refine(g, &Panel { a: p.a, b: m, fa: p.fa, fm: flm, fb: p.fm, whole: left }, tol, depth_left - 1, out);
+        refine(g, &Panel { a: m, b: p.b, fa: p.fm, fm: frm, fb: p.fb, whole: right }, tol, depth_left - 1, out);
+    }
 }
 
 /// σ along a segment in TF interval `iv` whose value cubic (re-expanded at the segment start)
@@ -416,15 +443,20 @@ pub fn segment<T: Real>(
                 return SegmentResult { e: c0.map(|c| c * alpha), tau, alpha };
             }
             // J = ∫ v′(u) (e^{−P(u)} − e^{−τ}) du; E = c(0)·α + c′_v·J (DESIGN §6.5, by parts).
+            // One exponential per sample, the difference taken directly: its rounding is
+            // absolute (≤ 2 ulp of 1), which is what the absolute tolerance bounds.
             let (two, three) = (T::c(2.0), T::c(3.0));
+            let e_tau = (-tau).exp();
             let g = move |u: T| {
                 let pu = optical_depth(u);
                 let dv = (three * q[3] * u + two * q[2]) * u + q[1];
-                [dv * (-pu).exp() * -(pu - tau).exp_m1()]
+                [dv * ((-pu).exp() - e_tau)]
             };
+            // The ends in closed form: P(0) = 0 gives v′(0)·α; P(len) = τ gives 0.
+            let (start, end) = ([q[1] * alpha], [zero]);
             let j = match p.quadrature {
-                Quadrature::Simpson(n) => simpson(&g, len, n)[0],
-                Quadrature::Adaptive => adaptive_simpson(&g, len, tol / slope_max, p.max_depth)[0],
+                Quadrature::Simpson(n) => simpson_ends(&g, len, n, start, end)[0],
+                Quadrature::Adaptive => adaptive_simpson_ends(&g, len, start, end, tol / slope_max, p.max_depth)[0],
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
         }
