@@ -156,6 +156,20 @@ pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T, 
 /// monotone. Returns the breakpoints `0 = b0 < ... < bk = len` and their count.
 #[inline]
 pub fn monotone_pieces<T: Real>(c: &[T; 4], len: T) -> ([T; 4], usize) {
+    // Most cells hold no extremum: when v′'s Bernstein coefficients on [0, len] share a sign
+    // beyond their rounding, v′ has none of its roots there (convex hull) and no square root or
+    // division is needed.
+    let (b0, b1, b2) = (c[1], c[1] + c[2] * len, c[1] + (T::c(2.0) * c[2] + T::c(3.0) * c[3] * len) * len);
+    let margin = T::c(8.0) * T::EPS * (c[1].abs() + (T::c(2.0) * c[2].abs() + T::c(3.0) * c[3].abs() * len) * len);
+    if fmin(fmin(b0, b1), b2) > margin || fmax(fmax(b0, b1), b2) < -margin {
+        return ([T::zero(), len, len, len], 2);
+    }
+    extrema_pieces(c, len)
+}
+
+/// [`monotone_pieces`] from the roots of `v′` alone.
+#[inline]
+fn extrema_pieces<T: Real>(c: &[T; 4], len: T) -> ([T; 4], usize) {
     let zero = T::zero();
     let mut b = [zero, len, len, len];
     let (r, n) = quadratic_roots(T::c(3.0) * c[3], T::c(2.0) * c[2], c[1]);
@@ -376,6 +390,26 @@ mod tests {
         // Zero cubic coefficient: quadratic with its vertex at 0.5 inside [0, 1].
         let (b, n) = monotone_pieces(&[0.0, 1.0, -1.0, 0.0], 1.0);
         assert_eq!((n, b[1]), (3, 0.5));
+    }
+
+    #[test]
+    fn monotone_shortcut_agrees_with_the_extrema() {
+        let mut x = 0.577_215_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            2.0 * x - 1.0
+        };
+        let mut short = 0;
+        for case in 0..20_000 {
+            let scale = [1.0, 1e-4, 1e4][case % 3];
+            let c = [next(), next() * scale, next() * 3.0, next() * 2.0];
+            let len = 1.5 * next().abs();
+            let got = monotone_pieces(&c, len);
+            let want = extrema_pieces(&c, len);
+            assert_eq!(got, want, "{c:?} on [0, {len}]");
+            short += usize::from(got.1 == 2);
+        }
+        assert!(short > 5000, "{short}: the shortcut case is exercised");
     }
 
     #[test]
