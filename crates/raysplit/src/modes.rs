@@ -355,7 +355,7 @@ impl<T: Real> IsoTable<T> {
     }
 
     /// True when no isovalue lies in `[lo, hi]`: nothing there to hit. The one test of both the
-    /// per-render cell mask and the per-cell skip, which must agree.
+    /// cell mask and the per-cell skip, which must agree.
     #[inline(always)]
     pub fn none_in(&self, lo: T, hi: T) -> bool {
         let first = self.values.partition_point(|&v| v < lo);
