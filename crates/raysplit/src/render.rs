@@ -427,8 +427,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let uses_cells =
         matches!(opts.method, Method::Split | Method::Reference | Method::ScaleInvariant | Method::Isosurfaces)
             && !(opts.method == Method::ScaleInvariant && opts.si_stepping);
-    // The cell mask costs one pass over all cells: worth it only when the rays will visit many
-    // more cells than that (an image), not for a handful of rays through a large volume.
+    // The cell mask costs one pass over all cells: worth building only when the rays will visit
+    // many more cells than that (an image), not for a handful of rays through a large volume;
+    // one the volume kept from an earlier render with the same test is used by any render.
     let cells_total: usize = grid.dims.iter().map(|n| n - 1).product();
     let longest = *grid.dims.iter().max().unwrap_or(&2);
     let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
@@ -438,14 +439,14 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             Some(iso) => mg.blocks_without(&iso.values),
             None => mg.empty_blocks(&table),
         };
-        let cells = mask_pays.then(|| match &iso {
-            Some(iso) => {
-                vol.cell_mask(iso.empty_key(), || CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi)))
-            }
-            None => vol.cell_mask(table.empty_key(), || {
+        let cells = match &iso {
+            Some(iso) => vol.cell_mask(iso.empty_key(), mask_pays, || {
+                CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi))
+            }),
+            None => vol.cell_mask(table.empty_key(), mask_pays, || {
                 CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
             }),
-        });
+        };
         (blocks, cells)
     });
     let empty =

@@ -324,24 +324,28 @@ impl Volume {
 
     /// The cell mask for the emptiness test identified by `key`: the one kept from the last
     /// render when the key matches (a new camera over the same volume and transfer function),
-    /// else built by `build` and kept in its place.
+    /// else, when building one pays (`pays`), built by `build` and kept in its place.
     pub(crate) fn cell_mask(
         &self,
         key: Vec<u64>,
+        pays: bool,
         build: impl FnOnce() -> crate::accel::CellMask,
-    ) -> Arc<crate::accel::CellMask> {
+    ) -> Option<Arc<crate::accel::CellMask>> {
         if let Ok(kept) = self.cell_mask.lock() {
             if let Some((k, m)) = kept.as_ref() {
                 if *k == key {
-                    return Arc::clone(m);
+                    return Some(Arc::clone(m));
                 }
             }
+        }
+        if !pays {
+            return None;
         }
         let m = Arc::new(build());
         if let Ok(mut kept) = self.cell_mask.lock() {
             *kept = Some((key, Arc::clone(&m)));
         }
-        m
+        Some(m)
     }
 
     /// Takes the storage out (e.g. to hand its memory to another owner).

@@ -313,6 +313,11 @@ fn kept_cell_mask_serves_only_its_own_test() {
         assert!(got.data.iter().any(|&x| x > 0.02), "render {i}: empty image");
         assert!(got.data.iter().zip(&fresh.data).all(|(a, b)| a.to_bits() == b.to_bits()), "render {i} differs");
     }
+    // Too few rays to build a mask, but the kept one (tf_a, split) serves them.
+    let small = raysplit::Camera::orbit(make().bounds(), 30.0, 25.0, None, 45.0, 4, 3).unwrap();
+    let got = raysplit::render(&kept, &tf_a, &small, &opts(Method::Split), &ctrl).unwrap();
+    let fresh = raysplit::render(&make(), &tf_a, &small, &opts(Method::Split), &ctrl).unwrap();
+    assert!(got.data.iter().zip(&fresh.data).all(|(a, b)| a.to_bits() == b.to_bits()), "small render differs");
 }
 
 #[test]
