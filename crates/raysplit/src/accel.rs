@@ -168,12 +168,6 @@ impl EmptySpace<'_> {
         let b = [cell[0] / BLOCK, cell[1] / BLOCK, cell[2] / BLOCK];
         self.empty[b[0] + self.bdims[0] * (b[1] + self.bdims[1] * b[2])]
     }
-
-    /// Whether `cell` itself is empty.
-    #[inline(always)]
-    pub fn cell_empty(&self, cell: [usize; 3]) -> bool {
-        self.cells.is_some_and(|m| m.get(cell))
-    }
 }
 
 /// A [`CellWalk`](crate::traversal::CellWalk) that jumps over empty blocks: it yields the same
@@ -223,17 +217,13 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
                 }
             }
         }
-        loop {
-            while es.is_empty(self.walk.cell()) {
-                if !self.walk.skip_block(BLOCK) {
-                    return None;
-                }
-            }
-            let seg = self.walk.next()?;
-            if !es.cell_empty(seg.cell) {
-                return Some(seg);
+        // Without a cell mask only whole blocks are skipped.
+        while es.is_empty(self.walk.cell()) {
+            if !self.walk.skip_block(BLOCK) {
+                return None;
             }
         }
+        self.walk.next()
     }
 }
 
@@ -258,7 +248,6 @@ mod tests {
         // 9 × 1 × 1 blocks; blocks 1 and 6 (cells 8..16 and 48..56 along x) given as empty.
         let blocks: Vec<bool> = (0..9).map(|b| b == 1 || b == 6).collect();
         let m = CellMask::build::<f32, _>(&grid, &blocks, test);
-        let es = EmptySpace { bdims: [9, 1, 1], empty: &blocks, cells: Some(&m) };
         let [sx, sy, sz] = m.strides();
         let mut n_empty = 0;
         for k in 0..dims[2] - 1 {
@@ -269,8 +258,8 @@ mod tests {
                     let hi = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                     let in_empty_block = blocks[i / BLOCK];
                     let pos = i * sx + j * sy + k * sz;
-                    assert_eq!(es.cell_empty([i, j, k]), test(lo, hi) || in_empty_block, "cell {i} {j} {k}");
-                    assert_eq!(m.bit(pos), es.cell_empty([i, j, k]), "cell {i} {j} {k} by position");
+                    assert_eq!(m.get([i, j, k]), test(lo, hi) || in_empty_block, "cell {i} {j} {k}");
+                    assert_eq!(m.bit(pos), m.get([i, j, k]), "cell {i} {j} {k} by position");
                     assert_eq!(m.block_bit(pos), in_empty_block, "block of cell {i} {j} {k}");
                     n_empty += usize::from(test(lo, hi) && !in_empty_block);
                 }
