@@ -435,19 +435,22 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
     let masks = (opts.skip_empty && uses_cells).then(|| {
         let mg = vol.macro_grid();
-        let blocks = match &iso {
-            Some(iso) => mg.blocks_without(&iso.values),
-            None => mg.empty_blocks(&table),
-        };
-        let cells = match &iso {
-            Some(iso) => vol.cell_mask(iso.empty_key(), mask_pays, || {
-                CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi))
-            }),
-            None => vol.cell_mask(table.empty_key(), mask_pays, || {
-                CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
-            }),
-        };
-        (blocks, cells)
+        match &iso {
+            Some(iso) => {
+                let blocks = mg.blocks_without(&iso.values);
+                let cells = vol.cell_mask(iso.empty_key(), mask_pays, || {
+                    CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi))
+                });
+                (blocks, cells)
+            }
+            None => {
+                let blocks = mg.empty_blocks(&table);
+                let cells = vol.cell_mask(table.empty_key(), mask_pays, || {
+                    CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
+                });
+                (blocks, cells)
+            }
+        }
     });
     let empty =
         masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_deref() });
