@@ -231,6 +231,15 @@ pub fn cubic_roots<T: Real>(c: &[T; 4]) -> ([T; 3], usize) {
 mod tests {
     use super::*;
 
+    /// Reproducible numbers in [−1, 1) (a linear congruential sequence) for randomised cases.
+    fn uniform(seed: f64) -> impl FnMut() -> f64 {
+        let mut x = seed;
+        move || {
+            x = (x * 9301.0 + 0.49297).fract();
+            2.0 * x - 1.0
+        }
+    }
+
     fn roots_of(c: [f64; 4]) -> Vec<f64> {
         let (r, n) = cubic_roots(&c);
         r[..n].to_vec()
@@ -246,11 +255,7 @@ mod tests {
     #[test]
     fn cubic_range_holds_every_evaluation() {
         // Cubics with wild coefficients, including near-cancelling ones, sampled densely.
-        let mut x = 0.271_828_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            x * 2.0 - 1.0
-        };
+        let mut next = uniform(0.271_828_f64);
         let mut tight = 0;
         for case in 0..2000 {
             let scale = [1.0, 1e-3, 1e3][case % 3];
@@ -281,11 +286,7 @@ mod tests {
 
     #[test]
     fn monotone_root_from_any_start_reaches_the_root() {
-        let mut x = 0.271_828_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            2.0 * x - 1.0
-        };
+        let mut next = uniform(0.271_828_f64);
         let mut checked = 0;
         for _ in 0..500 {
             let c = [next(), next() * 4.0, next() * 8.0, next() * 16.0];
@@ -394,11 +395,7 @@ mod tests {
 
     #[test]
     fn monotone_shortcut_agrees_with_the_extrema() {
-        let mut x = 0.577_215_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            2.0 * x - 1.0
-        };
+        let mut next = uniform(0.577_215_f64);
         let mut short = 0;
         for case in 0..20_000 {
             let scale = [1.0, 1e-4, 1e4][case % 3];
