@@ -7,7 +7,7 @@
 
 use std::sync::Arc;
 
-use raysplit::integrate::{cell_cubic, segment, split_cell_in, Ray};
+use raysplit::integrate::{cell_cubic, segment, split_cell_in, Ray, RootBudget};
 use raysplit::poly::shift3;
 use raysplit::traversal::CellWalk;
 use raysplit::volume::{Grid, Voxel};
@@ -220,7 +220,7 @@ fn cpu_segments_in<S: Voxel>(
         let local: [f64; 3] =
             std::array::from_fn(|a| (ray.o[a] + seg.t0 * ray.d[a] - seg.cell[a] as f64).clamp(0.0, 1.0));
         let cubic = cell_cubic(&c, local, ray.d);
-        split_cell_in(&cubic, len, &table, lo, hi, |s0, s1, k| {
+        split_cell_in(&cubic, len, &table, lo, hi, &mut RootBudget::exact(), |s0, s1, k| {
             let iv = &table.intervals[k];
             if s1 - s0 > 0.0 && iv.sigma_max > 0.0 {
                 let q = shift3(&cubic, s0);

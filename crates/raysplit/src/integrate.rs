@@ -2,7 +2,7 @@
 //! splitting and constant stepping, generic over the voxel type and the working precision.
 
 use crate::accel::{EmptySpace, SkippingWalk};
-use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_from, shift3};
+use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_within, shift3, RootStop};
 use crate::real::{fmax, fmin, Real};
 use crate::tf::{count_sorted, Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
@@ -38,6 +38,9 @@ pub struct RayParams<T> {
     pub emission: Emission,
     /// Absolute error share for quadrature, per channel and pixel.
     pub quad_tolerance: T,
+    /// Absolute error share for the split points, per channel and pixel (0: roots to the last
+    /// bit; see [`RootBudget`]).
+    pub root_tolerance: T,
     /// Early ray termination: stop once transmittance falls below this.
     pub ert: T,
     /// Step in world length (stepping only).
@@ -172,15 +175,75 @@ fn lower<T: Real>(d: &[T], v: T) -> usize {
     count_sorted(d, |x| x < v)
 }
 
+/// How precisely one ray's split points are found (DESIGN §6.7). The `n`-th crossing of the
+/// ray (from 1) may cost up to `η_n = ε_R·6/(π² n²)` in any channel, so all of them together
+/// stay within `ε_R`: a crossing of point `k` with transmittance `T` in front is accepted with
+/// residual `ρ` once `T·K_k·ρ·λ ≤ η_n`, `λ ≤ 2ρ/|v′|` the distance to the root
+/// ([`RootStop`], [`crate::tf::crossing_costs`]), i.e. `ρ² ≤ η_n/(2K_k·T)·|v′|`.
+#[derive(Debug, Clone, Copy)]
+pub struct RootBudget<'a, T> {
+    /// Per control point `1/(2K)`; empty for roots to the last bit.
+    inv_cost: &'a [T],
+    /// Per control point, the largest residual.
+    rho_max: &'a [T],
+    /// `ε_R·6/π²`.
+    share: T,
+    /// The transmittance in front of the current cell.
+    trans: T,
+    /// Crossings so far on this ray.
+    n: T,
+}
+
+impl<'a, T: Real> RootBudget<'a, T> {
+    /// Roots to the last bit.
+    pub fn exact() -> Self {
+        let zero = T::zero();
+        RootBudget { inv_cost: &[], rho_max: &[], share: zero, trans: T::one(), n: zero }
+    }
+    /// A budget of `tolerance` for the crossings of `tf`'s points on one ray (exact when 0).
+    pub fn new(tf: &'a TfTable<T>, tolerance: T) -> Self {
+        if tolerance <= T::zero() {
+            return Self::exact();
+        }
+        let share = tolerance * T::c(6.0 / (std::f64::consts::PI * std::f64::consts::PI));
+        RootBudget { inv_cost: &tf.root_inv_cost, rho_max: &tf.root_rho_max, share, trans: T::one(), n: T::zero() }
+    }
+    /// Sets the transmittance in front of the next cell (it only falls along the cell, so the
+    /// budget stays on the safe side).
+    #[inline(always)]
+    pub fn in_front(&mut self, trans: T) {
+        self.trans = trans;
+    }
+    /// The stopping rule for the next crossing, of point `i` on a piece where `|v″| ≤ v2`.
+    #[inline(always)]
+    fn next(&mut self, i: usize, v2: T) -> RootStop<T> {
+        if self.inv_cost.is_empty() {
+            return RootStop::exact();
+        }
+        self.n += T::one();
+        RootStop { a: self.share * self.inv_cost[i] / (self.trans * self.n * self.n), rho_max: self.rho_max[i], v2 }
+    }
+}
+
 /// Visits, in ray order, every point of `[0, len]` where a cell's cubic crosses one of the
 /// sorted values `d` (DESIGN §6.4): the cubic is cut at the roots of `v′` into monotone pieces;
 /// on each piece every value strictly between its end values is crossed exactly once, in
 /// increasing or decreasing order, so iterating the values in that order yields the roots in
 /// ray order with no sorting and no ambiguous cases. Calls `f(s, i, rising)` for a crossing of
-/// `d[i]`; stops early (returning false) when `f` returns false.
+/// `d[i]`; stops early (returning false) when `f` returns false. Roots are found as precisely
+/// as `budget` asks ([`RootBudget::exact`]: to the last bit).
 #[inline]
-pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut(T, usize, bool) -> bool) -> bool {
+pub fn for_each_crossing<T: Real>(
+    c: &[T; 4],
+    len: T,
+    d: &[T],
+    budget: &mut RootBudget<'_, T>,
+    mut f: impl FnMut(T, usize, bool) -> bool,
+) -> bool {
     let (b, nb) = monotone_pieces(c, len);
+    // |v″| is linear in s, so its bound over the cell is at one end.
+    let (two, six) = (T::c(2.0), T::c(6.0));
+    let v2 = (two * c[2]).abs().max((two * c[2] + six * c[3] * len).abs());
     for piece in 0..nb - 1 {
         let (sa, sb) = (b[piece], b[piece + 1]);
         let (va, vb) = (eval3(c, sa), eval3(c, sb));
@@ -192,7 +255,8 @@ pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut
             let range = upper(d, va)..lower(d, vb);
             let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
             for i in range {
-                let (r, dv) = monotone_root_from(c, d[i], lo, sb, true, guess);
+                let stop = budget.next(i, v2);
+                let (r, dv) = monotone_root_within(c, d[i], lo, sb, true, guess, &stop);
                 if !f(r, i, true) {
                     return false;
                 }
@@ -203,7 +267,8 @@ pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut
             let range = (upper(d, vb)..lower(d, va)).rev();
             let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
             for i in range {
-                let (r, dv) = monotone_root_from(c, d[i], lo, sb, false, guess);
+                let stop = budget.next(i, v2);
+                let (r, dv) = monotone_root_within(c, d[i], lo, sb, false, guess, &stop);
                 if !f(r, i, false) {
                     return false;
                 }
@@ -219,7 +284,13 @@ pub fn for_each_crossing<T: Real>(c: &[T; 4], len: T, d: &[T], mut f: impl FnMut
 /// ([`for_each_crossing`]). Calls `emit(s0, s1, interval)` for each segment, pieces in the
 /// same TF interval merged; stops early when `emit` returns false. Returns false if stopped.
 #[inline]
-pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl FnMut(T, T, usize) -> bool) -> bool {
+pub fn split_cell<T: Real>(
+    c: &[T; 4],
+    len: T,
+    tf: &TfTable<T>,
+    budget: &mut RootBudget<'_, T>,
+    mut emit: impl FnMut(T, T, usize) -> bool,
+) -> bool {
     // The interval the ray starts in: on a control point, the side it moves into, given by
     // the first non-zero derivative at s = 0.
     let zero = T::zero();
@@ -233,7 +304,7 @@ pub fn split_cell<T: Real>(c: &[T; 4], len: T, tf: &TfTable<T>, mut emit: impl F
     };
     let mut k = if falling { tf.lower(v0) } else { tf.upper(v0) };
     let mut s_start = zero;
-    let go_on = for_each_crossing(c, len, &tf.d, |r, i, rising| {
+    let go_on = for_each_crossing(c, len, &tf.d, budget, |r, i, rising| {
         if !emit(s_start, r, k) {
             return false;
         }
@@ -254,13 +325,14 @@ pub fn split_cell_in<T: Real>(
     tf: &TfTable<T>,
     lo: T,
     hi: T,
+    budget: &mut RootBudget<'_, T>,
     mut emit: impl FnMut(T, T, usize) -> bool,
 ) -> bool {
     let k = tf.upper(lo);
     if k == tf.d.len() || tf.d[k] >= hi {
         return emit(T::zero(), len, k);
     }
-    split_cell(c, len, tf, emit)
+    split_cell(c, len, tf, budget, emit)
 }
 
 /// Composite Simpson of `g` over `[0, len]` with `n` (even) sub-intervals.
@@ -574,11 +646,13 @@ fn split<T: Real, S: Voxel>(
     // Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
     let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
     let mut acc = Composite::new();
+    let mut budget = RootBudget::new(tf, p.root_tolerance);
     // The trilinear interpolant stays within the corner range: σ = 0 there means the cell
     // neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
     for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
         let cubic = piece.cubic;
-        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
+        budget.in_front(acc.trans);
+        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, &mut budget, |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {
@@ -658,7 +732,7 @@ mod tests {
         // A cubic that rises over all points, turns, and falls back over some.
         let c = [0.0, 3.0, -1.5, 0.0]; // v = 3s − 1.5 s², max 1.5 at s = 1
         let mut segs = vec![];
-        split_cell(&c, 1.8, &t, |a, b, k| {
+        split_cell(&c, 1.8, &t, &mut RootBudget::exact(), |a, b, k| {
             segs.push((a, b, k));
             true
         });
@@ -678,6 +752,79 @@ mod tests {
         assert_eq!(prev, 1.8);
         // Up over all 9 points, down from 1.5 to 3·1.8 − 1.5·1.8² = 0.54 over the top 3.
         assert_eq!(segs.len(), 9 + 3 + 1);
+    }
+
+    /// Composites the segments `(s0, s1, k)` of cubic `c` (quadrature to 1e-14): RGBA and the
+    /// transmittance in front of each segment.
+    fn composite(c: &[f64; 4], t: &TfTable<f64>, segs: &[(f64, f64, usize)]) -> (Rgba<f64>, Vec<f64>) {
+        let p = RayParams {
+            stepping: false,
+            quadrature: Quadrature::Adaptive,
+            emission: Emission::ByParts,
+            quad_tolerance: 1e-14,
+            root_tolerance: 0.0,
+            ert: 0.0,
+            step: 1.0,
+            max_depth: 50,
+        };
+        let mut acc = Composite::new();
+        let mut front = vec![];
+        for &(s0, s1, k) in segs {
+            front.push(acc.trans);
+            let r = segment(&shift3(c, s0), s1 - s0, &t.intervals[k], k == 0 || k == t.d.len(), &p, 1e-15);
+            acc.segment(r.e, r.alpha);
+        }
+        (acc.rgba(), front)
+    }
+
+    #[test]
+    fn crossing_cost_bounds_a_misplaced_split_point() {
+        // Moving one split point off its root by λ, to residual ρ, changes the composite by at
+        // most T·K·ρ·λ (crossing_costs): checked on peaks (σ kinks, constant colours) and on a
+        // TF whose colour and σ both bend at every point.
+        let tfs = [
+            crate::TransferFunction::peaks(&[0.3, 0.6], 0.05, &[40.0, 25.0], &[[0.9, 0.2, 0.1], [0.1, 0.5, 1.0]])
+                .unwrap(),
+            crate::TransferFunction::new(
+                vec![0.1, 0.35, 0.5, 0.8],
+                vec![0.0, 30.0, 5.0, 60.0],
+                vec![[0.0, 0.2, 1.0], [1.0, 0.9, 0.0], [0.3, 0.0, 0.6], [1.0, 0.7, 0.9]],
+            )
+            .unwrap(),
+        ];
+        // v rises from 0.05 to 0.95 over [0, 1] with some curvature.
+        let c = [0.05, 0.6, 0.6, -0.3];
+        let mut checked = 0;
+        for tf in &tfs {
+            let t = tf.table::<f64>();
+            let costs = crate::tf::crossing_costs(tf);
+            let mut segs = vec![];
+            split_cell(&c, 1.0, &t, &mut RootBudget::exact(), |a, b, k| {
+                segs.push((a, b, k));
+                true
+            });
+            let (exact, front) = composite(&c, &t, &segs);
+            for j in 0..segs.len() - 1 {
+                // The boundary between segments j and j + 1 is the crossing of point k.
+                let (k, r) = (segs[j].2, segs[j].1);
+                for delta in [-3e-3, -1e-3, -1e-4, -1e-5, 1e-5, 1e-4, 1e-3, 3e-3] {
+                    let moved = r + delta;
+                    if moved <= segs[j].0 || moved >= segs[j + 1].1 {
+                        continue;
+                    }
+                    let mut m = segs.clone();
+                    m[j].1 = moved;
+                    m[j + 1].0 = moved;
+                    let (got, _) = composite(&c, &t, &m);
+                    let rho = (eval3(&c, moved) - t.d[k]).abs();
+                    let bound = front[j + 1].max(front[j]) * costs[k].0 * rho * delta.abs();
+                    let err = (0..4).map(|ch| (got[ch] - exact[ch]).abs()).fold(0.0, f64::max);
+                    assert!(err <= bound * (1.0 + 1e-6) + 1e-12, "point {k}, δ {delta}: error {err} > bound {bound}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 40, "{checked} cases");
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 use crate::accel::EmptySpace;
 use crate::integrate::{
     cells, for_each_crossing, midpoints, segment, split_cell, split_cell_in, Composite, Emission, Quadrature, Ray,
-    RayParams, Rgba, SegmentSigma,
+    RayParams, Rgba, RootBudget, SegmentSigma,
 };
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
@@ -128,7 +128,7 @@ pub fn linear_step<T: Real>(tf: &TfTable<T>, vf: T, vb: T, len: T, p: &RayParams
     let q = [vf, (vb - vf) / len, zero, zero];
     let n = tf.d.len();
     let mut acc = Composite::new();
-    split_cell(&q, len, tf, |s0, s1, k| {
+    split_cell(&q, len, tf, &mut RootBudget::exact(), |s0, s1, k| {
         let l = s1 - s0;
         let iv = &tf.intervals[k];
         if l <= zero || iv.sigma_max == zero {
@@ -176,6 +176,7 @@ impl PreintTable {
             quadrature: Quadrature::Adaptive,
             emission: Emission::ByParts,
             quad_tolerance: 1e-9,
+            root_tolerance: 0.0,
             ert: 0.0,
             step,
             max_depth: 40,
@@ -287,7 +288,7 @@ pub fn scale_invariant<T: Real, S: Voxel>(
             }
             let sgn = if vb > va { T::one() } else { -T::one() };
             let q = [va, sgn, zero, zero];
-            let go_on = split_cell(&q, path, tf, |x0, x1, k| {
+            let go_on = split_cell(&q, path, tf, &mut RootBudget::exact(), |x0, x1, k| {
                 let l = x1 - x0;
                 let iv = &tf.intervals[k];
                 if l <= zero || iv.sigma_max == zero {
@@ -380,7 +381,7 @@ pub fn isosurfaces<T: Real, S: Voxel>(
     let mut acc = Composite::new();
     for piece in cells(grid, empty, ray, |lo, hi| iso.none_in(lo, hi)) {
         let (cubic, len, pl, corners) = (piece.cubic, piece.len, piece.local, piece.corners);
-        let go_on = for_each_crossing(&cubic, len, &iso.values, |s, i, _| {
+        let go_on = for_each_crossing(&cubic, len, &iso.values, &mut RootBudget::exact(), |s, i, _| {
             let [r, g, b, a] = iso.rgba[i];
             let mut rgb = [r, g, b];
             if let Some(sh) = shading {
@@ -419,7 +420,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
     let mut acc = Composite::new();
     for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
         let (cubic, pl, corners) = (piece.cubic, piece.local, piece.corners);
-        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, |s0, s1, k| {
+        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, &mut RootBudget::exact(), |s0, s1, k| {
             let l = s1 - s0;
             let iv = &tf.intervals[k];
             if l <= zero || iv.sigma_max == zero {

@@ -101,7 +101,55 @@ pub fn monotone_root<T: Real>(c: &[T; 4], target: T, lo: T, hi: T) -> T {
 /// point `guess` (the middle where it lies outside): callers that know the ends' values or a
 /// nearby root start closer than the secant. Returns the root and the derivative there.
 #[inline]
-pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T, rising: bool, guess: T) -> (T, T) {
+pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, lo: T, hi: T, rising: bool, guess: T) -> (T, T) {
+    monotone_root_within(c, target, lo, hi, rising, guess, &RootStop::exact())
+}
+
+/// When a root is close enough (the split's ε-budgeted roots, DESIGN §6.7): an iterate whose
+/// residual `ρ = |v(t) − target|` is known to satisfy `ρ² ≤ a·|v′|`, `ρ ≤ rho_max` and
+/// `16ρ·v2 ≤ v′²`, and whose last step `dx` satisfies `4|dx|·v2 ≤ |v′|`, is accepted (`v′` taken
+/// where the step started, `v2` a bound on `|v″|` over the piece). The last two keep the slope
+/// above `|v′|/2` from the iterate to the root, so the root lies within `2ρ/|v′|` of it.
+/// `a = 0` asks for the last bit.
+#[derive(Debug, Clone, Copy)]
+pub struct RootStop<T> {
+    /// Accepts `ρ² ≤ a·|v′|`.
+    pub a: T,
+    /// Largest residual accepted.
+    pub rho_max: T,
+    /// Bound on `|v″|` over the piece.
+    pub v2: T,
+}
+
+impl<T: Real> RootStop<T> {
+    /// Roots to the last bit.
+    #[inline(always)]
+    pub fn exact() -> Self {
+        RootStop { a: T::zero(), rho_max: T::zero(), v2: T::zero() }
+    }
+    /// Whether residual `rho` after a step `dx` at slope `df` is accepted.
+    #[inline(always)]
+    fn accepts(&self, rho: T, dx: T, df: T) -> bool {
+        let adf = df.abs();
+        rho * rho <= self.a * adf
+            && rho <= self.rho_max
+            && T::c(16.0) * self.v2 * rho <= df * df
+            && T::c(4.0) * self.v2 * dx.abs() <= adf
+    }
+}
+
+/// [`monotone_root_from`] that stops as soon as `stop` accepts the iterate (and at the last
+/// bit otherwise).
+#[inline]
+pub fn monotone_root_within<T: Real>(
+    c: &[T; 4],
+    target: T,
+    mut lo: T,
+    mut hi: T,
+    rising: bool,
+    guess: T,
+    stop: &RootStop<T>,
+) -> (T, T) {
     let zero = T::zero();
     let half = T::c(0.5);
     let mut t = if guess > lo && guess < hi { guess } else { half * (lo + hi) };
@@ -109,6 +157,9 @@ pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T, 
     let mut dx = dx_old;
     let mut f = eval3(c, t) - target;
     let mut df = deriv3(c, t);
+    if stop.accepts(f.abs(), zero, df) {
+        return (t, df);
+    }
     // f64 needs ~60 bisections at worst to reach the ulp; Newton normally ends in < 6.
     for _ in 0..100 {
         let newton_ok = df != zero && {
@@ -125,7 +176,7 @@ pub fn monotone_root_from<T: Real>(c: &[T; 4], target: T, mut lo: T, mut hi: T, 
             // resolution the test below asks of dx, the step that would confirm it is not taken.
             let half_f2 = T::c(3.0) * c[3] * t_old + c[2];
             let residual = (half_f2.abs() + (c[3] * dx).abs()) * dx * dx;
-            if residual <= T::c(2.0) * T::EPS * t.abs().max(hi - lo) * df.abs() {
+            if residual <= T::c(2.0) * T::EPS * t.abs().max(hi - lo) * df.abs() || stop.accepts(residual, dx, df) {
                 break;
             }
         } else {
@@ -282,6 +333,61 @@ mod tests {
         }
         // A bound, not a blanket: mostly within twice the sampled range.
         assert!(tight > 1500, "only {tight} of 2000 bounds within 2× the range");
+    }
+
+    #[test]
+    fn monotone_root_within_stops_inside_its_bound() {
+        // What the split's error bound needs of an early stop: the residual ρ within the
+        // budget, and the true root (bisection) within 2ρ/|v′| of the iterate.
+        let mut next = uniform(0.577_215_f64);
+        let (mut checked, mut early) = (0, 0);
+        for _ in 0..400 {
+            let c = [next(), next() * 4.0, next() * 8.0, next() * 16.0];
+            let len = 0.1 + 1.7 * next().abs();
+            let (b, nb) = monotone_pieces(&c, len);
+            let v2 = (2.0 * c[2]).abs().max((2.0 * c[2] + 6.0 * c[3] * len).abs());
+            for p in 0..nb - 1 {
+                let (sa, sb) = (b[p], b[p + 1]);
+                let (va, vb) = (eval3(&c, sa), eval3(&c, sb));
+                if va == vb {
+                    continue;
+                }
+                let rising = vb > va;
+                let target = va + (vb - va) * (0.5 + 0.49 * next());
+                let (mut lo, mut hi) = (sa, sb);
+                for _ in 0..200 {
+                    let m = 0.5 * (lo + hi);
+                    if (eval3(&c, m) < target) == rising {
+                        lo = m;
+                    } else {
+                        hi = m;
+                    }
+                }
+                let want = 0.5 * (lo + hi);
+                let secant = sa + (sb - sa) * (target - va) / (vb - va);
+                for a in [1e-14, 1e-9, 1e-5, 1e-2, 1.0] {
+                    let stop = RootStop { a, rho_max: 0.3 * next().abs(), v2 };
+                    let (got, dv) = monotone_root_within(&c, target, sa, sb, rising, secant, &stop);
+                    assert!(got >= sa && got <= sb, "{c:?}: {got} outside [{sa}, {sb}]");
+                    let rho = (eval3(&c, got) - target).abs();
+                    let horner: f64 = (0..4).map(|i| (c[i] * got.powi(i as i32)).abs()).sum();
+                    let ulps = 64.0 * f64::EPSILON * (horner + target.abs());
+                    if (got - want).abs() <= 1e-12 * len || rho <= ulps {
+                        continue; // found to the last bit
+                    }
+                    early += 1;
+                    assert!(rho * rho <= a * dv.abs() * (1.0 + 1e-9) + ulps, "{c:?} = {target}: ρ = {rho}, a = {a}");
+                    assert!(rho <= stop.rho_max + ulps, "{c:?} = {target}: ρ = {rho} > {}", stop.rho_max);
+                    let lambda = (got - want).abs();
+                    assert!(
+                        lambda <= 2.0 * rho / dv.abs() + 1e-12 * len,
+                        "{c:?} = {target}: root {lambda} away, ρ = {rho}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(early > 500 && checked == early, "{early} early stops");
     }
 
     #[test]

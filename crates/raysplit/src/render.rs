@@ -225,12 +225,15 @@ impl RenderOptions {
             q => q,
         };
         // Half the budget to early termination (the rest of the ray adds at most T to any
-        // channel), half to quadrature (DESIGN §6.7).
+        // channel), three eighths to quadrature, one eighth to the split points (DESIGN §6.7);
+        // the reference finds its split points to the last bit.
+        let root_share = if self.method == Method::Reference { 0.0 } else { tol / 8.0 };
         RayParams {
             stepping,
             quadrature,
             emission,
-            quad_tolerance: T::c(tol / 2.0),
+            quad_tolerance: T::c(tol / 2.0 - root_share),
+            root_tolerance: T::c(root_share),
             ert: T::c(tol / 2.0),
             step: T::c(self.step * min_spacing),
             max_depth: if T::EPS.to_f64() < 1e-10 { 40 } else { 18 },

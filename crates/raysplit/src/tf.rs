@@ -230,6 +230,56 @@ pub struct TfTable<T> {
     pub intervals: Vec<Interval<T>>,
     /// The set where σ > 0, as sorted disjoint pieces (`lo`, `lo` included, `hi`, `hi` included).
     support: Vec<(T, bool, T, bool)>,
+    /// Per control point, `1 / (2K)` for its crossing cost `K` ([`crossing_costs`]).
+    pub root_inv_cost: Vec<T>,
+    /// Per control point, the largest residual a crossing may keep: half the gap to the nearest
+    /// other point, so the next point's root stays bracketed.
+    pub root_rho_max: Vec<T>,
+}
+
+/// What misplacing the crossing of each control point costs (DESIGN §6.7): a split point whose
+/// residual is `ρ = |v − d_k|`, with the slope of v at least `m` in between, moves a stretch of
+/// length `λ ≤ ρ/m` into the neighbouring interval, whose linear σ and colour differ from the
+/// right ones by at most `Δσ′·ρ` and `Δc′·ρ` there (both pieces agree at `d_k`). The emission
+/// changes by at most `(Δσ′·c_near + σ_near·Δc′)·ρλ`, the optical depth by `Δσ′·ρλ`, which
+/// changes what lies behind by at most `c_max` times that; all of it is scaled by the
+/// transmittance in front. So the error in any channel is at most `T·K·ρ²/m` with
+/// `K = Δσ′·(max(c_near, 1) + max(c_max, 1)) + σ_near·Δc′` (the 1s for the opacity channel).
+/// Returns `(K, ρ_max)` per point, `ρ_max` half the gap to the nearest other point (infinite for
+/// a lone point), which bounds `ρ` and so `σ_near`, `c_near`.
+pub fn crossing_costs(tf: &TransferFunction) -> Vec<(f64, f64)> {
+    let (d, s) = (&tf.density, tf.opacity_scale);
+    let n = d.len();
+    let sigma = |k: usize| tf.absorption[k] * s;
+    // Slopes of the interval below point k (k = 0: the constant extrapolation) and above it.
+    let sigma_slope = |k: usize| if k == 0 || k == n { 0.0 } else { (sigma(k) - sigma(k - 1)) / (d[k] - d[k - 1]) };
+    let color_slope = |k: usize, c: usize| {
+        if k == 0 || k == n {
+            0.0
+        } else {
+            (tf.color[k][c] - tf.color[k - 1][c]) / (d[k] - d[k - 1])
+        }
+    };
+    let c_max = tf.color.iter().flatten().fold(0.0f64, |m, &c| m.max(c.abs()));
+    (0..n)
+        .map(|k| {
+            let below = if k > 0 { d[k] - d[k - 1] } else { f64::INFINITY };
+            let above = if k + 1 < n { d[k + 1] - d[k] } else { f64::INFINITY };
+            let rho_max = 0.5 * below.min(above);
+            let d_sigma = (sigma_slope(k + 1) - sigma_slope(k)).abs();
+            let d_color = (0..3).fold(0.0f64, |m, c| m.max((color_slope(k + 1, c) - color_slope(k, c)).abs()));
+            // Within ρ_max of d_k the value stays in the two intervals next to it.
+            let sigma_near = (k.saturating_sub(1)..(k + 2).min(n)).fold(0.0f64, |m, j| m.max(sigma(j)));
+            let c_slope = (0..3).fold(0.0f64, |m, c| m.max(color_slope(k, c).abs()).max(color_slope(k + 1, c).abs()));
+            let c_here = tf.color[k].iter().fold(0.0f64, |m, &c| m.max(c.abs()));
+            let c_near = if c_slope == 0.0 { c_here } else { c_here + c_slope * rho_max };
+            let mut cost = d_sigma * (c_near.max(1.0) + c_max.max(1.0));
+            if d_color > 0.0 {
+                cost += sigma_near * d_color;
+            }
+            (cost, rho_max)
+        })
+        .collect()
 }
 
 impl<T: Real> TfTable<T> {
@@ -285,7 +335,11 @@ impl<T: Real> TfTable<T> {
         if sigma[n - 1] > zero {
             push(d[n - 1], true, T::infinity(), false);
         }
-        TfTable { d, sigma, intervals, support }
+        let costs = crossing_costs(tf);
+        // K = 0 (nothing changes at the point) accepts any residual: 1/(2K) = ∞.
+        let root_inv_cost = costs.iter().map(|&(k, _)| T::c(0.5 / k)).collect();
+        let root_rho_max = costs.iter().map(|&(_, r)| T::c(r)).collect();
+        TfTable { d, sigma, intervals, support, root_inv_cost, root_rho_max }
     }
 
     /// Number of control points whose position is `<= v` (interval index just above `v`).

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{random_rays, random_volume, Rng};
-use raysplit::integrate::{cell_cubic, for_each_crossing};
+use raysplit::integrate::{cell_cubic, for_each_crossing, RootBudget};
 use raysplit::{integrate_rays, Method, Precision, RenderControl, RenderOptions, Shading, TransferFunction, Volume};
 
 fn run(vol: &Volume, tf: &TransferFunction, o: [f64; 3], d: [f64; 3], opts: &RenderOptions) -> [f64; 4] {
@@ -146,7 +146,7 @@ fn isosurface_hits_match_independent_roots() {
     let inv = 1.0 / 2f64.sqrt();
     let cubic = cell_cubic(&corners, [0.0, 0.0, 0.5], [inv, inv, 0.0]);
     let mut hits = vec![];
-    for_each_crossing(&cubic, 2f64.sqrt(), &[iso], |s, _, _| {
+    for_each_crossing(&cubic, 2f64.sqrt(), &[iso], &mut RootBudget::exact(), |s, _, _| {
         hits.push(s * inv);
         true
     });
