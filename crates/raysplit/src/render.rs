@@ -286,6 +286,10 @@ fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> R
 trait Rays: Sync {
     fn count(&self) -> usize;
     fn ray(&self, i: usize) -> ([f64; 3], [f64; 3]);
+    /// The image width when ray `i` is pixel `(i % width, i / width)` of an image.
+    fn image_width(&self) -> Option<usize> {
+        None
+    }
 }
 
 struct CameraRays<'a>(&'a Camera);
@@ -295,6 +299,9 @@ impl Rays for CameraRays<'_> {
     }
     fn ray(&self, i: usize) -> ([f64; 3], [f64; 3]) {
         self.0.ray(i % self.0.width(), i / self.0.width())
+    }
+    fn image_width(&self) -> Option<usize> {
+        Some(self.0.width())
     }
 }
 
@@ -473,22 +480,53 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let spacing = vol.spacing();
     let total = rays.count();
     let done = AtomicUsize::new(0);
-    // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
-    // Each ray's result depends on that ray alone, so any thread count gives the same image.
-    const CHUNK: usize = 256;
-    out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
-        if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-            return Err(Error::Cancelled);
-        }
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            let (o_w, d_w) = rays.ray(ci * CHUNK + j);
-            let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
-            *slot = store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw.map(T::c)));
-        }
-        let n = done.fetch_add(chunk.len(), Ordering::Relaxed) + chunk.len();
+    let one = |i: usize| {
+        let (o_w, d_w) = rays.ray(i);
+        let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
+        store(trace(&ctx, &grid, o.map(T::c), d.map(T::c), dw.map(T::c)))
+    };
+    let finish = |n_rays: usize| {
+        let n = done.fetch_add(n_rays, Ordering::Relaxed) + n_rays;
         if let Some(p) = ctrl.progress {
             p(n, total);
         }
+    };
+    let cancelled = || ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
+    // Each ray's result depends on that ray alone, so any thread count and any order give the
+    // same image.
+    if let Some(w) = rays.image_width().filter(|&w| w > 0) {
+        // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
+        // the same cells, and a tile's rows follow each other while those cells' corners are
+        // still in cache (scanline order left them behind a whole image row earlier).
+        const TILE: usize = 16;
+        return out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
+            let first = band * TILE * w;
+            let n_rows = rows.len() / w;
+            for x0 in (0..w).step_by(TILE) {
+                // Cancellation and progress per tile (≤ 256 rays), as for ray lists.
+                if cancelled() {
+                    return Err(Error::Cancelled);
+                }
+                for (r, row) in rows.chunks_mut(w).enumerate() {
+                    for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
+                        *slot = one(first + r * w + x);
+                    }
+                }
+                finish(n_rows * TILE.min(w - x0));
+            }
+            Ok(())
+        });
+    }
+    // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
+    const CHUNK: usize = 256;
+    out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
+        if cancelled() {
+            return Err(Error::Cancelled);
+        }
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            *slot = one(ci * CHUNK + j);
+        }
+        finish(chunk.len());
         Ok(())
     })
 }
