@@ -760,7 +760,9 @@ fn options(
 /// ``shading``: True (Phong, headlight) or a dict of ambient/diffuse/specular/shininess, for
 /// split, stepping and isosurfaces. ``skip_empty``: skip empty macro-cells and cells (exact:
 /// the image is bit-identical either way; off only to measure what it saves).
-/// ``tolerance``: absolute error bound per channel (split adaptive) and early termination.
+/// ``tolerance``: absolute error bound per channel (split adaptive: quadrature, split points and
+/// early termination share it; split Simpson: split points and early termination; stepping:
+/// early termination).
 /// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
 /// ``samples``: Simpson sub-intervals (alone it implies "simpson"). ``precision``: "f64"
 /// (default) or "f32". ``emission``: "by_parts" (default) or "direct". ``threads``: worker
