@@ -335,17 +335,26 @@ mod tests {
         assert!(tight > 1500, "only {tight} of 2000 bounds within 2× the range");
     }
 
-    #[test]
-    fn monotone_root_within_stops_inside_its_bound() {
-        // What the split's error bound needs of an early stop: the residual ρ within the
-        // budget, and the true root (bisection) within 2ρ/|v′| of the iterate.
-        let mut next = uniform(0.577_215_f64);
-        let (mut checked, mut early) = (0, 0);
-        for _ in 0..400 {
+    /// A monotone piece `[sa, sb]` of a random cubic, a target value inside it and its root by
+    /// plain bisection to the last bit.
+    struct RootCase {
+        c: [f64; 4],
+        len: f64,
+        sa: f64,
+        sb: f64,
+        rising: bool,
+        target: f64,
+        want: f64,
+        secant: f64,
+    }
+
+    fn root_cases(seed: f64, cubics: usize) -> Vec<RootCase> {
+        let mut next = uniform(seed);
+        let mut cases = vec![];
+        for _ in 0..cubics {
             let c = [next(), next() * 4.0, next() * 8.0, next() * 16.0];
             let len = 0.1 + 1.7 * next().abs();
             let (b, nb) = monotone_pieces(&c, len);
-            let v2 = (2.0 * c[2]).abs().max((2.0 * c[2] + 6.0 * c[3] * len).abs());
             for p in 0..nb - 1 {
                 let (sa, sb) = (b[p], b[p + 1]);
                 let (va, vb) = (eval3(&c, sa), eval3(&c, sb));
@@ -363,28 +372,45 @@ mod tests {
                         hi = m;
                     }
                 }
-                let want = 0.5 * (lo + hi);
                 let secant = sa + (sb - sa) * (target - va) / (vb - va);
-                for a in [1e-14, 1e-9, 1e-5, 1e-2, 1.0] {
-                    let stop = RootStop { a, rho_max: 0.3 * next().abs(), v2 };
-                    let (got, dv) = monotone_root_within(&c, target, sa, sb, rising, secant, &stop);
-                    assert!(got >= sa && got <= sb, "{c:?}: {got} outside [{sa}, {sb}]");
-                    let rho = (eval3(&c, got) - target).abs();
-                    let horner: f64 = (0..4).map(|i| (c[i] * got.powi(i as i32)).abs()).sum();
-                    let ulps = 64.0 * f64::EPSILON * (horner + target.abs());
-                    if (got - want).abs() <= 1e-12 * len || rho <= ulps {
-                        continue; // found to the last bit
-                    }
-                    early += 1;
-                    assert!(rho * rho <= a * dv.abs() * (1.0 + 1e-9) + ulps, "{c:?} = {target}: ρ = {rho}, a = {a}");
-                    assert!(rho <= stop.rho_max + ulps, "{c:?} = {target}: ρ = {rho} > {}", stop.rho_max);
-                    let lambda = (got - want).abs();
-                    assert!(
-                        lambda <= 2.0 * rho / dv.abs() + 1e-12 * len,
-                        "{c:?} = {target}: root {lambda} away, ρ = {rho}"
-                    );
-                    checked += 1;
+                cases.push(RootCase { c, len, sa, sb, rising, target, want: 0.5 * (lo + hi), secant });
+            }
+        }
+        cases
+    }
+
+    /// Horner's rounding at `t`: a few of these bound the error of `eval3`.
+    fn horner_ulps(c: &[f64; 4], t: f64, target: f64) -> f64 {
+        let horner: f64 = (0..4).map(|i| (c[i] * t.powi(i as i32)).abs()).sum();
+        64.0 * f64::EPSILON * (horner + target.abs())
+    }
+
+    #[test]
+    fn monotone_root_within_stops_inside_its_bound() {
+        // What the split's error bound needs of an early stop: the residual ρ within the
+        // budget, and the true root (bisection) within 2ρ/|v′| of the iterate.
+        let mut next = uniform(0.577_215_f64);
+        let (mut checked, mut early) = (0, 0);
+        for RootCase { c, len, sa, sb, rising, target, want, secant } in root_cases(0.577_215, 400) {
+            let v2 = (2.0 * c[2]).abs().max((2.0 * c[2] + 6.0 * c[3] * len).abs());
+            for a in [1e-14, 1e-9, 1e-5, 1e-2, 1.0] {
+                let stop = RootStop { a, rho_max: 0.3 * next().abs(), v2 };
+                let (got, dv) = monotone_root_within(&c, target, sa, sb, rising, secant, &stop);
+                assert!(got >= sa && got <= sb, "{c:?}: {got} outside [{sa}, {sb}]");
+                let rho = (eval3(&c, got) - target).abs();
+                let ulps = horner_ulps(&c, got, target);
+                if (got - want).abs() <= 1e-12 * len || rho <= ulps {
+                    continue; // found to the last bit
                 }
+                early += 1;
+                assert!(rho * rho <= a * dv.abs() * (1.0 + 1e-9) + ulps, "{c:?} = {target}: ρ = {rho}, a = {a}");
+                assert!(rho <= stop.rho_max + ulps, "{c:?} = {target}: ρ = {rho} > {}", stop.rho_max);
+                let lambda = (got - want).abs();
+                assert!(
+                    lambda <= 2.0 * rho / dv.abs() + 1e-12 * len,
+                    "{c:?} = {target}: root {lambda} away, ρ = {rho}"
+                );
+                checked += 1;
             }
         }
         assert!(early > 500 && checked == early, "{early} early stops");
@@ -392,43 +418,17 @@ mod tests {
 
     #[test]
     fn monotone_root_from_any_start_reaches_the_root() {
-        let mut next = uniform(0.271_828_f64);
         let mut checked = 0;
-        for _ in 0..500 {
-            let c = [next(), next() * 4.0, next() * 8.0, next() * 16.0];
-            let len = 0.1 + 1.7 * next().abs();
-            let (b, nb) = monotone_pieces(&c, len);
-            for p in 0..nb - 1 {
-                let (sa, sb) = (b[p], b[p + 1]);
-                let (va, vb) = (eval3(&c, sa), eval3(&c, sb));
-                if va == vb {
-                    continue;
-                }
-                let rising = vb > va;
-                let target = va + (vb - va) * (0.5 + 0.49 * next());
-                // Reference: plain bisection to the last bit.
-                let (mut lo, mut hi) = (sa, sb);
-                for _ in 0..200 {
-                    let m = 0.5 * (lo + hi);
-                    if (eval3(&c, m) < target) == rising {
-                        lo = m;
-                    } else {
-                        hi = m;
-                    }
-                }
-                let want = 0.5 * (lo + hi);
-                let secant = sa + (sb - sa) * (target - va) / (vb - va);
-                for guess in [secant, 0.5 * (sa + sb), sa, sb, sa - 1.0, sb + 5.0, f64::NAN, want + 1e-9] {
-                    let (got, dv) = monotone_root_from(&c, target, sa, sb, rising, guess);
-                    assert!(got >= sa && got <= sb, "{c:?} from {guess}: {got} outside [{sa}, {sb}]");
-                    // Within a few ulps of the value (Horner's rounding), or of the position.
-                    let horner: f64 = (0..4).map(|i| (c[i] * got.powi(i as i32)).abs()).sum();
-                    let near_value = (eval3(&c, got) - target).abs() <= 64.0 * f64::EPSILON * (horner + target.abs());
-                    let near_position = (got - want).abs() <= 1e-12 * len;
-                    assert!(near_value || near_position, "{c:?} = {target} from {guess}: {got}, want {want}");
-                    assert!((dv - deriv3(&c, got)).abs() <= 1e-6 * (1.0 + dv.abs()), "derivative at the root");
-                    checked += 1;
-                }
+        for RootCase { c, len, sa, sb, rising, target, want, secant } in root_cases(0.271_828, 500) {
+            for guess in [secant, 0.5 * (sa + sb), sa, sb, sa - 1.0, sb + 5.0, f64::NAN, want + 1e-9] {
+                let (got, dv) = monotone_root_from(&c, target, sa, sb, rising, guess);
+                assert!(got >= sa && got <= sb, "{c:?} from {guess}: {got} outside [{sa}, {sb}]");
+                // Within a few ulps of the value (Horner's rounding), or of the position.
+                let near_value = (eval3(&c, got) - target).abs() <= horner_ulps(&c, got, target);
+                let near_position = (got - want).abs() <= 1e-12 * len;
+                assert!(near_value || near_position, "{c:?} = {target} from {guess}: {got}, want {want}");
+                assert!((dv - deriv3(&c, got)).abs() <= 1e-6 * (1.0 + dv.abs()), "derivative at the root");
+                checked += 1;
             }
         }
         assert!(checked > 3000, "{checked} roots checked");
