@@ -334,7 +334,7 @@ impl Gpu {
     }
 
     /// Renders `vol` through `cam` (uploading the volume first): float32 premultiplied linear
-    /// RGBA, row 0 at the top, as [`raysplit::render`].
+    /// RGBA, row 0 at the top, as [`raysplit::render()`].
     pub fn render(
         &self,
         vol: &Volume,

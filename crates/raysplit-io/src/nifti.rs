@@ -2,7 +2,7 @@
 //! parser of the 348/540-byte header (nifti.nimh.nih.gov/nifti-1).
 //!
 //! - Data axis i → x, j → y, k → z: an array of shape (I, J, K) becomes a volume of numpy shape
-//!   (K, J, I). Only 3-D scalar data (dim[0] = 3, or higher with sizes 1) is accepted.
+//!   (K, J, I). Only 3-D scalar data (`dim[0] = 3`, or higher with sizes 1) is accepted.
 //! - Spacing = |pixdim[1..3]| (spatial units as stored, usually mm).
 //! - `scl_slope`/`scl_inter` are applied only when the slope is set (≠ 0) and the pair is not
 //!   the identity (1, 0); scaled data is stored as float32 (float64 for float64 sources).

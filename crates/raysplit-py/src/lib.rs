@@ -1,6 +1,6 @@
 //! PyO3 glue: the `raysplit._raysplit` extension module. No numerics here — every call
 //! converts arguments, releases the GIL, calls the core and maps errors in one place
-//! ([`core_err`], [`io_err`]), like polars' `enter_polars`.
+//! (`core_err`, `io_err`), like polars' `enter_polars`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

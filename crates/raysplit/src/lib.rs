@@ -1,7 +1,7 @@
 //! raysplit: direct volume rendering with controlled precision by analytic ray splitting
 //! (Weiss & Westermann, EuroVis 2021), with constant stepping and an f64 reference beside it.
 //!
-//! The life of one ray: [`render`] turns a pixel into a world ray ([`Camera::ray`]), maps it to
+//! The life of one ray: [`render()`] turns a pixel into a world ray ([`Camera::ray`]), maps it to
 //! grid space, walks its cells ([`traversal::CellWalk`]), builds each cell's value cubic
 //! ([`integrate::cell_cubic`]), splits it at TF control points ([`integrate::split_cell`]) and
 //! integrates each segment ([`integrate::segment`]), compositing front to back.
