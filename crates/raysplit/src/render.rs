@@ -494,11 +494,13 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let cancelled = || ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
     // Each ray's result depends on that ray alone, so any thread count and any order give the
     // same image.
-    if let Some(w) = rays.image_width().filter(|&w| w > 0) {
+    const TILE: usize = 16;
+    // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
+    let bands_pay = |w: usize| w > 0 && total / (TILE * w) >= 4 * rayon::current_num_threads();
+    if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
         // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
         // the same cells, and a tile's rows follow each other while those cells' corners are
         // still in cache (scanline order left them behind a whole image row earlier).
-        const TILE: usize = 16;
         return out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
             let first = band * TILE * w;
             let n_rows = rows.len() / w;

@@ -169,6 +169,35 @@ fn identical_for_any_thread_count() {
 }
 
 #[test]
+fn tiled_image_equals_the_same_rays_in_order() {
+    // An image tall enough to go by bands of tiles gives, pixel for pixel, what the same rays
+    // give as a list (chunks in order), in both precisions and with and without the cell mask.
+    let vol = raysplit::marschner_lobb(20, 6.0, 0.25).unwrap();
+    let tf = TransferFunction::peaks(&[0.3, 0.6], 0.01, &[200.0], &[[1.0, 0.5, 0.2]]).unwrap();
+    let cam = raysplit::Camera::orbit(vol.bounds(), 20.0, 25.0, None, 40.0, 45, 131).unwrap();
+    let (mut o, mut d) = (vec![], vec![]);
+    for y in 0..131 {
+        for x in 0..45 {
+            let (a, b) = cam.ray(x, y);
+            o.push(a);
+            d.push(b);
+        }
+    }
+    let ctrl = RenderControl::default();
+    for (precision, skip_empty) in [(Precision::F64, true), (Precision::F32, true), (Precision::F64, false)] {
+        let opts = RenderOptions { threads: Some(2), precision, skip_empty, ..Default::default() };
+        let img = raysplit::render(&vol, &tf, &cam, &opts, &ctrl).unwrap();
+        let list = integrate_rays(&vol, &tf, &o, &d, &opts, &ctrl).unwrap();
+        for (i, r) in list.iter().enumerate() {
+            for c in 0..4 {
+                assert_eq!(img.data[4 * i + c].to_bits(), (r[c] as f32).to_bits(), "pixel {i} channel {c}");
+            }
+        }
+        assert!(img.data.chunks(4).filter(|p| p[3] > 0.1).count() > 300, "not an empty picture");
+    }
+}
+
+#[test]
 fn every_dtype_renders_the_same_values() {
     let vals: Vec<u8> = (0..27u8).map(|i| (i * 7) % 50).collect();
     let ctrl = RenderControl::default();
