@@ -4,7 +4,7 @@
 use crate::accel::{EmptySpace, SkippingWalk};
 use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_within, shift3, RootStop};
 use crate::real::{fmax, fmin, Real};
-use crate::tf::{count_sorted, Interval, TfTable};
+use crate::tf::{count_le, count_lt, Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
 use crate::volume::{Grid, Voxel};
 
@@ -165,16 +165,6 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
     [f0[0] + p[2] * h[0], f0[1] + p[2] * h[1] + d[2] * h[0], f0[2] + p[2] * h[2] + d[2] * h[1], d[2] * h[2]]
 }
 
-/// Number of `d` values `<= v` / `< v` in a sorted slice.
-#[inline(always)]
-fn upper<T: Real>(d: &[T], v: T) -> usize {
-    count_sorted(d, |x| x <= v)
-}
-#[inline(always)]
-fn lower<T: Real>(d: &[T], v: T) -> usize {
-    count_sorted(d, |x| x < v)
-}
-
 /// How precisely one ray's split points are found (DESIGN §6.7). The `n`-th crossing of the
 /// ray (from 1) may cost up to `η_n = ε_R·6/(π² n²)` in any channel, so all of them together
 /// stay within `ε_R`: a crossing of point `k` with transmittance `T` in front is accepted with
@@ -252,7 +242,7 @@ pub fn for_each_crossing<T: Real>(
         let secant = |v: T| sa + (sb - sa) * ((v - va) / (vb - va));
         let mut lo = sa;
         if vb > va {
-            let range = upper(d, va)..lower(d, vb);
+            let range = count_le(d, va)..count_lt(d, vb);
             let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
             for i in range {
                 let stop = budget.next(i, v2);
@@ -264,7 +254,7 @@ pub fn for_each_crossing<T: Real>(
                 guess = d.get(i + 1).map_or(sb, |&next| r + (next - d[i]) / dv);
             }
         } else if vb < va {
-            let range = (upper(d, vb)..lower(d, va)).rev();
+            let range = (count_le(d, vb)..count_lt(d, va)).rev();
             let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
             for i in range {
                 let stop = budget.next(i, v2);

@@ -218,6 +218,18 @@ pub fn count_sorted<T: Copy>(d: &[T], pred: impl Fn(T) -> bool) -> usize {
     }
 }
 
+/// Number of values `<= v` in sorted `d` ([`count_sorted`]).
+#[inline(always)]
+pub fn count_le<T: Real>(d: &[T], v: T) -> usize {
+    count_sorted(d, |x| x <= v)
+}
+
+/// Number of values `< v` in sorted `d` ([`count_sorted`]).
+#[inline(always)]
+pub fn count_lt<T: Real>(d: &[T], v: T) -> usize {
+    count_sorted(d, |x| x < v)
+}
+
 /// A TF prepared for integration: points in working precision and N + 1 intervals, interval
 /// `k` spanning `[d[k−1], d[k]]` (interval 0 and N are the constant extrapolations).
 #[derive(Debug, Clone)]
@@ -345,12 +357,12 @@ impl<T: Real> TfTable<T> {
     /// Number of control points whose position is `<= v` (interval index just above `v`).
     #[inline(always)]
     pub fn upper(&self, v: T) -> usize {
-        count_sorted(&self.d, |x| x <= v)
+        count_le(&self.d, v)
     }
     /// Number of control points whose position is `< v` (interval index just below `v`).
     #[inline(always)]
     pub fn lower(&self, v: T) -> usize {
-        count_sorted(&self.d, |x| x < v)
+        count_lt(&self.d, v)
     }
 
     /// Identifies [`TfTable::empty_on`] (the support, in this precision): equal keys, equal
