@@ -56,7 +56,7 @@ pub struct MethodArgs {
     /// simpson | adaptive
     #[arg(long)]
     quadrature: Option<String>,
-    /// Simpson sub-intervals (implies --quadrature simpson when that is not given).
+    /// Simpson sub-intervals, an odd count rounded up to even (implies --quadrature simpson when that is not given)
     #[arg(long)]
     samples: Option<usize>,
     /// by_parts | direct: the integrand the split quadrature sees.
@@ -325,7 +325,24 @@ fn main() {
         Command::Convert { input, output } => convert(input, output),
     };
     if let Err(e) = r {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", message(&e));
         std::process::exit(1);
     }
+}
+
+/// The error and its causes, `: `-separated, leaving out a cause whose text the message before
+/// already ends with (the file errors name their cause in their own text).
+fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.ends_with(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }

@@ -14,12 +14,13 @@ fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-fn fails_with(args: &[&str], needle: &str) {
+fn fails_with(args: &[&str], needle: &str) -> String {
     let out = bin().args(args).output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(!out.status.success(), "{args:?} succeeded");
     assert!(err.contains(needle), "{args:?}: stderr does not mention {needle:?}: {err}");
     assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    err
 }
 
 #[test]
@@ -78,7 +79,9 @@ fn example_scene_equals_embedded_default() {
 
 #[test]
 fn bad_input_gives_clear_errors() {
-    fails_with(&["render", "/no/such/scene.json"], "/no/such/scene.json");
+    let err = fails_with(&["render", "/no/such/scene.json"], "/no/such/scene.json");
+    // The cause once, not once by the file error's text and again as its source.
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
     fails_with(&["render", "--size", "0x5"], "at least 1");
     fails_with(&["render", "--size", "10"], "WxH");
     fails_with(&["render", "--method", "magic", "--size", "4x4", "-o", "x.png"], "method");
@@ -147,7 +150,8 @@ fn bad_input_gives_clear_errors() {
             "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [5], "colors": [[1,1,1]]}}"#,
     )
     .unwrap();
-    fails_with(&["render", nan_scene.to_str().unwrap()], "not finite");
+    let err = fails_with(&["render", nan_scene.to_str().unwrap()], "not finite");
+    assert_eq!(err.matches("not finite").count(), 1, "{err}");
     let truncated = tmp("short.npy");
     std::fs::write(&truncated, &bytes[..bytes.len() - 3]).unwrap();
     let short_scene = tmp("short.json");

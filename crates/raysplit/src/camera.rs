@@ -84,7 +84,7 @@ impl Camera {
         }
         match projection {
             Projection::Perspective { fov_y } if !(fov_y > 0.0 && fov_y < 180.0) => {
-                return Err(invalid("camera.fov_y", format!("{fov_y}: must lie in (0, 180) degrees")));
+                return Err(invalid("camera.fov_y", format!("{fov_y:?}: must lie in (0, 180) degrees")));
             }
             Projection::Orthographic { height } if !(height.is_finite() && height > 0.0) => {
                 return Err(invalid(
@@ -133,10 +133,13 @@ impl Camera {
         height: usize,
     ) -> Result<Self> {
         if !yaw.is_finite() || !pitch.is_finite() || !(-90.0..=90.0).contains(&pitch) {
-            return Err(invalid("orbit.yaw/pitch", format!("yaw {yaw}, pitch {pitch}: finite, pitch in [−90, 90]")));
+            return Err(invalid(
+                "orbit.yaw/pitch",
+                format!("yaw {yaw:?}, pitch {pitch:?}: finite, pitch in [−90, 90]"),
+            ));
         }
         if !(fov_y > 0.0 && fov_y < 180.0) {
-            return Err(invalid("camera.fov_y", format!("{fov_y}: must lie in (0, 180) degrees")));
+            return Err(invalid("camera.fov_y", format!("{fov_y:?}: must lie in (0, 180) degrees")));
         }
         let (lo, hi) = bounds;
         let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0];
@@ -144,7 +147,7 @@ impl Camera {
         let fit = 1.1 / (fov_y.to_radians() / 2.0).sin();
         let dist = distance.unwrap_or(fit);
         if !(dist.is_finite() && dist > 0.0) {
-            return Err(invalid("orbit.distance", format!("{dist}: must be finite and > 0")));
+            return Err(invalid("orbit.distance", format!("{dist:?}: must be finite and > 0")));
         }
         let (y, p) = (yaw.to_radians(), pitch.to_radians());
         let dir = [p.cos() * y.cos(), p.cos() * y.sin(), p.sin()];

@@ -147,10 +147,10 @@ impl RenderOptions {
     /// Checks every option; errors name the option.
     pub fn validate(&self) -> Result<()> {
         if !(self.tolerance.is_finite() && self.tolerance > 0.0 && self.tolerance < 1.0) {
-            return Err(invalid("tolerance", format!("{}: must lie in (0, 1)", self.tolerance)));
+            return Err(invalid("tolerance", format!("{:?}: must lie in (0, 1)", self.tolerance)));
         }
         if !(self.step.is_finite() && self.step >= 1e-7 && self.step <= 1e3) {
-            return Err(invalid("step", format!("{} voxels: must lie in [1e-7, 1000]", self.step)));
+            return Err(invalid("step", format!("{:?} voxels: must lie in [1e-7, 1000]", self.step)));
         }
         if let Quadrature::Simpson(n) = self.quadrature {
             if !(1..=10_000).contains(&n) {

@@ -19,7 +19,7 @@ fn check_positions(field: &str, d: &[f64]) -> Result<()> {
     }
     for (i, x) in d.iter().enumerate() {
         if !x.is_finite() {
-            return Err(invalid(field, format!("position {i} is {x}; positions must be finite")));
+            return Err(invalid(field, format!("position {i} is {x:?}; positions must be finite")));
         }
         if i > 0 && *x <= d[i - 1] {
             return Err(invalid(
@@ -34,7 +34,7 @@ fn check_positions(field: &str, d: &[f64]) -> Result<()> {
 fn check_absorption(field: &str, a: &[f64]) -> Result<()> {
     for (i, x) in a.iter().enumerate() {
         if !x.is_finite() || *x < 0.0 {
-            return Err(invalid(field, format!("value {i} is {x}; absorption must be finite and ≥ 0")));
+            return Err(invalid(field, format!("value {i} is {x:?}; absorption must be finite and ≥ 0")));
         }
     }
     Ok(())
@@ -108,7 +108,7 @@ impl TransferFunction {
             return Err(invalid("peaks.centers", "no peaks given"));
         }
         if !width.is_finite() || width <= 0.0 {
-            return Err(invalid("peaks.width", format!("{width}: must be finite and > 0")));
+            return Err(invalid("peaks.width", format!("{width:?}: must be finite and > 0")));
         }
         let pick = |field: &str, n: usize| -> Result<()> {
             if n == 1 || n == centers.len() {
@@ -150,7 +150,7 @@ impl TransferFunction {
     /// Returns the TF with σ multiplied by `scale` (≥ 0, finite).
     pub fn with_opacity_scale(mut self, scale: f64) -> Result<Self> {
         if !scale.is_finite() || scale < 0.0 {
-            return Err(invalid("opacity_scale", format!("{scale}: must be finite and ≥ 0")));
+            return Err(invalid("opacity_scale", format!("{scale:?}: must be finite and ≥ 0")));
         }
         self.opacity_scale = scale;
         Ok(self)

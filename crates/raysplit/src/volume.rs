@@ -248,7 +248,7 @@ fn scan<S: Voxel>(v: &[S]) -> Result<(f64, f64)> {
     for (i, x) in v.iter().enumerate() {
         let x = x.to_f64();
         if !x.is_finite() {
-            return Err(invalid("volume.data", format!("value {x} at flat index {i} is not finite")));
+            return Err(invalid("volume.data", format!("value {x:?} at flat index {i} is not finite")));
         }
         lo = lo.min(x);
         hi = hi.max(x);
@@ -416,7 +416,7 @@ pub fn marschner_lobb(n: usize, fm: f64, alpha: f64) -> Result<Volume> {
         return Err(invalid("n", format!("{n}: must be in 2..=2048")));
     }
     if !fm.is_finite() || !alpha.is_finite() || alpha <= -1.0 {
-        return Err(invalid("fm/alpha", format!("fm = {fm}, alpha = {alpha}: must be finite, alpha > −1")));
+        return Err(invalid("fm/alpha", format!("fm = {fm:?}, alpha = {alpha:?}: must be finite, alpha > −1")));
     }
     let h = 2.0 / (n - 1) as f64;
     let mut data = Vec::with_capacity(n * n * n);
