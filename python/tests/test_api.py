@@ -179,6 +179,16 @@ def test_srgb_and_save(tmp_path, peaks_tf):
         (lambda: rs.Camera(eye=(0, 0, 1), target=(0, 0, 0), up=(0, 1, 0), width=0), "width"),
         (lambda: rs.Camera(eye=(0, 0, 1), target=(0, 0, 0), up=(0, 1, 0), fov_y=0), "fov_y"),
         (lambda: rs.marschner_lobb(1), "n"),
+        # Negative counts are ValueErrors naming the argument, not anonymous OverflowErrors.
+        (lambda: rs.marschner_lobb(-2), "invalid n"),
+        (lambda: rs.Camera(eye=(0, 0, 1), target=(0, 0, 0), up=(0, 1, 0), height=-1), "camera.height"),
+        (lambda: rs.Camera.orbit(rs.marschner_lobb(4), width=-8), "camera.width"),
+        (lambda: rs.Camera.orbit(rs.marschner_lobb(4), width=4, height=4).ray(0, -1), "pixel y"),
+        (lambda: rs.TransferFunction.from_colormap("viridis", range=(0, 1), samples=-3), "samples"),
+        (lambda: rs.load_scene(None, size=(-4, 4)), "size width"),
+        (lambda: rs.save_image("x.png", np.zeros((2, 2, 4), np.float32), bits=-8), "bits"),
+        (lambda: rs.to_srgb8(np.full((2, 2, 4), np.nan, np.float32)), "not finite"),
+        (lambda: rs.save_image("x.png", np.full((2, 2, 4), np.inf, np.float32)), "pixel .0, 0. channel 0"),
     ],
 )
 def test_bad_arguments_raise_value_error(call, match):
@@ -198,6 +208,9 @@ def test_bad_arguments_raise_value_error(call, match):
         ({"precision": "f16"}, "precision"),
         ({"emission": "x"}, "emission"),
         ({"threads": 0}, "threads"),
+        ({"threads": -1}, "invalid threads"),
+        ({"samples": -2}, "invalid samples"),
+        ({"table_size": -2, "method": "preintegrated"}, "invalid table_size"),
         ({"backend": "gpu", "method": "reference"}, "method"),
         ({"backend": "gpu", "shading": True}, "shading"),
         ({"backend": "tpu"}, "backend"),

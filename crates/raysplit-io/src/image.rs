@@ -27,7 +27,10 @@ impl ImageFormat {
             Some("npy") => Ok(ImageFormat::Npy),
             other => Err(IoError::Unsupported {
                 path: path.display().to_string(),
-                reason: format!("unknown image extension {other:?}; use .png or .npy"),
+                reason: match other {
+                    Some(e) => format!("unknown image extension \".{e}\"; use .png or .npy"),
+                    None => "no image extension; use .png or .npy".to_string(),
+                },
             }),
         }
     }
@@ -79,6 +82,25 @@ fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Re
 
 /// Saves an image in `format`. `background` (linear RGB) is used by the PNG formats only.
 pub fn save_image_as(path: &Path, img: &Image, format: ImageFormat, background: [f64; 3]) -> Result<()> {
+    if format != ImageFormat::Npy {
+        // A PNG has no value for NaN or infinity; converting would write a silently wrong pixel.
+        if let Some(i) = img.data.iter().position(|x| !x.is_finite()) {
+            let (px, c) = (i / 4, i % 4);
+            return Err(IoError::format(
+                path,
+                "image",
+                format!(
+                    "value {:?} at pixel ({}, {}) channel {c} is not finite",
+                    img.data[i],
+                    px % img.width,
+                    px / img.width
+                ),
+            ));
+        }
+        if let Some(b) = background.iter().find(|b| !b.is_finite()) {
+            return Err(IoError::format(path, "background", format!("{b:?} is not finite")));
+        }
+    }
     match format {
         ImageFormat::Png8 => write_png(path, img, png::BitDepth::Eight, &to_srgb8(img, background)),
         ImageFormat::Png16 => {
@@ -104,6 +126,21 @@ mod tests {
         assert!((linear_to_srgb(1.0) - 1.0).abs() < 1e-12);
         // 18 % grey is sRGB ≈ 0.4614.
         assert!((linear_to_srgb(0.18) - 0.4614).abs() < 1e-3);
+    }
+
+    #[test]
+    fn png_refuses_values_it_cannot_hold() {
+        let dir = std::env::temp_dir();
+        let img = Image { width: 2, height: 1, data: vec![0.0, 0.0, 0.0, 0.0, 0.5, f32::NAN, 0.0, 1.0] };
+        let err = save_image(&dir.join("raysplit-nan.png"), &img, [0.0; 3]).unwrap_err().to_string();
+        assert!(err.contains("NaN at pixel (1, 0) channel 1"), "{err}");
+        let ok = Image { width: 1, height: 1, data: vec![0.0; 4] };
+        let err = save_image(&dir.join("raysplit-bg.png"), &ok, [0.0, f64::INFINITY, 0.0]).unwrap_err().to_string();
+        assert!(err.contains("background"), "{err}");
+        // The float format keeps whatever it is given.
+        save_image(&dir.join("raysplit-nan.npy"), &img, [0.0; 3]).unwrap();
+        let err = save_image(&dir.join("raysplit.bmp"), &ok, [0.0; 3]).unwrap_err().to_string();
+        assert!(err.contains("\".bmp\""), "{err}");
     }
 
     #[test]

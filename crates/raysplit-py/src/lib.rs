@@ -51,6 +51,12 @@ fn value_err(field: &str, reason: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("invalid {field}: {reason}"))
 }
 
+/// A count or index from a Python int: taken as i64 so that a negative one is a ValueError
+/// naming the argument (an unsigned parameter would raise an OverflowError naming nothing).
+fn count(field: &str, v: i64) -> PyResult<usize> {
+    usize::try_from(v).map_err(|_| value_err(field, format!("{v}: must be ≥ 0")))
+}
+
 /// Runs `work` with the GIL released on a worker thread while this thread watches for
 /// signals; Ctrl-C cancels the render and raises KeyboardInterrupt.
 fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) -> PyResult<R> + Send) -> PyResult<R> {
@@ -295,7 +301,8 @@ impl PyVolume {
 /// 0.6
 #[pyfunction]
 #[pyo3(signature = (n, *, fm=6.0, alpha=0.25))]
-fn marschner_lobb(py: Python<'_>, n: usize, fm: f64, alpha: f64) -> PyResult<PyVolume> {
+fn marschner_lobb(py: Python<'_>, n: i64, fm: f64, alpha: f64) -> PyResult<PyVolume> {
+    let n = count("n", n)?;
     let vol = py.detach(|| raysplit::marschner_lobb(n, fm, alpha)).map_err(core_err)?;
     PyVolume::from_core(py, vol)
 }
@@ -410,9 +417,10 @@ impl PyTf {
         name: &str,
         range: (f64, f64),
         absorption: (f64, f64),
-        samples: usize,
+        samples: i64,
         opacity_scale: f64,
     ) -> PyResult<Self> {
+        let samples = count("samples", samples)?;
         if samples < 2 {
             return Err(value_err("samples", format!("{samples}: at least 2")));
         }
@@ -517,9 +525,10 @@ impl PyCamera {
         target: &Bound<'_, PyAny>,
         up: Option<&Bound<'_, PyAny>>,
         fov_y: f64,
-        width: usize,
-        height: usize,
+        width: i64,
+        height: i64,
     ) -> PyResult<Self> {
+        let (width, height) = (count("camera.width", width)?, count("camera.height", height)?);
         let up = up.map(|u| triple("camera.up", u)).transpose()?.unwrap_or([0.0, 0.0, 1.0]);
         let cam = raysplit::Camera::new(
             triple("camera.eye", eye)?,
@@ -542,9 +551,10 @@ impl PyCamera {
         target: &Bound<'_, PyAny>,
         view_height: f64,
         up: Option<&Bound<'_, PyAny>>,
-        width: usize,
-        height: usize,
+        width: i64,
+        height: i64,
     ) -> PyResult<Self> {
+        let (width, height) = (count("camera.width", width)?, count("camera.height", height)?);
         let up = up.map(|u| triple("camera.up", u)).transpose()?.unwrap_or([0.0, 0.0, 1.0]);
         let cam = raysplit::Camera::new(
             triple("camera.eye", eye)?,
@@ -568,16 +578,18 @@ impl PyCamera {
         pitch: f64,
         distance: Option<f64>,
         fov_y: f64,
-        width: usize,
-        height: usize,
+        width: i64,
+        height: i64,
     ) -> PyResult<Self> {
+        let (width, height) = (count("camera.width", width)?, count("camera.height", height)?);
         let cam = raysplit::Camera::orbit(volume.inner.bounds(), yaw, pitch, distance, fov_y, width, height)
             .map_err(core_err)?;
         Ok(PyCamera { inner: cam })
     }
 
     /// World ray (origin, unit direction) through the centre of pixel (x, y).
-    fn ray(&self, x: usize, y: usize) -> PyResult<(Tuple3, Tuple3)> {
+    fn ray(&self, x: i64, y: i64) -> PyResult<(Tuple3, Tuple3)> {
+        let (x, y) = (count("pixel x", x)?, count("pixel y", y)?);
         if x >= self.inner.width() || y >= self.inner.height() {
             return Err(value_err(
                 "pixel",
@@ -701,13 +713,15 @@ fn options(
     tolerance: f64,
     step: f64,
     quadrature: Option<&str>,
-    samples: Option<usize>,
+    samples: Option<i64>,
     precision: &str,
     emission: &str,
-    threads: Option<usize>,
+    threads: Option<i64>,
     backend: &str,
     modes: ModeArgs,
 ) -> PyResult<(RenderOptions, bool)> {
+    let samples = samples.map(|n| count("samples", n)).transpose()?;
+    let threads = threads.map(|n| count("threads", n)).transpose()?;
     let gpu = match backend {
         "cpu" => false,
         "gpu" => true,
@@ -790,18 +804,19 @@ fn render<'py>(
     tolerance: f64,
     step: f64,
     quadrature: Option<&str>,
-    samples: Option<usize>,
+    samples: Option<i64>,
     precision: &str,
     emission: &str,
-    threads: Option<usize>,
+    threads: Option<i64>,
     backend: &str,
-    table_size: usize,
+    table_size: i64,
     isovalues: Option<Vec<f64>>,
     iso_colors: Option<Vec<Vec<f64>>>,
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
     skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let table_size = count("table_size", table_size)?;
     let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
     let (opts, gpu) =
         options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
@@ -861,18 +876,19 @@ fn integrate_rays<'py>(
     tolerance: f64,
     step: f64,
     quadrature: Option<&str>,
-    samples: Option<usize>,
+    samples: Option<i64>,
     precision: &str,
     emission: &str,
-    threads: Option<usize>,
+    threads: Option<i64>,
     backend: &str,
-    table_size: usize,
+    table_size: i64,
     isovalues: Option<Vec<f64>>,
     iso_colors: Option<Vec<Vec<f64>>>,
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
     skip_empty: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let table_size = count("table_size", table_size)?;
     let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
     let (opts, gpu) =
         options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
@@ -908,6 +924,18 @@ fn image_from(img: &Bound<'_, PyAny>) -> PyResult<raysplit::Image> {
     Ok(raysplit::Image { width: shape[1], height: shape[0], data })
 }
 
+/// sRGB has no value for NaN or infinity: converting one would write a silently wrong pixel.
+fn finite(im: &raysplit::Image) -> PyResult<()> {
+    match im.data.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => {
+            let (px, c) = (i / 4, i % 4);
+            let at = format!("pixel ({}, {}) channel {c}", px % im.width, px / im.width);
+            Err(value_err("img", format!("value {:?} at {at} is not finite", im.data[i])))
+        }
+    }
+}
+
 /// Composites a premultiplied linear RGBA image over ``background`` (linear RGB) and encodes
 /// 8-bit sRGB: uint8 array (H, W, 3). The same conversion the CLI's PNG writer uses.
 #[pyfunction]
@@ -918,6 +946,7 @@ fn to_srgb8<'py>(
     background: (f64, f64, f64),
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let im = image_from(img)?;
+    finite(&im)?;
     let bytes = raysplit_io::to_srgb8(&im, [background.0, background.1, background.2]);
     PyArray1::from_vec(py, bytes).reshape([im.height, im.width, 3])
 }
@@ -930,7 +959,7 @@ fn save_image(
     path: std::path::PathBuf,
     img: &Bound<'_, PyAny>,
     background: (f64, f64, f64),
-    bits: u32,
+    bits: i64,
 ) -> PyResult<()> {
     let im = image_from(img)?;
     let fmt = raysplit_io::ImageFormat::from_path(&path).map_err(io_err)?;
@@ -939,6 +968,9 @@ fn save_image(
         (raysplit_io::ImageFormat::Png8, 16) => raysplit_io::ImageFormat::Png16,
         (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
     };
+    if fmt != raysplit_io::ImageFormat::Npy {
+        finite(&im)?;
+    }
     raysplit_io::image::save_image_as(&path, &im, fmt, [background.0, background.1, background.2]).map_err(io_err)
 }
 
@@ -949,8 +981,9 @@ fn save_image(
 fn load_scene<'py>(
     py: Python<'py>,
     path: Option<std::path::PathBuf>,
-    size: Option<(usize, usize)>,
+    size: Option<(i64, i64)>,
 ) -> PyResult<(PyVolume, PyTf, PyCamera, Bound<'py, PyDict>)> {
+    let size = size.map(|(w, h)| Ok::<_, PyErr>((count("size width", w)?, count("size height", h)?))).transpose()?;
     let scene = match &path {
         Some(p) => raysplit_io::Scene::load(p).map_err(io_err)?,
         None => raysplit_io::Scene::default_scene(),
