@@ -1,11 +1,16 @@
 """The Python API: behaviour, closed forms, every dtype and layout, errors."""
 
 import math
+import os
+import tempfile
 
 import numpy as np
 import pytest
 
 import raysplit as rs
+
+# Where a refused image would have gone (nothing may appear in the working directory).
+SCRATCH_PNG = os.path.join(tempfile.gettempdir(), "raysplit-refused.png")
 
 
 def closed_form(sigma, length, rgb):
@@ -186,9 +191,9 @@ def test_srgb_and_save(tmp_path, peaks_tf):
         (lambda: rs.Camera.orbit(rs.marschner_lobb(4), width=4, height=4).ray(0, -1), "pixel y"),
         (lambda: rs.TransferFunction.from_colormap("viridis", range=(0, 1), samples=-3), "samples"),
         (lambda: rs.load_scene(None, size=(-4, 4)), "size width"),
-        (lambda: rs.save_image("x.png", np.zeros((2, 2, 4), np.float32), bits=-8), "bits"),
+        (lambda: rs.save_image(SCRATCH_PNG, np.zeros((2, 2, 4), np.float32), bits=-8), "bits"),
         (lambda: rs.to_srgb8(np.full((2, 2, 4), np.nan, np.float32)), "not finite"),
-        (lambda: rs.save_image("x.png", np.full((2, 2, 4), np.inf, np.float32)), "pixel .0, 0. channel 0"),
+        (lambda: rs.save_image(SCRATCH_PNG, np.full((2, 2, 4), np.inf, np.float32)), "pixel .0, 0. channel 0"),
     ],
 )
 def test_bad_arguments_raise_value_error(call, match):
