@@ -8,6 +8,17 @@ use crate::tf::{count_le, count_lt, Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
 use crate::volume::{Grid, Voxel};
 
+thread_local! {
+    /// Empty cells this thread's rays have tested by their corners for want of a cell mask: the
+    /// work a mask would have saved (read per tile by the renderer, to decide when one pays).
+    static UNMASKED_EMPTY: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many empty cells this thread's rays have tested by their corners so far (no cell mask).
+pub(crate) fn unmasked_empty_cells() -> u64 {
+    UNMASKED_EMPTY.with(std::cell::Cell::get)
+}
+
 /// Quadrature of the emission on each split segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Quadrature {
@@ -608,6 +619,7 @@ pub fn cells<'a, T: Real, S: Voxel>(
                 hi = fmax(hi, c);
             }
             if skip(lo, hi) {
+                UNMASKED_EMPTY.with(|n| n.set(n.get() + 1));
                 return None;
             }
         }

@@ -1,13 +1,13 @@
 //! Rendering: methods and options, images in parallel tiles, batches of arbitrary rays.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
 use crate::accel::{CellMask, EmptySpace};
 use crate::camera::{norm, Camera};
 use crate::error::{invalid, Error, Result};
-use crate::integrate::{integrate_ray, Emission, Quadrature, Ray, RayParams};
+use crate::integrate::{integrate_ray, unmasked_empty_cells, Emission, Quadrature, Ray, RayParams};
 use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
@@ -439,7 +439,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             && !(opts.method == Method::ScaleInvariant && opts.si_stepping);
     // The cell mask costs one pass over all cells: worth building only when the rays will visit
     // many more cells than that (an image), not for a handful of rays through a large volume;
-    // one the volume kept from an earlier render with the same test is used by any render.
+    // one the volume kept from an earlier render with the same test is used by any render, and
+    // renders without one count what it would have saved, so that repeated renders build it
+    // once that exceeds its cost (Volume::cell_mask).
     let cells_total: usize = grid.dims.iter().map(|n| n - 1).product();
     let longest = *grid.dims.iter().max().unwrap_or(&2);
     let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
@@ -448,22 +450,24 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         match &iso {
             Some(iso) => {
                 let blocks = mg.blocks_without(&iso.values);
-                let cells = vol.cell_mask(iso.empty_key(), mask_pays, || {
+                let key = iso.empty_key();
+                let cells = vol.cell_mask(key.clone(), mask_pays, || {
                     CellMask::build::<T, S>(&grid, &blocks, |lo, hi| iso.none_in(lo, hi))
                 });
-                (blocks, cells)
+                (blocks, cells, key)
             }
             None => {
                 let blocks = mg.empty_blocks(&table);
-                let cells = vol.cell_mask(table.empty_key(), mask_pays, || {
+                let key = table.empty_key();
+                let cells = vol.cell_mask(key.clone(), mask_pays, || {
                     CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
                 });
-                (blocks, cells)
+                (blocks, cells, key)
             }
         }
     });
     let empty =
-        masks.as_ref().map(|(b, c)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_deref() });
+        masks.as_ref().map(|(b, c, _)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_deref() });
     let ctx = RayCtx {
         method: opts.method,
         si_stepping: opts.si_stepping,
@@ -480,6 +484,8 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let spacing = vol.spacing();
     let total = rays.count();
     let done = AtomicUsize::new(0);
+    // Empty cells tested by their corners (no cell mask), summed per tile.
+    let unmasked = AtomicU64::new(0);
     let one = |i: usize| {
         let (o_w, d_w) = rays.ray(i);
         let (o, d, dw) = grid_ray(origin, spacing, dims, o_w, d_w);
@@ -492,16 +498,22 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         }
     };
     let cancelled = || ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed));
+    // Runs a tile's or chunk's rays, counting the empty cells they test without a mask.
+    let counted = |work: &mut dyn FnMut()| {
+        let before = unmasked_empty_cells();
+        work();
+        unmasked.fetch_add(unmasked_empty_cells() - before, Ordering::Relaxed);
+    };
     // Each ray's result depends on that ray alone, so any thread count and any order give the
     // same image.
     const TILE: usize = 16;
     // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
     let bands_pay = |w: usize| w > 0 && total / (TILE * w) >= 4 * rayon::current_num_threads();
-    if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
+    let result = if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
         // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
         // the same cells, and a tile's rows follow each other while those cells' corners are
         // still in cache (scanline order left them behind a whole image row earlier).
-        return out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
+        out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
             let first = band * TILE * w;
             let n_rows = rows.len() / w;
             for x0 in (0..w).step_by(TILE) {
@@ -509,28 +521,37 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                 if cancelled() {
                     return Err(Error::Cancelled);
                 }
-                for (r, row) in rows.chunks_mut(w).enumerate() {
-                    for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
-                        *slot = one(first + r * w + x);
+                counted(&mut || {
+                    for (r, row) in rows.chunks_mut(w).enumerate() {
+                        for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
+                            *slot = one(first + r * w + x);
+                        }
                     }
-                }
+                });
                 finish(n_rows * TILE.min(w - x0));
             }
             Ok(())
-        });
+        })
+    } else {
+        // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
+        const CHUNK: usize = 256;
+        out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
+            if cancelled() {
+                return Err(Error::Cancelled);
+            }
+            counted(&mut || {
+                for (j, slot) in chunk.iter_mut().enumerate() {
+                    *slot = one(ci * CHUNK + j);
+                }
+            });
+            finish(chunk.len());
+            Ok(())
+        })
+    };
+    if let Some((_, None, key)) = masks {
+        vol.owe_cell_mask(key, unmasked.into_inner());
     }
-    // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
-    const CHUNK: usize = 256;
-    out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
-        if cancelled() {
-            return Err(Error::Cancelled);
-        }
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            *slot = one(ci * CHUNK + j);
-        }
-        finish(chunk.len());
-        Ok(())
-    })
+    result
 }
 
 fn dispatch<O: Send + Copy + Default>(
@@ -594,4 +615,42 @@ pub fn integrate_rays(
     let mut out = vec![[0f64; 4]; origins.len()];
     dispatch(vol, tf, opts, &ListRays(origins, directions), ctrl, &mut out, |c| c.map(f64::from), |c| c)?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repeated_renders_build_the_cell_mask_once_it_pays() {
+        // Few rays through a volume: one render does not build the mask, but renders with the
+        // same test that together have tested as many empty cells by their corners as the
+        // volume has cells do; a render with another TF starts its own count. The image stays
+        // the same bit for bit throughout.
+        let vol = crate::marschner_lobb(32, 6.0, 0.25).unwrap();
+        let peaks = |c: f64| TransferFunction::peaks(&[c, c + 0.3], 0.002, &[1000.0], &[[1.0, 0.5, 0.2]]).unwrap();
+        let (tf, other) = (peaks(0.25), peaks(0.3));
+        let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 24, 24).unwrap();
+        let (opts, ctrl) = (RenderOptions::default(), RenderControl::default());
+        let first = render(&vol, &tf, &cam, &opts, &ctrl).unwrap();
+        assert!(first.data.iter().any(|&x| x > 0.02), "empty image");
+        assert!(!vol.has_cell_mask(), "a single small render built the mask");
+        let same = |img: &Image| first.data.iter().zip(&img.data).all(|(a, b)| a.to_bits() == b.to_bits());
+        // Another TF in between restarts the count: alternating never builds a mask here (the
+        // same TF in a row builds it within 20 renders, below).
+        for i in 0..20 {
+            render(&vol, &other, &cam, &opts, &ctrl).unwrap();
+            assert!(same(&render(&vol, &tf, &cam, &opts, &ctrl).unwrap()), "alternating render {i} differs");
+            assert!(!vol.has_cell_mask(), "alternating TFs built a mask after {} renders", 2 * i + 3);
+        }
+        // The same TF in a row accumulates until the mask is built.
+        let mut renders = 0;
+        while !vol.has_cell_mask() {
+            assert!(renders < 200, "no mask after {renders} renders");
+            assert!(same(&render(&vol, &tf, &cam, &opts, &ctrl).unwrap()), "render {renders} differs");
+            renders += 1;
+        }
+        assert!(renders > 1 && renders < 20, "the mask was built after {renders} renders");
+        assert!(same(&render(&vol, &tf, &cam, &opts, &ctrl).unwrap()), "masked image differs");
+    }
 }

@@ -214,8 +214,15 @@ pub fn trilinear<T: Real>(c: &[T; 8], f: [T; 3]) -> T {
     lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
 }
 
-/// A cell mask and the key of the emptiness test it was built for.
-type KeptMask = (Vec<u64>, Arc<crate::accel::CellMask>);
+/// What a volume keeps of its cell masks between renders.
+#[derive(Default)]
+struct MaskCache {
+    /// The last mask built, with the key of the emptiness test it holds.
+    kept: Option<(Vec<u64>, Arc<crate::accel::CellMask>)>,
+    /// For a test without a mask: how many empty cells its renders have tested by their
+    /// corners so far, the work a mask would have saved.
+    owed: Option<(Vec<u64>, u64)>,
+}
 
 /// A scalar volume: values at grid vertices, placed in the world by spacing and origin.
 #[derive(Clone)]
@@ -226,8 +233,8 @@ pub struct Volume {
     origin: [f64; 3],
     range: (f64, f64),
     macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
-    /// The last cell mask built, with the key of its emptiness test.
-    cell_mask: Arc<std::sync::Mutex<Option<KeptMask>>>,
+    /// The last cell mask built, and the work renders without one have done.
+    cell_mask: Arc<std::sync::Mutex<MaskCache>>,
 }
 
 impl std::fmt::Debug for Volume {
@@ -324,28 +331,55 @@ impl Volume {
 
     /// The cell mask for the emptiness test identified by `key`: the one kept from the last
     /// render when the key matches (a new camera over the same volume and transfer function),
-    /// else, when building one pays (`pays`), built by `build` and kept in its place.
+    /// else, when building one pays, built by `build` and kept in its place. It pays when this
+    /// render's rays will visit many cells (`pays`), or once earlier renders with the same test
+    /// have tested as many empty cells by their corners as the volume has cells
+    /// ([`Volume::owe_cell_mask`]): a mask costs about one such test per cell, so by then
+    /// building it costs less than going without has cost already, and however many renders
+    /// follow, the total stays within about twice that of the better choice in hindsight (the
+    /// rule of ski rental).
     pub(crate) fn cell_mask(
         &self,
         key: Vec<u64>,
         pays: bool,
         build: impl FnOnce() -> crate::accel::CellMask,
     ) -> Option<Arc<crate::accel::CellMask>> {
-        if let Ok(kept) = self.cell_mask.lock() {
-            if let Some((k, m)) = kept.as_ref() {
+        let cells: u64 = self.dims.iter().map(|&n| n as u64 - 1).product();
+        let mut pays = pays;
+        if let Ok(cache) = self.cell_mask.lock() {
+            if let Some((k, m)) = cache.kept.as_ref() {
                 if *k == key {
                     return Some(Arc::clone(m));
                 }
             }
+            pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && *n >= cells);
         }
         if !pays {
             return None;
         }
         let m = Arc::new(build());
-        if let Ok(mut kept) = self.cell_mask.lock() {
-            *kept = Some((key, Arc::clone(&m)));
+        if let Ok(mut cache) = self.cell_mask.lock() {
+            cache.kept = Some((key, Arc::clone(&m)));
+            cache.owed = None;
         }
         Some(m)
+    }
+
+    /// Records that a render with the emptiness test `key` and no cell mask tested `n` empty
+    /// cells by their corners (see [`Volume::cell_mask`]).
+    pub(crate) fn owe_cell_mask(&self, key: Vec<u64>, n: u64) {
+        if let Ok(mut cache) = self.cell_mask.lock() {
+            match cache.owed.as_mut() {
+                Some((k, total)) if *k == key => *total = total.saturating_add(n),
+                _ => cache.owed = Some((key, n)),
+            }
+        }
+    }
+
+    /// Whether the volume keeps a cell mask (for tests of when one is built).
+    #[cfg(test)]
+    pub(crate) fn has_cell_mask(&self) -> bool {
+        self.cell_mask.lock().is_ok_and(|c| c.kept.is_some())
     }
 
     /// Takes the storage out (e.g. to hand its memory to another owner).
