@@ -624,7 +624,7 @@ mod tests {
     #[test]
     fn repeated_renders_build_the_cell_mask_once_it_pays() {
         // Few rays through a volume: one render does not build the mask, but renders with the
-        // same test that together have tested as many empty cells by their corners as the
+        // same test that together have tested half as many empty cells by their corners as the
         // volume has cells do; a render with another TF starts its own count. The image stays
         // the same bit for bit throughout.
         let vol = crate::marschner_lobb(32, 6.0, 0.25).unwrap();

@@ -333,11 +333,11 @@ impl Volume {
     /// render when the key matches (a new camera over the same volume and transfer function),
     /// else, when building one pays, built by `build` and kept in its place. It pays when this
     /// render's rays will visit many cells (`pays`), or once earlier renders with the same test
-    /// have tested as many empty cells by their corners as the volume has cells
-    /// ([`Volume::owe_cell_mask`]): a mask costs about one such test per cell, so by then
-    /// building it costs less than going without has cost already, and however many renders
-    /// follow, the total stays within about twice that of the better choice in hindsight (the
-    /// rule of ski rental).
+    /// have tested half as many empty cells by their corners as the volume has cells
+    /// ([`Volume::owe_cell_mask`]): such a test costs about twice what building the mask costs
+    /// per cell (13 against 6.6 ns of CPU time, Marschner–Lobb 512³), so by then going without
+    /// has cost what the mask does, and however many renders follow, the total stays within
+    /// about twice that of the better choice in hindsight (the rule of ski rental).
     pub(crate) fn cell_mask(
         &self,
         key: Vec<u64>,
@@ -352,7 +352,7 @@ impl Volume {
                     return Some(Arc::clone(m));
                 }
             }
-            pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && *n >= cells);
+            pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && n.saturating_mul(2) >= cells);
         }
         if !pays {
             return None;
