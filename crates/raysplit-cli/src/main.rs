@@ -317,6 +317,10 @@ pub fn describe(o: &RenderOptions) -> String {
 }
 
 fn main() {
+    if let Err(e) = raysplit::cpu_check() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Render(a) => render(a),

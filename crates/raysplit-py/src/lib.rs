@@ -1018,6 +1018,7 @@ fn gpu_info(py: Python<'_>) -> PyResult<String> {
 /// The compiled core of the ``raysplit`` package.
 #[pymodule]
 fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    raysplit::cpu_check().map_err(pyo3::exceptions::PyImportError::new_err)?;
     m.add_class::<PyVolume>()?;
     m.add_class::<PyTf>()?;
     m.add_class::<PyCamera>()?;

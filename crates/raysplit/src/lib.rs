@@ -28,3 +28,44 @@ pub use render::{
 };
 pub use tf::TransferFunction;
 pub use volume::{marschner_lobb, marschner_lobb_value, DType, Volume, VolumeData, VoxelBuffer};
+
+/// Checks this processor against the instruction set the build was compiled for (x86-64-v2 on
+/// x86-64, set in `.cargo/config.toml`): an error naming what is missing, where running on would
+/// stop at an illegal instruction. The CLI and the Python module call it first.
+pub fn cpu_check() -> std::result::Result<(), String> {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse4.2"))]
+    {
+        let missing: Vec<&str> = [
+            ("sse3", std::arch::is_x86_feature_detected!("sse3")),
+            ("ssse3", std::arch::is_x86_feature_detected!("ssse3")),
+            ("sse4.1", std::arch::is_x86_feature_detected!("sse4.1")),
+            ("sse4.2", std::arch::is_x86_feature_detected!("sse4.2")),
+            ("popcnt", std::arch::is_x86_feature_detected!("popcnt")),
+        ]
+        .into_iter()
+        .filter_map(|(name, present)| (!present).then_some(name))
+        .collect();
+        if !missing.is_empty() {
+            return Err(format!(
+                "this build of raysplit needs an x86-64-v2 processor; this one lacks {}. Rebuild for \
+                 it with RUSTFLAGS=\"-C target-cpu=native\"",
+                missing.join(", ")
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn this_processor_runs_this_build() {
+        // The build level of `.cargo/config.toml` is in effect (a RUSTFLAGS variable replaces it).
+        #[cfg(target_arch = "x86_64")]
+        #[allow(clippy::assertions_on_constants)]
+        {
+            assert!(cfg!(target_feature = "sse4.2"), "built below x86-64-v2: is RUSTFLAGS set?");
+        }
+        assert_eq!(super::cpu_check(), Ok(()));
+    }
+}
