@@ -56,7 +56,7 @@ pub struct MethodArgs {
     /// simpson | adaptive
     #[arg(long)]
     quadrature: Option<String>,
-    /// Simpson sub-intervals, an odd count rounded up to even (implies --quadrature simpson when that is not given)
+    /// Simpson sub-intervals, an odd count rounded up to even (implies --quadrature simpson when that is not given).
     #[arg(long)]
     samples: Option<usize>,
     /// by_parts | direct: the integrand the split quadrature sees.

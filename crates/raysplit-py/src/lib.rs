@@ -780,9 +780,10 @@ fn options(
 /// ``step``: voxels (stepping). ``quadrature``: "adaptive" (default) or "simpson";
 /// ``samples``: Simpson sub-intervals, odd rounded up to even (alone it implies "simpson").
 /// ``precision``: "f64" (default) or "f32". ``emission``: "by_parts" (default) or "direct".
-/// ``threads``: worker threads (default all cores). ``backend``: "cpu" (default) or "gpu" (split and stepping in
-/// f32 on any Vulkan/Metal/DX12 device; ``precision`` and ``threads`` do not apply there; no
-/// device raises RuntimeError, a volume beyond the device's limits ValueError).
+/// ``threads``: worker threads (default all cores). ``backend``: "cpu" (default) or "gpu"
+/// (split and stepping in f32 on any Vulkan/Metal/DX12 device; ``precision`` and ``threads``
+/// do not apply there; no device raises RuntimeError, a volume beyond the device's limits
+/// ValueError).
 ///
 /// >>> import raysplit as rs
 /// >>> vol = rs.marschner_lobb(16)
