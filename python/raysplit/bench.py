@@ -78,6 +78,19 @@ def timed(fn, repeats: int = 3):
     return out, best
 
 
+def timed_pair(fa, fb, repeats: int = 5):
+    """Fastest seconds of ``fa`` and of ``fb``, run alternately ``repeats`` times each: a ratio
+    of two settings (threads, skipping) from side-by-side runs, so that a slow phase of this
+    noisy machine falls on both."""
+    best = [math.inf, math.inf]
+    for _ in range(repeats):
+        for i, fn in enumerate((fa, fb)):
+            t0 = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best[0], best[1]
+
+
 def error_row(img, ref) -> dict:
     x, frac = metrics.rec_curve(img, ref)
     return {
@@ -374,10 +387,10 @@ def perf_section(cfg: dict, progress: Progress) -> dict:
 
     cam = rs.Camera.orbit(vol, width=size, height=size)
     rs.render(vol, tf, cam)  # warm up: builds the macro grid once
-    one, two = t(vol, cam, threads=1), t(vol, cam, threads=2)
+    one, two = timed_pair(lambda: rs.render(vol, tf, cam, threads=1), lambda: rs.render(vol, tf, cam, threads=2))
     progress.step("perf: threads")
     out["threads"] = {"1": one, "2": two, "speedup": one / two}
-    on, off = t(vol, cam), t(vol, cam, skip_empty=False)
+    on, off = timed_pair(lambda: rs.render(vol, tf, cam), lambda: rs.render(vol, tf, cam, skip_empty=False))
     progress.step("perf: empty-space skipping")
     out["skip_empty"] = {"on": on, "off": off, "speedup": off / on}
     rows = []
@@ -520,7 +533,8 @@ def markdown(report: dict) -> str:
             "",
             f"## Performance ({p['scene']})",
             "",
-            "Times under 1 s here and above are the fastest of three runs.",
+            "Times under 1 s here and above are the fastest of three runs; the thread and"
+            " skipping pairs are the fastest of five runs each, the two settings alternating.",
             "",
             f"- threads: 1 → {p['threads']['1']:.3f} s, 2 → {p['threads']['2']:.3f} s ({p['threads']['speedup']:.2f}×)",
             f"- empty-space skipping: on {p['skip_empty']['on']:.3f} s, off {p['skip_empty']['off']:.3f} s ({p['skip_empty']['speedup']:.2f}×)",
