@@ -16,7 +16,7 @@ pub const DEFAULT_SCENE: &str = include_str!("default_scene.json");
 
 /// A whole scene.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, expecting = "a scene object: volume, transfer_function, and optionally camera and render")]
 pub struct Scene {
     /// Where the values come from.
     pub volume: VolumeSpec,
@@ -35,7 +35,12 @@ pub struct Scene {
 
 /// The volume of a scene.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(
+    tag = "type",
+    rename_all = "snake_case",
+    deny_unknown_fields,
+    expecting = r#"a volume object with "type": "marschner_lobb" or "file""#
+)]
 pub enum VolumeSpec {
     /// The synthetic Marschner–Lobb volume.
     MarschnerLobb {
@@ -75,7 +80,12 @@ fn default_one() -> f64 {
 
 /// The transfer function of a scene.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(
+    tag = "type",
+    rename_all = "snake_case",
+    deny_unknown_fields,
+    expecting = r#"a transfer_function object with "type": "points", "axes" or "peaks""#
+)]
 pub enum TfSpec {
     /// One list of control points.
     Points {
@@ -117,7 +127,12 @@ pub enum TfSpec {
 
 /// The camera of a scene.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(
+    tag = "type",
+    rename_all = "snake_case",
+    deny_unknown_fields,
+    expecting = r#"a camera object with "type": "orbit" or "look_at""#
+)]
 pub enum CameraSpec {
     /// Orbit around the volume's centre, +z up.
     Orbit {
@@ -189,7 +204,7 @@ impl Default for CameraSpec {
 
 /// Render options of a scene; every field optional.
 #[derive(Debug, Clone, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, expecting = "a render object of method options (method, tolerance, step, ...)")]
 pub struct RenderSpec {
     /// `split`, `stepping` or `reference`.
     pub method: Option<String>,
@@ -223,10 +238,19 @@ fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
     move |source| IoError::Invalid { path: path.display().to_string(), source }
 }
 
+/// A JSON error in the schema's words rather than Rust's (`usize`, `f64`, a list where a tagged
+/// object belongs).
+fn plain(e: &serde_json::Error) -> String {
+    e.to_string()
+        .replace("expected usize", "expected a whole number ≥ 0")
+        .replace("expected f64", "expected a number")
+        .replace("expected variant identifier", r#"expected an object with a "type""#)
+}
+
 impl Scene {
     /// Parses a scene from JSON text; `origin` names it in errors, `base_dir` resolves paths.
     pub fn parse(text: &str, origin: &Path, base_dir: &Path) -> Result<Self> {
-        let mut s: Scene = serde_json::from_str(text).map_err(|e| IoError::format(origin, "scene", e.to_string()))?;
+        let mut s: Scene = serde_json::from_str(text).map_err(|e| IoError::format(origin, "scene", plain(&e)))?;
         s.base_dir = base_dir.to_path_buf();
         Ok(s)
     }
@@ -440,5 +464,30 @@ mod tests {
         let text = r#"{"volume": {"type": "marschner_lobb", "n": 8}, "transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [1], "colors": [[1,1,1]]}, "rendr": {}}"#;
         let e = Scene::parse(text, Path::new("s.json"), Path::new(".")).unwrap_err();
         assert!(e.to_string().contains("rendr"), "{e}");
+    }
+
+    #[test]
+    fn schema_errors_speak_the_schema() {
+        // Wrong kinds of value are named in the scene format's words, not as Rust types.
+        let tf = r#""transfer_function": {"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [1], "colors": [[1,1,1]]}"#;
+        for (text, want) in [
+            (format!(r#"{{"volume": 3, {tf}}}"#), r#"expected a volume object with "type""#),
+            (
+                r#"{"volume": {"type": "marschner_lobb"}, "transfer_function": "x"}"#.to_string(),
+                "transfer_function object",
+            ),
+            (format!(r#"{{"volume": {{"type": "marschner_lobb"}}, {tf}, "camera": 1}}"#), "camera object"),
+            (
+                format!(r#"{{"volume": {{"type": "marschner_lobb"}}, {tf}, "camera": [1]}}"#),
+                r#"an object with a "type""#,
+            ),
+            (format!(r#"{{"volume": {{"type": "marschner_lobb"}}, {tf}, "render": 0}}"#), "render object"),
+            (format!(r#"{{"volume": {{"type": "marschner_lobb", "n": -4}}, {tf}}}"#), "expected a whole number ≥ 0"),
+            (format!(r#"{{"volume": {{"type": "marschner_lobb", "fm": true}}, {tf}}}"#), "expected a number"),
+        ] {
+            let e = Scene::parse(&text, Path::new("s.json"), Path::new(".")).unwrap_err().to_string();
+            assert!(e.contains(want), "{text}: {e}");
+            assert!(!e.contains("Spec") && !e.contains("usize") && !e.contains("f64"), "{text}: {e}");
+        }
     }
 }
