@@ -95,7 +95,8 @@ pub fn read_raw_json(path: &Path) -> Result<Volume> {
         path.with_extension("json")
     };
     let text = std::fs::read_to_string(&sidecar).map_err(|e| IoError::os(&sidecar, e))?;
-    let s: Sidecar = serde_json::from_str(&text).map_err(|e| IoError::format(&sidecar, "sidecar", e.to_string()))?;
+    let s: Sidecar =
+        serde_json::from_str(&text).map_err(|e| IoError::format(&sidecar, "sidecar", crate::json_error(&e)))?;
     let raw = match &s.file {
         Some(f) => sidecar.parent().unwrap_or(Path::new(".")).join(f),
         None if sidecar == path => sidecar.with_extension("raw"),

@@ -50,6 +50,16 @@ pub enum IoError {
     },
 }
 
+/// A JSON error in the file format's words rather than Rust's (`usize`, `f64`, a list where a
+/// tagged object belongs).
+pub(crate) fn json_error(e: &serde_json::Error) -> String {
+    e.to_string()
+        .replace("expected usize", "expected a whole number ≥ 0")
+        .replace("expected u64", "expected a whole number ≥ 0")
+        .replace("expected f64", "expected a number")
+        .replace("expected variant identifier", r#"expected an object with a "type""#)
+}
+
 impl IoError {
     pub(crate) fn os(path: &std::path::Path, source: std::io::Error) -> Self {
         IoError::Os { path: path.display().to_string(), source }

@@ -238,19 +238,11 @@ fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
     move |source| IoError::Invalid { path: path.display().to_string(), source }
 }
 
-/// A JSON error in the schema's words rather than Rust's (`usize`, `f64`, a list where a tagged
-/// object belongs).
-fn plain(e: &serde_json::Error) -> String {
-    e.to_string()
-        .replace("expected usize", "expected a whole number ≥ 0")
-        .replace("expected f64", "expected a number")
-        .replace("expected variant identifier", r#"expected an object with a "type""#)
-}
-
 impl Scene {
     /// Parses a scene from JSON text; `origin` names it in errors, `base_dir` resolves paths.
     pub fn parse(text: &str, origin: &Path, base_dir: &Path) -> Result<Self> {
-        let mut s: Scene = serde_json::from_str(text).map_err(|e| IoError::format(origin, "scene", plain(&e)))?;
+        let mut s: Scene =
+            serde_json::from_str(text).map_err(|e| IoError::format(origin, "scene", crate::json_error(&e)))?;
         s.base_dir = base_dir.to_path_buf();
         Ok(s)
     }
