@@ -190,7 +190,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ));
         }
     }
-    println!("{md}");
+    crate::print_out(&format!("{md}\n"))?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let json: Vec<serde_json::Value> = rows

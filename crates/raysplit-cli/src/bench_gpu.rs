@@ -195,7 +195,7 @@ pub fn run(quick: bool, ct: Option<&Path>, out: Option<&PathBuf>) -> Result<()> 
             f(r.mse)
         );
     }
-    println!("{md}");
+    crate::print_out(&format!("{md}\n"))?;
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let json = serde_json::json!({ "adapter": g.adapter_name(), "cpu_threads": cores, "rows": rows });

@@ -240,7 +240,19 @@ fn render(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// Writes `text` to stdout. A closed pipe (`raysplit info FILE | head -3`) ends the program
+/// quietly, as Unix tools do, where `println!` would panic.
+pub(crate) fn print_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        r => r.context("writing to stdout"),
+    }
+}
+
 fn info(file: &std::path::Path) -> Result<()> {
+    use std::fmt::Write as _;
     let start = Instant::now();
     let vol = raysplit_io::load_volume(file, None, None)?;
     let secs = start.elapsed().as_secs_f64();
@@ -249,20 +261,22 @@ fn info(file: &std::path::Path) -> Result<()> {
     let s = vol.spacing();
     let o = vol.origin();
     let (b0, b1) = vol.bounds();
-    println!("file:     {}", file.display());
-    println!("shape:    ({nz}, {ny}, {nx})  (nz, ny, nx); {} voxels", nx * ny * nz);
-    println!("dtype:    {}", vol.dtype().name());
-    println!("spacing:  ({}, {}, {})  (x, y, z)", s[0], s[1], s[2]);
-    println!("origin:   ({}, {}, {})", o[0], o[1], o[2]);
-    println!("bounds:   ({:.4}, {:.4}, {:.4}) – ({:.4}, {:.4}, {:.4})", b0[0], b0[1], b0[2], b1[0], b1[1], b1[2]);
-    println!("range:    {lo} … {hi}");
-    println!("read in:  {secs:.3} s");
-    println!("histogram (16 bins):");
+    // Written out in one go (see `print_out`).
+    let mut t = String::new();
+    writeln!(t, "file:     {}", file.display())?;
+    writeln!(t, "shape:    ({nz}, {ny}, {nx})  (nz, ny, nx); {} voxels", nx * ny * nz)?;
+    writeln!(t, "dtype:    {}", vol.dtype().name())?;
+    writeln!(t, "spacing:  ({}, {}, {})  (x, y, z)", s[0], s[1], s[2])?;
+    writeln!(t, "origin:   ({}, {}, {})", o[0], o[1], o[2])?;
+    writeln!(t, "bounds:   ({:.4}, {:.4}, {:.4}) – ({:.4}, {:.4}, {:.4})", b0[0], b0[1], b0[2], b1[0], b1[1], b1[2])?;
+    writeln!(t, "range:    {lo} … {hi}")?;
+    writeln!(t, "read in:  {secs:.3} s")?;
+    writeln!(t, "histogram (16 bins):")?;
     for (i, (edge, count)) in histogram(&vol, 16).iter().enumerate() {
         let bar = "#".repeat((count * 40).div_ceil(vol_count(&vol).max(1)).min(40));
-        println!("  {i:2} ≥ {edge:>12.4}  {count:>10}  {bar}");
+        writeln!(t, "  {i:2} ≥ {edge:>12.4}  {count:>10}  {bar}")?;
     }
-    Ok(())
+    print_out(&t)
 }
 
 fn vol_count(vol: &raysplit::Volume) -> usize {

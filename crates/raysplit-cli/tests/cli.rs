@@ -269,3 +269,20 @@ fn gpu_backend_from_the_cli() {
     // Both within ε = 1e-3 of the exact image (the default scene's tolerance).
     assert!(err < 2e-3, "GPU and CPU differ by {err}");
 }
+
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    // `raysplit info FILE | head -1`: the reader goes away before the output is written; the
+    // tool must end without a panic (println! panics on a broken pipe).
+    let mut child = bin()
+        .args(["info", root().join("tests/fixtures/ct-head-crop.nrrd").to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.status.success(), "{:?}: {err}", out.status);
+}
