@@ -59,9 +59,13 @@ pub struct NpyHeader {
     pub data_offset: usize,
 }
 
+/// The text after `key:` in the header, a Python dict literal (numpy writes single quotes; the
+/// format allows any literal, so double-quoted keys are read too).
 fn dict_value<'a>(path: &Path, h: &'a str, key: &str) -> Result<&'a str> {
-    let k = format!("'{key}'");
-    let i = h.find(&k).ok_or_else(|| IoError::format(path, "npy header", format!("no {k} key")))?;
+    let (i, k) = [format!("'{key}'"), format!("\"{key}\"")]
+        .into_iter()
+        .find_map(|k| h.find(&k).map(|i| (i, k)))
+        .ok_or_else(|| IoError::format(path, "npy header", format!("no '{key}' key")))?;
     let rest = h[i + k.len()..].trim_start();
     let rest =
         rest.strip_prefix(':').ok_or_else(|| IoError::format(path, "npy header", format!("no ':' after {k}")))?;
@@ -81,9 +85,9 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<NpyHeader> {
     let h = bytes.get(start..start + len).ok_or_else(|| IoError::format(path, "npy header", "truncated header"))?;
     let h = std::str::from_utf8(h).map_err(|_| IoError::format(path, "npy header", "not text"))?;
     let descr = dict_value(path, h, "descr")?;
-    let descr = descr
-        .strip_prefix('\'')
-        .and_then(|s| s.split('\'').next())
+    let descr = [b'\'', b'"']
+        .iter()
+        .find_map(|&q| descr.strip_prefix(char::from(q)).and_then(|s| s.split(char::from(q)).next()))
         .ok_or_else(|| IoError::format(path, "descr", "not a quoted string (structured dtypes are not supported)"))?
         .to_string();
     let fortran_order = dict_value(path, h, "fortran_order")?.starts_with("True");

@@ -143,6 +143,27 @@ fn nrrd_and_npy_round_trip_every_dtype() {
     }
 }
 
+#[test]
+fn npy_header_with_double_quotes() {
+    // The header is any Python dict literal; numpy writes single quotes, other writers may not.
+    let mut h = r#"{"descr": "<u2", "fortran_order": False, "shape": (2, 2, 3), }"#.to_string();
+    while (10 + h.len() + 1) % 64 != 0 {
+        h.push(' ');
+    }
+    h.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(h.as_bytes());
+    for i in 0..12u16 {
+        bytes.extend_from_slice(&(i * 7).to_le_bytes());
+    }
+    let p = tmp("double-quoted.npy");
+    std::fs::write(&p, &bytes).unwrap();
+    let v = load_volume(&p, None, None).unwrap();
+    assert_eq!((v.dims(), v.dtype().name()), ([3, 2, 2], "uint16"));
+    assert_eq!(values(&v), (0..12).map(|i| f64::from(i * 7)).collect::<Vec<_>>());
+}
+
 fn nrrd_bytes(header: &str, data: &[u8]) -> Vec<u8> {
     let mut b = header.as_bytes().to_vec();
     b.extend_from_slice(data);
