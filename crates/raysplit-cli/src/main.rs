@@ -343,24 +343,7 @@ fn main() {
         Command::Convert { input, output } => convert(input, output),
     };
     if let Err(e) = r {
-        eprintln!("error: {}", message(&e));
+        eprintln!("error: {e:#}");
         std::process::exit(1);
     }
-}
-
-/// The error and its causes, `: `-separated, leaving out a cause whose text the message before
-/// already ends with (the file errors name their cause in their own text).
-fn message(e: &anyhow::Error) -> String {
-    let mut out = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if out.ends_with(&text) {
-            continue;
-        }
-        if !out.is_empty() {
-            out.push_str(": ");
-        }
-        out.push_str(&text);
-    }
-    out
 }

@@ -12,7 +12,7 @@ use crate::samples::{checked_count, expect_end, read_samples, Scalar};
 use crate::{IoError, Result};
 
 fn invalid(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
-    move |source| IoError::Invalid { path: path.display().to_string(), source }
+    move |error| IoError::Invalid { path: path.display().to_string(), error }
 }
 
 fn check_len(path: &Path, file_len: u64, offset: u64, need: u64) -> Result<()> {

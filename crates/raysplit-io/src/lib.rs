@@ -15,12 +15,15 @@ pub use scene::{load_volume, Scene, DEFAULT_SCENE};
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The operating system refused (missing file, permissions, disk full).
-    #[error("{path}: {source}")]
+    ///
+    /// The cause is part of the message and not also a `source()`, so that printing the
+    /// error with its chain (`{:#}`) names it once.
+    #[error("{path}: {error}")]
     Os {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file exists but its content is not what its format requires.
     #[error("{path}: {field}: {reason}")]
@@ -41,12 +44,12 @@ pub enum IoError {
         reason: String,
     },
     /// The content is well-formed but the core rejects it (NaN values, bad TF, ...).
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Invalid {
         /// The file.
         path: String,
-        /// The core's error.
-        source: raysplit::Error,
+        /// The core's error (in the message, not a `source()`: see [`IoError::Os`]).
+        error: raysplit::Error,
     },
 }
 
@@ -61,8 +64,8 @@ pub(crate) fn json_error(e: &serde_json::Error) -> String {
 }
 
 impl IoError {
-    pub(crate) fn os(path: &std::path::Path, source: std::io::Error) -> Self {
-        IoError::Os { path: path.display().to_string(), source }
+    pub(crate) fn os(path: &std::path::Path, error: std::io::Error) -> Self {
+        IoError::Os { path: path.display().to_string(), error }
     }
     pub(crate) fn format(path: &std::path::Path, field: &str, reason: impl Into<String>) -> Self {
         IoError::Format { path: path.display().to_string(), field: field.to_string(), reason: reason.into() }

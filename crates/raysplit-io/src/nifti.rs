@@ -243,7 +243,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         data
     };
     Volume::new(data, h.dims, h.spacing, h.origin)
-        .map_err(|source| IoError::Invalid { path: path.display().to_string(), source })
+        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
 }
 
 /// The `.img` beside a `.hdr` (or `.hdr.gz` → `.img.gz`, falling back to uncompressed).

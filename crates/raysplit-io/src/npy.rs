@@ -184,5 +184,5 @@ pub fn read_volume(path: &Path, spacing: [f64; 3], origin: [f64; 3]) -> Result<V
     };
     let [nz, ny, nx] = shape;
     Volume::new(data, [nx, ny, nz], spacing, origin)
-        .map_err(|source| IoError::Invalid { path: path.display().to_string(), source })
+        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
 }

@@ -302,7 +302,7 @@ pub fn read(path: &Path) -> Result<Volume> {
         }
     };
     Volume::new(data, h.sizes, h.spacing, h.origin)
-        .map_err(|source| IoError::Invalid { path: path.display().to_string(), source })
+        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
 }
 
 /// Writes a volume as an attached NRRD, gzip-compressed when `gzip`.

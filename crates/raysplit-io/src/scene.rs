@@ -235,7 +235,7 @@ pub struct RenderSpec {
 }
 
 fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
-    move |source| IoError::Invalid { path: path.display().to_string(), source }
+    move |error| IoError::Invalid { path: path.display().to_string(), error }
 }
 
 impl Scene {
@@ -418,7 +418,7 @@ pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 
     let o = origin.unwrap_or(vol.origin());
     let dims = vol.dims();
     Volume::new(vol.into_data(), dims, s, o)
-        .map_err(|source| IoError::Invalid { path: path.display().to_string(), source })
+        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
 }
 
 /// Saves a volume by extension: `.nrrd` (gzip), `.nhdr` is not written; `.npy`.
