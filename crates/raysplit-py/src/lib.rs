@@ -925,18 +925,6 @@ fn image_from(img: &Bound<'_, PyAny>) -> PyResult<raysplit::Image> {
     Ok(raysplit::Image { width: shape[1], height: shape[0], data })
 }
 
-/// sRGB has no value for NaN or infinity: converting one would write a silently wrong pixel.
-fn finite(im: &raysplit::Image) -> PyResult<()> {
-    match im.data.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(i) => {
-            let (px, c) = (i / 4, i % 4);
-            let at = format!("pixel ({}, {}) channel {c}", px % im.width, px / im.width);
-            Err(value_err("img", format!("value {:?} at {at} is not finite", im.data[i])))
-        }
-    }
-}
-
 /// Composites a premultiplied linear RGBA image over ``background`` (linear RGB) and encodes
 /// 8-bit sRGB: uint8 array (H, W, 3). The same conversion the CLI's PNG writer uses.
 #[pyfunction]
@@ -947,7 +935,7 @@ fn to_srgb8<'py>(
     background: (f64, f64, f64),
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let im = image_from(img)?;
-    finite(&im)?;
+    raysplit_io::image::check_finite(&im, [background.0, background.1, background.2]).map_err(core_err)?;
     let bytes = raysplit_io::to_srgb8(&im, [background.0, background.1, background.2]);
     PyArray1::from_vec(py, bytes).reshape([im.height, im.width, 3])
 }
@@ -969,9 +957,6 @@ fn save_image(
         (raysplit_io::ImageFormat::Png8, 16) => raysplit_io::ImageFormat::Png16,
         (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
     };
-    if fmt != raysplit_io::ImageFormat::Npy {
-        finite(&im)?;
-    }
     raysplit_io::image::save_image_as(&path, &im, fmt, [background.0, background.1, background.2]).map_err(io_err)
 }
 
