@@ -9,14 +9,14 @@ import sys
 import time
 
 import raysplit as rs
+from raysplit.bench import peaks_tf
 
 
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 256
     views = int(sys.argv[2]) if len(sys.argv) > 2 else 12
     vol = rs.marschner_lobb(n)
-    colors = [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]]
-    tf = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.002, 1000.0, colors)
+    tf = peaks_tf(0.002)  # the harness's narrow peaks
     times = []
     for i in range(views):
         cam = rs.Camera.orbit(vol, yaw=30 + 10 * i, pitch=25, width=512, height=512)

@@ -359,7 +359,7 @@ impl<T: Real> IsoTable<T> {
     /// cell mask and the per-cell skip, which must agree.
     #[inline(always)]
     pub fn none_in(&self, lo: T, hi: T) -> bool {
-        let first = self.values.partition_point(|&v| v < lo);
+        let first = crate::tf::count_lt(&self.values, lo);
         first >= self.values.len() || self.values[first] > hi
     }
 }
