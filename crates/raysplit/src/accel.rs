@@ -68,27 +68,37 @@ impl MacroGrid {
     }
 }
 
+/// How far a ray leaps from a cell whose surroundings are empty (cells per axis): from a cell
+/// with no non-empty cell within `LEAP` cells on any axis, the ray leaves that `(2·LEAP + 1)³`
+/// cube in one jump. Measured (narrow peaks, CT head): leaping only there is as fast as leaping
+/// the exact distance from every cell at least 4 away, and smaller leaps cost more than they
+/// save: a leap costs a few steps' work.
+pub const LEAP: usize = 7;
+
 /// Per-cell emptiness as bit sets, one padded row of 64-bit words per (y, z) cell row: bit set
 /// when σ = 0 on the cell's corner range, computed with the same arithmetic as the per-cell test
 /// of the integrators, so consulting it instead skips the same cells. Beside each row lie the
-/// same cells' bits of "the block is empty" (set cells only), so a walk learns both from one
-/// running bit index.
+/// same cells' "far" bits: set when every cell within [`LEAP`] cells on each axis is empty too
+/// (cells outside the volume count as empty: a ray leaves the box before reaching them), so a
+/// ray there can leap out of that cube. A walk learns both from one running bit index.
 #[derive(Debug, Clone)]
 pub struct CellMask {
     /// Words per row of cells along x (of each of the two bit sets).
     pub words_per_row: usize,
     /// Cells along y.
     pub ny: usize,
-    /// Per row: `words_per_row` words of cell bits, then as many of block bits.
+    /// Per row: `words_per_row` words of cell bits, then as many of far bits.
     pub bits: Vec<u64>,
 }
 
 impl CellMask {
-    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows, and
-    /// marks the cells of the blocks `empty_blocks` leaves empty ([`MacroGrid::empty_blocks`]
-    /// order); those cells are empty too. Each row first takes the range of the four vertices
-    /// above each x (shared by the two cells on either side), so a cell costs two comparisons
-    /// instead of fourteen.
+    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows (cells of
+    /// the blocks `empty_blocks` leaves empty, in [`MacroGrid::empty_blocks`] order, are empty
+    /// without a test); each row first takes the range of the four vertices above each x
+    /// (shared by the two cells on either side), so a cell costs two comparisons instead of
+    /// fourteen. The far bits are the cell bits eroded by the cube of radius [`LEAP`]:
+    /// separable, one axis after the other, each by shifted ANDs of radius 1, 2 and 4 (whose
+    /// Minkowski sum is the segment of radius 7), on whole words.
     pub fn build<T: Real, S: Voxel>(
         grid: &Grid<'_, S>,
         empty_blocks: &[bool],
@@ -99,12 +109,12 @@ impl CellMask {
         let (cx, cy, cz) = (nx - 1, ny - 1, nz - 1);
         let bdims = [cx, cy, cz].map(|c| c.div_ceil(BLOCK));
         let wpr = cx.div_ceil(64);
-        let mut bits = vec![0u64; 2 * wpr * cy * cz];
-        bits.par_chunks_mut(2 * wpr).enumerate().for_each_init(
+        // Cell bits, and the far bits being eroded, each as rows of `wpr` words.
+        let mut cells = vec![0u64; wpr * cy * cz];
+        cells.par_chunks_mut(wpr).enumerate().for_each_init(
             || vec![(T::zero(), T::zero()); nx],
             |cols, (row, words)| {
                 let (j, k) = (row % cy, row / cy);
-                let (cells, blocks) = words.split_at_mut(wpr);
                 let rows = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)].map(|(j, k)| nx * (j + ny * k));
                 for (i, col) in cols.iter_mut().enumerate() {
                     let v = rows.map(|r| grid.data[r + i].to_real::<T>());
@@ -114,17 +124,54 @@ impl CellMask {
                 for i in 0..cx {
                     let bit = 1 << (i % 64);
                     if empty_blocks[block_row + i / BLOCK] {
-                        blocks[i / 64] |= bit;
-                        cells[i / 64] |= bit;
+                        words[i / 64] |= bit;
                         continue;
                     }
                     let (lo, hi) = (fmin(cols[i].0, cols[i + 1].0), fmax(cols[i].1, cols[i + 1].1));
                     if empty(lo, hi) {
-                        cells[i / 64] |= bit;
+                        words[i / 64] |= bit;
                     }
+                }
+                // Past the last cell the row counts as empty (for the erosion).
+                if cx % 64 != 0 {
+                    words[wpr - 1] |= !0 << (cx % 64);
                 }
             },
         );
+        let mut far = cells.clone();
+        // Along x, within each row.
+        far.par_chunks_mut(wpr).for_each_init(Vec::new, |src, row| {
+            for shift in [1, 2, 4] {
+                src.clear();
+                src.extend_from_slice(row);
+                for (w, out) in row.iter_mut().enumerate() {
+                    *out &= shifted_word(src, w, shift) & shifted_word(src, w, -shift);
+                }
+            }
+        });
+        // Along y and z: AND with the rows `shift` away on either side (row r = j + cy·k is
+        // `rows_per` rows from its neighbour along the axis), those outside the volume empty.
+        let n_rows = cy * cz;
+        for (rows_per, along) in [(1, cy), (cy, cz)] {
+            for shift in [1, 2, 4] {
+                let src = far.clone();
+                far.par_chunks_mut(wpr).enumerate().for_each(|(row, out)| {
+                    let at = row / rows_per % along;
+                    for other in [at.checked_sub(shift), Some(at + shift).filter(|&o| o < along)].into_iter().flatten()
+                    {
+                        let from = row + other * rows_per - at * rows_per;
+                        for (o, &v) in out.iter_mut().zip(&src[wpr * from..wpr * (from + 1)]) {
+                            *o &= v;
+                        }
+                    }
+                });
+            }
+        }
+        let mut bits = vec![0u64; 2 * wpr * n_rows];
+        bits.par_chunks_mut(2 * wpr).enumerate().for_each(|(row, words)| {
+            words[..wpr].copy_from_slice(&cells[wpr * row..wpr * (row + 1)]);
+            words[wpr..].copy_from_slice(&far[wpr * row..wpr * (row + 1)]);
+        });
         CellMask { words_per_row: wpr, ny: cy, bits }
     }
 
@@ -137,9 +184,9 @@ impl CellMask {
     pub fn bit(&self, pos: usize) -> bool {
         (self.bits[pos / 64] >> (pos % 64)) & 1 == 1
     }
-    /// Whether the block of the cell at bit position `pos` is empty.
+    /// Whether every cell within [`LEAP`] cells of the one at bit position `pos` is empty.
     #[inline(always)]
-    pub fn block_bit(&self, pos: usize) -> bool {
+    pub fn far_bit(&self, pos: usize) -> bool {
         (self.bits[pos / 64 + self.words_per_row] >> (pos % 64)) & 1 == 1
     }
     /// Whether `cell` is empty.
@@ -147,6 +194,26 @@ impl CellMask {
     pub fn get(&self, cell: [usize; 3]) -> bool {
         let [s0, s1, s2] = self.strides();
         self.bit(cell[0] * s0 + cell[1] * s1 + cell[2] * s2)
+    }
+    /// Whether `cell`'s far bit is set.
+    #[inline(always)]
+    pub fn get_far(&self, cell: [usize; 3]) -> bool {
+        let [s0, s1, s2] = self.strides();
+        self.far_bit(cell[0] * s0 + cell[1] * s1 + cell[2] * s2)
+    }
+}
+
+/// Word `w` of the bit row `src` moved so that bit `i` holds the row's bit `i + shift` (bits
+/// past either end read as set: outside the volume is empty).
+#[inline]
+fn shifted_word(src: &[u64], w: usize, shift: isize) -> u64 {
+    let word = |i: isize| if i >= 0 && (i as usize) < src.len() { src[i as usize] } else { !0 };
+    let (q, r) = (shift.div_euclid(64), shift.rem_euclid(64) as u32);
+    let (lo, hi) = (word(w as isize + q), word(w as isize + q + 1));
+    if r == 0 {
+        lo
+    } else {
+        (lo >> r) | (hi << (64 - r))
     }
 }
 
@@ -197,23 +264,19 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
     fn next(&mut self) -> Option<Self::Item> {
         let Some(es) = self.empty else { return self.walk.next() };
         if let Some(m) = es.cells {
-            // Most steps land in cells the mask marks empty (a cell in an empty block is
-            // masked too): test the mask first, by the walk's running bit index, and the
-            // block, to jump over it, only then.
+            // Most steps land in cells the mask marks empty: step over those by the walk's
+            // running bit index, and leap out of the empty cube around those far from any
+            // other.
             loop {
+                self.walk.step_while(|pos| m.bit(pos) && !m.far_bit(pos));
                 if self.walk.is_done() {
                     return None;
                 }
-                let pos = self.walk.lin();
-                if !m.bit(pos) {
+                if !m.bit(self.walk.lin()) {
                     return self.walk.next();
                 }
-                if m.block_bit(pos) {
-                    if !self.walk.skip_block(BLOCK) {
-                        return None;
-                    }
-                } else {
-                    self.walk.next()?;
+                if !self.walk.skip_around(LEAP) {
+                    return None;
                 }
             }
         }
@@ -232,40 +295,75 @@ mod tests {
     use super::*;
 
     #[test]
-    fn cell_mask_holds_each_cells_test() {
-        let dims = [70, 5, 4];
-        let mut x = 0.141_421_f64;
-        // A ramp along x with noise: some cells' ranges meet the band, some do not.
-        let data: Vec<u16> = (0..dims[0] * dims[1] * dims[2])
-            .map(|n| {
-                x = (x * 9301.0 + 0.49297).fract();
-                ((n % dims[0]) * 13) as u16 + (x * 40.0) as u16
-            })
-            .collect();
-        let grid = Grid { data: &data[..], dims };
-        // Empty where the range misses [420, 480]: a cell's full corner range decides.
-        let test = |lo: f32, hi: f32| hi < 420.0 || lo > 480.0;
-        // 9 × 1 × 1 blocks; blocks 1 and 6 (cells 8..16 and 48..56 along x) given as empty.
-        let blocks: Vec<bool> = (0..9).map(|b| b == 1 || b == 6).collect();
-        let m = CellMask::build::<f32, _>(&grid, &blocks, test);
-        let [sx, sy, sz] = m.strides();
-        let mut n_empty = 0;
-        for k in 0..dims[2] - 1 {
-            for j in 0..dims[1] - 1 {
-                for i in 0..dims[0] - 1 {
-                    let c = grid.corners::<f32>([i, j, k]);
-                    let lo = c.iter().copied().fold(f32::INFINITY, f32::min);
-                    let hi = c.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let in_empty_block = blocks[i / BLOCK];
-                    let pos = i * sx + j * sy + k * sz;
-                    assert_eq!(m.get([i, j, k]), test(lo, hi) || in_empty_block, "cell {i} {j} {k}");
-                    assert_eq!(m.bit(pos), m.get([i, j, k]), "cell {i} {j} {k} by position");
-                    assert_eq!(m.block_bit(pos), in_empty_block, "block of cell {i} {j} {k}");
-                    n_empty += usize::from(test(lo, hi) && !in_empty_block);
-                }
+    fn cell_mask_holds_each_cells_test_and_far_bits() {
+        // Sides that are not multiples of the block nor of a word, one of them shorter than
+        // the leap. A ramp along x with noise: some cells' ranges meet the band, some do not;
+        // and rare hot vertices far from the band, each making its 8 cells non-empty, so that
+        // distances to the nearest non-empty cell vary along every axis.
+        for dims in [[70, 31, 27], [40, 20, 5]] {
+            let mut x = 0.141_421_f64;
+            let data: Vec<u16> = (0..dims[0] * dims[1] * dims[2])
+                .map(|n| {
+                    x = (x * 9301.0 + 0.49297).fract();
+                    let ramp = ((n % dims[0]) * 13 % 600) as u16 + (x * 40.0) as u16;
+                    if x > 0.9995 {
+                        450
+                    } else if ramp > 400 {
+                        ramp + 200
+                    } else {
+                        ramp
+                    }
+                })
+                .collect();
+            let grid = Grid { data: &data[..], dims };
+            // Empty where the range misses [420, 480]: a cell's full corner range decides.
+            let test = |lo: f32, hi: f32| hi < 420.0 || lo > 480.0;
+            // Blocks 1 and 6 along x (cells 8..16 and 48..56) given as empty.
+            let bx = (dims[0] - 1).div_ceil(BLOCK);
+            let blocks: Vec<bool> = (0..bx * (dims[1] - 1).div_ceil(BLOCK) * (dims[2] - 1).div_ceil(BLOCK))
+                .map(|b| b % bx == 1 || b % bx == 6)
+                .collect();
+            let m = CellMask::build::<f32, _>(&grid, &blocks, test);
+            let cdims = dims.map(|n| n - 1);
+            let cells: Vec<[usize; 3]> = (0..cdims[2])
+                .flat_map(|k| (0..cdims[1]).flat_map(move |j| (0..cdims[0]).map(move |i| [i, j, k])))
+                .collect();
+            // By definition: not empty when the corner range meets the band outside an empty block.
+            let full = |c: [usize; 3]| {
+                let v = grid.corners::<f32>(c);
+                let lo = v.iter().copied().fold(f32::INFINITY, f32::min);
+                let hi = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                !test(lo, hi)
+                    && !blocks[c[0] / BLOCK + bx * (c[1] / BLOCK + (dims[1] - 1).div_ceil(BLOCK) * (c[2] / BLOCK))]
+            };
+            let full_cells: Vec<[usize; 3]> = cells.iter().copied().filter(|&c| full(c)).collect();
+            let [sx, sy, sz] = m.strides();
+            let mut seen = [[0usize; 2]; 3];
+            for &c in &cells {
+                // The chessboard distance to the nearest such cell.
+                let dist = full_cells
+                    .iter()
+                    .map(|f| (0..3).map(|a| c[a].abs_diff(f[a])).max().unwrap_or(0))
+                    .min()
+                    .unwrap_or(usize::MAX);
+                let pos = c[0] * sx + c[1] * sy + c[2] * sz;
+                assert_eq!(m.get(c), dist > 0, "cell {c:?}");
+                assert_eq!(m.bit(pos), dist > 0, "cell {c:?} by position");
+                assert_eq!(m.get_far(c), dist > LEAP, "far bit of cell {c:?} (distance {dist})");
+                assert_eq!(m.far_bit(pos), dist > LEAP, "far bit of cell {c:?} by position");
+                let class = if dist == 0 {
+                    0
+                } else if dist <= LEAP {
+                    1
+                } else {
+                    2
+                };
+                seen[class][usize::from(c[0] % 64 == 63 || c[0] % 64 == 0)] += 1;
             }
+            // Each outcome occurs, and empty and far cells at the words' ends (of rows longer than one).
+            let ends = dims[0] < 66 || (seen[1][1] > 0 && seen[2][1] > 0);
+            assert!(seen.iter().all(|c| c[0] > 0) && ends, "{dims:?}: {seen:?}");
         }
-        assert!(n_empty > 10 && n_empty < 69 * 4 * 3 - 10, "{n_empty} empty: a test of both outcomes");
     }
 
     #[test]

@@ -175,20 +175,43 @@ impl<T: Real> CellWalk<T> {
     }
 
     /// Skips the rest of the current macro-cell block of `block` cells per edge without
-    /// yielding its segments. The walk's state afterwards is exactly the one that walking
-    /// through would have left (the same crossing-time formula, the same tie rule), so the
-    /// segments that follow are bit-identical. Returns false when the ray ends in the block.
+    /// yielding its segments (see [`CellWalk::skip_to`]). Returns false when the ray ends in
+    /// the block.
     #[inline]
     pub fn skip_block(&mut self, block: usize) -> bool {
-        // The block's exit time: the nearest far block face over the moving axes.
+        let far = std::array::from_fn(|a| {
+            let b0 = (self.cell[a] as usize / block * block) as isize;
+            if self.step[a] > 0 {
+                (b0 + block as isize - 1).min(self.last[a])
+            } else {
+                b0
+            }
+        });
+        self.skip_to(far)
+    }
+
+    /// Skips the cells within `h` cells of the current one on each axis without yielding their
+    /// segments (see [`CellWalk::skip_to`]). Returns false when the ray ends among them.
+    #[inline]
+    pub fn skip_around(&mut self, h: usize) -> bool {
+        let h = h as isize;
+        let far = std::array::from_fn(|a| (self.cell[a] + self.step[a] * h).clamp(0, self.last[a]));
+        self.skip_to(far)
+    }
+
+    /// Skips ahead to where the ray leaves the box of cells from the current one to `far` (per
+    /// axis, the last cell in the walk direction). The walk's state afterwards is exactly the
+    /// one that walking through would have left (the same crossing-time formula, the same tie
+    /// rule), so the segments that follow are bit-identical. Returns false when the ray ends
+    /// in the box.
+    #[inline]
+    fn skip_to(&mut self, far: [isize; 3]) -> bool {
+        // The exit time: the nearest far face over the moving axes.
         let mut t_bx = T::infinity();
         for a in 0..3 {
-            if self.step[a] == 0 {
-                continue;
+            if self.step[a] != 0 {
+                t_bx = t_bx.min(self.plane_time(a, far[a]));
             }
-            let b0 = (self.cell[a] as usize / block * block) as isize;
-            let far = if self.step[a] > 0 { (b0 + block as isize - 1).min(self.last[a]) } else { b0 };
-            t_bx = t_bx.min(self.plane_time(a, far));
         }
         if self.done || t_bx >= self.t_exit {
             self.done = true;
@@ -209,6 +232,36 @@ impl<T: Real> CellWalk<T> {
         }
         self.t_cur = self.t_cur.max(t_bx);
         true
+    }
+
+    /// Steps over cells while `skip(lin)` holds for the current one (see
+    /// [`CellWalk::with_strides`]), without yielding their segments: the state afterwards is the
+    /// one `next` would have left. The loop runs on a copy of the state, kept in registers.
+    #[inline(always)]
+    pub fn step_while(&mut self, skip: impl Fn(usize) -> bool) {
+        let mut w = *self;
+        while !w.done && skip(w.lin as usize) {
+            w.step();
+        }
+        *self = w;
+    }
+
+    /// One step of `next` without its segment.
+    #[inline(always)]
+    fn step(&mut self) {
+        let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
+        let mut leave = tn >= self.t_exit;
+        for a in 0..3 {
+            let hit = self.t_next[a] == tn;
+            let c = self.cell[a] + if hit { self.step[a] } else { 0 };
+            leave |= hit & (c == self.out[a]);
+            let t = self.plane_time(a, c);
+            self.cell[a] = c;
+            self.lin += if hit { self.dlin[a] } else { 0 };
+            self.t_next[a] = if hit { t } else { self.t_next[a] };
+        }
+        self.done = leave;
+        self.t_cur = tn;
     }
 
     /// Crossing time of the far plane of cell `c` along axis `a` (in the walk direction).

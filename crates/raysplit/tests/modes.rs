@@ -323,14 +323,19 @@ fn kept_cell_mask_serves_only_its_own_test() {
 #[test]
 fn empty_space_skipping_is_bit_identical() {
     // Narrow peaks leave most blocks and cells empty; skipping them must change no bit. The
-    // small volume under a large image also builds the per-render cell mask.
-    for (n, w, h) in [(40, 48, 40), (12, 64, 48)] {
+    // two small volumes under a large image also build the per-render cell mask; one peak near
+    // the top of the value range leaves wide empty regions, which rays leap across.
+    for (n, w, h, centres, width) in [
+        (40, 48, 40, &[0.25, 0.5, 0.75][..], 0.002),
+        (12, 64, 48, &[0.25, 0.5, 0.75], 0.002),
+        (20, 128, 96, &[0.9], 0.05),
+    ] {
         let vol = raysplit::marschner_lobb(n, 6.0, 0.25).unwrap();
         let tf = TransferFunction::peaks(
-            &[0.25, 0.5, 0.75],
-            0.002,
+            centres,
+            width,
             &[1000.0],
-            &[[1.0, 0.3, 0.1], [0.2, 0.9, 0.3], [0.1, 0.3, 1.0]],
+            &[[1.0, 0.3, 0.1], [0.2, 0.9, 0.3], [0.1, 0.3, 1.0]][..centres.len()],
         )
         .unwrap();
         let cam = raysplit::Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, w, h).unwrap();

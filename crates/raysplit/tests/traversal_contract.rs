@@ -102,3 +102,64 @@ fn corner_through_diagonal_visits_diagonal_cells_only() {
     let cells: Vec<_> = CellWalk::new([-2.0f64; 3], [1.0; 3], dims, t0, t1).map(|s| s.cell).collect();
     assert_eq!(cells, (0..5).map(|i| [i, i, i]).collect::<Vec<_>>());
 }
+
+/// Skipping the cells within `h` of the `i`-th segment's (`skip_around`) leaves the walk
+/// exactly where walking on would reach the first cell outside that cube: the same segments
+/// after it, bit for bit; and stepping while a predicate of the running index holds
+/// (`step_while`) yields the walk's own segments from the first cell that fails it.
+fn check_skips(o: [f64; 3], d: [f64; 3], dims: [usize; 3], i: usize, h: usize) -> Result<(), TestCaseError> {
+    let Some((t0, t1)) = box_interval(o, d, dims) else { return Ok(()) };
+    let all: Vec<_> = CellWalk::new(o, d, dims, t0, t1).collect();
+    let i = i % all.len();
+    let c = all[i].cell;
+    let inside = |cell: [usize; 3]| (0..3).all(|a| cell[a].abs_diff(c[a]) <= h);
+    let m = (i..all.len()).find(|&k| !inside(all[k].cell));
+    let mut w = CellWalk::new(o, d, dims, t0, t1);
+    for _ in 0..i {
+        w.next();
+    }
+    prop_assert_eq!(w.cell(), c);
+    let went_on = w.skip_around(h);
+    match m {
+        Some(m) if went_on => {
+            let rest: Vec<_> = w.collect();
+            prop_assert_eq!(&rest[..], &all[m..], "after skipping {} cells around segment {}", h, i);
+        }
+        // The ray ends in the cube, but for a zero-length last segment at the exit.
+        Some(m) => prop_assert!(m + 1 == all.len() && all[m].t1 == all[m].t0, "stopped with segments left"),
+        None => prop_assert!(!went_on, "went on past the exit"),
+    }
+    // step_while over the running index (x-fastest strides of the cell grid).
+    let strides = [1, dims[0] - 1, (dims[0] - 1) * (dims[1] - 1)];
+    let lin = |cell: [usize; 3]| (0..3).map(|a| cell[a] * strides[a]).sum::<usize>();
+    let skip = |pos: usize| pos % (h + 2) != 0;
+    let first = all.iter().position(|s| !skip(lin(s.cell)));
+    let mut w = CellWalk::new(o, d, dims, t0, t1).with_strides(strides);
+    w.step_while(skip);
+    match first {
+        Some(f) => {
+            prop_assert!(!w.is_done());
+            prop_assert_eq!(w.lin(), lin(all[f].cell));
+            let rest: Vec<_> = w.collect();
+            prop_assert_eq!(&rest[..], &all[f..]);
+        }
+        None => prop_assert!(w.is_done()),
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+    #[test]
+    fn skipping_matches_walking(
+        o in [coord(), coord(), coord()],
+        d in [dir_component(), dir_component(), dir_component()],
+        dims in [2usize..14, 2usize..14, 2usize..14],
+        i in 0usize..40,
+        h in 0usize..6,
+    ) {
+        prop_assume!(d.iter().any(|x| *x != 0.0));
+        let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
+        check_skips(o, d, dims, i, h)?;
+    }
+}
