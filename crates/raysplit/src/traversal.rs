@@ -250,7 +250,18 @@ impl<T: Real> CellWalk<T> {
     #[inline(always)]
     fn step(&mut self) {
         let tn = fmin(fmin(self.t_next[0], self.t_next[1]), self.t_next[2]);
-        let mut leave = tn >= self.t_exit;
+        // Past the exit the walk ends (it would yield the last segment); moving the cell
+        // anyway is harmless.
+        self.done = self.cross(tn) | (tn >= self.t_exit);
+        self.t_cur = tn;
+    }
+
+    /// Moves every axis whose crossing time is `tn` to the next cell; true when that leaves
+    /// the box. Every axis is updated by selects, not branches: which axis a ray crosses next
+    /// is what a branch predictor cannot learn.
+    #[inline(always)]
+    fn cross(&mut self, tn: T) -> bool {
+        let mut leave = false;
         for a in 0..3 {
             let hit = self.t_next[a] == tn;
             let c = self.cell[a] + if hit { self.step[a] } else { 0 };
@@ -260,8 +271,7 @@ impl<T: Real> CellWalk<T> {
             self.lin += if hit { self.dlin[a] } else { 0 };
             self.t_next[a] = if hit { t } else { self.t_next[a] };
         }
-        self.done = leave;
-        self.t_cur = tn;
+        leave
     }
 
     /// Crossing time of the far plane of cell `c` along axis `a` (in the walk direction).
@@ -289,19 +299,7 @@ impl<T: Real> Iterator for CellWalk<T> {
             // Last segment: ends exactly at the box exit.
             return Some(self.last_segment(cell));
         }
-        // Every axis is updated by selects, not branches: which axis a ray crosses next is
-        // what a branch predictor cannot learn.
-        let mut leave = false;
-        for a in 0..3 {
-            let hit = self.t_next[a] == tn;
-            let c = self.cell[a] + if hit { self.step[a] } else { 0 };
-            leave |= hit & (c == self.out[a]);
-            let t = self.plane_time(a, c);
-            self.cell[a] = c;
-            self.lin += if hit { self.dlin[a] } else { 0 };
-            self.t_next[a] = if hit { t } else { self.t_next[a] };
-        }
-        if leave {
+        if self.cross(tn) {
             // Leaving the box through a face (rounding put it before t_exit).
             return Some(self.last_segment(cell));
         }
