@@ -257,8 +257,8 @@ impl<T: Real> CellWalk<T> {
     }
 
     /// Moves every axis whose crossing time is `tn` to the next cell; true when that leaves
-    /// the box. Every axis is updated by selects, not branches: which axis a ray crosses next
-    /// is what a branch predictor cannot learn.
+    /// the box. Written as selects; x86-64 builds still branch per axis, which measured about
+    /// 3× faster than a branchless blend, one long dependency chain (README, fifth round).
     #[inline(always)]
     fn cross(&mut self, tn: T) -> bool {
         let mut leave = false;
