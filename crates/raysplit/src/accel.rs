@@ -10,6 +10,8 @@ use crate::volume::{Grid, Voxel};
 /// Cells per block edge. 8³ cells keeps the grid small (1/512 of the cells) while blocks stay
 /// fine enough to hug surfaces.
 pub const BLOCK: usize = 8;
+// A row's block of cells lies in one word of the cell mask.
+const _: () = assert!(64 % BLOCK == 0);
 
 /// Min/max of the vertex values of each block (vertices `b·BLOCK ..= b·BLOCK + BLOCK`).
 #[derive(Debug, Clone)]
@@ -92,11 +94,11 @@ pub struct CellMask {
 }
 
 impl CellMask {
-    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over rows (cells of
-    /// the blocks `empty_blocks` leaves empty, in [`MacroGrid::empty_blocks`] order, are empty
-    /// without a test); each row first takes the range of the four vertices above each x
-    /// (shared by the two cells on either side), so a cell costs two comparisons instead of
-    /// fourteen. The far bits are the cell bits eroded by the cube of radius [`LEAP`]:
+    /// Evaluates `empty(corner_min, corner_max)` for every cell, in parallel over slabs of rows
+    /// (cells of the blocks `empty_blocks` leaves empty, in [`MacroGrid::empty_blocks`] order,
+    /// are empty without a test); each row first takes the range of the four vertices above
+    /// each x (shared by the two cells on either side), so a cell costs two comparisons instead
+    /// of fourteen. The far bits are the cell bits eroded by the cube of radius [`LEAP`]:
     /// separable, one axis after the other, each by shifted ANDs of radius 1, 2 and 4 (whose
     /// Minkowski sum is the segment of radius 7), on whole words.
     pub fn build<T: Real, S: Voxel>(
@@ -109,32 +111,50 @@ impl CellMask {
         let (cx, cy, cz) = (nx - 1, ny - 1, nz - 1);
         let bdims = [cx, cy, cz].map(|c| c.div_ceil(BLOCK));
         let wpr = cx.div_ceil(64);
-        // Cell bits, and the far bits being eroded, each as rows of `wpr` words.
+        // Cell bits, and the far bits being eroded, each as rows of `wpr` words. One slab of
+        // `cy` rows (cells k along z) per task: vertex rows k and k + 1 are paired once per j
+        // (per x, the range of the two), and the row of cells j takes the pairs of j and j + 1,
+        // so each vertex is read twice per slab instead of four times.
         let mut cells = vec![0u64; wpr * cy * cz];
-        cells.par_chunks_mut(wpr).enumerate().for_each_init(
-            || vec![(T::zero(), T::zero()); nx],
-            |cols, (row, words)| {
-                let (j, k) = (row % cy, row / cy);
-                let rows = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)].map(|(j, k)| nx * (j + ny * k));
-                for (i, col) in cols.iter_mut().enumerate() {
-                    let v = rows.map(|r| grid.data[r + i].to_real::<T>());
-                    *col = (fmin(fmin(v[0], v[1]), fmin(v[2], v[3])), fmax(fmax(v[0], v[1]), fmax(v[2], v[3])));
-                }
-                let block_row = bdims[0] * (j / BLOCK + bdims[1] * (k / BLOCK));
-                for i in 0..cx {
-                    let bit = 1 << (i % 64);
-                    if empty_blocks[block_row + i / BLOCK] {
-                        words[i / 64] |= bit;
-                        continue;
+        let none = (T::zero(), T::zero());
+        cells.par_chunks_mut(wpr * cy).enumerate().for_each_init(
+            || (vec![none; nx], vec![none; nx], vec![none; nx]),
+            |(below, above, cols), (k, slab)| {
+                let pair = |j: usize, out: &mut [(T, T)]| {
+                    let (r0, r1) = (nx * (j + ny * k), nx * (j + ny * (k + 1)));
+                    let rows = grid.data[r0..r0 + nx].iter().zip(&grid.data[r1..r1 + nx]);
+                    for (o, (&a, &b)) in out.iter_mut().zip(rows) {
+                        let (a, b) = (a.to_real::<T>(), b.to_real::<T>());
+                        *o = (fmin(a, b), fmax(a, b));
                     }
-                    let (lo, hi) = (fmin(cols[i].0, cols[i + 1].0), fmax(cols[i].1, cols[i + 1].1));
-                    if empty(lo, hi) {
-                        words[i / 64] |= bit;
+                };
+                pair(0, below);
+                for (j, words) in slab.chunks_mut(wpr).enumerate() {
+                    pair(j + 1, above);
+                    for (c, (b, a)) in cols.iter_mut().zip(below.iter().zip(above.iter())) {
+                        *c = (fmin(b.0, a.0), fmax(b.1, a.1));
                     }
-                }
-                // Past the last cell the row counts as empty (for the erosion).
-                if cx % 64 != 0 {
-                    words[wpr - 1] |= !0 << (cx % 64);
+                    let block_row = bdims[0] * (j / BLOCK + bdims[1] * (k / BLOCK));
+                    for bi in 0..bdims[0] {
+                        let (i0, i1) = (bi * BLOCK, (bi * BLOCK + BLOCK).min(cx));
+                        // A block's cells lie in one word (64 is a multiple of BLOCK).
+                        let word = &mut words[i0 / 64];
+                        if empty_blocks[block_row + bi] {
+                            *word |= ((1u64 << (i1 - i0)) - 1) << (i0 % 64);
+                            continue;
+                        }
+                        for i in i0..i1 {
+                            let (lo, hi) = (fmin(cols[i].0, cols[i + 1].0), fmax(cols[i].1, cols[i + 1].1));
+                            if empty(lo, hi) {
+                                *word |= 1 << (i % 64);
+                            }
+                        }
+                    }
+                    // Past the last cell the row counts as empty (for the erosion).
+                    if cx % 64 != 0 {
+                        words[wpr - 1] |= !0 << (cx % 64);
+                    }
+                    std::mem::swap(below, above);
                 }
             },
         );
