@@ -114,7 +114,7 @@ impl CellMask {
         // Cell bits, and the far bits being eroded, each as rows of `wpr` words. One slab of
         // `cy` rows (cells k along z) per task: vertex rows k and k + 1 are paired once per j
         // (per x, the range of the two), and the row of cells j takes the pairs of j and j + 1,
-        // so each vertex is read twice per slab instead of four times.
+        // so each vertex is read twice (once per slab it bounds) instead of four times.
         let mut cells = vec![0u64; wpr * cy * cz];
         let none = (T::zero(), T::zero());
         cells.par_chunks_mut(wpr * cy).enumerate().for_each_init(
