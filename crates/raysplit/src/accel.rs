@@ -172,9 +172,11 @@ impl CellMask {
         // Along y and z: AND with the rows `shift` away on either side (row r = j + cy·k is
         // `rows_per` rows from its neighbour along the axis), those outside the volume empty.
         let n_rows = cy * cz;
+        let mut src = vec![0u64; far.len()];
         for (rows_per, along) in [(1, cy), (cy, cz)] {
             for shift in [1, 2, 4] {
-                let src = far.clone();
+                src.copy_from_slice(&far);
+                let src = &src;
                 far.par_chunks_mut(wpr).enumerate().for_each(|(row, out)| {
                     let at = row / rows_per % along;
                     for other in [at.checked_sub(shift), Some(at + shift).filter(|&o| o < along)].into_iter().flatten()
@@ -212,14 +214,18 @@ impl CellMask {
     /// Whether `cell` is empty.
     #[inline(always)]
     pub fn get(&self, cell: [usize; 3]) -> bool {
-        let [s0, s1, s2] = self.strides();
-        self.bit(cell[0] * s0 + cell[1] * s1 + cell[2] * s2)
+        self.bit(self.pos(cell))
     }
     /// Whether `cell`'s far bit is set.
     #[inline(always)]
     pub fn get_far(&self, cell: [usize; 3]) -> bool {
+        self.far_bit(self.pos(cell))
+    }
+    /// The bit position of `cell` (see [`CellMask::strides`]).
+    #[inline(always)]
+    fn pos(&self, cell: [usize; 3]) -> usize {
         let [s0, s1, s2] = self.strides();
-        self.far_bit(cell[0] * s0 + cell[1] * s1 + cell[2] * s2)
+        cell[0] * s0 + cell[1] * s1 + cell[2] * s2
     }
 }
 
