@@ -641,36 +641,88 @@ fn split<T: Real, S: Voxel>(
     empty: Option<EmptySpace<'_>>,
     ray: &Ray<T>,
 ) -> Rgba<T> {
-    let Ray { t_enter, t_exit, .. } = *ray;
-    let zero = T::zero();
-    let n_points = tf.d.len();
-    let total = t_exit - t_enter;
-    // Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
-    let tol_per_len = if total > zero { p.quad_tolerance / total } else { p.quad_tolerance };
-    let mut acc = Composite::new();
-    let mut budget = RootBudget::new(tf, p.root_tolerance);
     // The trilinear interpolant stays within the corner range: σ = 0 there means the cell
     // neither absorbs nor emits (DESIGN §6.3), so skipping it is exact.
-    for piece in cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)) {
-        let cubic = piece.cubic;
-        budget.in_front(acc.trans);
-        let go_on = split_cell_in(&cubic, piece.len, tf, piece.lo, piece.hi, &mut budget, |s0, s1, k| {
-            let l = s1 - s0;
-            let iv = &tf.intervals[k];
-            if l <= zero || iv.sigma_max == zero {
-                return true;
-            }
-            let q = shift3(&cubic, s0);
-            let tol = tol_per_len * l / acc.trans;
-            let r = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
-            acc.segment(r.e, r.alpha);
-            acc.trans >= p.ert
-        });
-        if !go_on {
-            break;
-        }
+    let pieces = cells(grid, empty, ray, |lo, hi| tf.empty_on(lo, hi)).map(|c| (c.cubic, c.len, c.lo, c.hi));
+    split_pieces(tf, p, ray.t_exit - ray.t_enter, pieces)
+}
+
+/// The split integral of one ray from its non-empty cells in ray order, each given as its
+/// cubic, length and value range (`cells`, or the vector front end in `vector.rs`); `total`
+/// is the ray's length inside the box.
+#[inline]
+pub(crate) fn split_pieces<T: Real>(
+    tf: &TfTable<T>,
+    p: &RayParams<T>,
+    total: T,
+    pieces: impl Iterator<Item = ([T; 4], T, T, T)>,
+) -> Rgba<T> {
+    let mut ray = SplitRay::new(tf, p, total);
+    ray.feed(tf, p, pieces);
+    ray.rgba()
+}
+
+/// One ray's split integral taken piece by piece, in as many calls as its pieces come in
+/// (the vector front end delivers them in rounds).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SplitRay<'a, T> {
+    /// Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
+    tol_per_len: T,
+    acc: Composite<T>,
+    budget: RootBudget<'a, T>,
+    /// Terminated early: later pieces change nothing.
+    pub(crate) done: bool,
+}
+
+impl<'a, T: Real> SplitRay<'a, T> {
+    /// Nothing integrated yet of a ray `total` long inside the box.
+    #[inline]
+    pub(crate) fn new(tf: &'a TfTable<T>, p: &RayParams<T>, total: T) -> Self {
+        let tol_per_len = if total > T::zero() { p.quad_tolerance / total } else { p.quad_tolerance };
+        SplitRay { tol_per_len, acc: Composite::new(), budget: RootBudget::new(tf, p.root_tolerance), done: false }
     }
-    acc.rgba()
+
+    /// Integrates the next pieces in ray order; returns false once the ray has terminated.
+    #[inline]
+    pub(crate) fn feed(
+        &mut self,
+        tf: &TfTable<T>,
+        p: &RayParams<T>,
+        pieces: impl Iterator<Item = ([T; 4], T, T, T)>,
+    ) -> bool {
+        let zero = T::zero();
+        let n_points = tf.d.len();
+        let (tol_per_len, acc, budget) = (self.tol_per_len, &mut self.acc, &mut self.budget);
+        if self.done {
+            return false;
+        }
+        for (cubic, len, lo, hi) in pieces {
+            budget.in_front(acc.trans);
+            let go_on = split_cell_in(&cubic, len, tf, lo, hi, budget, |s0, s1, k| {
+                let l = s1 - s0;
+                let iv = &tf.intervals[k];
+                if l <= zero || iv.sigma_max == zero {
+                    return true;
+                }
+                let q = shift3(&cubic, s0);
+                let tol = tol_per_len * l / acc.trans;
+                let r = segment(&q, l, iv, k == 0 || k == n_points, p, tol);
+                acc.segment(r.e, r.alpha);
+                acc.trans >= p.ert
+            });
+            if !go_on {
+                self.done = true;
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Premultiplied RGBA so far.
+    #[inline]
+    pub(crate) fn rgba(&self) -> Rgba<T> {
+        self.acc.rgba()
+    }
 }
 
 /// The constant-step samples of `[t_enter, t_exit]`: each step's midpoint and length, a last

@@ -241,7 +241,7 @@ pub struct TfTable<T> {
     /// The N + 1 intervals.
     pub intervals: Vec<Interval<T>>,
     /// The set where σ > 0, as sorted disjoint pieces (`lo`, `lo` included, `hi`, `hi` included).
-    support: Vec<(T, bool, T, bool)>,
+    pub(crate) support: Vec<(T, bool, T, bool)>,
     /// Per control point, `1 / (2K)` for its crossing cost `K` ([`crossing_costs`]).
     pub root_inv_cost: Vec<T>,
     /// Per control point, the largest residual a crossing may keep: half the gap to the nearest

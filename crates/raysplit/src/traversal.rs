@@ -58,23 +58,23 @@ pub fn box_interval<T: Real>(o: [T; 3], d: [T; 3], dims: [usize; 3]) -> Option<(
 /// have zero length.
 #[derive(Debug, Clone, Copy)]
 pub struct CellWalk<T> {
-    o: [T; 3],
-    inv: [T; 3],
-    cell: [isize; 3],
-    step: [isize; 3],
-    last: [isize; 3],
+    pub(crate) o: [T; 3],
+    pub(crate) inv: [T; 3],
+    pub(crate) cell: [isize; 3],
+    pub(crate) step: [isize; 3],
+    pub(crate) last: [isize; 3],
     /// The index one step past the box in the walk direction (`last + 1` or `−1`): cells
     /// move by one, so reaching it is the only way out.
-    out: [isize; 3],
-    t_next: [T; 3],
-    t_cur: T,
-    t_exit: T,
-    done: bool,
+    pub(crate) out: [isize; 3],
+    pub(crate) t_next: [T; 3],
+    pub(crate) t_cur: T,
+    pub(crate) t_exit: T,
+    pub(crate) done: bool,
     /// `Σ cell[a]·stride[a]` for strides given by [`CellWalk::with_strides`] (else 0), kept
     /// up to date by every step so a per-cell table is read without an index computation.
-    lin: isize,
+    pub(crate) lin: isize,
     /// Change of `lin` per step on each axis (`step · stride`).
-    dlin: [isize; 3],
+    pub(crate) dlin: [isize; 3],
 }
 
 impl<T: Real> CellWalk<T> {
