@@ -86,6 +86,9 @@ pub struct MethodArgs {
     /// Do not skip empty macro-cells (exact either way; for measuring what skipping saves).
     #[arg(long)]
     no_skip_empty: bool,
+    /// Do not use the vector front end (AVX-512; exact either way: for measuring what it saves).
+    #[arg(long)]
+    no_simd: bool,
 }
 
 fn parse_iso_colors(s: &str) -> Result<Vec<[f64; 4]>> {
@@ -147,6 +150,9 @@ impl MethodArgs {
         }
         if self.no_skip_empty {
             o.skip_empty = false;
+        }
+        if self.no_simd {
+            o.simd = false;
         }
         o.validate()?;
         Ok(o)

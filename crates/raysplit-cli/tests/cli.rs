@@ -133,7 +133,7 @@ fn bad_input_gives_clear_errors() {
     let nan_vol = tmp("nan.npy");
     let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
     let mut h = "{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2, 2), }".to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');

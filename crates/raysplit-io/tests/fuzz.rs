@@ -41,7 +41,7 @@ fn seeds() -> Vec<(&'static str, Vec<u8>)> {
     let mut npy = b"\x93NUMPY\x01\x00".to_vec();
     let h = "{'descr': '|u1', 'fortran_order': False, 'shape': (2, 3, 2), }";
     let mut h = h.to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');

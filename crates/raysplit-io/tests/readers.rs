@@ -147,7 +147,7 @@ fn nrrd_and_npy_round_trip_every_dtype() {
 fn npy_header_with_double_quotes() {
     // The header is any Python dict literal; numpy writes single quotes, other writers may not.
     let mut h = r#"{"descr": "<u2", "fortran_order": False, "shape": (2, 2, 3), }"#.to_string();
-    while (10 + h.len() + 1) % 64 != 0 {
+    while !(10 + h.len() + 1).is_multiple_of(64) {
         h.push(' ');
     }
     h.push('\n');

@@ -756,6 +756,7 @@ fn options(
         shading: modes.shading,
         si_stepping: modes.si_stepping,
         skip_empty: modes.skip_empty,
+        simd: true,
     };
     o.validate().map_err(core_err)?;
     if gpu {

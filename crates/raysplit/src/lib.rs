@@ -16,6 +16,7 @@ pub mod real;
 pub mod render;
 pub mod tf;
 pub mod traversal;
+mod vector;
 pub mod volume;
 
 pub use camera::{Camera, Projection};

@@ -12,6 +12,7 @@ use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
 use crate::traversal::box_interval;
+use crate::vector::VectorSplit;
 use crate::volume::{Grid, Volume, VolumeData, Voxel};
 
 /// The integration methods of DESIGN §5 implemented here.
@@ -115,6 +116,10 @@ pub struct RenderOptions {
     pub si_stepping: bool,
     /// Skip empty macro-cells (exact; off only to measure what it saves).
     pub skip_empty: bool,
+    /// The vector front end (eight rays per instruction) where it applies and the processor
+    /// has AVX-512: `split` unshaded in f64 over u16, i16, f32 or f64 voxels with a cell mask. Exact: images are
+    /// bit-identical either way; off only to measure what it saves.
+    pub simd: bool,
 }
 
 impl Default for RenderOptions {
@@ -135,6 +140,7 @@ impl Default for RenderOptions {
             shading: None,
             si_stepping: false,
             skip_empty: true,
+            simd: true,
         }
     }
 }
@@ -239,6 +245,18 @@ impl RenderOptions {
             max_depth: if T::EPS.to_f64() < 1e-10 { 40 } else { 18 },
         }
     }
+}
+
+/// Whether this processor runs the vector front end ([`RenderOptions::simd`]).
+pub fn vector_front_end() -> bool {
+    crate::vector::available()
+}
+
+/// Rays traced through the vector front end so far, by this process (for tests: that the
+/// path they compare was taken).
+#[doc(hidden)]
+pub fn vector_rays_traced() -> u64 {
+    crate::vector::TRACED.load(Ordering::Relaxed)
 }
 
 /// Progress reporting and cancellation for long renders.
@@ -483,6 +501,28 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let dims = vol.dims();
     let spacing = vol.spacing();
     let total = rays.count();
+    // The vector front end (vector.rs) where it applies; it integrates in f64, so only when
+    // that is the working precision.
+    let vector_on = opts.simd
+        && opts.method == Method::Split
+        && shading.is_none()
+        && std::any::TypeId::of::<T>() == std::any::TypeId::of::<f64>()
+        && crate::vector::available();
+    let table64: Option<TfTable<f64>> = vector_on.then(|| tf.table());
+    let params64: RayParams<f64> = opts.params(vol.min_spacing());
+    let vector = match (&table64, empty.and_then(|e| e.cells), crate::vector::voxels(data)) {
+        (Some(tf), Some(mask), Some(data)) => Some(VectorSplit { mask, data, dims, tf, params: &params64 }),
+        _ => None,
+    };
+    // A group of rays (a tile or a chunk) through the vector front end.
+    let vector_group = |v: &VectorSplit<'_>, ids: &[usize], res: &mut [[f64; 4]]| {
+        let mut g = [([0.0; 3], [0.0; 3], [0.0; 3]); GROUP];
+        for (k, &i) in ids.iter().enumerate() {
+            let (o_w, d_w) = rays.ray(i);
+            g[k] = grid_ray(origin, spacing, dims, o_w, d_w);
+        }
+        v.trace(&g[..ids.len()], &mut res[..ids.len()]);
+    };
     let done = AtomicUsize::new(0);
     // Empty cells tested by their corners (no cell mask), summed per tile.
     let unmasked = AtomicU64::new(0);
@@ -507,7 +547,8 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // Each ray's result depends on that ray alone, so any thread count and any order give the
     // same image.
     const TILE: usize = 16;
-    // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
+    const GROUP: usize = 256; // TILE² and CHUNK: the most rays one group holds
+                              // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
     let bands_pay = |w: usize| w > 0 && total / (TILE * w) >= 4 * rayon::current_num_threads();
     let result = if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
         // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
@@ -521,10 +562,30 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                 if cancelled() {
                     return Err(Error::Cancelled);
                 }
-                counted(&mut || {
-                    for (r, row) in rows.chunks_mut(w).enumerate() {
-                        for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
-                            *slot = one(first + r * w + x);
+                counted(&mut || match &vector {
+                    Some(v) => {
+                        let (mut ids, mut res) = ([0usize; GROUP], [[0f64; 4]; GROUP]);
+                        let mut n = 0;
+                        for r in 0..n_rows {
+                            for x in x0..(x0 + TILE).min(w) {
+                                ids[n] = first + r * w + x;
+                                n += 1;
+                            }
+                        }
+                        vector_group(v, &ids[..n], &mut res);
+                        let mut k = 0;
+                        for row in rows.chunks_mut(w) {
+                            for slot in row.iter_mut().skip(x0).take(TILE) {
+                                *slot = store(res[k].map(T::c));
+                                k += 1;
+                            }
+                        }
+                    }
+                    None => {
+                        for (r, row) in rows.chunks_mut(w).enumerate() {
+                            for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
+                                *slot = one(first + r * w + x);
+                            }
                         }
                     }
                 });
@@ -539,9 +600,22 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             if cancelled() {
                 return Err(Error::Cancelled);
             }
-            counted(&mut || {
-                for (j, slot) in chunk.iter_mut().enumerate() {
-                    *slot = one(ci * CHUNK + j);
+            counted(&mut || match &vector {
+                Some(v) => {
+                    let mut ids = [0usize; GROUP];
+                    for (j, id) in ids.iter_mut().enumerate().take(chunk.len()) {
+                        *id = ci * CHUNK + j;
+                    }
+                    let mut res = [[0f64; 4]; GROUP];
+                    vector_group(v, &ids[..chunk.len()], &mut res);
+                    for (slot, r) in chunk.iter_mut().zip(&res) {
+                        *slot = store(r.map(T::c));
+                    }
+                }
+                None => {
+                    for (j, slot) in chunk.iter_mut().enumerate() {
+                        *slot = one(ci * CHUNK + j);
+                    }
                 }
             });
             finish(chunk.len());

@@ -132,7 +132,7 @@ fn check_skips(o: [f64; 3], d: [f64; 3], dims: [usize; 3], i: usize, h: usize) -
     // step_while over the running index (x-fastest strides of the cell grid).
     let strides = [1, dims[0] - 1, (dims[0] - 1) * (dims[1] - 1)];
     let lin = |cell: [usize; 3]| (0..3).map(|a| cell[a] * strides[a]).sum::<usize>();
-    let skip = |pos: usize| pos % (h + 2) != 0;
+    let skip = |pos: usize| !pos.is_multiple_of(h + 2);
     let first = all.iter().position(|s| !skip(lin(s.cell)));
     let mut w = CellWalk::new(o, d, dims, t0, t1).with_strides(strides);
     w.step_while(skip);

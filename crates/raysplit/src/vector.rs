@@ -1,0 +1,744 @@
+//! The split's front end for eight rays per instruction (AVX-512): the walk over the cell mask
+//! and each non-empty cell's cubic and range test, for a tile of rays at once.
+//!
+//! One ray's scalar walk is bound by its instructions and their branches (README, "Tuning"),
+//! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
+//! eight, the mask bit of each lane's cell is gathered, and the cells it marks non-empty are
+//! queued (stream compaction) and tested eight at a time: corners gathered, the cubic formed
+//! and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE
+//! operations in the same order (no fused multiply–add), so the cells that pass and their
+//! cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the next ray
+//! of the tile. The pieces are then grouped by ray (stably, so each ray's stay in ray order)
+//! and integrated by the scalar [`SplitRay`]: images are bit-identical to the scalar path.
+//!
+//! The walk goes in rounds: a ray stops once `ROUND` of its cells were queued, its pieces are
+//! integrated, and only rays that have not terminated early walk on in the next round. Unlike
+//! the scalar walk it does not leap over empty regions (eight lanes stepping every cell cost
+//! less than the leaps' bookkeeping would).
+//!
+//! Taken only where it is exact: `split` without shading, f64 working precision, voxels of
+//! u16, i16, f32 or f64, with a cell mask, on a processor with AVX-512 F and DQ (checked at run
+//! time); everything else takes the scalar path.
+
+// The only module with `unsafe`: intrinsics behind a run-time feature check, and gathers whose
+// indices are clamped into their slices first (see `front_end`).
+#![allow(unsafe_code)]
+
+use crate::accel::CellMask;
+use crate::integrate::{Ray, RayParams, Rgba, SplitRay};
+use crate::tf::TfTable;
+use crate::traversal::CellWalk;
+use crate::volume::Voxel;
+use std::cell::RefCell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Rays traced here so far (`render::vector_rays_traced`).
+pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
+
+/// Whether this processor runs the vector front end.
+pub(crate) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The voxel types the vector path gathers (u8 is not among them: a cell's corner pairs are
+/// two bytes, and the narrowest gather reads four, past the end of the last one).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Voxels<'a> {
+    U16(&'a [u16]),
+    I16(&'a [i16]),
+    F32(&'a [f32]),
+    F64(&'a [f64]),
+}
+
+impl Voxels<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Voxels::U16(d) => d.len(),
+            Voxels::I16(d) => d.len(),
+            Voxels::F32(d) => d.len(),
+            Voxels::F64(d) => d.len(),
+        }
+    }
+}
+
+/// `data` as one of [`Voxels`], when `S` is one of its types.
+pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
+    use std::any::TypeId;
+    let id = TypeId::of::<S>();
+    let (ptr, len) = (data.as_ptr(), data.len());
+    // SAFETY (each arm): S is the element type named (same TypeId), so the cast is the identity.
+    unsafe {
+        if id == TypeId::of::<u16>() {
+            Some(Voxels::U16(std::slice::from_raw_parts(ptr.cast(), len)))
+        } else if id == TypeId::of::<i16>() {
+            Some(Voxels::I16(std::slice::from_raw_parts(ptr.cast(), len)))
+        } else if id == TypeId::of::<f32>() {
+            Some(Voxels::F32(std::slice::from_raw_parts(ptr.cast(), len)))
+        } else if id == TypeId::of::<f64>() {
+            Some(Voxels::F64(std::slice::from_raw_parts(ptr.cast(), len)))
+        } else {
+            None
+        }
+    }
+}
+
+/// One cell a ray integrates: its cubic, length and value range, and the ray (in the tile).
+#[derive(Debug, Clone, Copy, Default)]
+struct Piece {
+    ray: u32,
+    cubic: [f64; 4],
+    len: f64,
+    lo: f64,
+    hi: f64,
+}
+
+/// A tile's clipped rays, struct of arrays (the lanes gather from them).
+#[derive(Default)]
+struct TileRays {
+    o: [Vec<f64>; 3],
+    d: [Vec<f64>; 3],
+    t0: Vec<f64>,
+    t1: Vec<f64>,
+    /// Index of the ray in the caller's group.
+    slot: Vec<usize>,
+}
+
+/// Cell tests waiting for a full batch, struct of arrays.
+struct Queue {
+    ray: Vec<i64>,
+    cell: [Vec<i64>; 3],
+    t0: Vec<f64>,
+    t1: Vec<f64>,
+    n: usize,
+}
+
+/// Tests queue up to this many cells before a batch runs (plus room for one more step's 8).
+const QUEUE: usize = 1024;
+
+impl Queue {
+    fn new() -> Self {
+        let v = || vec![0; QUEUE + 16];
+        let f = || vec![0.0; QUEUE + 16];
+        Queue { ray: v(), cell: [v(), v(), v()], t0: f(), t1: f(), n: 0 }
+    }
+}
+
+/// One lane's walk as `CellWalk::new` and `with_strides` leave it.
+#[derive(Clone, Copy, Default)]
+struct Lane {
+    o: [f64; 3],
+    inv: [f64; 3],
+    cell: [i64; 3],
+    step: [i64; 3],
+    out: [i64; 3],
+    /// 1 where the walk moves up (the next plane is `cell + 1`), else 0.
+    poff: [i64; 3],
+    t_next: [f64; 3],
+    t_cur: f64,
+    t_exit: f64,
+    lin: i64,
+    dlin: [i64; 3],
+    ray: i64,
+    /// Cells queued for this ray in the current round.
+    queued: i64,
+}
+
+impl Lane {
+    fn start(rays: &TileRays, i: usize, dims: [usize; 3], strides: [usize; 3]) -> Lane {
+        let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
+        let d = [rays.d[0][i], rays.d[1][i], rays.d[2][i]];
+        let w = CellWalk::new(o, d, dims, rays.t0[i], rays.t1[i]).with_strides(strides);
+        Lane {
+            o: w.o,
+            inv: w.inv,
+            cell: w.cell.map(|c| c as i64),
+            step: w.step.map(|c| c as i64),
+            out: w.out.map(|c| c as i64),
+            poff: w.step.map(|s| i64::from(s > 0)),
+            t_next: w.t_next,
+            t_cur: w.t_cur,
+            t_exit: w.t_exit,
+            lin: w.lin as i64,
+            dlin: w.dlin.map(|c| c as i64),
+            ray: i as i64,
+            queued: 0,
+        }
+    }
+}
+
+/// Per-thread scratch: no allocation per tile once warm.
+struct Scratch {
+    rays: TileRays,
+    queue: Queue,
+    pieces: Vec<Piece>,
+    sorted: Vec<Piece>,
+    start: Vec<usize>,
+    /// Each ray's walk between rounds.
+    lanes: Vec<Lane>,
+    /// The rays the next round walks on, and those a round stopped before their exit.
+    jobs: Vec<u32>,
+    resumed: Vec<u32>,
+}
+
+/// A round walks each ray until this many cells were queued for it (or it ends), then the
+/// pieces are integrated: rays that terminated early are not walked further.
+const ROUND: i64 = 32;
+
+thread_local! {
+    static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
+}
+
+/// What the vector path needs from a render.
+pub(crate) struct VectorSplit<'a> {
+    pub(crate) mask: &'a CellMask,
+    pub(crate) data: Voxels<'a>,
+    pub(crate) dims: [usize; 3],
+    pub(crate) tf: &'a TfTable<f64>,
+    pub(crate) params: &'a RayParams<f64>,
+}
+
+impl VectorSplit<'_> {
+    /// Integrates a group of grid-space rays (`o`, `d`, `d_world` as `grid_ray` gives them),
+    /// writing each one's premultiplied RGBA to `out` (same order).
+    pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
+        debug_assert!(available());
+        SCRATCH.with(|s| {
+            let mut s = s.borrow_mut();
+            let s = s.get_or_insert_with(|| Scratch {
+                rays: TileRays::default(),
+                queue: Queue::new(),
+                pieces: Vec::new(),
+                sorted: Vec::new(),
+                start: Vec::new(),
+                lanes: Vec::new(),
+                jobs: Vec::new(),
+                resumed: Vec::new(),
+            });
+            let tr = &mut s.rays;
+            for v in tr.o.iter_mut().chain(tr.d.iter_mut()) {
+                v.clear();
+            }
+            tr.t0.clear();
+            tr.t1.clear();
+            tr.slot.clear();
+            for (k, &(o, d, dw)) in rays.iter().enumerate() {
+                out[k] = [0.0; 4];
+                // As `trace` in render.rs: clipped in the working precision (f64 here).
+                if let Some(ray) = Ray::clip(o, d, dw, self.dims) {
+                    for a in 0..3 {
+                        tr.o[a].push(ray.o[a]);
+                        tr.d[a].push(ray.d[a]);
+                    }
+                    tr.t0.push(ray.t_enter);
+                    tr.t1.push(ray.t_exit);
+                    tr.slot.push(k);
+                }
+            }
+            let n = tr.slot.len();
+            if n == 0 {
+                return;
+            }
+            TRACED.fetch_add(n as u64, Ordering::Relaxed);
+            let strides = self.mask.strides();
+            s.lanes.clear();
+            s.lanes.extend((0..n).map(|i| Lane::start(&s.rays, i, self.dims, strides)));
+            let mut integ: Vec<SplitRay<'_, f64>> =
+                (0..n).map(|i| SplitRay::new(self.tf, self.params, s.rays.t1[i] - s.rays.t0[i])).collect();
+            s.jobs.clear();
+            s.jobs.extend(0..n as u32);
+            while !s.jobs.is_empty() {
+                s.pieces.clear();
+                s.resumed.clear();
+                self.front_end(&s.rays, &s.jobs, &mut s.lanes, &mut s.queue, &mut s.pieces, &mut s.resumed);
+                // Group by ray, each ray's pieces in their order (a counting sort).
+                let start = &mut s.start;
+                start.clear();
+                start.resize(n + 1, 0);
+                for p in &s.pieces {
+                    start[p.ray as usize + 1] += 1;
+                }
+                for i in 0..n {
+                    start[i + 1] += start[i];
+                }
+                s.sorted.clear();
+                s.sorted.resize(s.pieces.len(), Piece::default());
+                for p in &s.pieces {
+                    let k = &mut start[p.ray as usize];
+                    s.sorted[*k] = *p;
+                    *k += 1;
+                }
+                // `start[i]` is now where ray i's pieces end, `start[i - 1]` where they begin.
+                for &j in &s.jobs {
+                    let j = j as usize;
+                    let begin = if j == 0 { 0 } else { start[j - 1] };
+                    let pieces = s.sorted[begin..start[j]].iter().map(|p| (p.cubic, p.len, p.lo, p.hi));
+                    integ[j].feed(self.tf, self.params, pieces);
+                }
+                s.jobs.clear();
+                s.jobs.extend(s.resumed.iter().filter(|&&j| !integ[j as usize].done));
+            }
+            for (i, r) in integ.iter().enumerate() {
+                out[s.rays.slot[i]] = r.rgba();
+            }
+        });
+    }
+
+    /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
+    /// the range test, with their cubics, pushed onto `pieces` (each ray's in ray order, rays
+    /// interleaved); rays stopped after `ROUND` cells go to `resumed`, their walks kept.
+    fn front_end(
+        &self,
+        rays: &TileRays,
+        jobs: &[u32],
+        lanes: &mut [Lane],
+        queue: &mut Queue,
+        pieces: &mut Vec<Piece>,
+        resumed: &mut Vec<u32>,
+    ) {
+        assert!(available(), "the vector front end needs AVX-512 F and DQ");
+        let [nx, ny, nz] = self.dims;
+        assert!(nx >= 2 && ny >= 2 && nz >= 2 && self.data.len() == nx * ny * nz);
+        assert!(u32::try_from(rays.t0.len()).is_ok());
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+        unsafe {
+            x86::front_end(self, rays, jobs, lanes, queue, pieces, resumed);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, QUEUE, ROUND};
+    use std::arch::x86_64::*;
+
+    /// Lane `l` of each vector, from an array of lanes.
+    macro_rules! gather_lanes {
+        (pd, $lanes:expr, $($f:tt)+) => {
+            _mm512_setr_pd($lanes[0].$($f)+, $lanes[1].$($f)+, $lanes[2].$($f)+, $lanes[3].$($f)+,
+                           $lanes[4].$($f)+, $lanes[5].$($f)+, $lanes[6].$($f)+, $lanes[7].$($f)+)
+        };
+        (epi64, $lanes:expr, $($f:tt)+) => {
+            _mm512_setr_epi64($lanes[0].$($f)+, $lanes[1].$($f)+, $lanes[2].$($f)+, $lanes[3].$($f)+,
+                              $lanes[4].$($f)+, $lanes[5].$($f)+, $lanes[6].$($f)+, $lanes[7].$($f)+)
+        };
+    }
+
+    /// `fmin(a, b)` of real.rs (`b < a ? b : a`) is `vminpd(b, a)`; likewise `fmax`. Macros,
+    /// not functions: a function without the target features would not inline the intrinsic.
+    macro_rules! fmin {
+        ($a:expr, $b:expr) => {
+            _mm512_min_pd($b, $a)
+        };
+    }
+    macro_rules! fmax {
+        ($a:expr, $b:expr) => {
+            _mm512_max_pd($b, $a)
+        };
+    }
+
+    /// Walks every ray of `rays` eight at a time; see the module's documentation.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512 F and DQ. Memory: every gather index is clamped into
+    /// its slice (mask words, voxels, rays), and queue stores stay within its `QUEUE + 16`.
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    pub(super) unsafe fn front_end(
+        v: &VectorSplit<'_>,
+        rays: &TileRays,
+        jobs: &[u32],
+        saved: &mut [Lane],
+        q: &mut Queue,
+        pieces: &mut Vec<Piece>,
+        resumed: &mut Vec<u32>,
+    ) {
+        let n = jobs.len();
+        let round = _mm512_set1_epi64(ROUND);
+        let mut stopped: u8 = 0;
+        let bits = v.mask.bits.as_ptr().cast::<i64>();
+        let max_pos = _mm512_set1_epi64((v.mask.bits.len() * 64 - 1) as i64);
+        let zero_i = _mm512_setzero_si512();
+        let one_i = _mm512_set1_epi64(1);
+        let c63 = _mm512_set1_epi64(63);
+        let mut lanes = [Lane::default(); 8];
+        let mut active: u8 = 0;
+        let mut next = 0usize;
+        q.n = 0;
+        loop {
+            while active != 0xff && next < n {
+                let l = (!active).trailing_zeros() as usize;
+                lanes[l] = saved[jobs[next] as usize];
+                lanes[l].queued = 0;
+                active |= 1 << l;
+                next += 1;
+            }
+            if active == 0 {
+                break;
+            }
+            let o = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, o[a]));
+            let inv = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, inv[a]));
+            let step = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, step[a]));
+            let out = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, out[a]));
+            let poff = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, poff[a]));
+            let dlin = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, dlin[a]));
+            let mut cell = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, cell[a]));
+            let mut t_next = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, t_next[a]));
+            let mut t_cur = gather_lanes!(pd, lanes, t_cur);
+            let t_exit = gather_lanes!(pd, lanes, t_exit);
+            let mut lin = gather_lanes!(epi64, lanes, lin);
+            let ray = gather_lanes!(epi64, lanes, ray);
+            let mut queued = gather_lanes!(epi64, lanes, queued);
+            // Step all lanes until one ends while rays wait (or all end).
+            loop {
+                // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
+                let tn = fmin!(fmin!(t_next[0], t_next[1]), t_next[2]);
+                let last = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tn, t_exit) & active;
+                let moving = active & !last;
+                let mut hit = [0u8; 3];
+                let mut moved = cell;
+                let mut leave = 0u8;
+                for a in 0..3 {
+                    hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
+                    moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
+                    leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
+                }
+                let ends = last | leave;
+                // `last_segment`: the segment ends at max(t_exit, t_cur).
+                let t1 = _mm512_mask_mov_pd(tn, ends, fmax!(t_exit, t_cur));
+                // The mask bit of each lane's cell (set: empty).
+                let pos = _mm512_min_epi64(_mm512_max_epi64(lin, zero_i), max_pos);
+                let word = _mm512_mask_i64gather_epi64::<8>(zero_i, active, _mm512_srli_epi64::<6>(pos), bits);
+                let empty = _mm512_test_epi64_mask(_mm512_srlv_epi64(word, _mm512_and_si512(pos, c63)), one_i);
+                // `cells` drops zero-length pieces.
+                let long = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(_mm512_sub_pd(t1, t_cur), _mm512_setzero_pd());
+                let take = active & !empty & long;
+                if take != 0 {
+                    let k = q.n;
+                    _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
+                    for a in 0..3 {
+                        _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
+                    }
+                    _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
+                    _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
+                    q.n = k + take.count_ones() as usize;
+                    if q.n >= QUEUE {
+                        test_cells(v, rays, q, pieces);
+                    }
+                    queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
+                }
+                // Lanes whose ray has had its round (and goes on) stop after this step.
+                let full = _mm512_cmpeq_epi64_mask(queued, round) & active & !ends;
+                // `CellWalk::cross`: every axis whose crossing is the next moves.
+                for a in 0..3 {
+                    lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
+                    let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
+                    let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
+                    t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
+                }
+                cell = moved;
+                t_cur = _mm512_mask_mov_pd(t_cur, moving, tn);
+                active &= !(ends | full);
+                stopped |= full;
+                if (ends | full) != 0 && (next < n || active == 0) {
+                    break;
+                }
+            }
+            // Back to the lanes (only the changing parts); ended and stopped lanes are refilled.
+            let mut f = [0f64; 8];
+            let mut i = [0i64; 8];
+            for a in 0..3 {
+                _mm512_storeu_epi64(i.as_mut_ptr(), cell[a]);
+                _mm512_storeu_pd(f.as_mut_ptr(), t_next[a]);
+                for l in 0..8 {
+                    lanes[l].cell[a] = i[l];
+                    lanes[l].t_next[a] = f[l];
+                }
+            }
+            let mut m = [0i64; 8];
+            _mm512_storeu_pd(f.as_mut_ptr(), t_cur);
+            _mm512_storeu_epi64(i.as_mut_ptr(), lin);
+            _mm512_storeu_epi64(m.as_mut_ptr(), queued);
+            for l in 0..8 {
+                lanes[l].t_cur = f[l];
+                lanes[l].lin = i[l];
+                lanes[l].queued = m[l];
+            }
+            // Stopped rays keep their walk for the next round.
+            while stopped != 0 {
+                let l = stopped.trailing_zeros() as usize;
+                stopped &= stopped - 1;
+                saved[lanes[l].ray as usize] = lanes[l];
+                resumed.push(lanes[l].ray as u32);
+            }
+        }
+        if q.n > 0 {
+            test_cells(v, rays, q, pieces);
+        }
+    }
+
+    /// The eight corner values of each lane's cell (`base` its first vertex, `off` the corners'
+    /// offsets, `c[x + 2y + 4z]`), as `Grid::corners` converts them: exactly, to f64.
+    #[inline]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    unsafe fn corners(data: Voxels<'_>, base: __m512i, off: [i64; 8]) -> [__m512d; 8] {
+        let at = |o: i64| _mm512_add_epi64(base, _mm512_set1_epi64(o));
+        match data {
+            Voxels::F32(d) => off.map(|o| _mm512_cvtps_pd(_mm512_i64gather_ps::<4>(at(o), d.as_ptr()))),
+            Voxels::F64(d) => off.map(|o| _mm512_i64gather_pd::<8>(at(o), d.as_ptr())),
+            Voxels::I16(_) | Voxels::U16(_) => {
+                // Corners 2k and 2k + 1 are neighbours along x: one 32-bit gather reads both
+                // (little-endian: the first in the low half), never past the last voxel.
+                let (ptr, signed) = match data {
+                    Voxels::I16(d) => (d.as_ptr().cast::<i32>(), true),
+                    Voxels::U16(d) => (d.as_ptr().cast::<i32>(), false),
+                    _ => unreachable!(),
+                };
+                let mut c = [_mm512_setzero_pd(); 8];
+                for k in 0..4 {
+                    let w = _mm512_i64gather_epi32::<2>(at(off[2 * k]), ptr);
+                    let (lo, hi) = if signed {
+                        (_mm256_srai_epi32::<16>(_mm256_slli_epi32::<16>(w)), _mm256_srai_epi32::<16>(w))
+                    } else {
+                        (_mm256_and_si256(w, _mm256_set1_epi32(0xffff)), _mm256_srli_epi32::<16>(w))
+                    };
+                    c[2 * k] = _mm512_cvtepi32_pd(lo);
+                    c[2 * k + 1] = _mm512_cvtepi32_pd(hi);
+                }
+                c
+            }
+        }
+    }
+
+    /// Tests the queued cells eight at a time (`cells` in integrate.rs: the cubic from the
+    /// entry point, its range on the piece, the TF's emptiness on that range) and pushes those
+    /// that pass; empties the queue.
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    unsafe fn test_cells(v: &VectorSplit<'_>, rays: &TileRays, q: &mut Queue, pieces: &mut Vec<Piece>) {
+        let [nx, ny, _] = v.dims;
+        let (sy, sz) = (nx as i64, (nx * ny) as i64);
+        let corner = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
+        let max_base = _mm512_set1_epi64(v.data.len() as i64 - 1 - (sz + sy + 1));
+        let max_ray = _mm512_set1_epi64(rays.t0.len() as i64 - 1);
+        let zero_i = _mm512_setzero_si512();
+        let (zero, one, two) = (_mm512_setzero_pd(), _mm512_set1_pd(1.0), _mm512_set1_pd(2.0));
+        let third = _mm512_set1_pd(1.0 / 3.0);
+        let margin16 = _mm512_set1_pd(16.0 * f64::EPSILON);
+        let (nxv, nyv) = (_mm512_set1_epi64(nx as i64), _mm512_set1_epi64(ny as i64));
+        let support = &v.tf.support;
+        let mut k = 0;
+        while k < q.n {
+            let valid: u8 = if q.n - k >= 8 { 0xff } else { (1u8 << (q.n - k)) - 1 };
+            let ld_i = |s: &Vec<i64>| _mm512_maskz_loadu_epi64(valid, s.as_ptr().add(k));
+            let ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd(valid, s.as_ptr().add(k));
+            let ray = _mm512_min_epi64(_mm512_max_epi64(ld_i(&q.ray), zero_i), max_ray);
+            let cell = [ld_i(&q.cell[0]), ld_i(&q.cell[1]), ld_i(&q.cell[2])];
+            let (t0, t1) = (ld_f(&q.t0), ld_f(&q.t1));
+            let len = _mm512_sub_pd(t1, t0);
+            // The cell-local entry point, clamped to [0, 1]³ (`.max(0).min(1)`).
+            let mut p = [zero; 3];
+            let mut d = [zero; 3];
+            for a in 0..3 {
+                let o = _mm512_i64gather_pd::<8>(ray, rays.o[a].as_ptr());
+                d[a] = _mm512_i64gather_pd::<8>(ray, rays.d[a].as_ptr());
+                let x = _mm512_sub_pd(_mm512_add_pd(o, _mm512_mul_pd(t0, d[a])), _mm512_cvtepi64_pd(cell[a]));
+                p[a] = _mm512_min_pd(_mm512_max_pd(x, zero), one);
+            }
+            let base = _mm512_add_epi64(
+                cell[0],
+                _mm512_mullo_epi64(nxv, _mm512_add_epi64(cell[1], _mm512_mullo_epi64(nyv, cell[2]))),
+            );
+            let base = _mm512_min_epi64(_mm512_max_epi64(base, zero_i), max_base);
+            let c = corners(v.data, base, corner);
+            // `cell_cubic`, operation for operation.
+            let lin = |a: __m512d, b: __m512d| {
+                let db = _mm512_sub_pd(b, a);
+                [_mm512_add_pd(a, _mm512_mul_pd(p[0], db)), _mm512_mul_pd(d[0], db)]
+            };
+            let quad = |e0: [__m512d; 2], e1: [__m512d; 2]| {
+                let (g0, g1) = (_mm512_sub_pd(e1[0], e0[0]), _mm512_sub_pd(e1[1], e0[1]));
+                [
+                    _mm512_add_pd(e0[0], _mm512_mul_pd(p[1], g0)),
+                    _mm512_add_pd(_mm512_add_pd(e0[1], _mm512_mul_pd(p[1], g1)), _mm512_mul_pd(d[1], g0)),
+                    _mm512_mul_pd(d[1], g1),
+                ]
+            };
+            let f0 = quad(lin(c[0], c[1]), lin(c[2], c[3]));
+            let f1 = quad(lin(c[4], c[5]), lin(c[6], c[7]));
+            let h = [0, 1, 2].map(|j| _mm512_sub_pd(f1[j], f0[j]));
+            let c0 = _mm512_add_pd(f0[0], _mm512_mul_pd(p[2], h[0]));
+            let c1 = _mm512_add_pd(_mm512_add_pd(f0[1], _mm512_mul_pd(p[2], h[1])), _mm512_mul_pd(d[2], h[0]));
+            let c2 = _mm512_add_pd(_mm512_add_pd(f0[2], _mm512_mul_pd(p[2], h[2])), _mm512_mul_pd(d[2], h[1]));
+            let c3 = _mm512_mul_pd(d[2], h[2]);
+            // `cubic_range`, operation for operation.
+            let a1 = _mm512_mul_pd(c1, len);
+            let a2 = _mm512_mul_pd(_mm512_mul_pd(c2, len), len);
+            let a3 = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(c3, len), len), len);
+            let b1 = _mm512_add_pd(c0, _mm512_mul_pd(a1, third));
+            let b2 = _mm512_add_pd(c0, _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(two, a1), a2), third));
+            let b3 = _mm512_add_pd(_mm512_add_pd(_mm512_add_pd(c0, a1), a2), a3);
+            let sum_abs = _mm512_add_pd(
+                _mm512_add_pd(_mm512_add_pd(_mm512_abs_pd(c0), _mm512_abs_pd(a1)), _mm512_abs_pd(a2)),
+                _mm512_abs_pd(a3),
+            );
+            let margin = _mm512_mul_pd(margin16, sum_abs);
+            let lo = _mm512_sub_pd(fmin!(fmin!(c0, b1), fmin!(b2, b3)), margin);
+            let hi = _mm512_add_pd(fmax!(fmax!(c0, b1), fmax!(b2, b3)), margin);
+            // `TfTable::empty_on`: [lo, hi] meets the support iff some piece neither ends
+            // before lo nor starts after hi (the pieces are sorted and disjoint).
+            let mut meets = 0u8;
+            for &(s_lo, lo_in, s_hi, hi_in) in support {
+                let (s_lo, s_hi) = (_mm512_set1_pd(s_lo), _mm512_set1_pd(s_hi));
+                let mut ends_before = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(s_hi, lo);
+                if !hi_in {
+                    ends_before |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(s_hi, lo);
+                }
+                let mut starts_by = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(s_lo, hi);
+                if lo_in {
+                    starts_by |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(s_lo, hi);
+                }
+                meets |= !ends_before & starts_by;
+            }
+            let pass = meets & valid;
+            if pass != 0 {
+                let mut r = [0i64; 8];
+                _mm512_storeu_epi64(r.as_mut_ptr(), _mm512_maskz_compress_epi64(pass, ray));
+                let mut f = [[0f64; 8]; 7];
+                for (j, x) in [c0, c1, c2, c3, len, lo, hi].into_iter().enumerate() {
+                    _mm512_storeu_pd(f[j].as_mut_ptr(), _mm512_maskz_compress_pd(pass, x));
+                }
+                for j in 0..pass.count_ones() as usize {
+                    pieces.push(Piece {
+                        ray: r[j] as u32,
+                        cubic: [f[0][j], f[1][j], f[2][j], f[3][j]],
+                        len: f[4][j],
+                        lo: f[5][j],
+                        hi: f[6][j],
+                    });
+                }
+            }
+            k += 8;
+        }
+        q.n = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::accel::{CellMask, EmptySpace, MacroGrid};
+    use crate::integrate::cells;
+    use crate::volume::Grid;
+    use crate::TransferFunction;
+
+    /// Each ray's pieces, cubic, length and range included, are those of the scalar `cells`
+    /// bit for bit and in the same order (the image test sees only what reaches a pixel; a
+    /// range off by its rounding margin would not show there).
+    #[test]
+    fn pieces_are_the_scalar_cells_bit_for_bit() {
+        if !available() {
+            eprintln!("no AVX-512 here: nothing to compare");
+            return;
+        }
+        let dims = [23, 17, 19];
+        let value = |i: usize| {
+            let (x, y, z) = (i % dims[0], i / dims[0] % dims[1], i / (dims[0] * dims[1]));
+            0.5 + 0.2 * (x as f64 * 0.7).sin() + 0.2 * (y as f64 * 0.45 + z as f64 * 0.3).cos()
+        };
+        let n = dims[0] * dims[1] * dims[2];
+        let f32s: Vec<f32> = (0..n).map(|i| value(i) as f32).collect();
+        let f64s: Vec<f64> = (0..n).map(value).collect();
+        // Integers over their whole range, signs included (the pair gather's sign extension).
+        let i16s: Vec<i16> = (0..n).map(|i| ((value(i) - 0.5) * 65000.0) as i16).collect();
+        let u16s: Vec<u16> = (0..n).map(|i| (value(i) * 65535.0) as u16).collect();
+        let points = [0.3, 0.35, 0.5, 0.6, 0.62];
+        let tf = |scale: f64, shift: f64| {
+            let d = points.iter().map(|p| (p - shift) * scale).collect();
+            TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5; 3]; 5]).unwrap()
+        };
+        let total = compare(&Grid { data: &f32s[..], dims }, &tf(1.0, 0.0))
+            + compare(&Grid { data: &f64s[..], dims }, &tf(1.0, 0.0))
+            + compare(&Grid { data: &i16s[..], dims }, &tf(65000.0, 0.5))
+            + compare(&Grid { data: &u16s[..], dims }, &tf(65535.0, 0.0));
+        assert!(total > 20_000, "only {total} pieces: the comparison is too thin");
+    }
+
+    /// Pieces compared for one volume and TF; returns how many.
+    fn compare<S: Voxel>(grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
+        let dims = grid.dims;
+        let table = tf.table::<f64>();
+        let blocks = MacroGrid::build(grid).empty_blocks(&table);
+        let mask = CellMask::build::<f64, S>(grid, &blocks, |lo, hi| table.empty_on(lo, hi));
+        let es = EmptySpace { bdims: MacroGrid::build(grid).bdims, empty: &blocks, cells: Some(&mask) };
+        let params = crate::RenderOptions::default().params::<f64>(1.0);
+        let v = VectorSplit { mask: &mask, data: voxels(grid.data).unwrap(), dims, tf: &table, params: &params };
+        let mut rays = TileRays::default();
+        let mut x = 0.271_831_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        for i in 0..3000 {
+            let o: [f64; 3] = std::array::from_fn(|a| next() * (dims[a] - 1) as f64);
+            let mut d: [f64; 3] = std::array::from_fn(|_| next() - 0.5);
+            if i % 7 == 0 {
+                d[i % 3] = 0.0; // in a plane of the grid
+            }
+            let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { continue };
+            for a in 0..3 {
+                rays.o[a].push(ray.o[a]);
+                rays.d[a].push(ray.d[a]);
+            }
+            rays.t0.push(ray.t_enter);
+            rays.t1.push(ray.t_exit);
+        }
+        // Round after round until every walk has reached its exit.
+        let strides = mask.strides();
+        let mut lanes: Vec<Lane> = (0..rays.t0.len()).map(|i| Lane::start(&rays, i, dims, strides)).collect();
+        let mut jobs: Vec<u32> = (0..rays.t0.len() as u32).collect();
+        let (mut pieces, mut queue, mut rounds) = (Vec::new(), Queue::new(), 0);
+        while !jobs.is_empty() {
+            let mut resumed = Vec::new();
+            v.front_end(&rays, &jobs, &mut lanes, &mut queue, &mut pieces, &mut resumed);
+            jobs = resumed;
+            rounds += 1;
+        }
+        assert!(rounds > 1, "one round only: resuming a walk went untested");
+        let mut total = 0;
+        for r in 0..rays.t0.len() {
+            let ray = Ray {
+                o: [rays.o[0][r], rays.o[1][r], rays.o[2][r]],
+                d: [rays.d[0][r], rays.d[1][r], rays.d[2][r]],
+                d_world: [0.0; 3],
+                t_enter: rays.t0[r],
+                t_exit: rays.t1[r],
+            };
+            let want: Vec<_> = cells(grid, Some(es), &ray, |lo, hi| table.empty_on(lo, hi))
+                .map(|c| (c.cubic, c.len, c.lo, c.hi).map_bits())
+                .collect();
+            let got: Vec<_> = pieces
+                .iter()
+                .filter(|p| p.ray as usize == r)
+                .map(|p| (p.cubic, p.len, p.lo, p.hi).map_bits())
+                .collect();
+            assert_eq!(got, want, "{:?} voxels, ray {r}", S::DTYPE);
+            total += want.len();
+        }
+        total
+    }
+
+    trait Bits {
+        fn map_bits(self) -> ([u64; 4], u64, u64, u64);
+    }
+    impl Bits for ([f64; 4], f64, f64, f64) {
+        fn map_bits(self) -> ([u64; 4], u64, u64, u64) {
+            (self.0.map(f64::to_bits), self.1.to_bits(), self.2.to_bits(), self.3.to_bits())
+        }
+    }
+}

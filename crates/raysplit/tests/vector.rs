@@ -1,0 +1,169 @@
+//! The vector front end (AVX-512, `RenderOptions::simd`) against the scalar path: images and
+//! ray lists bit for bit identical. One test in its own binary, so that the count of rays the
+//! vector path traced is this test's alone: on a processor with AVX-512 it must have run (a
+//! comparison of the scalar path with itself would prove nothing); elsewhere both sides are the
+//! scalar path and the test says so.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{random_rays, Rng};
+use raysplit::render::{vector_front_end, vector_rays_traced};
+use raysplit::{
+    integrate_rays, marschner_lobb, Camera, Precision, Projection, RenderControl, RenderOptions, TransferFunction,
+    Volume, VolumeData,
+};
+
+/// Renders with the vector front end and without, and checks every value bit for bit; returns
+/// how many rays the vector path traced.
+fn same_image(what: &str, vol: &Volume, tf: &TransferFunction, cam: &Camera, opts: &RenderOptions) -> u64 {
+    let ctrl = RenderControl::default();
+    let scalar = raysplit::render(vol, tf, cam, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
+    let before = vector_rays_traced();
+    let vector = raysplit::render(vol, tf, cam, opts, &ctrl).unwrap();
+    let traced = vector_rays_traced() - before;
+    let differ = scalar.data.iter().zip(&vector.data).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!(differ, 0, "{what}: {differ} of {} values differ", scalar.data.len());
+    traced
+}
+
+/// f32 voxels: random values with smooth structure (so the TF's support is thin sheets).
+fn smooth_volume(rng: &mut Rng, dims: [usize; 3], spacing: [f64; 3]) -> Volume {
+    let f = [rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0)];
+    let mut data = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let v = ((x as f64 * f[0] / dims[0] as f64 * 6.0).sin()
+                    + (y as f64 * f[1] / dims[1] as f64 * 6.0).cos()
+                    + (z as f64 * f[2] / dims[2] as f64 * 6.0).sin())
+                    / 6.0
+                    + 0.5
+                    + rng.uniform(-0.01, 0.01);
+                data.push(v as f32);
+            }
+        }
+    }
+    Volume::new(data, dims, spacing, [rng.uniform(-1.0, 1.0), 0.0, rng.uniform(-1.0, 1.0)]).unwrap()
+}
+
+#[test]
+fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
+    let mut traced = 0;
+    let mut rng = Rng(11);
+    let opts = RenderOptions::default();
+
+    // Marschner–Lobb, narrow and wide peaks, views along the axes (rays with zero direction
+    // components, ties between axes) and oblique ones, one thread and all.
+    let ml = marschner_lobb(40, 6.0, 0.25).unwrap();
+    for (width, yaw, pitch) in
+        [(0.002, 30.0, 25.0), (0.05, 0.0, 0.0), (0.02, 45.0, 35.264_389_682_754_654), (0.01, 90.0, -89.0)]
+    {
+        let c = [0.25, 0.5, 0.75];
+        let tf =
+            TransferFunction::peaks(&c, width, &[2.0 / width], &[[0.9, 0.3, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9]])
+                .unwrap();
+        let cam = Camera::orbit(ml.bounds(), yaw, pitch, None, 45.0, 160, 160).unwrap();
+        for threads in [Some(1), None] {
+            let o = RenderOptions { threads, ..opts.clone() };
+            traced += same_image(&format!("ML width {width} yaw {yaw} pitch {pitch}"), &ml, &tf, &cam, &o);
+        }
+    }
+
+    // Smooth random volumes with uneven spacing; TFs whose support has closed and open ends
+    // and a plateau; the camera inside the volume; an orthographic view along an axis; a
+    // volume one cell thick.
+    let tfs = [
+        TransferFunction::new(vec![0.3, 0.35, 0.5, 0.6, 0.62], vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5, 0.6, 0.7]; 5])
+            .unwrap(),
+        TransferFunction::new(
+            vec![0.0, 0.45, 0.46, 0.55, 1.0],
+            vec![0.0, 0.0, 9.0, 0.0, 0.0],
+            vec![[1.0, 0.2, 0.4]; 5],
+        )
+        .unwrap(),
+    ];
+    for (case, dims) in [[33, 21, 27], [26, 30, 2], [2, 19, 23]].into_iter().enumerate() {
+        let spacing = [rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5)];
+        let vol = smooth_volume(&mut rng, dims, spacing);
+        let (lo, hi) = vol.bounds();
+        let mid: [f64; 3] = std::array::from_fn(|a| (lo[a] + hi[a]) / 2.0);
+        let inside: [f64; 3] = std::array::from_fn(|a| lo[a] + 0.3 * (hi[a] - lo[a]));
+        let cams = [
+            Camera::orbit(vol.bounds(), 20.0 + 30.0 * case as f64, 15.0, None, 50.0, 150, 140).unwrap(),
+            Camera::new(inside, mid, [0.0, 0.0, 1.0], Projection::Perspective { fov_y: 80.0 }, 150, 150).unwrap(),
+            Camera::new(
+                [mid[0], lo[1] - 10.0, mid[2]],
+                mid,
+                [0.0, 0.0, 1.0],
+                Projection::Orthographic { height: 1.2 * (hi[2] - lo[2]).max(hi[0] - lo[0]) },
+                150,
+                150,
+            )
+            .unwrap(),
+        ];
+        for (t, tf) in tfs.iter().enumerate() {
+            for (k, cam) in cams.iter().enumerate() {
+                traced += same_image(&format!("volume {dims:?}, tf {t}, camera {k}"), &vol, tf, cam, &opts);
+            }
+        }
+    }
+
+    // The other voxel types the vector path gathers (i16 with negative values), and u8,
+    // which it leaves to the scalar path.
+    let base = smooth_volume(&mut rng, [31, 25, 28], [0.9, 1.1, 1.0]);
+    let VolumeData::F32(b) = base.data() else { unreachable!() };
+    let vals: Vec<f64> = b.voxels().iter().map(|&v| f64::from(v)).collect();
+    let points = [0.3, 0.35, 0.5, 0.6, 0.62];
+    let scaled_tf = |scale: f64, shift: f64| {
+        let d = points.iter().map(|p| (p - shift) * scale).collect();
+        TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5, 0.6, 0.7]; 5]).unwrap()
+    };
+    let (dims, sp, org) = (base.dims(), base.spacing(), base.origin());
+    let typed: [(Volume, TransferFunction); 4] = [
+        (
+            Volume::new(vals.iter().map(|v| ((v - 0.5) * 60000.0) as i16).collect::<Vec<_>>(), dims, sp, org).unwrap(),
+            scaled_tf(60000.0, 0.5),
+        ),
+        (
+            Volume::new(vals.iter().map(|v| (v * 60000.0) as u16).collect::<Vec<_>>(), dims, sp, org).unwrap(),
+            scaled_tf(60000.0, 0.0),
+        ),
+        (Volume::new(vals.clone(), dims, sp, org).unwrap(), scaled_tf(1.0, 0.0)),
+        (
+            Volume::new(vals.iter().map(|v| (v * 250.0) as u8).collect::<Vec<_>>(), dims, sp, org).unwrap(),
+            scaled_tf(250.0, 0.0),
+        ),
+    ];
+    for (k, (vol, tf)) in typed.iter().enumerate() {
+        let cam = Camera::orbit(vol.bounds(), 25.0, 20.0, None, 45.0, 180, 180).unwrap();
+        let n = same_image(&format!("{:?} voxels", vol.dtype()), vol, tf, &cam, &opts);
+        let expected = vector_front_end() && k < 3; // u8 (k = 3) stays scalar
+        assert_eq!(n > 0, expected, "{:?} voxels: {n} rays through the vector path", vol.dtype());
+        traced += n;
+    }
+
+    // Ray lists (chunks instead of tiles): rays from outside and from inside the box.
+    let vol = smooth_volume(&mut rng, [24, 20, 22], [1.0, 0.7, 1.3]);
+    let (o, d) = random_rays(&mut rng, &vol, 30_000);
+    let ctrl = RenderControl::default();
+    let scalar = integrate_rays(&vol, &tfs[0], &o, &d, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
+    let before = vector_rays_traced();
+    let vector = integrate_rays(&vol, &tfs[0], &o, &d, &opts, &ctrl).unwrap();
+    traced += vector_rays_traced() - before;
+    for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
+        assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "ray {i}: {a:?} against {b:?}");
+    }
+
+    // f32 working precision never takes the vector path (it integrates in f64).
+    let before = vector_rays_traced();
+    let cam = Camera::orbit(vol.bounds(), 10.0, 10.0, None, 45.0, 200, 200).unwrap();
+    raysplit::render(&vol, &tfs[0], &cam, &RenderOptions { precision: Precision::F32, ..opts.clone() }, &ctrl).unwrap();
+    assert_eq!(vector_rays_traced(), before, "an f32 render went through the f64 vector path");
+
+    if vector_front_end() {
+        assert!(traced > 100_000, "the vector path traced only {traced} rays: the comparison is vacuous");
+    } else {
+        eprintln!("no AVX-512 here: both sides were the scalar path");
+    }
+}
