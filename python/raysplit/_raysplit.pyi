@@ -134,6 +134,7 @@ def render(
     shading: bool | dict[str, float] | None = ...,
     si_stepping: bool = ...,
     skip_empty: bool = ...,
+    simd: bool = ...,
 ) -> npt.NDArray[np.float32]: ...
 def integrate_rays(
     volume: Volume,
@@ -156,6 +157,7 @@ def integrate_rays(
     shading: bool | dict[str, float] | None = ...,
     si_stepping: bool = ...,
     skip_empty: bool = ...,
+    simd: bool = ...,
 ) -> npt.NDArray[np.float64]: ...
 def to_srgb8(img: npt.ArrayLike, background: tuple[float, float, float] = ...) -> npt.NDArray[np.uint8]: ...
 def save_image(

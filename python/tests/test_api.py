@@ -87,6 +87,15 @@ def test_layouts_give_identical_images(peaks_tf):
     np.testing.assert_array_equal(strided.data, np.concatenate([ml, ml], axis=2)[:, :, ::2])
 
 
+def test_simd_off_gives_the_same_image(peaks_tf):
+    # The vector front end (AVX-512, where present) is exact: off, the image is the same bits.
+    vol = rs.marschner_lobb(32)
+    cam = rs.Camera.orbit(vol, width=160, height=160)
+    on = rs.render(vol, peaks_tf, cam)
+    assert on[..., 3].max() > 0.05
+    np.testing.assert_array_equal(rs.render(vol, peaks_tf, cam, simd=False), on)
+
+
 def test_every_dtype_same_image():
     vals = (np.arange(64).reshape(4, 4, 4) * 3) % 50
     tf = rs.TransferFunction(density=[0, 50], absorption=[0, 0.3], color=[[0, 0, 0], [1, 1, 1]])

@@ -679,6 +679,7 @@ struct ModeArgs {
     shading: Option<raysplit::Shading>,
     si_stepping: bool,
     skip_empty: bool,
+    simd: bool,
 }
 
 fn shading_arg(v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<raysplit::Shading>> {
@@ -756,7 +757,7 @@ fn options(
         shading: modes.shading,
         si_stepping: modes.si_stepping,
         skip_empty: modes.skip_empty,
-        simd: true,
+        simd: modes.simd,
     };
     o.validate().map_err(core_err)?;
     if gpu {
@@ -774,7 +775,9 @@ fn options(
 /// (``isovalues=[...]``, ``iso_colors=[[r, g, b, a], ...]`` with opacity ``a`` per crossing).
 /// ``shading``: True (Phong, headlight) or a dict of ambient/diffuse/specular/shininess, for
 /// split, stepping and isosurfaces. ``skip_empty``: skip empty macro-cells and cells (exact:
-/// the image is bit-identical either way; off only to measure what it saves).
+/// the image is bit-identical either way; off only to measure what it saves). ``simd``: walk
+/// eight rays per instruction where the processor has AVX-512 (split unshaded in f64; exact:
+/// bit-identical either way; off only to measure what it saves).
 /// ``tolerance``: absolute error bound per channel (split adaptive: quadrature, split points and
 /// early termination share it; split Simpson: split points and early termination; stepping:
 /// early termination).
@@ -795,7 +798,7 @@ fn options(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, *, method="split", tolerance=1e-3, step=0.1, quadrature=None, samples=None,
                     precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512, isovalues=None,
-                    iso_colors=None, shading=None, si_stepping=false, skip_empty=true))]
+                    iso_colors=None, shading=None, si_stepping=false, skip_empty=true, simd=true))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -817,9 +820,11 @@ fn render<'py>(
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
     skip_empty: bool,
+    simd: bool,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
     let table_size = count("table_size", table_size)?;
-    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
+    let modes =
+        ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty, simd };
     let (opts, gpu) =
         options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
@@ -866,7 +871,7 @@ fn rows3(py: Python<'_>, field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, *, method="reference", tolerance=1e-3, step=0.1, quadrature=None,
                     samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", table_size=512,
-                    isovalues=None, iso_colors=None, shading=None, si_stepping=false, skip_empty=true))]
+                    isovalues=None, iso_colors=None, shading=None, si_stepping=false, skip_empty=true, simd=true))]
 #[allow(clippy::too_many_arguments)]
 fn integrate_rays<'py>(
     py: Python<'py>,
@@ -889,9 +894,11 @@ fn integrate_rays<'py>(
     shading: Option<&Bound<'_, PyAny>>,
     si_stepping: bool,
     skip_empty: bool,
+    simd: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let table_size = count("table_size", table_size)?;
-    let modes = ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty };
+    let modes =
+        ModeArgs { table_size, isovalues, iso_colors, shading: shading_arg(shading)?, si_stepping, skip_empty, simd };
     let (opts, gpu) =
         options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
     let o = rows3(py, "origins", origins)?;
