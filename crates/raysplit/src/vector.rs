@@ -146,8 +146,6 @@ struct Lane {
     lin: i64,
     dlin: [i64; 3],
     ray: i64,
-    /// Cells queued for this ray in the current round.
-    queued: i64,
 }
 
 impl Lane {
@@ -168,7 +166,6 @@ impl Lane {
             lin: w.lin as i64,
             dlin: w.dlin.map(|c| c as i64),
             ray: i as i64,
-            queued: 0,
         }
     }
 }
@@ -319,18 +316,6 @@ mod x86 {
     use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, QUEUE, ROUND};
     use std::arch::x86_64::*;
 
-    /// Lane `l` of each vector, from an array of lanes.
-    macro_rules! gather_lanes {
-        (pd, $lanes:expr, $($f:tt)+) => {
-            _mm512_setr_pd($lanes[0].$($f)+, $lanes[1].$($f)+, $lanes[2].$($f)+, $lanes[3].$($f)+,
-                           $lanes[4].$($f)+, $lanes[5].$($f)+, $lanes[6].$($f)+, $lanes[7].$($f)+)
-        };
-        (epi64, $lanes:expr, $($f:tt)+) => {
-            _mm512_setr_epi64($lanes[0].$($f)+, $lanes[1].$($f)+, $lanes[2].$($f)+, $lanes[3].$($f)+,
-                              $lanes[4].$($f)+, $lanes[5].$($f)+, $lanes[6].$($f)+, $lanes[7].$($f)+)
-        };
-    }
-
     /// `fmin(a, b)` of real.rs (`b < a ? b : a`) is `vminpd(b, a)`; likewise `fmax`. Macros,
     /// not functions: a function without the target features would not inline the intrinsic.
     macro_rules! fmin {
@@ -361,121 +346,148 @@ mod x86 {
     ) {
         let n = jobs.len();
         let round = _mm512_set1_epi64(ROUND);
-        let mut stopped: u8 = 0;
         let bits = v.mask.bits.as_ptr().cast::<i64>();
         let max_pos = _mm512_set1_epi64((v.mask.bits.len() * 64 - 1) as i64);
         let zero_i = _mm512_setzero_si512();
         let one_i = _mm512_set1_epi64(1);
         let c63 = _mm512_set1_epi64(63);
-        let mut lanes = [Lane::default(); 8];
+        let zd = _mm512_setzero_pd();
+        let (mut o, mut inv, mut t_next) = ([zd; 3], [zd; 3], [zd; 3]);
+        let (mut step, mut out, mut poff, mut dlin, mut cell) =
+            ([zero_i; 3], [zero_i; 3], [zero_i; 3], [zero_i; 3], [zero_i; 3]);
+        let (mut t_cur, mut t_exit) = (zd, zd);
+        let (mut lin, mut ray, mut queued) = (zero_i, zero_i, zero_i);
+        // Lane `l` takes `w` (one masked broadcast per field: the other lanes stay in registers).
+        macro_rules! load_lane {
+            ($l:expr, $w:expr) => {{
+                let (k, w): (u8, &Lane) = (1 << $l, $w);
+                let pd = |v: __m512d, x: f64| _mm512_mask_mov_pd(v, k, _mm512_set1_pd(x));
+                let ep = |v: __m512i, x: i64| _mm512_mask_mov_epi64(v, k, _mm512_set1_epi64(x));
+                for a in 0..3 {
+                    o[a] = pd(o[a], w.o[a]);
+                    inv[a] = pd(inv[a], w.inv[a]);
+                    t_next[a] = pd(t_next[a], w.t_next[a]);
+                    step[a] = ep(step[a], w.step[a]);
+                    out[a] = ep(out[a], w.out[a]);
+                    poff[a] = ep(poff[a], w.poff[a]);
+                    dlin[a] = ep(dlin[a], w.dlin[a]);
+                    cell[a] = ep(cell[a], w.cell[a]);
+                }
+                t_cur = pd(t_cur, w.t_cur);
+                t_exit = pd(t_exit, w.t_exit);
+                lin = ep(lin, w.lin);
+                ray = ep(ray, w.ray);
+                queued = ep(queued, 0);
+            }};
+        }
+        // Lane `l`'s walk, out of the registers.
+        macro_rules! lane_of {
+            ($l:expr) => {{
+                let l = $l;
+                let pd = |v: __m512d| {
+                    let mut f = [0f64; 8];
+                    _mm512_storeu_pd(f.as_mut_ptr(), v);
+                    f[l]
+                };
+                let ep = |v: __m512i| {
+                    let mut i = [0i64; 8];
+                    _mm512_storeu_epi64(i.as_mut_ptr(), v);
+                    i[l]
+                };
+                Lane {
+                    o: o.map(pd),
+                    inv: inv.map(pd),
+                    cell: cell.map(ep),
+                    step: step.map(ep),
+                    out: out.map(ep),
+                    poff: poff.map(ep),
+                    t_next: t_next.map(pd),
+                    t_cur: pd(t_cur),
+                    t_exit: pd(t_exit),
+                    lin: ep(lin),
+                    dlin: dlin.map(ep),
+                    ray: ep(ray),
+                }
+            }};
+        }
         let mut active: u8 = 0;
         let mut next = 0usize;
         q.n = 0;
-        loop {
-            while active != 0xff && next < n {
-                let l = (!active).trailing_zeros() as usize;
-                lanes[l] = saved[jobs[next] as usize];
-                lanes[l].queued = 0;
-                active |= 1 << l;
-                next += 1;
-            }
-            if active == 0 {
-                break;
-            }
-            let o = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, o[a]));
-            let inv = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, inv[a]));
-            let step = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, step[a]));
-            let out = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, out[a]));
-            let poff = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, poff[a]));
-            let dlin = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, dlin[a]));
-            let mut cell = [0, 1, 2].map(|a| gather_lanes!(epi64, lanes, cell[a]));
-            let mut t_next = [0, 1, 2].map(|a| gather_lanes!(pd, lanes, t_next[a]));
-            let mut t_cur = gather_lanes!(pd, lanes, t_cur);
-            let t_exit = gather_lanes!(pd, lanes, t_exit);
-            let mut lin = gather_lanes!(epi64, lanes, lin);
-            let ray = gather_lanes!(epi64, lanes, ray);
-            let mut queued = gather_lanes!(epi64, lanes, queued);
-            // Step all lanes until one ends while rays wait (or all end).
-            loop {
-                // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
-                let tn = fmin!(fmin!(t_next[0], t_next[1]), t_next[2]);
-                let last = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tn, t_exit) & active;
-                let moving = active & !last;
-                let mut hit = [0u8; 3];
-                let mut moved = cell;
-                let mut leave = 0u8;
-                for a in 0..3 {
-                    hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
-                    moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
-                    leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
-                }
-                let ends = last | leave;
-                // `last_segment`: the segment ends at max(t_exit, t_cur).
-                let t1 = _mm512_mask_mov_pd(tn, ends, fmax!(t_exit, t_cur));
-                // The mask bit of each lane's cell (set: empty).
-                let pos = _mm512_min_epi64(_mm512_max_epi64(lin, zero_i), max_pos);
-                let word = _mm512_mask_i64gather_epi64::<8>(zero_i, active, _mm512_srli_epi64::<6>(pos), bits);
-                let empty = _mm512_test_epi64_mask(_mm512_srlv_epi64(word, _mm512_and_si512(pos, c63)), one_i);
-                // `cells` drops zero-length pieces.
-                let long = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(_mm512_sub_pd(t1, t_cur), _mm512_setzero_pd());
-                let take = active & !empty & long;
-                if take != 0 {
-                    let k = q.n;
-                    _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
-                    for a in 0..3 {
-                        _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
-                    }
-                    _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
-                    _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
-                    q.n = k + take.count_ones() as usize;
-                    if q.n >= QUEUE {
-                        test_cells(v, rays, q, pieces);
-                    }
-                    queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
-                }
-                // Lanes whose ray has had its round (and goes on) stop after this step.
-                let full = _mm512_cmpeq_epi64_mask(queued, round) & active & !ends;
-                // `CellWalk::cross`: every axis whose crossing is the next moves.
-                for a in 0..3 {
-                    lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
-                    let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
-                    let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
-                    t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
-                }
-                cell = moved;
-                t_cur = _mm512_mask_mov_pd(t_cur, moving, tn);
-                active &= !(ends | full);
-                stopped |= full;
-                if (ends | full) != 0 && (next < n || active == 0) {
-                    break;
-                }
-            }
-            // Back to the lanes (only the changing parts); ended and stopped lanes are refilled.
-            let mut f = [0f64; 8];
-            let mut i = [0i64; 8];
+        while active != 0xff && next < n {
+            let l = (!active).trailing_zeros() as usize;
+            load_lane!(l, &saved[jobs[next] as usize]);
+            active |= 1 << l;
+            next += 1;
+        }
+        while active != 0 {
+            // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
+            let tn = fmin!(fmin!(t_next[0], t_next[1]), t_next[2]);
+            let last = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tn, t_exit) & active;
+            let moving = active & !last;
+            let mut hit = [0u8; 3];
+            let mut moved = cell;
+            let mut leave = 0u8;
             for a in 0..3 {
-                _mm512_storeu_epi64(i.as_mut_ptr(), cell[a]);
-                _mm512_storeu_pd(f.as_mut_ptr(), t_next[a]);
-                for l in 0..8 {
-                    lanes[l].cell[a] = i[l];
-                    lanes[l].t_next[a] = f[l];
+                hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
+                moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
+                leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
+            }
+            let ends = last | leave;
+            // `last_segment`: the segment ends at max(t_exit, t_cur).
+            let t1 = _mm512_mask_mov_pd(tn, ends, fmax!(t_exit, t_cur));
+            // The mask bit of each lane's cell (set: empty).
+            let pos = _mm512_min_epi64(_mm512_max_epi64(lin, zero_i), max_pos);
+            let word = _mm512_mask_i64gather_epi64::<8>(zero_i, active, _mm512_srli_epi64::<6>(pos), bits);
+            let empty = _mm512_test_epi64_mask(_mm512_srlv_epi64(word, _mm512_and_si512(pos, c63)), one_i);
+            // `cells` drops zero-length pieces.
+            let long = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(_mm512_sub_pd(t1, t_cur), _mm512_setzero_pd());
+            let take = active & !empty & long;
+            if take != 0 {
+                let k = q.n;
+                _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
+                for a in 0..3 {
+                    _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
                 }
+                _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
+                _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
+                q.n = k + take.count_ones() as usize;
+                if q.n >= QUEUE {
+                    test_cells(v, rays, q, pieces);
+                }
+                queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
             }
-            let mut m = [0i64; 8];
-            _mm512_storeu_pd(f.as_mut_ptr(), t_cur);
-            _mm512_storeu_epi64(i.as_mut_ptr(), lin);
-            _mm512_storeu_epi64(m.as_mut_ptr(), queued);
-            for l in 0..8 {
-                lanes[l].t_cur = f[l];
-                lanes[l].lin = i[l];
-                lanes[l].queued = m[l];
+            // Lanes whose ray has had its round (and goes on) stop after this step.
+            let full = _mm512_cmpeq_epi64_mask(queued, round) & active & !ends;
+            // `CellWalk::cross`: every axis whose crossing is the next moves.
+            for a in 0..3 {
+                lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
+                let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
+                let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
+                t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
             }
-            // Stopped rays keep their walk for the next round.
-            while stopped != 0 {
-                let l = stopped.trailing_zeros() as usize;
-                stopped &= stopped - 1;
-                saved[lanes[l].ray as usize] = lanes[l];
-                resumed.push(lanes[l].ray as u32);
+            cell = moved;
+            t_cur = _mm512_mask_mov_pd(t_cur, moving, tn);
+            let stop = ends | full;
+            if stop != 0 {
+                active &= !stop;
+                // Stopped rays keep their walk for the next round.
+                let mut f = full;
+                while f != 0 {
+                    let l = f.trailing_zeros() as usize;
+                    f &= f - 1;
+                    let w = lane_of!(l);
+                    saved[w.ray as usize] = w;
+                    resumed.push(w.ray as u32);
+                }
+                // Freed lanes take the next rays.
+                let mut free = stop;
+                while free != 0 && next < n {
+                    let l = free.trailing_zeros() as usize;
+                    free &= free - 1;
+                    load_lane!(l, &saved[jobs[next] as usize]);
+                    active |= 1 << l;
+                    next += 1;
+                }
             }
         }
         if q.n > 0 {
