@@ -117,8 +117,8 @@ pub struct RenderOptions {
     /// Skip empty macro-cells (exact; off only to measure what it saves).
     pub skip_empty: bool,
     /// The vector front end (eight rays per instruction) where it applies and the processor
-    /// has AVX-512: `split` unshaded in f64 over u16, i16, f32 or f64 voxels with a cell mask. Exact: images are
-    /// bit-identical either way; off only to measure what it saves.
+    /// has AVX-512: `split` unshaded in f64 over u16, i16, f32 or f64 voxels with a cell mask.
+    /// Exact: images are bit-identical either way; off only to measure what it saves.
     pub simd: bool,
 }
 
@@ -547,8 +547,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // Each ray's result depends on that ray alone, so any thread count and any order give the
     // same image.
     const TILE: usize = 16;
-    const GROUP: usize = 256; // TILE² and CHUNK: the most rays one group holds
-                              // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
+    // The most rays one group holds (TILE² and CHUNK).
+    const GROUP: usize = 256;
+    // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
     let bands_pay = |w: usize| w > 0 && total / (TILE * w) >= 4 * rayon::current_num_threads();
     let result = if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
         // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
