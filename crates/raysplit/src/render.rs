@@ -12,7 +12,7 @@ use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
 use crate::traversal::box_interval;
-use crate::vector::VectorSplit;
+use crate::vector::{VectorSplit, GROUP};
 use crate::volume::{Grid, Volume, VolumeData, Voxel};
 
 /// The integration methods of DESIGN §5 implemented here.
@@ -502,17 +502,16 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let spacing = vol.spacing();
     let total = rays.count();
     // The vector front end (vector.rs) where it applies; it integrates in f64, so only when
-    // that is the working precision.
-    let vector_on = opts.simd
-        && opts.method == Method::Split
-        && shading.is_none()
-        && std::any::TypeId::of::<T>() == std::any::TypeId::of::<f64>()
-        && crate::vector::available();
-    let table64: Option<TfTable<f64>> = vector_on.then(|| tf.table());
-    let params64: RayParams<f64> = opts.params(vol.min_spacing());
-    let vector = match (&table64, empty.and_then(|e| e.cells), crate::vector::voxels(data)) {
-        (Some(tf), Some(mask), Some(data)) => Some(VectorSplit { mask, data, dims, tf, params: &params64 }),
-        _ => None,
+    // that is the working precision (the table and parameters are then already f64's).
+    let vector = if opts.simd && opts.method == Method::Split && shading.is_none() && crate::vector::available() {
+        let tf64 = (&table as &dyn std::any::Any).downcast_ref::<TfTable<f64>>();
+        let params64 = (&ctx.params as &dyn std::any::Any).downcast_ref::<RayParams<f64>>();
+        match (tf64, params64, empty.and_then(|e| e.cells), crate::vector::voxels(data)) {
+            (Some(tf), Some(params), Some(mask), Some(data)) => Some(VectorSplit { mask, data, dims, tf, params }),
+            _ => None,
+        }
+    } else {
+        None
     };
     // A group of rays (a tile or a chunk) through the vector front end.
     let vector_group = |v: &VectorSplit<'_>, ids: &[usize], res: &mut [[f64; 4]]| {
@@ -547,8 +546,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // Each ray's result depends on that ray alone, so any thread count and any order give the
     // same image.
     const TILE: usize = 16;
-    // The most rays one group holds (TILE² and CHUNK).
-    const GROUP: usize = 256;
+    const _: () = assert!(TILE * TILE <= GROUP);
     // Bands enough to keep every thread busy (a short, wide image goes by chunks instead).
     let bands_pay = |w: usize| w > 0 && total / (TILE * w) >= 4 * rayon::current_num_threads();
     let result = if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
@@ -597,6 +595,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     } else {
         // Chunks of 256 rays: small enough to balance, large enough for negligible overhead.
         const CHUNK: usize = 256;
+        const _: () = assert!(CHUNK <= GROUP);
         out.par_chunks_mut(CHUNK).enumerate().try_for_each(|(ci, chunk)| {
             if cancelled() {
                 return Err(Error::Cancelled);

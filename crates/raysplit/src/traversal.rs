@@ -62,14 +62,14 @@ pub struct CellWalk<T> {
     pub(crate) inv: [T; 3],
     pub(crate) cell: [isize; 3],
     pub(crate) step: [isize; 3],
-    pub(crate) last: [isize; 3],
+    last: [isize; 3],
     /// The index one step past the box in the walk direction (`last + 1` or `−1`): cells
     /// move by one, so reaching it is the only way out.
     pub(crate) out: [isize; 3],
     pub(crate) t_next: [T; 3],
     pub(crate) t_cur: T,
     pub(crate) t_exit: T,
-    pub(crate) done: bool,
+    done: bool,
     /// `Σ cell[a]·stride[a]` for strides given by [`CellWalk::with_strides`] (else 0), kept
     /// up to date by every step so a per-cell table is read without an index computation.
     pub(crate) lin: isize,

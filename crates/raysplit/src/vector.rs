@@ -184,6 +184,9 @@ struct Scratch {
     resumed: Vec<u32>,
 }
 
+/// The most rays one call of [`VectorSplit::trace`] takes (a 16×16 tile, a chunk of 256).
+pub(crate) const GROUP: usize = 256;
+
 /// A round walks each ray until this many cells were queued for it (or it ends), then the
 /// pieces are integrated: rays that terminated early are not walked further.
 const ROUND: i64 = 32;
@@ -206,6 +209,7 @@ impl VectorSplit<'_> {
     /// writing each one's premultiplied RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
         debug_assert!(available());
+        assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
             let s = s.get_or_insert_with(|| Scratch {
@@ -246,6 +250,8 @@ impl VectorSplit<'_> {
             let strides = self.mask.strides();
             s.lanes.clear();
             s.lanes.extend((0..n).map(|i| Lane::start(&s.rays, i, self.dims, strides)));
+            // One allocation per group (it borrows the TF, so it cannot live in the scratch); a
+            // `GROUP`-long array on the stack instead measured 2–3 % slower.
             let mut integ: Vec<SplitRay<'_, f64>> =
                 (0..n).map(|i| SplitRay::new(self.tf, self.params, s.rays.t1[i] - s.rays.t0[i])).collect();
             s.jobs.clear();
@@ -281,7 +287,7 @@ impl VectorSplit<'_> {
                 s.jobs.clear();
                 s.jobs.extend(s.resumed.iter().filter(|&&j| !integ[j as usize].done));
             }
-            for (i, r) in integ.iter().enumerate() {
+            for (i, r) in integ.iter().enumerate().take(n) {
                 out[s.rays.slot[i]] = r.rgba();
             }
         });
