@@ -68,6 +68,14 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
             let o = RenderOptions { threads, ..opts.clone() };
             traced += same_image(&format!("ML width {width} yaw {yaw} pitch {pitch}"), &ml, &tf, &cam, &o);
         }
+        // And within the tolerance of the f64 reference (an independent check of the image
+        // both paths gave, whichever ran).
+        let ctrl = RenderControl::default();
+        let reference = RenderOptions { method: raysplit::Method::Reference, ..opts.clone() };
+        let want = raysplit::render(&ml, &tf, &cam, &reference, &ctrl).unwrap();
+        let got = raysplit::render(&ml, &tf, &cam, &opts, &ctrl).unwrap();
+        let err = want.data.iter().zip(&got.data).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(f64::from(err) <= opts.tolerance + 1e-6, "ML width {width}: {err} from the reference");
     }
 
     // Smooth random volumes with uneven spacing; TFs whose support has closed and open ends
