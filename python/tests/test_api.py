@@ -201,8 +201,8 @@ def test_srgb_and_save(tmp_path, peaks_tf):
         (lambda: rs.TransferFunction.from_colormap("viridis", range=(0, 1), samples=-3), "samples"),
         (lambda: rs.load_scene(None, size=(-4, 4)), "size width"),
         (lambda: rs.save_image(SCRATCH_PNG, np.zeros((2, 2, 4), np.float32), bits=-8), "bits"),
-        (lambda: rs.to_srgb8(np.full((2, 2, 4), np.nan, np.float32)), "not finite"),
-        (lambda: rs.save_image(SCRATCH_PNG, np.full((2, 2, 4), np.inf, np.float32)), "pixel .0, 0. channel 0"),
+        (lambda: rs.to_srgb8(np.full((2, 2, 4), np.nan, np.float32)), "img.*not finite"),
+        (lambda: rs.save_image(SCRATCH_PNG, np.full((2, 2, 4), np.inf, np.float32)), "img.*pixel .0, 0. channel 0"),
     ],
 )
 def test_bad_arguments_raise_value_error(call, match):

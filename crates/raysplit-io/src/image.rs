@@ -81,13 +81,14 @@ fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Re
 }
 
 /// Checks that sRGB can hold `img` over `background`: it has no value for NaN or infinity, and
-/// converting one would write a silently wrong pixel. The error names the pixel and channel.
-pub fn check_finite(img: &Image, background: [f64; 3]) -> std::result::Result<(), raysplit::Error> {
+/// converting one would write a silently wrong pixel. The error names the pixel and channel,
+/// and the image as `field` (the caller's name for it).
+pub fn check_finite(img: &Image, background: [f64; 3], field: &str) -> std::result::Result<(), raysplit::Error> {
     let invalid = |field: &str, reason: String| raysplit::Error::InvalidArgument { field: field.into(), reason };
     if let Some(i) = img.data.iter().position(|x| !x.is_finite()) {
         let (px, c) = (i / 4, i % 4);
         let at = format!("pixel ({}, {}) channel {c}", px % img.width, px / img.width);
-        return Err(invalid("image", format!("value {:?} at {at} is not finite", img.data[i])));
+        return Err(invalid(field, format!("value {:?} at {at} is not finite", img.data[i])));
     }
     match background.iter().find(|b| !b.is_finite()) {
         Some(b) => Err(invalid("background", format!("{b:?} is not finite"))),
@@ -98,7 +99,8 @@ pub fn check_finite(img: &Image, background: [f64; 3]) -> std::result::Result<()
 /// Saves an image in `format`. `background` (linear RGB) is used by the PNG formats only.
 pub fn save_image_as(path: &Path, img: &Image, format: ImageFormat, background: [f64; 3]) -> Result<()> {
     if format != ImageFormat::Npy {
-        check_finite(img, background).map_err(|error| IoError::Invalid { path: path.display().to_string(), error })?;
+        check_finite(img, background, "image")
+            .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })?;
     }
     match format {
         ImageFormat::Png8 => write_png(path, img, png::BitDepth::Eight, &to_srgb8(img, background)),

@@ -943,7 +943,7 @@ fn to_srgb8<'py>(
     background: (f64, f64, f64),
 ) -> PyResult<Bound<'py, PyArray3<u8>>> {
     let im = image_from(img)?;
-    raysplit_io::image::check_finite(&im, [background.0, background.1, background.2]).map_err(core_err)?;
+    raysplit_io::image::check_finite(&im, [background.0, background.1, background.2], "img").map_err(core_err)?;
     let bytes = raysplit_io::to_srgb8(&im, [background.0, background.1, background.2]);
     PyArray1::from_vec(py, bytes).reshape([im.height, im.width, 3])
 }
@@ -965,7 +965,13 @@ fn save_image(
         (raysplit_io::ImageFormat::Png8, 16) => raysplit_io::ImageFormat::Png16,
         (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
     };
-    raysplit_io::image::save_image_as(&path, &im, fmt, [background.0, background.1, background.2]).map_err(io_err)
+    let bg = [background.0, background.1, background.2];
+    if fmt != raysplit_io::ImageFormat::Npy {
+        // Checked here too so that the error names this function's argument.
+        raysplit_io::image::check_finite(&im, bg, "img")
+            .map_err(|error| io_err(raysplit_io::IoError::Invalid { path: path.display().to_string(), error }))?;
+    }
+    raysplit_io::image::save_image_as(&path, &im, fmt, bg).map_err(io_err)
 }
 
 /// Loads a JSON scene file (or the built-in default scene when ``path`` is None) and
