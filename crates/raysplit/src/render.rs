@@ -117,7 +117,7 @@ pub struct RenderOptions {
     /// Skip empty macro-cells (exact; off only to measure what it saves).
     pub skip_empty: bool,
     /// The vector front end (eight rays per instruction) where it applies and the processor
-    /// has AVX-512: `split` unshaded in f64 over u16, i16, f32 or f64 voxels with a cell mask.
+    /// has AVX-512: `split` unshaded in f64 with a cell mask.
     /// Exact: images are bit-identical either way; off only to measure what it saves.
     pub simd: bool,
 }

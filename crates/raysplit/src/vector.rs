@@ -16,9 +16,9 @@
 //! the scalar walk it does not leap over empty regions (eight lanes stepping every cell cost
 //! less than the leaps' bookkeeping would).
 //!
-//! Taken only where it is exact: `split` without shading, f64 working precision, voxels of
-//! u16, i16, f32 or f64, with a cell mask, on a processor with AVX-512 F and DQ (checked at run
-//! time); everything else takes the scalar path.
+//! Taken only where it is exact: `split` without shading, f64 working precision, any voxel
+//! type, with a cell mask, on a processor with AVX-512 F and DQ (checked at run time);
+//! everything else takes the scalar path.
 
 // The only module with `unsafe`: intrinsics behind a run-time feature check, and gathers whose
 // indices are clamped into their slices first (see `front_end`).
@@ -47,10 +47,10 @@ pub(crate) fn available() -> bool {
     }
 }
 
-/// The voxel types the vector path gathers (u8 is not among them: a cell's corner pairs are
-/// two bytes, and the narrowest gather reads four, past the end of the last one).
+/// The voxel types the vector path gathers.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum Voxels<'a> {
+    U8(&'a [u8]),
     U16(&'a [u16]),
     I16(&'a [i16]),
     F32(&'a [f32]),
@@ -60,6 +60,7 @@ pub(crate) enum Voxels<'a> {
 impl Voxels<'_> {
     fn len(&self) -> usize {
         match self {
+            Voxels::U8(d) => d.len(),
             Voxels::U16(d) => d.len(),
             Voxels::I16(d) => d.len(),
             Voxels::F32(d) => d.len(),
@@ -75,7 +76,9 @@ pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
     let (ptr, len) = (data.as_ptr(), data.len());
     // SAFETY (each arm): S is the element type named (same TypeId), so the cast is the identity.
     unsafe {
-        if id == TypeId::of::<u16>() {
+        if id == TypeId::of::<u8>() {
+            Some(Voxels::U8(std::slice::from_raw_parts(ptr.cast(), len)))
+        } else if id == TypeId::of::<u16>() {
             Some(Voxels::U16(std::slice::from_raw_parts(ptr.cast(), len)))
         } else if id == TypeId::of::<i16>() {
             Some(Voxels::I16(std::slice::from_raw_parts(ptr.cast(), len)))
@@ -510,6 +513,25 @@ mod x86 {
         match data {
             Voxels::F32(d) => off.map(|o| _mm512_cvtps_pd(_mm512_i64gather_ps::<4>(at(o), d.as_ptr()))),
             Voxels::F64(d) => off.map(|o| _mm512_i64gather_pd::<8>(at(o), d.as_ptr())),
+            Voxels::U8(d) => {
+                // Corners 2k and 2k + 1 are neighbouring bytes: one 32-bit gather reads both
+                // (the first in the low byte). Its address is moved back from the volume's last
+                // four bytes (a volume has at least eight) and the word shifted to match, so
+                // nothing past the last voxel is read.
+                let last = _mm512_set1_epi64(d.len() as i64 - 4);
+                let mut c = [_mm512_setzero_pd(); 8];
+                for k in 0..4 {
+                    let a = at(off[2 * k]);
+                    let safe = _mm512_min_epi64(a, last);
+                    let w = _mm512_i64gather_epi32::<1>(safe, d.as_ptr().cast());
+                    let shift = _mm512_cvtepi64_epi32(_mm512_slli_epi64::<3>(_mm512_sub_epi64(a, safe)));
+                    let w = _mm256_srlv_epi32(w, shift);
+                    let byte = _mm256_set1_epi32(0xff);
+                    c[2 * k] = _mm512_cvtepi32_pd(_mm256_and_si256(w, byte));
+                    c[2 * k + 1] = _mm512_cvtepi32_pd(_mm256_and_si256(_mm256_srli_epi32::<8>(w), byte));
+                }
+                c
+            }
             Voxels::I16(_) | Voxels::U16(_) => {
                 // Corners 2k and 2k + 1 are neighbours along x: one 32-bit gather reads both
                 // (little-endian: the first in the low half), never past the last voxel.
@@ -675,6 +697,7 @@ mod tests {
         // Integers over their whole range, signs included (the pair gather's sign extension).
         let i16s: Vec<i16> = (0..n).map(|i| ((value(i) - 0.5) * 65000.0) as i16).collect();
         let u16s: Vec<u16> = (0..n).map(|i| (value(i) * 65535.0) as u16).collect();
+        let u8s: Vec<u8> = (0..n).map(|i| (value(i) * 255.0) as u8).collect();
         let points = [0.3, 0.35, 0.5, 0.6, 0.62];
         let tf = |scale: f64, shift: f64| {
             let d = points.iter().map(|p| (p - shift) * scale).collect();
@@ -683,7 +706,8 @@ mod tests {
         let total = compare(&Grid { data: &f32s[..], dims }, &tf(1.0, 0.0))
             + compare(&Grid { data: &f64s[..], dims }, &tf(1.0, 0.0))
             + compare(&Grid { data: &i16s[..], dims }, &tf(65000.0, 0.5))
-            + compare(&Grid { data: &u16s[..], dims }, &tf(65535.0, 0.0));
+            + compare(&Grid { data: &u16s[..], dims }, &tf(65535.0, 0.0))
+            + compare(&Grid { data: &u8s[..], dims }, &tf(255.0, 0.0));
         assert!(total > 20_000, "only {total} pieces: the comparison is too thin");
     }
 

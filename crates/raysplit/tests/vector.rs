@@ -117,8 +117,8 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
         }
     }
 
-    // The other voxel types the vector path gathers (i16 with negative values), and u8,
-    // which it leaves to the scalar path.
+    // The other voxel types (i16 with negative values; u8, whose corner pairs are read as
+    // 32-bit words, moved back from the volume's end).
     let base = smooth_volume(&mut rng, [31, 25, 28], [0.9, 1.1, 1.0]);
     let VolumeData::F32(b) = base.data() else { unreachable!() };
     let vals: Vec<f64> = b.voxels().iter().map(|&v| f64::from(v)).collect();
@@ -128,7 +128,7 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
         TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5, 0.6, 0.7]; 5]).unwrap()
     };
     let (dims, sp, org) = (base.dims(), base.spacing(), base.origin());
-    let typed: [(Volume, TransferFunction); 4] = [
+    let typed: [(Volume, TransferFunction); 5] = [
         (
             Volume::new(vals.iter().map(|v| ((v - 0.5) * 60000.0) as i16).collect::<Vec<_>>(), dims, sp, org).unwrap(),
             scaled_tf(60000.0, 0.5),
@@ -142,12 +142,25 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
             Volume::new(vals.iter().map(|v| (v * 250.0) as u8).collect::<Vec<_>>(), dims, sp, org).unwrap(),
             scaled_tf(250.0, 0.0),
         ),
+        // Two cells per axis: most corner pairs lie in the volume's last four bytes.
+        (
+            Volume::new(
+                vec![
+                    0u8, 200, 50, 255, 120, 10, 240, 90, 30, 180, 70, 140, 5, 250, 60, 220, 100, 15, 230, 40, 160, 80,
+                    210, 130, 45, 190, 110,
+                ],
+                [3, 3, 3],
+                [1.0; 3],
+                [0.0; 3],
+            )
+            .unwrap(),
+            scaled_tf(250.0, 0.0),
+        ),
     ];
-    for (k, (vol, tf)) in typed.iter().enumerate() {
+    for (vol, tf) in &typed {
         let cam = Camera::orbit(vol.bounds(), 25.0, 20.0, None, 45.0, 180, 180).unwrap();
         let n = same_image(&format!("{:?} voxels", vol.dtype()), vol, tf, &cam, &opts);
-        let expected = vector_front_end() && k < 3; // u8 (k = 3) stays scalar
-        assert_eq!(n > 0, expected, "{:?} voxels: {n} rays through the vector path", vol.dtype());
+        assert_eq!(n > 0, vector_front_end(), "{:?} voxels: {n} rays through the vector path", vol.dtype());
         traced += n;
     }
 
