@@ -142,7 +142,7 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
             Volume::new(vals.iter().map(|v| (v * 250.0) as u8).collect::<Vec<_>>(), dims, sp, org).unwrap(),
             scaled_tf(250.0, 0.0),
         ),
-        // Two cells per axis: most corner pairs lie in the volume's last four bytes.
+        // Two cells per axis: the far cells' corner pairs lie in the volume's last four bytes.
         (
             Volume::new(
                 vec![
