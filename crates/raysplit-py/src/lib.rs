@@ -966,12 +966,16 @@ fn save_image(
         (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
     };
     let bg = [background.0, background.1, background.2];
-    if fmt != raysplit_io::ImageFormat::Npy {
-        // Checked here too so that the error names this function's argument.
-        raysplit_io::image::check_finite(&im, bg, "img")
-            .map_err(|error| io_err(raysplit_io::IoError::Invalid { path: path.display().to_string(), error }))?;
-    }
-    raysplit_io::image::save_image_as(&path, &im, fmt, bg).map_err(io_err)
+    raysplit_io::image::save_image_as(&path, &im, fmt, bg).map_err(|e| match e {
+        // The writer calls the image `image`; this function's argument is `img`.
+        raysplit_io::IoError::Invalid { path, error: Error::InvalidArgument { field, reason } } if field == "image" => {
+            io_err(raysplit_io::IoError::Invalid {
+                path,
+                error: Error::InvalidArgument { field: "img".into(), reason },
+            })
+        }
+        e => io_err(e),
+    })
 }
 
 /// Loads a JSON scene file (or the built-in default scene when ``path`` is None) and
