@@ -429,74 +429,79 @@ mod x86 {
             next += 1;
         }
         while active != 0 {
-            // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
-            let tn = fmin!(fmin!(t_next[0], t_next[1]), t_next[2]);
-            let last = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tn, t_exit) & active;
-            let moving = active & !last;
-            let mut hit = [0u8; 3];
-            let mut moved = cell;
-            let mut leave = 0u8;
-            for a in 0..3 {
-                hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
-                moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
-                leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
-            }
-            let ends = last | leave;
-            // `last_segment`: the segment ends at max(t_exit, t_cur).
-            let t1 = _mm512_mask_mov_pd(tn, ends, fmax!(t_exit, t_cur));
-            // The mask bit of each lane's cell (set: empty).
-            let pos = _mm512_min_epi64(_mm512_max_epi64(lin, zero_i), max_pos);
-            let word = _mm512_mask_i64gather_epi64::<8>(zero_i, active, _mm512_srli_epi64::<6>(pos), bits);
-            let empty = _mm512_test_epi64_mask(_mm512_srlv_epi64(word, _mm512_and_si512(pos, c63)), one_i);
-            // `cells` drops zero-length pieces.
-            let long = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(_mm512_sub_pd(t1, t_cur), _mm512_setzero_pd());
-            let take = active & !empty & long;
-            if take != 0 {
-                let k = q.n;
-                _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
+            // The walk's loop holds no call, so its state stays in registers (with `test_cells`
+            // called inside it, the walk stored a third of its registers to the stack every
+            // step); a full queue is tested between stretches of steps.
+            while active != 0 && q.n < QUEUE {
+                // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
+                let tn = fmin!(fmin!(t_next[0], t_next[1]), t_next[2]);
+                let last = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tn, t_exit) & active;
+                let moving = active & !last;
+                let mut hit = [0u8; 3];
+                let mut moved = cell;
+                let mut leave = 0u8;
                 for a in 0..3 {
-                    _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
+                    hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
+                    moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
+                    leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
                 }
-                _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
-                _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
-                q.n = k + take.count_ones() as usize;
-                if q.n >= QUEUE {
-                    test_cells(v, rays, q, pieces);
+                let ends = last | leave;
+                // `last_segment`: the segment ends at max(t_exit, t_cur).
+                let t1 = _mm512_mask_mov_pd(tn, ends, fmax!(t_exit, t_cur));
+                // The mask bit of each lane's cell (set: empty).
+                let pos = _mm512_min_epi64(_mm512_max_epi64(lin, zero_i), max_pos);
+                let word = _mm512_mask_i64gather_epi64::<8>(zero_i, active, _mm512_srli_epi64::<6>(pos), bits);
+                let empty = _mm512_test_epi64_mask(_mm512_srlv_epi64(word, _mm512_and_si512(pos, c63)), one_i);
+                // `cells` drops zero-length pieces.
+                let long = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(_mm512_sub_pd(t1, t_cur), _mm512_setzero_pd());
+                let take = active & !empty & long;
+                if take != 0 {
+                    let k = q.n;
+                    _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
+                    for a in 0..3 {
+                        _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
+                    }
+                    _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
+                    _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
+                    q.n = k + take.count_ones() as usize;
+                    queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
                 }
-                queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
+                // Lanes whose ray has had its round (and goes on) stop after this step.
+                let full = _mm512_cmpeq_epi64_mask(queued, round) & active & !ends;
+                // `CellWalk::cross`: every axis whose crossing is the next moves.
+                for a in 0..3 {
+                    lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
+                    let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
+                    let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
+                    t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
+                }
+                cell = moved;
+                t_cur = _mm512_mask_mov_pd(t_cur, moving, tn);
+                let stop = ends | full;
+                if stop != 0 {
+                    active &= !stop;
+                    // Stopped rays keep their walk for the next round.
+                    let mut f = full;
+                    while f != 0 {
+                        let l = f.trailing_zeros() as usize;
+                        f &= f - 1;
+                        let w = lane_of!(l);
+                        saved[w.ray as usize] = w;
+                        resumed.push(w.ray as u32);
+                    }
+                    // Freed lanes take the next rays.
+                    let mut free = stop;
+                    while free != 0 && next < n {
+                        let l = free.trailing_zeros() as usize;
+                        free &= free - 1;
+                        load_lane!(l, &saved[jobs[next] as usize]);
+                        active |= 1 << l;
+                        next += 1;
+                    }
+                }
             }
-            // Lanes whose ray has had its round (and goes on) stop after this step.
-            let full = _mm512_cmpeq_epi64_mask(queued, round) & active & !ends;
-            // `CellWalk::cross`: every axis whose crossing is the next moves.
-            for a in 0..3 {
-                lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
-                let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
-                let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
-                t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
-            }
-            cell = moved;
-            t_cur = _mm512_mask_mov_pd(t_cur, moving, tn);
-            let stop = ends | full;
-            if stop != 0 {
-                active &= !stop;
-                // Stopped rays keep their walk for the next round.
-                let mut f = full;
-                while f != 0 {
-                    let l = f.trailing_zeros() as usize;
-                    f &= f - 1;
-                    let w = lane_of!(l);
-                    saved[w.ray as usize] = w;
-                    resumed.push(w.ray as u32);
-                }
-                // Freed lanes take the next rays.
-                let mut free = stop;
-                while free != 0 && next < n {
-                    let l = free.trailing_zeros() as usize;
-                    free &= free - 1;
-                    load_lane!(l, &saved[jobs[next] as usize]);
-                    active |= 1 << l;
-                    next += 1;
-                }
+            if q.n >= QUEUE {
+                test_cells(v, rays, q, pieces);
             }
         }
         if q.n > 0 {
