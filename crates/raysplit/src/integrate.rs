@@ -108,7 +108,7 @@ impl<T: Real> Composite<T> {
         Composite { rgb: [T::zero(); 3], a: T::zero(), trans: T::one() }
     }
     /// A segment with emission `e` (before the transmittance in front) and opacity
-    /// `alpha = 1 − e^{−τ}` (from `expm1`, so accurate for thin segments too).
+    /// `alpha = 1 − e^{−τ}` ([`Real::opacity`]: accurate for thin segments too).
     #[inline(always)]
     pub fn segment(&mut self, e: [T; 3], alpha: T) {
         for c in 0..3 {
@@ -506,7 +506,7 @@ pub fn segment<T: Real>(
     let sigma = SegmentSigma::new(q, iv, constant);
     let optical_depth = move |u: T| sigma.depth(u);
     let tau = optical_depth(len).max(zero);
-    let alpha = -(-tau).exp_m1();
+    let alpha = tau.opacity();
     let c0: [T; 3] = std::array::from_fn(|k| iv.color0[k] + iv.color_slope[k] * x0);
     let sc = iv.color_slope;
     let slope_max = sc[0].abs().max(sc[1].abs()).max(sc[2].abs());
@@ -754,7 +754,7 @@ fn stepping<T: Real, S: Voxel>(grid: &Grid<'_, S>, tf: &TfTable<T>, p: &RayParam
             continue;
         }
         // α_i = 1 − exp(−σ_i Δ_i)
-        acc.sample(c, -(-sigma * dt).exp_m1());
+        acc.sample(c, (sigma * dt).opacity());
         if acc.trans < p.ert {
             break;
         }

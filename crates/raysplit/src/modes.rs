@@ -325,7 +325,7 @@ pub fn scale_invariant_stepping<T: Real, S: Voxel>(
         let t1 = if i < n_full { t_enter + T::c((i + 1) as f64) * p.step } else { t_exit };
         let vb = at(t1);
         let (sigma, c) = tf.eval((vf + vb) * T::c(0.5));
-        let alpha = -(-sigma * (vb - vf).abs()).exp_m1();
+        let alpha = (sigma * (vb - vf).abs()).opacity();
         acc.sample(c, alpha);
         vf = vb;
         if acc.trans < p.ert {
@@ -445,7 +445,7 @@ pub fn split_shaded<T: Real, S: Voxel>(
                     crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, p.max_depth)
                 }
             };
-            acc.segment(e, -(-sigma.depth(l).max(zero)).exp_m1());
+            acc.segment(e, sigma.depth(l).max(zero).opacity());
             acc.trans >= p.ert
         });
         if !go_on {
@@ -476,7 +476,7 @@ pub fn stepping_shaded<T: Real, S: Voxel>(
             continue;
         }
         let cs = sh.shade(c, trilinear_gradient(&corners, f), d_world);
-        let alpha = -(-sigma * dt).exp_m1();
+        let alpha = (sigma * dt).opacity();
         acc.sample(cs, alpha);
         if acc.trans < p.ert {
             break;

@@ -21,6 +21,12 @@ pub trait Real:
     fn c(x: f64) -> Self;
     /// Widens to `f64`.
     fn to_f64(self) -> f64;
+    /// Opacity `α = 1 − e^{−τ}` of optical depth `τ = self` (as `−expm1(−τ)`: accurate for
+    /// thin segments too).
+    #[inline(always)]
+    fn opacity(self) -> Self {
+        -(-self).exp_m1()
+    }
 }
 
 impl Real for f32 {
@@ -46,6 +52,44 @@ impl Real for f64 {
     fn to_f64(self) -> f64 {
         self
     }
+    /// Inline instead of libm's `expm1`, which took a tenth of a narrow-peak render (one per
+    /// segment): a Taylor polynomial up to τ ≤ ln 2 / 2, `1 − e^{−τ}` above (where `α > 0.29`,
+    /// so the subtraction loses nothing). Within ~1 ulp of `expm1` (test `opacity_is_expm1`).
+    #[inline(always)]
+    fn opacity(self) -> f64 {
+        let t = self;
+        if (0.0..=std::f64::consts::LN_2 / 2.0).contains(&t) {
+            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!: the first term left out,
+            // τ^14/15!, is below 2^−53 of α here. Estrin's scheme for a short dependency chain.
+            const C: [f64; 13] = [
+                1.0 / 2.0,
+                -1.0 / 6.0,
+                1.0 / 24.0,
+                -1.0 / 120.0,
+                1.0 / 720.0,
+                -1.0 / 5040.0,
+                1.0 / 40320.0,
+                -1.0 / 362_880.0,
+                1.0 / 3_628_800.0,
+                -1.0 / 39_916_800.0,
+                1.0 / 479_001_600.0,
+                -1.0 / 6_227_020_800.0,
+                1.0 / 87_178_291_200.0,
+            ];
+            let (t2, t4) = (t * t, t * t * (t * t));
+            let t8 = t4 * t4;
+            let p03 = (C[0] + C[1] * t) + (C[2] + C[3] * t) * t2;
+            let p47 = (C[4] + C[5] * t) + (C[6] + C[7] * t) * t2;
+            let p8c = (C[8] + C[9] * t) + (C[10] + C[11] * t) * t2 + C[12] * t4;
+            let p = p03 + p47 * t4 + p8c * t8;
+            t * (1.0 - t * p)
+        } else if t > 0.0 {
+            1.0 - (-t).exp()
+        } else {
+            // Negative or NaN: as the default.
+            -(-t).exp_m1()
+        }
+    }
 }
 
 /// `min` for values known not to be NaN (one instruction, where `Float::min` needs several).
@@ -65,5 +109,38 @@ pub(crate) fn fmax<T: Real>(a: T, b: T) -> T {
         b
     } else {
         a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Real;
+
+    /// Against libm's `expm1`, across both branches, the switch between them, thin segments and
+    /// the edge values.
+    #[test]
+    fn opacity_is_expm1() {
+        let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let switch = std::f64::consts::LN_2 / 2.0;
+        let mut taus = vec![0.0, switch, switch.next_up(), switch.next_down(), 1e-300, 5e-324, 700.0, 800.0];
+        for _ in 0..200_000 {
+            let r = uniform();
+            taus.extend([r * 0.35, switch + (r - 0.5) * 1e-3, r * 40.0, (r * 60.0 - 55.0).exp()]);
+        }
+        let mut worst = 0.0f64;
+        for &t in &taus {
+            let (got, want) = (t.opacity(), -(-t).exp_m1());
+            let ulps = if want == 0.0 { (got - want).abs() } else { ((got - want) / want).abs() / f64::EPSILON };
+            worst = worst.max(ulps);
+        }
+        assert!(worst <= 2.0, "worst error {worst} ulp");
+        assert_eq!(f64::INFINITY.opacity(), 1.0);
+        assert!(f64::NAN.opacity().is_nan());
+        assert_eq!((-1.0f64).opacity(), -(1.0f64.exp_m1()));
+        assert_eq!(0.5f32.opacity(), -(-0.5f32).exp_m1());
     }
 }
