@@ -175,7 +175,7 @@ impl<T: Real> CellWalk<T> {
     }
 
     /// Skips the rest of the current macro-cell block of `block` cells per edge without
-    /// yielding its segments (see [`CellWalk::skip_to`]). Returns false when the ray ends in
+    /// yielding its segments (see `CellWalk::skip_to`). Returns false when the ray ends in
     /// the block.
     #[inline]
     pub fn skip_block(&mut self, block: usize) -> bool {
@@ -191,7 +191,7 @@ impl<T: Real> CellWalk<T> {
     }
 
     /// Skips the cells within `h` cells of the current one on each axis without yielding their
-    /// segments (see [`CellWalk::skip_to`]). Returns false when the ray ends among them.
+    /// segments (see `CellWalk::skip_to`). Returns false when the ray ends among them.
     #[inline]
     pub fn skip_around(&mut self, h: usize) -> bool {
         let h = h as isize;

@@ -140,9 +140,6 @@ struct Lane {
     inv: [f64; 3],
     cell: [i64; 3],
     step: [i64; 3],
-    out: [i64; 3],
-    /// 1 where the walk moves up (the next plane is `cell + 1`), else 0.
-    poff: [i64; 3],
     t_next: [f64; 3],
     t_cur: f64,
     t_exit: f64,
@@ -161,8 +158,6 @@ impl Lane {
             inv: w.inv,
             cell: w.cell.map(|c| c as i64),
             step: w.step.map(|c| c as i64),
-            out: w.out.map(|c| c as i64),
-            poff: w.step.map(|s| i64::from(s > 0)),
             t_next: w.t_next,
             t_cur: w.t_cur,
             t_exit: w.t_exit,
@@ -362,8 +357,9 @@ mod x86 {
         let c63 = _mm512_set1_epi64(63);
         let zd = _mm512_setzero_pd();
         let (mut o, mut inv, mut t_next) = ([zd; 3], [zd; 3], [zd; 3]);
-        let (mut step, mut out, mut poff, mut dlin, mut cell) =
-            ([zero_i; 3], [zero_i; 3], [zero_i; 3], [zero_i; 3], [zero_i; 3]);
+        // A cell index past the box on axis a is -1 or `last[a] + 1`: as unsigned, above `last`.
+        let last_cell = v.dims.map(|n| _mm512_set1_epi64(n as i64 - 2));
+        let (mut step, mut dlin, mut cell) = ([zero_i; 3], [zero_i; 3], [zero_i; 3]);
         let (mut t_cur, mut t_exit) = (zd, zd);
         let (mut lin, mut ray, mut queued) = (zero_i, zero_i, zero_i);
         // Lane `l` takes `w` (one masked broadcast per field: the other lanes stay in registers).
@@ -377,8 +373,6 @@ mod x86 {
                     inv[a] = pd(inv[a], w.inv[a]);
                     t_next[a] = pd(t_next[a], w.t_next[a]);
                     step[a] = ep(step[a], w.step[a]);
-                    out[a] = ep(out[a], w.out[a]);
-                    poff[a] = ep(poff[a], w.poff[a]);
                     dlin[a] = ep(dlin[a], w.dlin[a]);
                     cell[a] = ep(cell[a], w.cell[a]);
                 }
@@ -408,8 +402,6 @@ mod x86 {
                     inv: inv.map(pd),
                     cell: cell.map(ep),
                     step: step.map(ep),
-                    out: out.map(ep),
-                    poff: poff.map(ep),
                     t_next: t_next.map(pd),
                     t_cur: pd(t_cur),
                     t_exit: pd(t_exit),
@@ -443,7 +435,7 @@ mod x86 {
                 for a in 0..3 {
                     hit[a] = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(t_next[a], tn) & moving;
                     moved[a] = _mm512_mask_add_epi64(cell[a], hit[a], cell[a], step[a]);
-                    leave |= hit[a] & _mm512_cmpeq_epi64_mask(moved[a], out[a]);
+                    leave |= hit[a] & _mm512_cmpgt_epu64_mask(moved[a], last_cell[a]);
                 }
                 let ends = last | leave;
                 // `last_segment`: the segment ends at max(t_exit, t_cur).
@@ -471,7 +463,8 @@ mod x86 {
                 // `CellWalk::cross`: every axis whose crossing is the next moves.
                 for a in 0..3 {
                     lin = _mm512_mask_add_epi64(lin, hit[a], lin, dlin[a]);
-                    let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], poff[a]));
+                    // The next plane is `cell + 1` moving up (step 1), `cell` moving down.
+                    let plane = _mm512_cvtepi64_pd(_mm512_add_epi64(moved[a], _mm512_max_epi64(step[a], zero_i)));
                     let t = _mm512_mul_pd(_mm512_sub_pd(plane, o[a]), inv[a]);
                     t_next[a] = _mm512_mask_mov_pd(t_next[a], hit[a], t);
                 }
