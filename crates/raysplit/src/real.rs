@@ -54,13 +54,14 @@ impl Real for f64 {
     }
     /// Inline instead of libm's `expm1`, which took a tenth of a narrow-peak render (one per
     /// segment): a Taylor polynomial up to τ ≤ ln 2 / 2, `1 − e^{−τ}` above (where `α > 0.29`,
-    /// so the subtraction loses nothing). Within ~1 ulp of `expm1` (test `opacity_is_expm1`).
+    /// so the subtraction loses nothing). Within 2 ulp of `expm1` (test `opacity_is_expm1`).
     #[inline(always)]
     fn opacity(self) -> f64 {
         let t = self;
         if (0.0..=std::f64::consts::LN_2 / 2.0).contains(&t) {
-            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!: the first term left out,
-            // τ^14/15!, is below 2^−53 of α here. Estrin's scheme for a short dependency chain.
+            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!: the first term left out
+            // of α, τ^15/15!, is below 3·10⁻¹⁹ of α here (2⁻⁵³ ≈ 1.1·10⁻¹⁶). Estrin's scheme
+            // keeps the dependency chain short.
             const C: [f64; 13] = [
                 1.0 / 2.0,
                 -1.0 / 6.0,
