@@ -8,8 +8,8 @@
 //! and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE
 //! operations in the same order (no fused multiply–add), so the cells that pass and their
 //! cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the next ray
-//! of the tile. The pieces are then grouped by ray (stably, so each ray's stay in ray order)
-//! and integrated by the scalar [`SplitRay`]: images are bit-identical to the scalar path.
+//! of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's pieces come
+//! in ray order, other rays' between them): images are bit-identical to the scalar path.
 //!
 //! The walk goes in rounds: a ray stops once `ROUND` of its cells were queued, its pieces are
 //! integrated, and only rays that have not terminated early walk on in the next round. Unlike
@@ -173,8 +173,6 @@ struct Scratch {
     rays: TileRays,
     queue: Queue,
     pieces: Vec<Piece>,
-    sorted: Vec<Piece>,
-    start: Vec<usize>,
     /// Each ray's walk between rounds.
     lanes: Vec<Lane>,
     /// The rays the next round walks on, and those a round stopped before their exit.
@@ -214,8 +212,6 @@ impl VectorSplit<'_> {
                 rays: TileRays::default(),
                 queue: Queue::new(),
                 pieces: Vec::new(),
-                sorted: Vec::new(),
-                start: Vec::new(),
                 lanes: Vec::new(),
                 jobs: Vec::new(),
                 resumed: Vec::new(),
@@ -258,29 +254,11 @@ impl VectorSplit<'_> {
                 s.pieces.clear();
                 s.resumed.clear();
                 self.front_end(&s.rays, &s.jobs, &mut s.lanes, &mut s.queue, &mut s.pieces, &mut s.resumed);
-                // Group by ray, each ray's pieces in their order (a counting sort).
-                let start = &mut s.start;
-                start.clear();
-                start.resize(n + 1, 0);
+                // Each piece to its ray's integrator as it comes: the pieces hold each ray's in
+                // ray order (other rays' between them), and a ray's integral depends on its own
+                // alone, so no grouping by ray is needed.
                 for p in &s.pieces {
-                    start[p.ray as usize + 1] += 1;
-                }
-                for i in 0..n {
-                    start[i + 1] += start[i];
-                }
-                s.sorted.clear();
-                s.sorted.resize(s.pieces.len(), Piece::default());
-                for p in &s.pieces {
-                    let k = &mut start[p.ray as usize];
-                    s.sorted[*k] = *p;
-                    *k += 1;
-                }
-                // `start[i]` is now where ray i's pieces end, `start[i - 1]` where they begin.
-                for &j in &s.jobs {
-                    let j = j as usize;
-                    let begin = if j == 0 { 0 } else { start[j - 1] };
-                    let pieces = s.sorted[begin..start[j]].iter().map(|p| (p.cubic, p.len, p.lo, p.hi));
-                    integ[j].feed(self.tf, self.params, pieces);
+                    integ[p.ray as usize].feed(self.tf, self.params, std::iter::once((p.cubic, p.len, p.lo, p.hi)));
                 }
                 s.jobs.clear();
                 s.jobs.extend(s.resumed.iter().filter(|&&j| !integ[j as usize].done));
