@@ -93,7 +93,7 @@ pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
 }
 
 /// One cell a ray integrates: its cubic, length and value range, and the ray (in the tile).
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct Piece {
     ray: u32,
     cubic: [f64; 4],
@@ -335,7 +335,8 @@ mod x86 {
         let c63 = _mm512_set1_epi64(63);
         let zd = _mm512_setzero_pd();
         let (mut o, mut inv, mut t_next) = ([zd; 3], [zd; 3], [zd; 3]);
-        // A cell index past the box on axis a is -1 or `last[a] + 1`: as unsigned, above `last`.
+        // A cell index past the box on axis a is -1 or `last_cell[a] + 1`: as unsigned, both are
+        // above `last_cell[a]`.
         let last_cell = v.dims.map(|n| _mm512_set1_epi64(n as i64 - 2));
         let (mut step, mut dlin, mut cell) = ([zero_i; 3], [zero_i; 3], [zero_i; 3]);
         let (mut t_cur, mut t_exit) = (zd, zd);
