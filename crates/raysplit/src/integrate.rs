@@ -2,7 +2,7 @@
 //! splitting and constant stepping, generic over the voxel type and the working precision.
 
 use crate::accel::{EmptySpace, SkippingWalk};
-use crate::poly::{cubic_range, eval3, monotone_pieces, monotone_root_within, shift3, RootStop};
+use crate::poly::{cubic_range, deriv3, eval3, monotone_pieces, monotone_root_within, shift3, RootStop};
 use crate::real::{fmax, fmin, Real};
 use crate::tf::{count_le, count_lt, Interval, TfTable};
 use crate::traversal::{box_interval, CellWalk};
@@ -445,6 +445,50 @@ fn refine<T: Real, const K: usize>(
     }
 }
 
+/// Adaptive quadrature of `g` over `[0, len]` to absolute tolerance `tol` from values and
+/// derivatives (`gd(u) = (g(u), g′(u))`; `fa`, `fb` those at the ends, known in closed form).
+/// One new sample per panel, its middle: Simpson's rule `B` and the trapezoid rule corrected
+/// by the end derivatives, `A = h/2·(g_a + g_b) + h²/12·(g′_a − g′_b)` (Euler–Maclaurin), err
+/// by `−h⁵g⁗/2880` and `h⁵g⁗/720`, so `∫ − B ≈ (A − B)/5`. A panel is accepted once `|A − B|`
+/// is within `tol` (the estimate of B's error within `tol/5`: the asymptotic estimate alone
+/// let a stiff colour ramp overshoot ε by 1.6× in `against_reference`), with `(A + 4B)/5`
+/// (exact for quintics); else it is halved (`tol/2` each), down to `max_depth` (at most 62)
+/// levels. Adaptive Simpson needs three samples for a panel it accepts at once; this rule one.
+#[inline]
+pub(crate) fn adaptive_hermite<T: Real>(
+    gd: &impl Fn(T) -> (T, T),
+    len: T,
+    fa: (T, T),
+    fb: (T, T),
+    tol: T,
+    max_depth: u32,
+) -> T {
+    hermite_refine(gd, T::zero(), len, fa, fb, tol, max_depth.min(62))
+}
+
+/// One panel `[a, a + h]` of [`adaptive_hermite`], its ends' values and derivatives given.
+fn hermite_refine<T: Real>(
+    gd: &impl Fn(T) -> (T, T),
+    a: T,
+    h: T,
+    fa: (T, T),
+    fb: (T, T),
+    tol: T,
+    depth_left: u32,
+) -> T {
+    let half = T::c(0.5);
+    let m = a + half * h;
+    let fm = gd(m);
+    let simpson = h * T::c(1.0 / 6.0) * (fa.0 + T::c(4.0) * fm.0 + fb.0);
+    let corrected = h * half * (fa.0 + fb.0) + h * h * T::c(1.0 / 12.0) * (fa.1 - fb.1);
+    let diff = corrected - simpson;
+    if diff.abs() <= tol || depth_left == 0 {
+        return simpson + diff * T::c(0.2);
+    }
+    let (hh, tol) = (half * h, half * tol);
+    hermite_refine(gd, a, hh, fa, fm, tol, depth_left - 1) + hermite_refine(gd, m, hh, fm, fb, tol, depth_left - 1)
+}
+
 /// σ along a segment in TF interval `iv` whose value cubic (re-expanded at the segment start)
 /// is `q`: σ is linear in v and v cubic in u, so σ(u) is a cubic and its integral, the optical
 /// depth P(u), a quartic — integrated exactly (DESIGN §6.5).
@@ -516,20 +560,11 @@ pub fn segment<T: Real>(
                 return SegmentResult { e: c0.map(|c| c * alpha), tau, alpha };
             }
             // J = ∫ v′(u) (e^{−P(u)} − e^{−τ}) du; E = c(0)·α + c′_v·J (DESIGN §6.5, by parts).
-            // One exponential per sample, the difference taken directly: its rounding is
-            // absolute (≤ 2 ulp of 1), which is what the absolute tolerance bounds.
-            let (two, three) = (T::c(2.0), T::c(3.0));
-            let e_tau = (-tau).exp();
-            let g = move |u: T| {
-                let pu = optical_depth(u);
-                let dv = (three * q[3] * u + two * q[2]) * u + q[1];
-                [dv * ((-pu).exp() - e_tau)]
-            };
-            // The ends in closed form: P(0) = 0 gives v′(0)·α; P(len) = τ gives 0.
-            let (start, end) = ([q[1] * alpha], [zero]);
+            let g = move |u: T| by_parts_integrand(q, &sigma, alpha, u);
+            let (start, end) = by_parts_ends(q, &sigma, alpha, len);
             let j = match p.quadrature {
-                Quadrature::Simpson(n) => simpson_ends(&g, len, n, start, end)[0],
-                Quadrature::Adaptive => adaptive_simpson_ends(&g, len, start, end, tol / slope_max, p.max_depth)[0],
+                Quadrature::Simpson(n) => simpson_ends(&|u| [g(u).0], len, n, [start.0], [end.0])[0],
+                Quadrature::Adaptive => adaptive_hermite(&g, len, start, end, tol / slope_max, p.max_depth),
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
         }
@@ -548,6 +583,29 @@ pub fn segment<T: Real>(
         }
     };
     SegmentResult { e, tau, alpha }
+}
+
+/// The by-parts emission's integrand `g(u) = v′(u)·(e^{−P(u)} − e^{−τ})` and its derivative
+/// `g′ = v″·(e^{−P} − e^{−τ}) − v′·σ·e^{−P}` ([`segment`]; `alpha` = 1 − e^{−τ}). The difference
+/// is taken as `α(τ) − α(P(u))`: no exponential where P ≤ ln 2/2 (the inline opacity), and
+/// rounded in absolute terms, which is what the quadrature tolerance bounds.
+#[inline(always)]
+fn by_parts_integrand<T: Real>(q: &[T; 4], sigma: &SegmentSigma<T>, alpha: T, u: T) -> (T, T) {
+    let (two, three, six) = (T::c(2.0), T::c(3.0), T::c(6.0));
+    let a = sigma.depth(u).opacity();
+    let dv = (three * q[3] * u + two * q[2]) * u + q[1];
+    let w = alpha - a;
+    (dv * w, (six * q[3] * u + two * q[2]) * w - dv * sigma.sigma(u) * (T::one() - a))
+}
+
+/// [`by_parts_integrand`] at the segment's ends, in closed form: `P(0) = 0` gives
+/// `g = v′(0)·α`, `g′ = v″(0)·α − v′(0)·σ(0)`; `P(len) = τ` gives `g = 0`,
+/// `g′ = −v′(len)·σ(len)·e^{−τ}`.
+#[inline(always)]
+fn by_parts_ends<T: Real>(q: &[T; 4], sigma: &SegmentSigma<T>, alpha: T, len: T) -> ((T, T), (T, T)) {
+    let two = T::c(2.0);
+    let start = (q[1] * alpha, two * q[2] * alpha - q[1] * sigma.sg[0]);
+    (start, (T::zero(), -deriv3(q, len) * sigma.sigma(len) * (T::one() - alpha)))
 }
 
 /// Integrates one ray given in grid space (`o`, `d`: grid units, `t` in world length; `d` is
@@ -892,5 +950,58 @@ mod tests {
         }
         let s = simpson(&g, 2.0, 10)[0];
         assert!((s - exact).abs() < 1e-3);
+    }
+
+    #[test]
+    fn by_parts_integrand_and_its_derivative() {
+        // Against the integrand written with exponentials and a central difference of it.
+        let q = [0.4, 0.9, -0.6, 0.25];
+        let sigma = SegmentSigma { sg: [0.3, 1.1, -0.4, 0.2] };
+        let len = 1.3;
+        let tau = sigma.depth(len);
+        let alpha = tau.opacity();
+        let g = |u: f64| deriv3(&q, u) * ((-sigma.depth(u)).exp() - (-tau).exp());
+        for i in 0..=20 {
+            let u = len * f64::from(i) / 20.0;
+            let (v, d) = by_parts_integrand(&q, &sigma, alpha, u);
+            assert!((v - g(u)).abs() < 1e-15, "g({u}): {v} vs {}", g(u));
+            let h = 1e-5;
+            let fd = (g(u + h) - g(u - h)) / (2.0 * h);
+            assert!((d - fd).abs() < 1e-8, "g′({u}): {d} vs {fd}");
+        }
+        let (start, end) = by_parts_ends(&q, &sigma, alpha, len);
+        for ((v, d), u) in [(start, 0.0), (end, len)] {
+            let (gv, gd) = by_parts_integrand(&q, &sigma, alpha, u);
+            assert!((v - gv).abs() < 1e-15 && (d - gd).abs() < 1e-14, "end {u}: {v}, {d} vs {gv}, {gd}");
+        }
+    }
+
+    #[test]
+    fn adaptive_hermite_is_exact_for_quintics_and_reaches_tolerance() {
+        // A quintic is integrated exactly by the first panel's (A + 4B)/5 (no refinement).
+        let c = [0.3, -1.2, 0.7, 2.5, -1.1, 0.4];
+        let gd = |u: f64| {
+            let g = c.iter().rev().fold(0.0, |acc, &x| acc * u + x);
+            let d = (1..6).rev().fold(0.0, |acc, k| acc * u + k as f64 * c[k]);
+            (g, d)
+        };
+        let len: f64 = 1.7;
+        let exact: f64 = (0..6).map(|k| c[k] * len.powi(k as i32 + 1) / (k + 1) as f64).sum();
+        let got = adaptive_hermite(&gd, len, gd(0.0), gd(len), 0.0, 0);
+        assert!((got - exact).abs() < 1e-13 * exact.abs().max(1.0), "quintic: {got} vs {exact}");
+        // Smooth integrands to each tolerance; Runge's function needs many levels for 1e-12.
+        let g1 = |u: f64| ((3.0 * u).sin() * (-u).exp(), (3.0 * (3.0 * u).cos() - (3.0 * u).sin()) * (-u).exp());
+        let e1 = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
+        let g2 = |u: f64| {
+            let r = 1.0 / (1.0 + 25.0 * (u - 1.0) * (u - 1.0));
+            (r, -50.0 * (u - 1.0) * r * r)
+        };
+        let e2 = 0.4 * 5f64.atan();
+        for tol in [1e-4, 1e-8, 1e-12] {
+            for (gd, exact) in [(&g1 as &dyn Fn(f64) -> (f64, f64), e1), (&g2, e2)] {
+                let got = adaptive_hermite(&gd, 2.0, gd(0.0), gd(2.0), tol, 40);
+                assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
+            }
+        }
     }
 }
