@@ -456,13 +456,14 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         matches!(opts.method, Method::Split | Method::Reference | Method::ScaleInvariant | Method::Isosurfaces)
             && !(opts.method == Method::ScaleInvariant && opts.si_stepping);
     // The cell mask costs one pass over all cells: worth building only when the rays will visit
-    // many more cells than that (an image), not for a handful of rays through a large volume;
-    // one the volume kept from an earlier render with the same test is used by any render, and
+    // more cells than that (an image), not for a handful of rays through a large volume; one
+    // the volume kept from an earlier render with the same test is used by any render, and
     // renders without one count what it would have saved, so that repeated renders build it
-    // once that exceeds its cost (Volume::cell_mask).
+    // once that exceeds its cost (Volume::cell_mask). The factor 4 was measured (README,
+    // "Eighth round"): cold renders with it against 16 and 1, from 128² to 1024² pixels.
     let cells_total: usize = grid.dims.iter().map(|n| n - 1).product();
     let longest = *grid.dims.iter().max().unwrap_or(&2);
-    let mask_pays = rays.count().saturating_mul(longest) >= 16 * cells_total;
+    let mask_pays = rays.count().saturating_mul(longest) >= 4 * cells_total;
     let masks = (opts.skip_empty && uses_cells).then(|| {
         let mg = vol.macro_grid();
         match &iso {
