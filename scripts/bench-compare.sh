@@ -7,7 +7,8 @@
 #
 # Build the old binary from an earlier commit with e.g.
 #   git worktree add /tmp/old REV && cargo build --release -p raysplit-cli --manifest-path /tmp/old/Cargo.toml
-# The CT rows need ../shared/data/ct-head.nrrd (examples/ct_head.json points there).
+# The CT and MRI rows need the scans beside the checkout (as examples/ct_head.json and
+# examples/mri_colin27.json name them); a row whose scan is missing reads "(failed)".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 old=$1
@@ -21,6 +22,8 @@ scenes=(
   "Marschner–Lobb 128³ → 512², peaks 0.05, split adaptive 1e-3|examples/marschner_lobb.json|"
   "Marschner–Lobb 128³ → 512², peaks 0.002, split f32|examples/marschner_lobb_narrow.json|--precision f32"
   "CT head → 960×540, split adaptive 1e-3|examples/ct_head.json|--size 960x540"
+  "CT head → 512², split adaptive 1e-3|examples/ct_head.json|--size 512x512"
+  "Colin27 MRI 1 mm → 512², split adaptive 1e-3|examples/mri_colin27.json|--size 512x512"
 )
 
 seconds() { # binary scene args...

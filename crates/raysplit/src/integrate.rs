@@ -24,7 +24,9 @@ pub(crate) fn unmasked_empty_cells() -> u64 {
 pub enum Quadrature {
     /// Composite Simpson with `n` sub-intervals (rounded up to even); the paper uses 10.
     Simpson(usize),
-    /// Adaptive Simpson to the per-segment share of the tolerance.
+    /// Adaptive quadrature to the per-segment share of the tolerance: by parts, one sample per
+    /// panel with the integrand's end derivatives (`adaptive_hermite`); the direct integrand
+    /// and the scale-invariant mode under adaptive Simpson.
     Adaptive,
 }
 
