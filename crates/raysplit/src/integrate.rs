@@ -26,7 +26,7 @@ pub enum Quadrature {
     Simpson(usize),
     /// Adaptive quadrature to the per-segment share of the tolerance: by parts, one sample per
     /// panel with the integrand's end derivatives (`adaptive_hermite`); the direct integrand
-    /// and the scale-invariant mode under adaptive Simpson.
+    /// and shaded split (no by-parts form) under adaptive Simpson.
     Adaptive,
 }
 
