@@ -369,33 +369,23 @@ pub(crate) fn simpson_ends<T: Real, const K: usize>(
 }
 
 /// Adaptive Simpson of `g` over `[0, len]` to absolute tolerance `tol` (max over components):
-/// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969). No heap: depth-first
+/// accept `S₂ + (S₂ − S₁)/15` where `|S₂ − S₁| ≤ 15·tol` (Lyness 1969), or where that
+/// difference is within the rules' own rounding (`noise`: the absolute rounding of a value of
+/// `g`), so that a tolerance below the working precision's reach ends. No heap: depth-first
 /// recursion, at most `max_depth` (and never more than 62) levels deep.
 #[inline]
 pub(crate) fn adaptive_simpson<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
     len: T,
     tol: T,
+    noise: T,
     max_depth: u32,
 ) -> [T; K] {
-    adaptive_simpson_ends(g, len, g(T::zero()), g(len), tol, max_depth)
-}
-
-/// [`adaptive_simpson`] with the end values `g(0)`, `g(len)` given (known in closed form).
-#[inline]
-pub(crate) fn adaptive_simpson_ends<T: Real, const K: usize>(
-    g: &impl Fn(T) -> [T; K],
-    len: T,
-    fa: [T; K],
-    fb: [T; K],
-    tol: T,
-    max_depth: u32,
-) -> [T; K] {
-    let fm = g(len * T::c(0.5));
+    let (fa, fm, fb) = (g(T::zero()), g(len * T::c(0.5)), g(len));
     let whole = simpson_rule(len, &fa, &fm, &fb);
     let mut out = [T::zero(); K];
     let panel = Panel { a: T::zero(), b: len, fa, fm, fb, whole };
-    refine(g, &panel, tol, max_depth.min(62), &mut out);
+    refine(g, &panel, tol, noise, max_depth.min(62), &mut out);
     out
 }
 
@@ -422,6 +412,7 @@ fn refine<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
     p: &Panel<T, K>,
     tol: T,
+    noise: T,
     depth_left: u32,
     out: &mut [T; K],
 ) {
@@ -431,31 +422,41 @@ fn refine<T: Real, const K: usize>(
     let h = (p.b - p.a) * T::c(0.5);
     let left = simpson_rule(h, &p.fa, &flm, &p.fm);
     let right = simpson_rule(h, &p.fm, &frm, &p.fb);
-    let mut err = T::zero();
+    let (mut err, mut size) = (T::zero(), T::zero());
     for k in 0..K {
         err = err.max((left[k] + right[k] - p.whole[k]).abs());
+        let terms =
+            p.fa[k].abs() + T::c(4.0) * (flm[k].abs() + frm[k].abs()) + T::c(2.0) * p.fm[k].abs() + p.fb[k].abs();
+        size = size.max(h * T::c(1.0 / 6.0) * terms);
     }
-    if err <= T::c(15.0) * tol || depth_left == 0 {
+    // Below the rounding of the rules themselves the difference is noise: accepted there, so
+    // that a tolerance under the working precision's reach ends (tiny ε took 2^depth panels).
+    if err <= T::c(15.0) * tol || depth_left == 0 || err <= T::c(4.0) * (p.b - p.a) * noise + T::c(16.0) * T::EPS * size
+    {
         for k in 0..K {
             let s2 = left[k] + right[k];
             out[k] += s2 + (s2 - p.whole[k]) / T::c(15.0);
         }
     } else {
         let tol = tol * T::c(0.5);
-        refine(g, &Panel { a: p.a, b: m, fa: p.fa, fm: flm, fb: p.fm, whole: left }, tol, depth_left - 1, out);
-        refine(g, &Panel { a: m, b: p.b, fa: p.fm, fm: frm, fb: p.fb, whole: right }, tol, depth_left - 1, out);
+        refine(g, &Panel { a: p.a, b: m, fa: p.fa, fm: flm, fb: p.fm, whole: left }, tol, noise, depth_left - 1, out);
+        refine(g, &Panel { a: m, b: p.b, fa: p.fm, fm: frm, fb: p.fb, whole: right }, tol, noise, depth_left - 1, out);
     }
 }
 
 /// Adaptive quadrature of `g` over `[0, len]` to absolute tolerance `tol` from values and
-/// derivatives (`gd(u) = (g(u), g′(u))`; `fa`, `fb` those at the ends, known in closed form).
+/// derivatives (`gd(u) = (g(u), g′(u))`; `fa`, `fb` those at the ends, known in closed form;
+/// `scale()` bounds the absolute rounding of a value of `g` divided by `T::EPS`, asked only
+/// of a segment whose first panel misses `tol`).
 /// One new sample per panel, its middle: Simpson's rule `B` and the trapezoid rule corrected
 /// by the end derivatives, `A = h/2·(g_a + g_b) + h²/12·(g′_a − g′_b)` (Euler–Maclaurin), err
 /// by `−h⁵g⁗/2880` and `h⁵g⁗/720`, so `∫ − B ≈ (A − B)/5`. A panel is accepted once `|A − B|`
 /// is within `tol` (the estimate of B's error within `tol/5`: the asymptotic estimate alone
 /// let a stiff colour ramp overshoot ε by 1.6× in `against_reference`), with `(A + 4B)/5`
 /// (exact for quintics); else it is halved (`tol/2` each), down to `max_depth` (at most 62)
-/// levels. Adaptive Simpson needs three samples for a panel it accepts at once; this rule one.
+/// levels. A difference within the rules' own rounding is accepted as well, so a tolerance
+/// below the working precision's reach ends (at that rounding) instead of taking `2^depth`
+/// panels. Adaptive Simpson needs three samples for a panel it accepts at once; this rule one.
 #[inline]
 pub(crate) fn adaptive_hermite<T: Real>(
     gd: &impl Fn(T) -> (T, T),
@@ -463,12 +464,15 @@ pub(crate) fn adaptive_hermite<T: Real>(
     fa: (T, T),
     fb: (T, T),
     tol: T,
+    scale: T,
     max_depth: u32,
 ) -> T {
-    hermite_refine(gd, T::zero(), len, fa, fb, tol, max_depth.min(62))
+    hermite_refine(gd, T::zero(), len, fa, fb, tol, T::c(16.0) * T::EPS * scale, max_depth.min(62))
 }
 
-/// One panel `[a, a + h]` of [`adaptive_hermite`], its ends' values and derivatives given.
+/// One panel `[a, a + h]` of [`adaptive_hermite`], its ends' values and derivatives given;
+/// `noise()` is the absolute rounding of a value of `g`.
+#[allow(clippy::too_many_arguments)]
 fn hermite_refine<T: Real>(
     gd: &impl Fn(T) -> (T, T),
     a: T,
@@ -476,19 +480,33 @@ fn hermite_refine<T: Real>(
     fa: (T, T),
     fb: (T, T),
     tol: T,
+    noise: T,
     depth_left: u32,
 ) -> T {
     let half = T::c(0.5);
     let m = a + half * h;
     let fm = gd(m);
     let simpson = h * T::c(1.0 / 6.0) * (fa.0 + T::c(4.0) * fm.0 + fb.0);
-    let corrected = h * half * (fa.0 + fb.0) + h * h * T::c(1.0 / 12.0) * (fa.1 - fb.1);
+    let ends = h * h * T::c(1.0 / 12.0) * (fa.1 - fb.1);
+    let corrected = h * half * (fa.0 + fb.0) + ends;
     let diff = corrected - simpson;
-    if diff.abs() <= tol || depth_left == 0 {
+    if diff.abs() <= tol || depth_left == 0 || hermite_within_rounding(diff, h, ends, [fa.0, fm.0, fb.0], noise) {
         return simpson + diff * T::c(0.2);
     }
     let (hh, tol) = (half * h, half * tol);
-    hermite_refine(gd, a, hh, fa, fm, tol, depth_left - 1) + hermite_refine(gd, m, hh, fm, fb, tol, depth_left - 1)
+    hermite_refine(gd, a, hh, fa, fm, tol, noise, depth_left - 1)
+        + hermite_refine(gd, m, hh, fm, fb, tol, noise, depth_left - 1)
+}
+
+/// Whether a panel's difference `diff` lies within the rules' own rounding: the values'
+/// (`noise()` each, weights summing to `h`) and the derivative term's, relative. Behind a call
+/// and cold, so that it is computed only when the tolerance is missed (inline, the compiler
+/// computed it for every panel: 7 % of an MRI render).
+#[cold]
+#[inline(never)]
+fn hermite_within_rounding<T: Real>(diff: T, h: T, ends: T, f: [T; 3], noise: T) -> bool {
+    let values = f[0].abs() + f[1].abs() + f[2].abs();
+    diff.abs() <= T::c(2.0) * h * noise + T::c(16.0) * T::EPS * (ends.abs() + h * values)
 }
 
 /// σ along a segment in TF interval `iv` whose value cubic (re-expanded at the segment start)
@@ -513,6 +531,13 @@ impl<T: Real> SegmentSigma<T> {
     pub fn sigma(&self, u: T) -> T {
         let sg = &self.sg;
         ((sg[3] * u + sg[2]) * u + sg[1]) * u + sg[0]
+    }
+    /// A bound on the magnitudes of σ's terms over `[0, len]` (`len` times it bounds P's): the
+    /// absolute rounding of a value is a few `EPS` times this (the terms cancel where σ nears 0).
+    #[inline(always)]
+    pub fn term_bound(&self, len: T) -> T {
+        let sg = &self.sg;
+        ((sg[3].abs() * len + sg[2].abs()) * len + sg[1].abs()) * len + sg[0].abs()
     }
     /// P(u) = ∫₀ᵘ σ.
     #[inline(always)]
@@ -566,7 +591,12 @@ pub fn segment<T: Real>(
             let (start, end) = by_parts_ends(q, &sigma, alpha, len);
             let j = match p.quadrature {
                 Quadrature::Simpson(n) => simpson_ends(&|u| [g(u).0], len, n, [start.0], [end.0])[0],
-                Quadrature::Adaptive => adaptive_hermite(&g, len, start, end, tol / slope_max, p.max_depth),
+                Quadrature::Adaptive => {
+                    // g = v′·(α(τ) − α(P)), the difference rounded to a few ulp of α and of P
+                    // (more where P's terms cancel: then the stop comes later, never early).
+                    let scale = T::c(8.0) * (q[1].abs() + deriv3(q, len).abs()) * (alpha + tau);
+                    adaptive_hermite(&g, len, start, end, tol / slope_max, scale, p.max_depth)
+                }
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
         }
@@ -580,7 +610,11 @@ pub fn segment<T: Real>(
             };
             match p.quadrature {
                 Quadrature::Simpson(n) => simpson(&g, len, n),
-                Quadrature::Adaptive => adaptive_simpson(&g, len, tol, p.max_depth),
+                Quadrature::Adaptive => {
+                    // σ·c·e^{−P}: colours in [0, 1], σ's terms cancel where it nears 0.
+                    let noise = T::c(8.0) * T::EPS * sigma.term_bound(len);
+                    adaptive_simpson(&g, len, tol, noise, p.max_depth)
+                }
             }
         }
     };
@@ -947,7 +981,7 @@ mod tests {
         // ∫0^2 sin(3u) e^{−u} du = (3 − e^{−2}(sin 6 + 3 cos 6)) / 10
         let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
         for tol in [1e-4, 1e-8, 1e-12] {
-            let got = adaptive_simpson(&g, 2.0, tol, 40)[0];
+            let got = adaptive_simpson(&g, 2.0, tol, 0.0, 40)[0];
             assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
         }
         let s = simpson(&g, 2.0, 10)[0];
@@ -979,6 +1013,25 @@ mod tests {
     }
 
     #[test]
+    fn tolerances_below_rounding_end_at_rounding() {
+        // ε = 1e-300 cannot be met: both rules stop where their difference is rounding noise
+        // (about 8 k samples here; 2^20 panels each without that stop).
+        let calls = std::cell::Cell::new(0usize);
+        let g1 = |u: f64| {
+            calls.set(calls.get() + 1);
+            ((3.0 * u).sin() * (-u).exp(), (3.0 * (3.0 * u).cos() - (3.0 * u).sin()) * (-u).exp())
+        };
+        let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
+        let got = adaptive_hermite(&g1, 2.0, g1(0.0), g1(2.0), 1e-300, 1.0, 20);
+        assert!((got - exact).abs() < 1e-14, "hermite: err {}", (got - exact).abs());
+        assert!(calls.get() < 20_000, "hermite: {} samples", calls.get());
+        calls.set(0);
+        let got = adaptive_simpson(&|u| [g1(u).0], 2.0, 1e-300, 0.0, 20)[0];
+        assert!((got - exact).abs() < 1e-14, "simpson: err {}", (got - exact).abs());
+        assert!(calls.get() < 40_000, "simpson: {} samples", calls.get());
+    }
+
+    #[test]
     fn adaptive_hermite_is_exact_for_quintics_and_reaches_tolerance() {
         // A quintic is integrated exactly by the first panel's (A + 4B)/5 (no refinement).
         let c = [0.3, -1.2, 0.7, 2.5, -1.1, 0.4];
@@ -989,7 +1042,7 @@ mod tests {
         };
         let len: f64 = 1.7;
         let exact: f64 = (0..6).map(|k| c[k] * len.powi(k as i32 + 1) / (k + 1) as f64).sum();
-        let got = adaptive_hermite(&gd, len, gd(0.0), gd(len), 0.0, 0);
+        let got = adaptive_hermite(&gd, len, gd(0.0), gd(len), 0.0, 0.0, 0);
         assert!((got - exact).abs() < 1e-13 * exact.abs().max(1.0), "quintic: {got} vs {exact}");
         // Smooth integrands to each tolerance; Runge's function needs many levels for 1e-12.
         let g1 = |u: f64| ((3.0 * u).sin() * (-u).exp(), (3.0 * (3.0 * u).cos() - (3.0 * u).sin()) * (-u).exp());
@@ -1001,7 +1054,7 @@ mod tests {
         let e2 = 0.4 * 5f64.atan();
         for tol in [1e-4, 1e-8, 1e-12] {
             for (gd, exact) in [(&g1 as &dyn Fn(f64) -> (f64, f64), e1), (&g2, e2)] {
-                let got = adaptive_hermite(&gd, 2.0, gd(0.0), gd(2.0), tol, 40);
+                let got = adaptive_hermite(&gd, 2.0, gd(0.0), gd(2.0), tol, 1.0, 40);
                 assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
             }
         }

@@ -442,7 +442,11 @@ pub fn split_shaded<T: Real, S: Voxel>(
             let e = match p.quadrature {
                 Quadrature::Simpson(m) => crate::integrate::simpson(&g, l, m),
                 Quadrature::Adaptive => {
-                    crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, p.max_depth)
+                    // σ·c_shaded·e^{−P}, c_shaded ≤ ambient + diffuse + specular; σ's terms
+                    // cancel where it nears 0 (the values' rounding, for the rule's noise stop).
+                    let c_max = (sh.ambient + sh.diffuse + sh.specular).max(T::one());
+                    let noise = T::c(8.0) * T::EPS * sigma.term_bound(l) * c_max;
+                    crate::integrate::adaptive_simpson(&g, l, tol_per_len * l / acc.trans, noise, p.max_depth)
                 }
             };
             acc.segment(e, sigma.depth(l).max(zero).opacity());

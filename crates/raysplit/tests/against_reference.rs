@@ -266,3 +266,42 @@ fn bad_arguments_are_errors() {
     .unwrap_err();
     assert_eq!(e, raysplit::Error::Cancelled);
 }
+
+#[test]
+fn tolerances_below_rounding_end() {
+    // ε = 1e-300 cannot be met; every adaptive rule stops at its rounding instead of refining
+    // to its depth limit (2^40 panels a segment in f64, which never ended), and f64 lands
+    // within rounding of the reference. Colour ramps and narrow peaks make the quadrature run.
+    let mut rng = Rng(23);
+    let ctrl = RenderControl::default();
+    for case in 0..4 {
+        let vol = random_volume(&mut rng, 5);
+        let tf = if case % 2 == 0 {
+            let peaks =
+                TransferFunction::peaks(&[0.3, 0.6], 0.002, &[800.0], &[[1.0, 0.5, 0.0], [0.0, 1.0, 0.2]]).unwrap();
+            let a: Vec<(f64, f64)> = peaks.density().iter().zip(peaks.absorption()).map(|(&d, &a)| (d, a)).collect();
+            TransferFunction::from_axes(&a, &[(0.0, [1.0, 0.0, 0.0]), (1.0, [0.0, 0.0, 1.0])]).unwrap()
+        } else {
+            random_tf(&mut rng, 5, 8.0)
+        };
+        let (o, d) = random_rays(&mut rng, &vol, 12);
+        let reference = RenderOptions { method: Method::Reference, ..Default::default() };
+        let r = integrate_rays(&vol, &tf, &o, &d, &reference, &ctrl).unwrap();
+        let tiny = RenderOptions { tolerance: 1e-300, quadrature: Quadrature::Adaptive, ..Default::default() };
+        let f64_opts = RenderOptions { precision: Precision::F64, ..tiny.clone() };
+        let s = integrate_rays(&vol, &tf, &o, &d, &f64_opts, &ctrl).unwrap();
+        let (e, i) = max_err(&r, &s);
+        assert!(e < 1e-9, "case {case}: f64 at ε = 1e-300 off the reference by {e:e} at ray {i}");
+        let direct = RenderOptions { emission: raysplit::Emission::Direct, ..f64_opts.clone() };
+        let s = integrate_rays(&vol, &tf, &o, &d, &direct, &ctrl).unwrap();
+        let (e, i) = max_err(&r, &s);
+        assert!(e < 1e-9, "case {case}: direct f64 at ε = 1e-300 off the reference by {e:e} at ray {i}");
+        for opts in [
+            RenderOptions { precision: Precision::F32, ..tiny.clone() },
+            RenderOptions { shading: Some(raysplit::Shading::default()), ..f64_opts.clone() },
+        ] {
+            let s = integrate_rays(&vol, &tf, &o, &d, &opts, &ctrl).unwrap();
+            assert!(s.iter().flatten().all(|x| x.is_finite()), "case {case}: {opts:?}");
+        }
+    }
+}
