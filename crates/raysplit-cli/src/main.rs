@@ -50,7 +50,8 @@ pub struct MethodArgs {
     /// Step in voxels (stepping).
     #[arg(long)]
     step: Option<f64>,
-    /// Absolute error bound per premultiplied channel.
+    /// Absolute error bound per premultiplied channel (below about 1e-12 in f64, 1e-6 in
+    /// f32, as accurate as rounding allows).
     #[arg(long)]
     tolerance: Option<f64>,
     /// simpson | adaptive

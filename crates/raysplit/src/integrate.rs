@@ -446,8 +446,7 @@ fn refine<T: Real, const K: usize>(
 
 /// Adaptive quadrature of `g` over `[0, len]` to absolute tolerance `tol` from values and
 /// derivatives (`gd(u) = (g(u), g′(u))`; `fa`, `fb` those at the ends, known in closed form;
-/// `scale()` bounds the absolute rounding of a value of `g` divided by `T::EPS`, asked only
-/// of a segment whose first panel misses `tol`).
+/// `scale` estimates the absolute rounding of a value of `g` divided by `T::EPS`).
 /// One new sample per panel, its middle: Simpson's rule `B` and the trapezoid rule corrected
 /// by the end derivatives, `A = h/2·(g_a + g_b) + h²/12·(g′_a − g′_b)` (Euler–Maclaurin), err
 /// by `−h⁵g⁗/2880` and `h⁵g⁗/720`, so `∫ − B ≈ (A − B)/5`. A panel is accepted once `|A − B|`
@@ -471,7 +470,7 @@ pub(crate) fn adaptive_hermite<T: Real>(
 }
 
 /// One panel `[a, a + h]` of [`adaptive_hermite`], its ends' values and derivatives given;
-/// `noise()` is the absolute rounding of a value of `g`.
+/// `noise` is the absolute rounding of a value of `g`.
 #[allow(clippy::too_many_arguments)]
 fn hermite_refine<T: Real>(
     gd: &impl Fn(T) -> (T, T),
@@ -499,9 +498,8 @@ fn hermite_refine<T: Real>(
 }
 
 /// Whether a panel's difference `diff` lies within the rules' own rounding: the values'
-/// (`noise()` each, weights summing to `h`) and the derivative term's, relative. Behind a call
-/// and cold, so that it is computed only when the tolerance is missed (inline, the compiler
-/// computed it for every panel: 7 % of an MRI render).
+/// (`noise` each, weights summing to `h`) and the derivative term's, relative. A cold call:
+/// the panels accepted by the tolerance, nearly all, pay only that comparison.
 #[cold]
 #[inline(never)]
 fn hermite_within_rounding<T: Real>(diff: T, h: T, ends: T, f: [T; 3], noise: T) -> bool {

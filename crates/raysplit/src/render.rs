@@ -92,7 +92,9 @@ pub struct RenderOptions {
     /// Integration method.
     pub method: Method,
     /// Absolute error bound per premultiplied channel (split adaptive); also sets early ray
-    /// termination (remaining transmittance below ε/2) for split and stepping.
+    /// termination (remaining transmittance below ε/2) for split and stepping. Below what the
+    /// working precision reaches (about 1e-12 in f64, 1e-6 in f32) the quadrature stops at its
+    /// own rounding: the image is then as accurate as rounding allows, not to ε.
     pub tolerance: f64,
     /// Step in voxels (multiples of the smallest spacing), stepping only.
     pub step: f64,
