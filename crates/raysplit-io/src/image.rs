@@ -98,8 +98,20 @@ pub fn check_finite(img: &Image, background: [f64; 3], field: &str) -> std::resu
 
 /// Saves an image in `format`. `background` (linear RGB) is used by the PNG formats only.
 pub fn save_image_as(path: &Path, img: &Image, format: ImageFormat, background: [f64; 3]) -> Result<()> {
+    save_image_named(path, img, format, background, "image")
+}
+
+/// [`save_image_as`], naming the image `field` in its errors (the caller's word for it: the
+/// Python function's argument is `img`).
+pub fn save_image_named(
+    path: &Path,
+    img: &Image,
+    format: ImageFormat,
+    background: [f64; 3],
+    field: &str,
+) -> Result<()> {
     if format != ImageFormat::Npy {
-        check_finite(img, background, "image")
+        check_finite(img, background, field)
             .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })?;
     }
     match format {

@@ -966,16 +966,7 @@ fn save_image(
         (_, b) => return Err(value_err("bits", format!("{b}: PNG takes 8 or 16"))),
     };
     let bg = [background.0, background.1, background.2];
-    raysplit_io::image::save_image_as(&path, &im, fmt, bg).map_err(|e| match e {
-        // The writer calls the image `image`; this function's argument is `img`.
-        raysplit_io::IoError::Invalid { path, error: Error::InvalidArgument { field, reason } } if field == "image" => {
-            io_err(raysplit_io::IoError::Invalid {
-                path,
-                error: Error::InvalidArgument { field: "img".into(), reason },
-            })
-        }
-        e => io_err(e),
-    })
+    raysplit_io::image::save_image_named(&path, &im, fmt, bg, "img").map_err(io_err)
 }
 
 /// Loads a JSON scene file (or the built-in default scene when ``path`` is None) and
