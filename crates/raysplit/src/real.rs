@@ -40,6 +40,25 @@ impl Real for f32 {
     fn to_f64(self) -> f64 {
         f64::from(self)
     }
+    /// As f64's: inline instead of libm's `expm1f` (a sixth of an f32 MRI render, one per
+    /// segment and per quadrature sample), a Taylor polynomial up to τ ≤ ln 2 / 2 and
+    /// `1 − e^{−τ}` above. Within 2 ulp of `expm1` (test `opacity_is_expm1`).
+    #[inline(always)]
+    fn opacity(self) -> f32 {
+        let t = self;
+        if (0.0..=std::f32::consts::LN_2 / 2.0).contains(&t) {
+            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{5} (−τ)^j / (j + 2)!: the first term left out
+            // of α, τ^8/8!, is below 1.5·10⁻⁸ of α here (2⁻²⁴ ≈ 6·10⁻⁸).
+            const C: [f32; 6] = [1.0 / 2.0, -1.0 / 6.0, 1.0 / 24.0, -1.0 / 120.0, 1.0 / 720.0, -1.0 / 5040.0];
+            let t2 = t * t;
+            let p = (C[0] + C[1] * t) + (C[2] + C[3] * t) * t2 + (C[4] + C[5] * t) * (t2 * t2);
+            t * (1.0 - t * p)
+        } else if t > 0.0 {
+            1.0 - (-t).exp()
+        } else {
+            -(-t).exp_m1()
+        }
+    }
 }
 
 impl Real for f64 {
@@ -143,6 +162,24 @@ mod tests {
         assert_eq!(f64::INFINITY.opacity(), 1.0);
         assert!(f64::NAN.opacity().is_nan());
         assert_eq!((-1.0f64).opacity(), -(1.0f64.exp_m1()));
-        assert_eq!(0.5f32.opacity(), -(-0.5f32).exp_m1());
+        // f32 against f64's expm1 rounded to f32 (itself within half an f32 ulp of the truth).
+        let switch = std::f32::consts::LN_2 / 2.0;
+        let mut worst = 0.0f64;
+        let mut t32: Vec<f32> = vec![0.0, switch, switch.next_up(), switch.next_down(), 1e-38, 1e-45, 80.0, 200.0];
+        #[allow(clippy::cast_possible_truncation)]
+        t32.extend(taus.iter().map(|&t| t as f32));
+        for &t in &t32 {
+            #[allow(clippy::cast_possible_truncation)]
+            let (got, want) = (t.opacity(), -(-f64::from(t)).exp_m1() as f32);
+            let ulps = if want == 0.0 {
+                f64::from((got - want).abs())
+            } else {
+                f64::from(((got - want) / want).abs()) / f64::from(f32::EPSILON)
+            };
+            worst = worst.max(ulps);
+        }
+        assert!(worst <= 2.0, "f32: worst error {worst} ulp");
+        assert_eq!(f32::INFINITY.opacity(), 1.0);
+        assert!(f32::NAN.opacity().is_nan());
     }
 }
