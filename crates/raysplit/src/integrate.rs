@@ -422,17 +422,11 @@ fn refine<T: Real, const K: usize>(
     let h = (p.b - p.a) * T::c(0.5);
     let left = simpson_rule(h, &p.fa, &flm, &p.fm);
     let right = simpson_rule(h, &p.fm, &frm, &p.fb);
-    let (mut err, mut size) = (T::zero(), T::zero());
+    let mut err = T::zero();
     for k in 0..K {
         err = err.max((left[k] + right[k] - p.whole[k]).abs());
-        let terms =
-            p.fa[k].abs() + T::c(4.0) * (flm[k].abs() + frm[k].abs()) + T::c(2.0) * p.fm[k].abs() + p.fb[k].abs();
-        size = size.max(h * T::c(1.0 / 6.0) * terms);
     }
-    // Below the rounding of the rules themselves the difference is noise: accepted there, so
-    // that a tolerance under the working precision's reach ends (tiny ε took 2^depth panels).
-    if err <= T::c(15.0) * tol || depth_left == 0 || err <= T::c(4.0) * (p.b - p.a) * noise + T::c(16.0) * T::EPS * size
-    {
+    if err <= T::c(15.0) * tol || depth_left == 0 || simpson_within_rounding(err, p, &flm, &frm, h, noise) {
         for k in 0..K {
             let s2 = left[k] + right[k];
             out[k] += s2 + (s2 - p.whole[k]) / T::c(15.0);
@@ -444,9 +438,32 @@ fn refine<T: Real, const K: usize>(
     }
 }
 
+/// Whether the difference `err` of [`refine`]'s two rules lies within their own rounding: the
+/// values' (`noise` each, over the panel) and the rules' sums', relative. Below it the
+/// difference is noise, so a tolerance under the working precision's reach ends there (tiny ε
+/// took 2^depth panels). A cold call: panels the tolerance accepts pay only that comparison.
+#[cold]
+#[inline(never)]
+fn simpson_within_rounding<T: Real, const K: usize>(
+    err: T,
+    p: &Panel<T, K>,
+    flm: &[T; K],
+    frm: &[T; K],
+    h: T,
+    noise: T,
+) -> bool {
+    let mut size = T::zero();
+    for k in 0..K {
+        let terms =
+            p.fa[k].abs() + T::c(4.0) * (flm[k].abs() + frm[k].abs()) + T::c(2.0) * p.fm[k].abs() + p.fb[k].abs();
+        size = size.max(h * T::c(1.0 / 6.0) * terms);
+    }
+    err <= T::c(4.0) * (p.b - p.a) * noise + T::c(16.0) * T::EPS * size
+}
+
 /// Adaptive quadrature of `g` over `[0, len]` to absolute tolerance `tol` from values and
 /// derivatives (`gd(u) = (g(u), g′(u))`; `fa`, `fb` those at the ends, known in closed form;
-/// `scale` estimates the absolute rounding of a value of `g` divided by `T::EPS`).
+/// `noise` estimates the absolute rounding of a value of `g`).
 /// One new sample per panel, its middle: Simpson's rule `B` and the trapezoid rule corrected
 /// by the end derivatives, `A = h/2·(g_a + g_b) + h²/12·(g′_a − g′_b)` (Euler–Maclaurin), err
 /// by `−h⁵g⁗/2880` and `h⁵g⁗/720`, so `∫ − B ≈ (A − B)/5`. A panel is accepted once `|A − B|`
@@ -463,10 +480,10 @@ pub(crate) fn adaptive_hermite<T: Real>(
     fa: (T, T),
     fb: (T, T),
     tol: T,
-    scale: T,
+    noise: T,
     max_depth: u32,
 ) -> T {
-    hermite_refine(gd, T::zero(), len, fa, fb, tol, T::c(16.0) * T::EPS * scale, max_depth.min(62))
+    hermite_refine(gd, T::zero(), len, fa, fb, tol, noise, max_depth.min(62))
 }
 
 /// One panel `[a, a + h]` of [`adaptive_hermite`], its ends' values and derivatives given;
@@ -593,7 +610,7 @@ pub fn segment<T: Real>(
                     // g = v′·(α(τ) − α(P)), the difference rounded to a few ulp of α and of P
                     // (more where P's terms cancel: then the stop comes later, never early).
                     let scale = T::c(8.0) * (q[1].abs() + deriv3(q, len).abs()) * (alpha + tau);
-                    adaptive_hermite(&g, len, start, end, tol / slope_max, scale, p.max_depth)
+                    adaptive_hermite(&g, len, start, end, tol / slope_max, T::c(16.0) * T::EPS * scale, p.max_depth)
                 }
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
@@ -1020,7 +1037,7 @@ mod tests {
             ((3.0 * u).sin() * (-u).exp(), (3.0 * (3.0 * u).cos() - (3.0 * u).sin()) * (-u).exp())
         };
         let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
-        let got = adaptive_hermite(&g1, 2.0, g1(0.0), g1(2.0), 1e-300, 1.0, 20);
+        let got = adaptive_hermite(&g1, 2.0, g1(0.0), g1(2.0), 1e-300, 16.0 * f64::EPSILON, 20);
         assert!((got - exact).abs() < 1e-14, "hermite: err {}", (got - exact).abs());
         assert!(calls.get() < 20_000, "hermite: {} samples", calls.get());
         calls.set(0);
@@ -1052,7 +1069,7 @@ mod tests {
         let e2 = 0.4 * 5f64.atan();
         for tol in [1e-4, 1e-8, 1e-12] {
             for (gd, exact) in [(&g1 as &dyn Fn(f64) -> (f64, f64), e1), (&g2, e2)] {
-                let got = adaptive_hermite(&gd, 2.0, gd(0.0), gd(2.0), tol, 1.0, 40);
+                let got = adaptive_hermite(&gd, 2.0, gd(0.0), gd(2.0), tol, 16.0 * f64::EPSILON, 40);
                 assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
             }
         }

@@ -45,19 +45,13 @@ impl Real for f32 {
     /// `1 − e^{−τ}` above. Within 2 ulp of `expm1` (test `opacity_is_expm1`).
     #[inline(always)]
     fn opacity(self) -> f32 {
-        let t = self;
-        if (0.0..=std::f32::consts::LN_2 / 2.0).contains(&t) {
-            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{5} (−τ)^j / (j + 2)!: the first term left out
-            // of α, τ^8/8!, is below 1.5·10⁻⁸ of α here (2⁻²⁴ ≈ 6·10⁻⁸).
+        opacity_by(self, |t| {
+            // P(τ) = Σ_{j=0}^{5} (−τ)^j / (j + 2)!: the first term left out of α, τ^8/8!, is
+            // below 1.5·10⁻⁸ of α here (2⁻²⁴ ≈ 6·10⁻⁸).
             const C: [f32; 6] = [1.0 / 2.0, -1.0 / 6.0, 1.0 / 24.0, -1.0 / 120.0, 1.0 / 720.0, -1.0 / 5040.0];
             let t2 = t * t;
-            let p = (C[0] + C[1] * t) + (C[2] + C[3] * t) * t2 + (C[4] + C[5] * t) * (t2 * t2);
-            t * (1.0 - t * p)
-        } else if t > 0.0 {
-            1.0 - (-t).exp()
-        } else {
-            -(-t).exp_m1()
-        }
+            (C[0] + C[1] * t) + (C[2] + C[3] * t) * t2 + (C[4] + C[5] * t) * (t2 * t2)
+        })
     }
 }
 
@@ -76,11 +70,10 @@ impl Real for f64 {
     /// so the subtraction loses nothing). Within 2 ulp of `expm1` (test `opacity_is_expm1`).
     #[inline(always)]
     fn opacity(self) -> f64 {
-        let t = self;
-        if (0.0..=std::f64::consts::LN_2 / 2.0).contains(&t) {
-            // α = τ (1 − τ P(τ)), P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!: the first term left out
-            // of α, τ^15/15!, is below 3·10⁻¹⁹ of α here (2⁻⁵³ ≈ 1.1·10⁻¹⁶). Estrin's scheme
-            // keeps the dependency chain short.
+        opacity_by(self, |t| {
+            // P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!: the first term left out of α, τ^15/15!, is
+            // below 3·10⁻¹⁹ of α here (2⁻⁵³ ≈ 1.1·10⁻¹⁶). Estrin's scheme keeps the dependency
+            // chain short.
             const C: [f64; 13] = [
                 1.0 / 2.0,
                 -1.0 / 6.0,
@@ -102,14 +95,24 @@ impl Real for f64 {
             let p03 = (C[0] + C[1] * t) + (C[2] + C[3] * t) * t2;
             let p47 = (C[4] + C[5] * t) + (C[6] + C[7] * t) * t2;
             let p8c = (C[8] + C[9] * t) + (C[10] + C[11] * t) * t2 + C[12] * t4;
-            let p = p03 + p47 * t4 + p8c * t8;
-            t * (1.0 - t * p)
-        } else if t > 0.0 {
-            1.0 - (-t).exp()
-        } else {
-            // Negative or NaN: as the default.
-            -(-t).exp_m1()
-        }
+            p03 + p47 * t4 + p8c * t8
+        })
+    }
+}
+
+/// `α = 1 − e^{−τ}` for `τ = t`: `τ (1 − τ P(τ))` up to `τ = ln 2 / 2`, where `P` is the
+/// Taylor series of `(e^{−τ} − 1 + τ)/τ²` to the precision's length (`series`); `1 − e^{−τ}`
+/// above (where `α > 0.29`, so the subtraction loses nothing); `−expm1(−τ)` for negative or
+/// NaN `τ`, as the default.
+#[inline(always)]
+fn opacity_by<T: Real>(t: T, series: impl FnOnce(T) -> T) -> T {
+    let one = T::one();
+    if t >= T::zero() && t <= T::c(std::f64::consts::LN_2 / 2.0) {
+        t * (one - t * series(t))
+    } else if t > T::zero() {
+        one - (-t).exp()
+    } else {
+        -(-t).exp_m1()
     }
 }
 
