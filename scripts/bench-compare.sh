@@ -24,6 +24,8 @@ scenes=(
   "CT head → 960×540, split adaptive 1e-3|examples/ct_head.json|--size 960x540"
   "CT head → 512², split adaptive 1e-3|examples/ct_head.json|--size 512x512"
   "Colin27 MRI 1 mm → 512², split adaptive 1e-3|examples/mri_colin27.json|--size 512x512"
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split shaded|examples/marschner_lobb_narrow.json|--shading"
+  "CT head → 512², split shaded|examples/ct_head.json|--size 512x512 --shading"
 )
 
 seconds() { # binary scene args...

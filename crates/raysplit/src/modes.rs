@@ -64,8 +64,34 @@ pub struct ShadeParams<T> {
     pub specular: T,
     /// Exponent.
     pub shininess: T,
+    /// The exponent when it is a whole number up to [`MAX_INT_SHININESS`] (Phong exponents
+    /// usually are): the power is then taken by repeated squaring, a few multiplications, where
+    /// `powf` took a third of a shaded render.
+    pub int_shininess: Option<u32>,
     /// 1 / spacing: grid gradient → world gradient.
     pub inv_spacing: [T; 3],
+}
+
+/// The largest exponent [`ShadeParams`] raises by repeated squaring (larger ones go to `powf`).
+pub const MAX_INT_SHININESS: u32 = 1024;
+
+/// `x^n` by repeated squaring (binary exponentiation): at most 2·⌊log₂ n⌋ products. Squaring
+/// doubles a relative error, so the result is within about `n − 1` ulp of `x^n`: the order of
+/// what any power makes of its argument's own rounding (`x^n` has condition number `n`, and
+/// `|n·l|` comes out of a dot product, a square root and a division).
+#[inline(always)]
+pub fn pow_int<T: Real>(x: T, mut n: u32) -> T {
+    let (mut acc, mut base) = (T::one(), x);
+    while n > 0 {
+        if n & 1 == 1 {
+            acc *= base;
+        }
+        n >>= 1;
+        if n > 0 {
+            base *= base;
+        }
+    }
+    acc
 }
 
 impl<T: Real> ShadeParams<T> {
@@ -76,6 +102,9 @@ impl<T: Real> ShadeParams<T> {
             diffuse: T::c(s.diffuse),
             specular: T::c(s.specular),
             shininess: T::c(s.shininess),
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            int_shininess: (s.shininess.fract() == 0.0 && (0.0..=f64::from(MAX_INT_SHININESS)).contains(&s.shininess))
+                .then_some(s.shininess as u32),
             inv_spacing: spacing.map(|x| T::c(1.0 / x)),
         }
     }
@@ -91,7 +120,11 @@ impl<T: Real> ShadeParams<T> {
         }
         // Headlight: the light comes from the eye, so l = h = −d and |n·l| = |n·h|.
         let ndl = ((gw[0] * d_world[0] + gw[1] * d_world[1] + gw[2] * d_world[2]) / len).abs();
-        let spec = self.specular * ndl.powf(self.shininess);
+        let power = match self.int_shininess {
+            Some(n) => pow_int(ndl, n),
+            None => ndl.powf(self.shininess),
+        };
+        let spec = self.specular * power;
         let w = self.ambient + self.diffuse * ndl;
         [c[0] * w + spec, c[1] * w + spec, c[2] * w + spec]
     }
@@ -487,4 +520,60 @@ pub fn stepping_shaded<T: Real, S: Voxel>(
         }
     }
     acc.rgba()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pow_int_is_powf_within_its_bound() {
+        let mut x = 0.318_2_f64;
+        let mut checked = 0;
+        for _ in 0..2000 {
+            x = (x * 9301.0 + 0.49297).fract();
+            for n in [0u32, 1, 2, 3, 5, 7, 8, 20, 31, 64, 100, 1024] {
+                let (want, got) = (x.powf(f64::from(n)), pow_int(x, n));
+                // Relative, but absolute where the power underflows (subnormals keep fewer bits).
+                let bound = f64::from(n + 1) * f64::EPSILON * want + f64::MIN_POSITIVE;
+                assert!((got - want).abs() <= bound, "{x}^{n}: {got} against {want}");
+                #[allow(clippy::cast_possible_truncation)]
+                let xs = x as f32;
+                #[allow(clippy::cast_precision_loss)]
+                let (want, got) = (xs.powf(n as f32), pow_int(xs, n));
+                assert!(
+                    (got - want).abs() <= (n + 1) as f32 * f32::EPSILON * want + f32::MIN_POSITIVE,
+                    "{xs}^{n}: {got} against {want} (f32)"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked == 24_000);
+        // A wrong squaring is far off: 0.5^20 by n multiplications of the base squared.
+        assert_eq!(pow_int(0.5, 20), 0.5f64.powi(20));
+        assert_eq!(pow_int(0.0, 0), 1.0);
+    }
+
+    #[test]
+    fn whole_exponents_are_raised_by_squaring_and_shade_as_powf() {
+        let whole = |s: f64| {
+            let sh = Shading { shininess: s, ..Shading::default() };
+            ShadeParams::<f64>::new(&sh, [1.0; 3]).int_shininess
+        };
+        assert_eq!(whole(20.0), Some(20));
+        assert_eq!(whole(0.0), Some(0));
+        assert_eq!(whole(20.5), None);
+        assert_eq!(whole(2048.0), None);
+        // The shaded colour with a whole exponent, against the same with powf.
+        let sh = ShadeParams::<f64>::new(&Shading { specular: 0.4, ..Shading::default() }, [0.5, 1.0, 2.0]);
+        let by_powf = ShadeParams { int_shininess: None, ..sh };
+        let d = [0.6, 0.0, 0.8];
+        for g in [[1.0, 2.0, 3.0], [0.3, -0.1, 0.05], [-2.0, 0.5, 1.0]] {
+            let (a, b) = (sh.shade([0.2, 0.5, 0.9], g, d), by_powf.shade([0.2, 0.5, 0.9], g, d));
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() <= 1e-14, "{g:?}: {a:?} against {b:?}");
+            }
+            assert!(a != [0.2, 0.5, 0.9]);
+        }
+    }
 }
