@@ -1,5 +1,6 @@
 //! Scalar volumes on a vertex-centred grid (DESIGN §2), stored in their native dtype.
 
+use rayon::prelude::*;
 use std::sync::Arc;
 
 use crate::error::{invalid, Result};
@@ -453,18 +454,20 @@ pub fn marschner_lobb(n: usize, fm: f64, alpha: f64) -> Result<Volume> {
         return Err(invalid("fm/alpha", format!("fm = {fm:?}, alpha = {alpha:?}: must be finite, alpha > −1")));
     }
     let h = 2.0 / (n - 1) as f64;
-    let mut data = Vec::with_capacity(n * n * n);
-    for k in 0..n {
+    let mut data = vec![0f32; n * n * n];
+    // One z slice per task: two cosines per vertex, 4 s of one thread at 512³.
+    data.par_chunks_mut(n * n).enumerate().for_each(|(k, slice)| {
         let z = -1.0 + k as f64 * h;
-        for j in 0..n {
+        for (j, row) in slice.chunks_exact_mut(n).enumerate() {
             let y = -1.0 + j as f64 * h;
-            for i in 0..n {
+            for (i, v) in row.iter_mut().enumerate() {
                 let x = -1.0 + i as f64 * h;
                 #[allow(clippy::cast_possible_truncation)]
-                data.push(marschner_lobb_value(x, y, z, fm, alpha) as f32);
+                let value = marschner_lobb_value(x, y, z, fm, alpha) as f32;
+                *v = value;
             }
         }
-    }
+    });
     Volume::new(data, [n, n, n], [h; 3], [-1.0; 3])
 }
 
