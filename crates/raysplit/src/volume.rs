@@ -491,6 +491,15 @@ mod tests {
         // Vertex (2, 2, 2) is the origin of the function's coordinates.
         assert!((v.value(2, 2, 2) - 0.6).abs() < 1e-7);
         assert!((v.value(0, 0, 0) - 0.83349223).abs() < 1e-7);
+        // Every vertex, x fastest (the slices are generated in parallel).
+        let n = 7;
+        let v = marschner_lobb(n, 6.0, 0.25).unwrap();
+        let at = |i: usize| -1.0 + i as f64 * 2.0 / (n - 1) as f64;
+        for (k, j, i) in (0..n).flat_map(|k| (0..n).flat_map(move |j| (0..n).map(move |i| (k, j, i)))) {
+            #[allow(clippy::cast_possible_truncation)]
+            let want = f64::from(marschner_lobb_value(at(i), at(j), at(k), 6.0, 0.25) as f32);
+            assert_eq!(v.value(i, j, k), want, "vertex ({i}, {j}, {k})");
+        }
     }
 
     #[test]
