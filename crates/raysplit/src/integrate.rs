@@ -186,15 +186,15 @@ pub fn cell_cubic<T: Real>(c: &[T; 8], p: [T; 3], d: [T; 3]) -> [T; 4] {
 #[derive(Debug, Clone, Copy)]
 pub struct RootBudget<'a, T> {
     /// Per control point `1/(2K)`; empty for roots to the last bit.
-    inv_cost: &'a [T],
+    pub(crate) inv_cost: &'a [T],
     /// Per control point, the largest residual.
-    rho_max: &'a [T],
+    pub(crate) rho_max: &'a [T],
     /// `ε_R·6/π²`.
-    share: T,
+    pub(crate) share: T,
     /// The transmittance in front of the current cell.
-    trans: T,
+    pub(crate) trans: T,
     /// Crossings so far on this ray.
-    n: T,
+    pub(crate) n: T,
 }
 
 impl<'a, T: Real> RootBudget<'a, T> {
@@ -777,8 +777,8 @@ pub(crate) fn split_pieces<T: Real>(
 pub(crate) struct SplitRay<'a, T> {
     /// Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
     tol_per_len: T,
-    acc: Composite<T>,
-    budget: RootBudget<'a, T>,
+    pub(crate) acc: Composite<T>,
+    pub(crate) budget: RootBudget<'a, T>,
     /// Terminated early: later pieces change nothing.
     pub(crate) done: bool,
 }

@@ -261,6 +261,14 @@ pub fn vector_rays_traced() -> u64 {
     crate::vector::TRACED.load(Ordering::Relaxed)
 }
 
+/// What the vector back end did so far, by this process (for tests: that each of its paths
+/// was taken): pieces integrated in lanes, pieces it passed to the scalar path (an extremum
+/// inside), segments whose opacity took the scalar exponential.
+#[doc(hidden)]
+pub fn vector_back_end_counts() -> [u64; 3] {
+    crate::vector::BACK_END.each_ref().map(|c| c.load(Ordering::Relaxed))
+}
+
 /// Progress reporting and cancellation for long renders.
 #[derive(Default)]
 pub struct RenderControl<'a> {

@@ -34,6 +34,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
+/// Pieces the back end's lanes integrated, pieces they passed to the scalar `feed` (an
+/// extremum inside), and segments whose opacity took the scalar exponential
+/// (`render::vector_back_end_counts`).
+pub(crate) static BACK_END: [AtomicU64; 3] = [AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)];
 
 /// Whether this processor runs the vector front end.
 pub(crate) fn available() -> bool {
@@ -93,7 +97,9 @@ pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
 }
 
 /// One cell a ray integrates: its cubic, length and value range, and the ray (in the tile).
+/// Laid out as C does (the back end's lanes gather its fields by offset: `cubic` at f64 1).
 #[derive(Debug, Clone, Copy)]
+#[repr(C)]
 struct Piece {
     ray: u32,
     cubic: [f64; 4],
@@ -178,6 +184,12 @@ struct Scratch {
     /// The rays the next round walks on, and those a round stopped before their exit.
     jobs: Vec<u32>,
     resumed: Vec<u32>,
+    /// The back end's lanes: the TF as flat arrays, each round's pieces grouped by ray.
+    #[cfg(target_arch = "x86_64")]
+    tf_lanes: x86::TfLanes,
+    order: Vec<u32>,
+    groups: Vec<(u32, u32, u32)>,
+    starts: Vec<u32>,
 }
 
 /// The most rays one call of [`VectorSplit::trace`] takes (a 16×16 tile, a chunk of 256).
@@ -215,6 +227,11 @@ impl VectorSplit<'_> {
                 lanes: Vec::new(),
                 jobs: Vec::new(),
                 resumed: Vec::new(),
+                #[cfg(target_arch = "x86_64")]
+                tf_lanes: x86::TfLanes::default(),
+                order: Vec::new(),
+                groups: Vec::new(),
+                starts: Vec::new(),
             });
             let tr = &mut s.rays;
             for v in tr.o.iter_mut().chain(tr.d.iter_mut()) {
@@ -250,15 +267,50 @@ impl VectorSplit<'_> {
                 (0..n).map(|i| SplitRay::new(self.tf, self.params, s.rays.t1[i] - s.rays.t0[i])).collect();
             s.jobs.clear();
             s.jobs.extend(0..n as u32);
+            let lanes = cfg!(target_arch = "x86_64") && self.lanes_back_end();
+            #[cfg(target_arch = "x86_64")]
+            if lanes {
+                s.tf_lanes.fill(self.tf);
+            }
             while !s.jobs.is_empty() {
                 s.pieces.clear();
                 s.resumed.clear();
                 self.front_end(&s.rays, &s.jobs, &mut s.lanes, &mut s.queue, &mut s.pieces, &mut s.resumed);
-                // Each piece to its ray's integrator as it comes: the pieces hold each ray's in
-                // ray order (other rays' between them), and a ray's integral depends on its own
-                // alone, so no grouping by ray is needed.
-                for p in &s.pieces {
-                    integ[p.ray as usize].feed(self.tf, self.params, std::iter::once((p.cubic, p.len, p.lo, p.hi)));
+                if lanes {
+                    // Each ray's pieces together, in ray order (a counting sort), for its lane.
+                    s.starts.clear();
+                    s.starts.resize(n + 1, 0);
+                    for p in &s.pieces {
+                        s.starts[p.ray as usize + 1] += 1;
+                    }
+                    for r in 0..n {
+                        s.starts[r + 1] += s.starts[r];
+                    }
+                    s.groups.clear();
+                    for r in 0..n {
+                        if s.starts[r + 1] > s.starts[r] {
+                            s.groups.push((r as u32, s.starts[r], s.starts[r + 1]));
+                        }
+                    }
+                    s.order.clear();
+                    s.order.resize(s.pieces.len(), 0);
+                    for (j, p) in s.pieces.iter().enumerate() {
+                        let at = &mut s.starts[p.ray as usize];
+                        s.order[*at as usize] = j as u32;
+                        *at += 1;
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: the processor has AVX-512 F and DQ (`front_end` asserted it).
+                    unsafe {
+                        x86::back_end(self, &s.tf_lanes, &s.pieces, &s.order, &s.groups, &mut integ);
+                    }
+                } else {
+                    // Each piece to its ray's integrator as it comes: the pieces hold each ray's
+                    // in ray order (other rays' between them), and a ray's integral depends on
+                    // its own alone, so no grouping by ray is needed.
+                    for p in &s.pieces {
+                        integ[p.ray as usize].feed(self.tf, self.params, std::iter::once((p.cubic, p.len, p.lo, p.hi)));
+                    }
                 }
                 s.jobs.clear();
                 s.jobs.extend(s.resumed.iter().filter(|&&j| !integ[j as usize].done));
@@ -267,6 +319,18 @@ impl VectorSplit<'_> {
                 out[s.rays.slot[i]] = r.rgba();
             }
         });
+    }
+
+    /// Whether the back end runs in lanes ([`x86::back_end`]): emission by parts, and a TF whose
+    /// colour is constant on every interval that absorbs (no segment needs quadrature), with
+    /// few points (the lanes count them one by one).
+    fn lanes_back_end(&self) -> bool {
+        let tf = self.tf;
+        self.params.emission == crate::integrate::Emission::ByParts
+            && tf.d.len() <= 32
+            && tf.root_inv_cost.len() == tf.d.len()
+            && tf.root_rho_max.len() == tf.d.len()
+            && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
@@ -296,6 +360,8 @@ impl VectorSplit<'_> {
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, QUEUE, ROUND};
+    use crate::integrate::SplitRay;
+    use crate::tf::TfTable;
     use std::arch::x86_64::*;
 
     /// `fmin(a, b)` of real.rs (`b < a ? b : a`) is `vminpd(b, a)`; likewise `fmax`. Macros,
@@ -643,6 +709,527 @@ mod x86 {
             k += 8;
         }
         q.n = 0;
+    }
+
+    /// The TF as flat arrays the back end's lanes gather from: its points, and per interval
+    /// `d0`, `σ0`, `dσ/dv`, `σ_max`, colour and colour slope; per point the root budget's costs.
+    #[derive(Default)]
+    pub(super) struct TfLanes {
+        pub(super) d: Vec<f64>,
+        pub(super) d0: Vec<f64>,
+        pub(super) s0: Vec<f64>,
+        pub(super) ss: Vec<f64>,
+        pub(super) smax: Vec<f64>,
+        pub(super) col: [Vec<f64>; 3],
+        pub(super) slope: [Vec<f64>; 3],
+        pub(super) inv_cost: Vec<f64>,
+        pub(super) rho_max: Vec<f64>,
+    }
+
+    impl TfLanes {
+        pub(super) fn fill(&mut self, tf: &TfTable<f64>) {
+            self.d.clear();
+            self.d.extend_from_slice(&tf.d);
+            for v in [&mut self.d0, &mut self.s0, &mut self.ss, &mut self.smax] {
+                v.clear();
+            }
+            for c in 0..3 {
+                self.col[c].clear();
+                self.slope[c].clear();
+            }
+            for iv in &tf.intervals {
+                self.d0.push(iv.d0);
+                self.s0.push(iv.sigma0);
+                self.ss.push(iv.sigma_slope);
+                self.smax.push(iv.sigma_max);
+                for c in 0..3 {
+                    self.col[c].push(iv.color0[c]);
+                    self.slope[c].push(iv.color_slope[c]);
+                }
+            }
+            self.inv_cost.clear();
+            self.inv_cost.extend_from_slice(&tf.root_inv_cost);
+            self.rho_max.clear();
+            self.rho_max.extend_from_slice(&tf.root_rho_max);
+        }
+    }
+
+    /// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`.
+    #[inline]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    unsafe fn count(d: &[f64], v: __m512d, le: bool) -> __m512i {
+        let one = _mm512_set1_epi64(1);
+        let mut n = _mm512_setzero_si512();
+        for &x in d {
+            let x = _mm512_set1_pd(x);
+            let m = if le { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, v) } else { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, v) };
+            n = _mm512_mask_add_epi64(n, m, n, one);
+        }
+        n
+    }
+
+    /// `eval3` per lane.
+    #[inline(always)]
+    unsafe fn eval3v(c: &[__m512d; 4], t: __m512d) -> __m512d {
+        _mm512_add_pd(
+            _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(c[3], t), c[2]), t), c[1]), t),
+            c[0],
+        )
+    }
+
+    /// `deriv3` per lane: `(3·c₃·t + 2·c₂)·t + c₁`.
+    #[inline(always)]
+    unsafe fn deriv3v(c: &[__m512d; 4], t: __m512d) -> __m512d {
+        let (two, three) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0));
+        let a = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(three, c[3]), t), _mm512_mul_pd(two, c[2]));
+        _mm512_add_pd(_mm512_mul_pd(a, t), c[1])
+    }
+
+    #[inline(always)]
+    unsafe fn absv(x: __m512d) -> __m512d {
+        _mm512_abs_pd(x)
+    }
+
+    /// `RootStop::accepts` per lane.
+    #[inline(always)]
+    unsafe fn accepts(a: __m512d, rho_max: __m512d, v2: __m512d, rho: __m512d, dx: __m512d, df: __m512d) -> u8 {
+        let adf = absv(df);
+        let c16 = _mm512_mul_pd(_mm512_set1_pd(16.0), v2);
+        let c4 = _mm512_mul_pd(_mm512_set1_pd(4.0), v2);
+        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(rho, rho), _mm512_mul_pd(a, adf))
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(rho, rho_max)
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(c16, rho), _mm512_mul_pd(df, df))
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(c4, absv(dx)), adf)
+    }
+
+    /// `monotone_root_within` per lane (lanes of `act`), operation for operation.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    unsafe fn root(
+        c: &[__m512d; 4],
+        target: __m512d,
+        mut lo: __m512d,
+        mut hi: __m512d,
+        rising: u8,
+        guess: __m512d,
+        stop: (__m512d, __m512d, __m512d),
+        act: u8,
+    ) -> (__m512d, __m512d) {
+        let (a, rho_max, v2) = stop;
+        let zero = _mm512_setzero_pd();
+        let half = _mm512_set1_pd(0.5);
+        let two = _mm512_set1_pd(2.0);
+        let three = _mm512_set1_pd(3.0);
+        let eps = _mm512_set1_pd(f64::EPSILON);
+        let eps2 = _mm512_set1_pd(f64::EPSILON * 2.0);
+        let inside = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(guess, lo) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(guess, hi);
+        let mut t = _mm512_mask_mov_pd(_mm512_mul_pd(half, _mm512_add_pd(lo, hi)), inside, guess);
+        let mut dx_old = absv(_mm512_sub_pd(hi, lo));
+        let mut dx = dx_old;
+        let mut f = _mm512_sub_pd(eval3v(c, t), target);
+        let mut df = deriv3v(c, t);
+        let mut run = act & !accepts(a, rho_max, v2, absv(f), zero, df);
+        let mut iter = 0;
+        while run != 0 && iter < 100 {
+            iter += 1;
+            let q = _mm512_div_pd(f, df);
+            let tn = _mm512_sub_pd(t, q);
+            let newton = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(df, zero)
+                & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(_mm512_sub_pd(tn, lo), _mm512_sub_pd(tn, hi)), zero)
+                & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(absv(_mm512_mul_pd(two, f)), absv(_mm512_mul_pd(dx_old, df)));
+            dx_old = _mm512_mask_mov_pd(dx_old, run, dx);
+            let nw = run & newton;
+            let bi = run & !newton;
+            // Newton's step, and whether the step after it would be below the resolution.
+            let half_f2 = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(three, c[3]), t), c[2]);
+            let residual =
+                _mm512_mul_pd(_mm512_mul_pd(_mm512_add_pd(absv(half_f2), absv(_mm512_mul_pd(c[3], q))), q), q);
+            dx = _mm512_mask_mov_pd(dx, nw, q);
+            t = _mm512_mask_mov_pd(t, nw, tn);
+            let res_scale = _mm512_mul_pd(_mm512_mul_pd(eps2, _mm512_max_pd(absv(t), _mm512_sub_pd(hi, lo))), absv(df));
+            let done1 =
+                nw & (_mm512_cmp_pd_mask::<_CMP_LE_OQ>(residual, res_scale) | accepts(a, rho_max, v2, residual, q, df));
+            // Bisection.
+            let hb = _mm512_mul_pd(half, _mm512_sub_pd(hi, lo));
+            dx = _mm512_mask_mov_pd(dx, bi, hb);
+            t = _mm512_mask_mov_pd(t, bi, _mm512_add_pd(lo, hb));
+            run &= !done1;
+            let span = _mm512_sub_pd(hi, lo);
+            let done2 = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(absv(dx), _mm512_mul_pd(eps2, _mm512_max_pd(absv(t), span)))
+                | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(span, _mm512_mul_pd(eps, absv(t)));
+            run &= !done2;
+            f = _mm512_mask_mov_pd(f, run, _mm512_sub_pd(eval3v(c, t), target));
+            run &= !_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(f, zero);
+            df = _mm512_mask_mov_pd(df, run, deriv3v(c, t));
+            let neg = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(f, zero);
+            // (f < 0) == rising: the root is above t.
+            let up = !(neg ^ rising);
+            lo = _mm512_mask_mov_pd(lo, run & up, t);
+            hi = _mm512_mask_mov_pd(hi, run & !up, t);
+            let done4 = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
+                _mm512_sub_pd(hi, lo),
+                _mm512_mul_pd(eps, _mm512_add_pd(absv(lo), absv(hi))),
+            );
+            run &= !done4;
+        }
+        // t.max(lo).min(hi)
+        (_mm512_min_pd(_mm512_max_pd(t, lo), hi), df)
+    }
+
+    /// Each lane's ray's composite and root budget, struct of arrays.
+    #[derive(Default, Clone, Copy)]
+    struct LaneAcc {
+        rgb: [[f64; 8]; 3],
+        a: [f64; 8],
+        trans: [f64; 8],
+        n: [f64; 8],
+    }
+
+    /// The split's back end for eight rays at a time, each lane integrating its ray's pieces in
+    /// ray order: `SplitRay::feed` operation for operation (split points, segments, compositing,
+    /// early termination), for a TF whose colour is constant on every interval that absorbs
+    /// (so no segment needs quadrature). A piece with an extremum inside goes to the scalar
+    /// `feed`, as does the exponential of a thick segment's opacity. `groups` lists each ray
+    /// (index into `integ`) with its pieces, `order[start..end]` indices into `pieces`.
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    pub(super) unsafe fn back_end(
+        v: &VectorSplit<'_>,
+        tl: &TfLanes,
+        pieces: &[Piece],
+        order: &[u32],
+        groups: &[(u32, u32, u32)],
+        integ: &mut [SplitRay<'_, f64>],
+    ) {
+        let Some(first) = groups.first() else { return };
+        let budget = integ[first.0 as usize].budget;
+        let budgeted = !budget.inv_cost.is_empty();
+        let share = _mm512_set1_pd(budget.share);
+        let nd = tl.d.len();
+        let n_points = _mm512_set1_epi64(nd as i64);
+        let zero = _mm512_setzero_pd();
+        let zero_i = _mm512_setzero_si512();
+        let one_i = _mm512_set1_epi64(1);
+        let one = _mm512_set1_pd(1.0);
+        let (two, three, six) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0), _mm512_set1_pd(6.0));
+        let ert = _mm512_set1_pd(v.params.ert);
+        let last_point = _mm512_set1_epi64(nd as i64 - 1);
+        let last_iv = _mm512_set1_epi64(nd as i64);
+        let gather = |s: &Vec<f64>, i: __m512i, hi: __m512i| {
+            _mm512_i64gather_pd::<8>(_mm512_min_epi64(_mm512_max_epi64(i, zero_i), hi), s.as_ptr())
+        };
+        let mut counts = [0u64; 3];
+        let mut st = LaneAcc::default();
+        let (mut ray, mut pos, mut end) = ([0usize; 8], [0usize; 8], [0usize; 8]);
+        let mut live: u8 = 0;
+        let mut next = 0;
+        macro_rules! load {
+            ($l:expr) => {{
+                let l = $l;
+                let (r, s, e) = groups[next];
+                next += 1;
+                let (r, s, e) = (r as usize, s as usize, e as usize);
+                ray[l] = r;
+                pos[l] = s;
+                end[l] = e;
+                let acc = &integ[r].acc;
+                for c in 0..3 {
+                    st.rgb[c][l] = acc.rgb[c];
+                }
+                st.a[l] = acc.a;
+                st.trans[l] = acc.trans;
+                st.n[l] = integ[r].budget.n;
+                live |= 1 << l;
+            }};
+        }
+        macro_rules! save {
+            ($l:expr) => {{
+                let l = $l;
+                let it = &mut integ[ray[l]];
+                for c in 0..3 {
+                    it.acc.rgb[c] = st.rgb[c][l];
+                }
+                it.acc.a = st.a[l];
+                it.acc.trans = st.trans[l];
+                it.budget.n = st.n[l];
+                it.budget.trans = st.trans[l];
+            }};
+        }
+        for l in 0..8 {
+            if next < groups.len() {
+                load!(l);
+            }
+        }
+        let base = pieces.as_ptr().cast::<f64>();
+        while live != 0 {
+            // Each live lane's next piece.
+            let mut pi = [0i64; 8];
+            for l in 0..8 {
+                if live & (1 << l) != 0 {
+                    pi[l] = i64::from(order[pos[l]]) * 8;
+                }
+            }
+            let pv = _mm512_loadu_epi64(pi.as_ptr());
+            let field =
+                |f: i64| _mm512_mask_i64gather_pd::<8>(zero, live, _mm512_add_epi64(pv, _mm512_set1_epi64(f)), base);
+            let c = [field(1), field(2), field(3), field(4)];
+            let (len, plo, phi) = (field(5), field(6), field(7));
+            let mut m = live;
+            // `split_cell_in`: one segment when no point lies inside the piece's range.
+            let k_single = count(&tl.d, plo, true);
+            let single = _mm512_cmple_epi64_mask(count(&tl.d, phi, false), k_single) & m;
+            // `monotone_pieces`: a piece with an extremum inside goes to the scalar path.
+            let b0 = c[1];
+            let b1 = _mm512_add_pd(c[1], _mm512_mul_pd(c[2], len));
+            let b2 = _mm512_add_pd(
+                c[1],
+                _mm512_mul_pd(
+                    _mm512_add_pd(_mm512_mul_pd(two, c[2]), _mm512_mul_pd(_mm512_mul_pd(three, c[3]), len)),
+                    len,
+                ),
+            );
+            let margin = _mm512_mul_pd(
+                _mm512_set1_pd(8.0 * f64::EPSILON),
+                _mm512_add_pd(
+                    absv(c[1]),
+                    _mm512_mul_pd(
+                        _mm512_add_pd(
+                            _mm512_mul_pd(two, absv(c[2])),
+                            _mm512_mul_pd(_mm512_mul_pd(three, absv(c[3])), len),
+                        ),
+                        len,
+                    ),
+                ),
+            );
+            let bmin = _mm512_min_pd(b2, _mm512_min_pd(b1, b0));
+            let bmax = _mm512_max_pd(b2, _mm512_max_pd(b1, b0));
+            let monotone = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(bmin, margin)
+                | _mm512_cmp_pd_mask::<_CMP_LT_OQ>(bmax, _mm512_sub_pd(zero, margin));
+            let scalar = m & !single & !monotone;
+            if scalar != 0 {
+                let mut f = [[0f64; 8]; 7];
+                for (j, x) in c.iter().chain([len, plo, phi].iter()).enumerate() {
+                    _mm512_storeu_pd(f[j].as_mut_ptr(), *x);
+                }
+                let mut s = scalar;
+                while s != 0 {
+                    let l = s.trailing_zeros() as usize;
+                    s &= s - 1;
+                    save!(l);
+                    let it = &mut integ[ray[l]];
+                    let piece = ([f[0][l], f[1][l], f[2][l], f[3][l]], f[4][l], f[5][l], f[6][l]);
+                    it.feed(v.tf, v.params, std::iter::once(piece));
+                    for ch in 0..3 {
+                        st.rgb[ch][l] = it.acc.rgb[ch];
+                    }
+                    st.a[l] = it.acc.a;
+                    st.trans[l] = it.acc.trans;
+                    st.n[l] = it.budget.n;
+                }
+                m &= !scalar;
+                counts[1] += u64::from(scalar.count_ones());
+            }
+            counts[0] += u64::from(m.count_ones());
+            let mut rgb = [0; 3].map(|_| zero);
+            for ch in 0..3 {
+                rgb[ch] = _mm512_loadu_pd(st.rgb[ch].as_ptr());
+            }
+            let mut acc_a = _mm512_loadu_pd(st.a.as_ptr());
+            let mut trans = _mm512_loadu_pd(st.trans.as_ptr());
+            let mut n = _mm512_loadu_pd(st.n.as_ptr());
+            let bt = trans;
+            let mut done: u8 = 0;
+            // `split_cell`: the interval at the start, from the first non-zero derivative.
+            let nz1 = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(c[1], zero);
+            let nz2 = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(c[2], zero);
+            let neg = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, zero);
+            let falling = (nz1 & neg(c[1])) | (!nz1 & nz2 & neg(c[2])) | (!nz1 & !nz2 & neg(c[3]));
+            let k_start = _mm512_mask_mov_epi64(count(&tl.d, c[0], true), falling, count(&tl.d, c[0], false));
+            let mut k = _mm512_mask_mov_epi64(k_start, single, k_single);
+            // `for_each_crossing` over the one monotone piece [0, len].
+            let (sa, sb) = (zero, len);
+            let va = eval3v(&c, sa);
+            let vb = eval3v(&c, sb);
+            let rising = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(vb, va);
+            let fallp = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(vb, va);
+            let v_lo = _mm512_mask_mov_pd(vb, rising, va);
+            let v_hi = _mm512_mask_mov_pd(va, rising, vb);
+            let first = count(&tl.d, v_lo, true);
+            let endc = count(&tl.d, v_hi, false);
+            let crossing = m & !single & (rising | fallp);
+            let nroots = _mm512_maskz_mov_epi64(crossing, _mm512_max_epi64(_mm512_sub_epi64(endc, first), zero_i));
+            let mut i = _mm512_mask_mov_epi64(_mm512_sub_epi64(endc, one_i), rising, first);
+            let d_i = gather(&tl.d, i, last_point);
+            let secant = _mm512_add_pd(
+                sa,
+                _mm512_mul_pd(_mm512_sub_pd(sb, sa), _mm512_div_pd(_mm512_sub_pd(d_i, va), _mm512_sub_pd(vb, va))),
+            );
+            let has = _mm512_cmpgt_epi64_mask(nroots, zero_i);
+            let mut guess = _mm512_mask_mov_pd(sa, has, secant);
+            // |v″| is linear in s, so its bound over the cell is at one end.
+            let v2 = _mm512_max_pd(
+                absv(_mm512_mul_pd(two, c[2])),
+                absv(_mm512_add_pd(_mm512_mul_pd(two, c[2]), _mm512_mul_pd(_mm512_mul_pd(six, c[3]), len))),
+            );
+            let mut lo_t = sa;
+            let mut s_start = zero;
+            // emit(s0, s1, k) of the lanes `act`: the segment's opacity and emission, composited.
+            macro_rules! emit {
+                ($act:expr, $s0:expr, $s1:expr) => {{
+                    let (act, s0, s1): (u8, __m512d, __m512d) = ($act, $s0, $s1);
+                    let l = _mm512_sub_pd(s1, s0);
+                    let smax = gather(&tl.smax, k, last_iv);
+                    let seg = act
+                        & _mm512_cmp_pd_mask::<_CMP_NLE_UQ>(l, zero)
+                        & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(smax, zero);
+                    if seg != 0 {
+                        // shift3(cubic, s0)
+                        let q0 = eval3v(&c, s0);
+                        let c3x3 = _mm512_mul_pd(three, c[3]);
+                        let q1 = _mm512_add_pd(
+                            _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(c3x3, s0), _mm512_mul_pd(two, c[2])), s0),
+                            c[1],
+                        );
+                        let q2 = _mm512_add_pd(_mm512_mul_pd(c3x3, s0), c[2]);
+                        let q3 = c[3];
+                        let constant = _mm512_cmpeq_epi64_mask(k, zero_i) | _mm512_cmpeq_epi64_mask(k, n_points);
+                        let x0 = _mm512_maskz_mov_pd(!constant, _mm512_sub_pd(q0, gather(&tl.d0, k, last_iv)));
+                        let ss = gather(&tl.ss, k, last_iv);
+                        let sg0 = _mm512_add_pd(gather(&tl.s0, k, last_iv), _mm512_mul_pd(ss, x0));
+                        let (sg1, sg2, sg3) = (_mm512_mul_pd(ss, q1), _mm512_mul_pd(ss, q2), _mm512_mul_pd(ss, q3));
+                        // depth(l) = ((((σ₃/4)·l + σ₂/3)·l + σ₁/2)·l + σ₀)·l
+                        let p = _mm512_add_pd(
+                            _mm512_mul_pd(_mm512_mul_pd(sg3, _mm512_set1_pd(0.25)), l),
+                            _mm512_mul_pd(sg2, _mm512_set1_pd(1.0 / 3.0)),
+                        );
+                        let p = _mm512_add_pd(_mm512_mul_pd(p, l), _mm512_mul_pd(sg1, _mm512_set1_pd(0.5)));
+                        let p = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(p, l), sg0), l);
+                        let tau = _mm512_max_pd(p, zero);
+                        let alpha = opacity(tau, seg, &mut counts[2]);
+                        let w = _mm512_mul_pd(trans, alpha);
+                        for ch in 0..3 {
+                            let c0 = _mm512_add_pd(
+                                gather(&tl.col[ch], k, last_iv),
+                                _mm512_mul_pd(gather(&tl.slope[ch], k, last_iv), x0),
+                            );
+                            let e = _mm512_mul_pd(c0, alpha);
+                            rgb[ch] = _mm512_mask_add_pd(rgb[ch], seg, rgb[ch], _mm512_mul_pd(trans, e));
+                        }
+                        acc_a = _mm512_mask_add_pd(acc_a, seg, acc_a, w);
+                        trans = _mm512_mask_sub_pd(trans, seg, trans, w);
+                        done |= seg & !_mm512_cmp_pd_mask::<_CMP_GE_OQ>(trans, ert);
+                    }
+                }};
+            }
+            let mut j = zero_i;
+            loop {
+                let act = m & !done & _mm512_cmpgt_epi64_mask(nroots, j);
+                if act == 0 {
+                    break;
+                }
+                let stop = if budgeted {
+                    n = _mm512_mask_add_pd(n, act, n, one);
+                    let a = _mm512_div_pd(
+                        _mm512_mul_pd(share, gather(&tl.inv_cost, i, last_point)),
+                        _mm512_mul_pd(_mm512_mul_pd(bt, n), n),
+                    );
+                    (a, gather(&tl.rho_max, i, last_point), v2)
+                } else {
+                    (zero, zero, zero)
+                };
+                let target = gather(&tl.d, i, last_point);
+                let (r, dv) = root(&c, target, lo_t, sb, rising, guess, stop, act);
+                emit!(act, s_start, r);
+                s_start = _mm512_mask_mov_pd(s_start, act, r);
+                k = _mm512_mask_mov_epi64(k, act, _mm512_mask_add_epi64(i, rising, i, one_i));
+                lo_t = _mm512_mask_mov_pd(lo_t, act, r);
+                let nxt = _mm512_mask_add_epi64(_mm512_sub_epi64(i, one_i), rising, i, one_i);
+                let in_range = _mm512_cmpge_epi64_mask(nxt, zero_i) & _mm512_cmplt_epi64_mask(nxt, n_points);
+                let d_next = gather(&tl.d, nxt, last_point);
+                let g = _mm512_add_pd(r, _mm512_div_pd(_mm512_sub_pd(d_next, target), dv));
+                guess = _mm512_mask_mov_pd(guess, act, _mm512_mask_mov_pd(sb, in_range, g));
+                i = _mm512_mask_mov_epi64(i, act, nxt);
+                j = _mm512_add_epi64(j, one_i);
+            }
+            emit!(m & !done, s_start, len);
+            for ch in 0..3 {
+                _mm512_mask_storeu_pd(st.rgb[ch].as_mut_ptr(), m, rgb[ch]);
+            }
+            _mm512_mask_storeu_pd(st.a.as_mut_ptr(), m, acc_a);
+            _mm512_mask_storeu_pd(st.trans.as_mut_ptr(), m, trans);
+            _mm512_mask_storeu_pd(st.n.as_mut_ptr(), m, n);
+            // Lanes whose ray ended (terminated, or out of pieces this round) take the next.
+            let mut l_all = live;
+            while l_all != 0 {
+                let l = l_all.trailing_zeros() as usize;
+                l_all &= l_all - 1;
+                let ended = (done >> l) & 1 == 1 || integ[ray[l]].done;
+                pos[l] += 1;
+                if ended || pos[l] == end[l] {
+                    save!(l);
+                    if (done >> l) & 1 == 1 {
+                        integ[ray[l]].done = true;
+                    }
+                    live &= !(1 << l);
+                    if next < groups.len() {
+                        load!(l);
+                    }
+                }
+            }
+        }
+        for (total, n) in super::BACK_END.iter().zip(counts) {
+            total.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// `Real::opacity` per lane (lanes of `m`): the inline polynomial up to ln 2/2, the scalar
+    /// function (its exponential) above.
+    #[inline]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    unsafe fn opacity(t: __m512d, m: u8, thick: &mut u64) -> __m512d {
+        const C: [f64; 13] = [
+            1.0 / 2.0,
+            -1.0 / 6.0,
+            1.0 / 24.0,
+            -1.0 / 120.0,
+            1.0 / 720.0,
+            -1.0 / 5040.0,
+            1.0 / 40320.0,
+            -1.0 / 362_880.0,
+            1.0 / 3_628_800.0,
+            -1.0 / 39_916_800.0,
+            1.0 / 479_001_600.0,
+            -1.0 / 6_227_020_800.0,
+            1.0 / 87_178_291_200.0,
+        ];
+        let cv = |j: usize| _mm512_set1_pd(C[j]);
+        let lin = |a: usize| _mm512_add_pd(cv(a), _mm512_mul_pd(cv(a + 1), t));
+        let t2 = _mm512_mul_pd(t, t);
+        let t4 = _mm512_mul_pd(t2, t2);
+        let t8 = _mm512_mul_pd(t4, t4);
+        let p03 = _mm512_add_pd(lin(0), _mm512_mul_pd(lin(2), t2));
+        let p47 = _mm512_add_pd(lin(4), _mm512_mul_pd(lin(6), t2));
+        let p8c = _mm512_add_pd(_mm512_add_pd(lin(8), _mm512_mul_pd(lin(10), t2)), _mm512_mul_pd(cv(12), t4));
+        let p = _mm512_add_pd(_mm512_add_pd(p03, _mm512_mul_pd(p47, t4)), _mm512_mul_pd(p8c, t8));
+        let alpha = _mm512_mul_pd(t, _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(t, p)));
+        let poly = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, _mm512_setzero_pd())
+            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(t, _mm512_set1_pd(std::f64::consts::LN_2 / 2.0));
+        let rest = m & !poly;
+        if rest == 0 {
+            return alpha;
+        }
+        *thick += u64::from(rest.count_ones());
+        let mut a = [0f64; 8];
+        let mut tv = [0f64; 8];
+        _mm512_storeu_pd(a.as_mut_ptr(), alpha);
+        _mm512_storeu_pd(tv.as_mut_ptr(), t);
+        let mut r = rest;
+        while r != 0 {
+            let l = r.trailing_zeros() as usize;
+            r &= r - 1;
+            a[l] = crate::real::Real::opacity(tv[l]);
+        }
+        _mm512_loadu_pd(a.as_ptr())
     }
 }
 

@@ -1,0 +1,126 @@
+//! The vector back end (each ray's pieces integrated in a SIMD lane, for TFs whose colour is
+//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit. One
+//! test in its own binary, so that the counts of what the back end did are this test's alone:
+//! on a processor with AVX-512 each of its paths (lanes, an extremum's piece passed to the
+//! scalar path, a thick segment's exponential) must have run; elsewhere both sides are the
+//! scalar path and the test says so.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{random_rays, Rng};
+use raysplit::render::{vector_back_end_counts, vector_front_end};
+use raysplit::{integrate_rays, marschner_lobb, Method, RenderControl, RenderOptions, TransferFunction, Volume};
+
+/// f32 voxels with smooth structure and a little noise (so cells hold extrema too).
+fn smooth_volume(rng: &mut Rng, n: usize) -> Volume {
+    let f = [rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0)];
+    let mut data = Vec::with_capacity(n * n * n);
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let v = ((x as f64 * f[0] / n as f64 * 6.0).sin()
+                    + (y as f64 * f[1] / n as f64 * 6.0).cos()
+                    + (z as f64 * f[2] / n as f64 * 6.0).sin())
+                    / 6.0
+                    + 0.5
+                    + rng.uniform(-0.02, 0.02);
+                data.push(v as f32);
+            }
+        }
+    }
+    let spacing = [rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5)];
+    Volume::new(data, [n, n, n], spacing, [0.0; 3]).unwrap()
+}
+
+/// A random TF with one colour for all its points (constant on every interval).
+fn constant_colour_tf(rng: &mut Rng, k: usize, sigma_max: f64) -> TransferFunction {
+    let mut d: Vec<f64> = (0..k).map(|_| rng.uniform(0.2, 0.8)).collect();
+    d.sort_by(f64::total_cmp);
+    d.dedup();
+    let a = d.iter().map(|_| if rng.uniform(0.0, 1.0) < 0.3 { 0.0 } else { rng.uniform(0.0, sigma_max) }).collect();
+    let colour = [rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0)];
+    TransferFunction::new(d.clone(), a, vec![colour; d.len()]).unwrap()
+}
+
+#[test]
+fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
+    let mut rng = Rng(23);
+    let ctrl = RenderControl::default();
+    let colours = [[0.9, 0.3, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9]];
+    let mut cases: Vec<(String, Volume, TransferFunction)> = Vec::new();
+    // Marschner–Lobb with the peaks of the performance scene, narrow and wide, and thick ones
+    // (their segments' opacity above ln 2 / 2, rays terminating early).
+    for (width, height) in [(0.002, 2.0 / 0.002), (0.05, 2.0 / 0.05), (0.05, 400.0)] {
+        let tf = TransferFunction::peaks(&[0.25, 0.5, 0.75], width, &[height], &colours).unwrap();
+        cases.push((format!("ML peaks {width}/{height}"), marschner_lobb(32, 6.0, 0.25).unwrap(), tf));
+    }
+    // Absorbing extrapolation intervals (σ constant below the first point and above the last).
+    cases.push((
+        "extrapolation".into(),
+        smooth_volume(&mut rng, 26),
+        TransferFunction::new(vec![0.35, 0.5, 0.65], vec![1.5, 0.0, 3.0], vec![[0.4, 0.5, 0.6]; 3]).unwrap(),
+    ));
+    // Random constant-colour TFs, thin to opaque.
+    for (k, sigma) in [(4, 2.0), (7, 20.0), (12, 200.0)] {
+        let tf = constant_colour_tf(&mut rng, k, sigma);
+        cases.push((format!("random {k} points, σ ≤ {sigma}"), smooth_volume(&mut rng, 24), tf));
+    }
+    let before = vector_back_end_counts();
+    for (what, vol, tf) in &cases {
+        let (o, d) = random_rays(&mut rng, vol, 20_000);
+        let opts = RenderOptions::default();
+        let scalar = integrate_rays(vol, tf, &o, &d, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
+        let vector = integrate_rays(vol, tf, &o, &d, &opts, &ctrl).unwrap();
+        for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
+            assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "{what}, ray {i}: {a:?} against {b:?}");
+        }
+        // And within the tolerance of the f64 reference (an independent check of what both
+        // paths gave, whichever ran).
+        let reference = integrate_rays(
+            vol,
+            tf,
+            &o[..2000],
+            &d[..2000],
+            &RenderOptions { method: Method::Reference, ..opts },
+            &ctrl,
+        )
+        .unwrap();
+        let err = reference
+            .iter()
+            .zip(&vector)
+            .flat_map(|(a, b)| (0..4).map(move |c| (a[c] - b[c]).abs()))
+            .fold(0.0, f64::max);
+        assert!(err <= 1e-3, "{what}: {err} from the reference");
+    }
+    let after = vector_back_end_counts();
+    let did: Vec<u64> = (0..3).map(|i| after[i] - before[i]).collect();
+    eprintln!("back end: {did:?}");
+    if vector_front_end() {
+        assert!(did[0] > 100_000, "only {} pieces in lanes", did[0]);
+        assert!(did[1] > 100, "only {} pieces with an extremum passed to the scalar path", did[1]);
+        assert!(did[2] > 1000, "only {} thick segments' exponentials", did[2]);
+    } else {
+        assert_eq!(did, [0, 0, 0]);
+        eprintln!("no AVX-512 here: both sides were the scalar path");
+    }
+
+    // A TF whose colour varies where it absorbs keeps the scalar back end (after the vector
+    // front end), and its rays too are the scalar path's.
+    let vol = smooth_volume(&mut rng, 24);
+    let tf = TransferFunction::new(
+        vec![0.4, 0.5, 0.6],
+        vec![0.0, 5.0, 0.0],
+        vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+    )
+    .unwrap();
+    let (o, d) = random_rays(&mut rng, &vol, 20_000);
+    let opts = RenderOptions::default();
+    let scalar = integrate_rays(&vol, &tf, &o, &d, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
+    let before = vector_back_end_counts();
+    let vector = integrate_rays(&vol, &tf, &o, &d, &opts, &ctrl).unwrap();
+    assert_eq!(vector_back_end_counts(), before, "a colour ramp went through the lanes");
+    for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
+        assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "colour ramp, ray {i}: {a:?} against {b:?}");
+    }
+}
