@@ -128,6 +128,10 @@ struct Queue {
     n: usize,
 }
 
+/// The most TF points the back end's lanes take: its tables, the points and the intervals
+/// (one more), each fit two registers, read by permutes.
+const MAX_POINTS: usize = 15;
+
 /// Tests queue up to this many cells before a batch runs (plus room for one more step's 8).
 const QUEUE: usize = 1024;
 
@@ -327,7 +331,7 @@ impl VectorSplit<'_> {
     fn lanes_back_end(&self) -> bool {
         let tf = self.tf;
         self.params.emission == crate::integrate::Emission::ByParts
-            && tf.d.len() <= 32
+            && tf.d.len() <= MAX_POINTS
             && tf.root_inv_cost.len() == tf.d.len()
             && tf.root_rho_max.len() == tf.d.len()
             && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
@@ -359,7 +363,7 @@ impl VectorSplit<'_> {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, QUEUE, ROUND};
+    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, MAX_POINTS, QUEUE, ROUND};
     use crate::integrate::SplitRay;
     use crate::tf::TfTable;
     use std::arch::x86_64::*;
@@ -711,47 +715,50 @@ mod x86 {
         q.n = 0;
     }
 
-    /// The TF as flat arrays the back end's lanes gather from: its points, and per interval
-    /// `d0`, `σ0`, `dσ/dv`, `σ_max`, colour and colour slope; per point the root budget's costs.
+    /// The TF as tables of 16 the back end's lanes read by index (`permutex2var`): its points,
+    /// and per interval `d0`, `σ0`, `dσ/dv`, `σ_max`, colour and colour slope; per point the
+    /// root budget's costs.
     #[derive(Default)]
     pub(super) struct TfLanes {
-        pub(super) d: Vec<f64>,
-        pub(super) d0: Vec<f64>,
-        pub(super) s0: Vec<f64>,
-        pub(super) ss: Vec<f64>,
-        pub(super) smax: Vec<f64>,
-        pub(super) col: [Vec<f64>; 3],
-        pub(super) slope: [Vec<f64>; 3],
-        pub(super) inv_cost: Vec<f64>,
-        pub(super) rho_max: Vec<f64>,
+        pub(super) nd: usize,
+        pub(super) d: [f64; 16],
+        pub(super) d0: [f64; 16],
+        pub(super) s0: [f64; 16],
+        pub(super) ss: [f64; 16],
+        pub(super) smax: [f64; 16],
+        pub(super) col: [[f64; 16]; 3],
+        pub(super) slope: [[f64; 16]; 3],
+        pub(super) inv_cost: [f64; 16],
+        pub(super) rho_max: [f64; 16],
     }
 
     impl TfLanes {
+        /// `tf`'s tables (at most [`MAX_POINTS`] points).
         pub(super) fn fill(&mut self, tf: &TfTable<f64>) {
-            self.d.clear();
-            self.d.extend_from_slice(&tf.d);
-            for v in [&mut self.d0, &mut self.s0, &mut self.ss, &mut self.smax] {
-                v.clear();
-            }
-            for c in 0..3 {
-                self.col[c].clear();
-                self.slope[c].clear();
-            }
-            for iv in &tf.intervals {
-                self.d0.push(iv.d0);
-                self.s0.push(iv.sigma0);
-                self.ss.push(iv.sigma_slope);
-                self.smax.push(iv.sigma_max);
+            assert!(tf.d.len() <= MAX_POINTS && tf.intervals.len() == tf.d.len() + 1);
+            *self = TfLanes { nd: tf.d.len(), ..TfLanes::default() };
+            self.d[..tf.d.len()].copy_from_slice(&tf.d);
+            for (j, iv) in tf.intervals.iter().enumerate() {
+                self.d0[j] = iv.d0;
+                self.s0[j] = iv.sigma0;
+                self.ss[j] = iv.sigma_slope;
+                self.smax[j] = iv.sigma_max;
                 for c in 0..3 {
-                    self.col[c].push(iv.color0[c]);
-                    self.slope[c].push(iv.color_slope[c]);
+                    self.col[c][j] = iv.color0[c];
+                    self.slope[c][j] = iv.color_slope[c];
                 }
             }
-            self.inv_cost.clear();
-            self.inv_cost.extend_from_slice(&tf.root_inv_cost);
-            self.rho_max.clear();
-            self.rho_max.extend_from_slice(&tf.root_rho_max);
+            let n = tf.root_inv_cost.len().min(16);
+            self.inv_cost[..n].copy_from_slice(&tf.root_inv_cost[..n]);
+            let n = tf.root_rho_max.len().min(16);
+            self.rho_max[..n].copy_from_slice(&tf.root_rho_max[..n]);
         }
+    }
+
+    /// `table[i]` per lane (`i` taken modulo 16).
+    #[inline(always)]
+    unsafe fn perm(table: &[f64; 16], i: __m512i) -> __m512d {
+        _mm512_permutex2var_pd(_mm512_loadu_pd(table.as_ptr()), i, _mm512_loadu_pd(table.as_ptr().add(8)))
     }
 
     /// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`.
@@ -905,7 +912,8 @@ mod x86 {
         let budget = integ[first.0 as usize].budget;
         let budgeted = !budget.inv_cost.is_empty();
         let share = _mm512_set1_pd(budget.share);
-        let nd = tl.d.len();
+        let nd = tl.nd;
+        let points = &tl.d[..nd];
         let n_points = _mm512_set1_epi64(nd as i64);
         let zero = _mm512_setzero_pd();
         let zero_i = _mm512_setzero_si512();
@@ -913,14 +921,10 @@ mod x86 {
         let one = _mm512_set1_pd(1.0);
         let (two, three, six) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0), _mm512_set1_pd(6.0));
         let ert = _mm512_set1_pd(v.params.ert);
-        let last_point = _mm512_set1_epi64(nd as i64 - 1);
-        let last_iv = _mm512_set1_epi64(nd as i64);
-        let gather = |s: &Vec<f64>, i: __m512i, hi: __m512i| {
-            _mm512_i64gather_pd::<8>(_mm512_min_epi64(_mm512_max_epi64(i, zero_i), hi), s.as_ptr())
-        };
         let mut counts = [0u64; 3];
         let mut st = LaneAcc::default();
-        let (mut ray, mut pos, mut end) = ([0usize; 8], [0usize; 8], [0usize; 8]);
+        let mut ray = [0usize; 8];
+        let (mut pos, mut end) = ([0i64; 8], [0i64; 8]);
         let mut live: u8 = 0;
         let mut next = 0;
         macro_rules! load {
@@ -930,8 +934,8 @@ mod x86 {
                 next += 1;
                 let (r, s, e) = (r as usize, s as usize, e as usize);
                 ray[l] = r;
-                pos[l] = s;
-                end[l] = e;
+                pos[l] = s as i64;
+                end[l] = e as i64;
                 let acc = &integ[r].acc;
                 for c in 0..3 {
                     st.rgb[c][l] = acc.rgb[c];
@@ -962,22 +966,20 @@ mod x86 {
         }
         let base = pieces.as_ptr().cast::<f64>();
         while live != 0 {
-            // Each live lane's next piece.
-            let mut pi = [0i64; 8];
-            for l in 0..8 {
-                if live & (1 << l) != 0 {
-                    pi[l] = i64::from(order[pos[l]]) * 8;
-                }
-            }
-            let pv = _mm512_loadu_epi64(pi.as_ptr());
+            // Each live lane's next piece (`pos` is within `order` in live lanes).
+            let pos_v = _mm512_loadu_epi64(pos.as_ptr());
+            let at = _mm512_mask_i64gather_epi32::<4>(_mm256_setzero_si256(), live, pos_v, order.as_ptr().cast());
+            let pv = _mm512_slli_epi64::<3>(_mm512_cvtepu32_epi64(at));
             let field =
                 |f: i64| _mm512_mask_i64gather_pd::<8>(zero, live, _mm512_add_epi64(pv, _mm512_set1_epi64(f)), base);
             let c = [field(1), field(2), field(3), field(4)];
             let (len, plo, phi) = (field(5), field(6), field(7));
             let mut m = live;
+            // Lanes whose ray terminated in the scalar `feed`.
+            let mut ended: u8 = 0;
             // `split_cell_in`: one segment when no point lies inside the piece's range.
-            let k_single = count(&tl.d, plo, true);
-            let single = _mm512_cmple_epi64_mask(count(&tl.d, phi, false), k_single) & m;
+            let k_single = count(points, plo, true);
+            let single = _mm512_cmple_epi64_mask(count(points, phi, false), k_single) & m;
             // `monotone_pieces`: a piece with an extremum inside goes to the scalar path.
             let b0 = c[1];
             let b1 = _mm512_add_pd(c[1], _mm512_mul_pd(c[2], len));
@@ -1013,6 +1015,7 @@ mod x86 {
                 }
                 let mut s = scalar;
                 while s != 0 {
+                    let bit = s & s.wrapping_neg();
                     let l = s.trailing_zeros() as usize;
                     s &= s - 1;
                     save!(l);
@@ -1025,6 +1028,9 @@ mod x86 {
                     st.a[l] = it.acc.a;
                     st.trans[l] = it.acc.trans;
                     st.n[l] = it.budget.n;
+                    if it.done {
+                        ended |= bit;
+                    }
                 }
                 m &= !scalar;
                 counts[1] += u64::from(scalar.count_ones());
@@ -1044,7 +1050,7 @@ mod x86 {
             let nz2 = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(c[2], zero);
             let neg = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, zero);
             let falling = (nz1 & neg(c[1])) | (!nz1 & nz2 & neg(c[2])) | (!nz1 & !nz2 & neg(c[3]));
-            let k_start = _mm512_mask_mov_epi64(count(&tl.d, c[0], true), falling, count(&tl.d, c[0], false));
+            let k_start = _mm512_mask_mov_epi64(count(points, c[0], true), falling, count(points, c[0], false));
             let mut k = _mm512_mask_mov_epi64(k_start, single, k_single);
             // `for_each_crossing` over the one monotone piece [0, len].
             let (sa, sb) = (zero, len);
@@ -1054,12 +1060,12 @@ mod x86 {
             let fallp = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(vb, va);
             let v_lo = _mm512_mask_mov_pd(vb, rising, va);
             let v_hi = _mm512_mask_mov_pd(va, rising, vb);
-            let first = count(&tl.d, v_lo, true);
-            let endc = count(&tl.d, v_hi, false);
+            let first = count(points, v_lo, true);
+            let endc = count(points, v_hi, false);
             let crossing = m & !single & (rising | fallp);
             let nroots = _mm512_maskz_mov_epi64(crossing, _mm512_max_epi64(_mm512_sub_epi64(endc, first), zero_i));
             let mut i = _mm512_mask_mov_epi64(_mm512_sub_epi64(endc, one_i), rising, first);
-            let d_i = gather(&tl.d, i, last_point);
+            let d_i = perm(&tl.d, i);
             let secant = _mm512_add_pd(
                 sa,
                 _mm512_mul_pd(_mm512_sub_pd(sb, sa), _mm512_div_pd(_mm512_sub_pd(d_i, va), _mm512_sub_pd(vb, va))),
@@ -1078,7 +1084,7 @@ mod x86 {
                 ($act:expr, $s0:expr, $s1:expr) => {{
                     let (act, s0, s1): (u8, __m512d, __m512d) = ($act, $s0, $s1);
                     let l = _mm512_sub_pd(s1, s0);
-                    let smax = gather(&tl.smax, k, last_iv);
+                    let smax = perm(&tl.smax, k);
                     let seg = act
                         & _mm512_cmp_pd_mask::<_CMP_NLE_UQ>(l, zero)
                         & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(smax, zero);
@@ -1093,9 +1099,9 @@ mod x86 {
                         let q2 = _mm512_add_pd(_mm512_mul_pd(c3x3, s0), c[2]);
                         let q3 = c[3];
                         let constant = _mm512_cmpeq_epi64_mask(k, zero_i) | _mm512_cmpeq_epi64_mask(k, n_points);
-                        let x0 = _mm512_maskz_mov_pd(!constant, _mm512_sub_pd(q0, gather(&tl.d0, k, last_iv)));
-                        let ss = gather(&tl.ss, k, last_iv);
-                        let sg0 = _mm512_add_pd(gather(&tl.s0, k, last_iv), _mm512_mul_pd(ss, x0));
+                        let x0 = _mm512_maskz_mov_pd(!constant, _mm512_sub_pd(q0, perm(&tl.d0, k)));
+                        let ss = perm(&tl.ss, k);
+                        let sg0 = _mm512_add_pd(perm(&tl.s0, k), _mm512_mul_pd(ss, x0));
                         let (sg1, sg2, sg3) = (_mm512_mul_pd(ss, q1), _mm512_mul_pd(ss, q2), _mm512_mul_pd(ss, q3));
                         // depth(l) = ((((σ₃/4)·l + σ₂/3)·l + σ₁/2)·l + σ₀)·l
                         let p = _mm512_add_pd(
@@ -1108,10 +1114,7 @@ mod x86 {
                         let alpha = opacity(tau, seg, &mut counts[2]);
                         let w = _mm512_mul_pd(trans, alpha);
                         for ch in 0..3 {
-                            let c0 = _mm512_add_pd(
-                                gather(&tl.col[ch], k, last_iv),
-                                _mm512_mul_pd(gather(&tl.slope[ch], k, last_iv), x0),
-                            );
+                            let c0 = _mm512_add_pd(perm(&tl.col[ch], k), _mm512_mul_pd(perm(&tl.slope[ch], k), x0));
                             let e = _mm512_mul_pd(c0, alpha);
                             rgb[ch] = _mm512_mask_add_pd(rgb[ch], seg, rgb[ch], _mm512_mul_pd(trans, e));
                         }
@@ -1130,14 +1133,14 @@ mod x86 {
                 let stop = if budgeted {
                     n = _mm512_mask_add_pd(n, act, n, one);
                     let a = _mm512_div_pd(
-                        _mm512_mul_pd(share, gather(&tl.inv_cost, i, last_point)),
+                        _mm512_mul_pd(share, perm(&tl.inv_cost, i)),
                         _mm512_mul_pd(_mm512_mul_pd(bt, n), n),
                     );
-                    (a, gather(&tl.rho_max, i, last_point), v2)
+                    (a, perm(&tl.rho_max, i), v2)
                 } else {
                     (zero, zero, zero)
                 };
-                let target = gather(&tl.d, i, last_point);
+                let target = perm(&tl.d, i);
                 let (r, dv) = root(&c, target, lo_t, sb, rising, guess, stop, act);
                 emit!(act, s_start, r);
                 s_start = _mm512_mask_mov_pd(s_start, act, r);
@@ -1145,7 +1148,7 @@ mod x86 {
                 lo_t = _mm512_mask_mov_pd(lo_t, act, r);
                 let nxt = _mm512_mask_add_epi64(_mm512_sub_epi64(i, one_i), rising, i, one_i);
                 let in_range = _mm512_cmpge_epi64_mask(nxt, zero_i) & _mm512_cmplt_epi64_mask(nxt, n_points);
-                let d_next = gather(&tl.d, nxt, last_point);
+                let d_next = perm(&tl.d, nxt);
                 let g = _mm512_add_pd(r, _mm512_div_pd(_mm512_sub_pd(d_next, target), dv));
                 guess = _mm512_mask_mov_pd(guess, act, _mm512_mask_mov_pd(sb, in_range, g));
                 i = _mm512_mask_mov_epi64(i, act, nxt);
@@ -1159,21 +1162,19 @@ mod x86 {
             _mm512_mask_storeu_pd(st.trans.as_mut_ptr(), m, trans);
             _mm512_mask_storeu_pd(st.n.as_mut_ptr(), m, n);
             // Lanes whose ray ended (terminated, or out of pieces this round) take the next.
-            let mut l_all = live;
-            while l_all != 0 {
-                let l = l_all.trailing_zeros() as usize;
-                l_all &= l_all - 1;
-                let ended = (done >> l) & 1 == 1 || integ[ray[l]].done;
-                pos[l] += 1;
-                if ended || pos[l] == end[l] {
-                    save!(l);
-                    if (done >> l) & 1 == 1 {
-                        integ[ray[l]].done = true;
-                    }
-                    live &= !(1 << l);
-                    if next < groups.len() {
-                        load!(l);
-                    }
+            let pos_v = _mm512_add_epi64(pos_v, one_i);
+            _mm512_storeu_epi64(pos.as_mut_ptr(), pos_v);
+            let mut retire = live & (done | ended | _mm512_cmpeq_epi64_mask(pos_v, _mm512_loadu_epi64(end.as_ptr())));
+            while retire != 0 {
+                let l = retire.trailing_zeros() as usize;
+                retire &= retire - 1;
+                save!(l);
+                if (done >> l) & 1 == 1 {
+                    integ[ray[l]].done = true;
+                }
+                live &= !(1 << l);
+                if next < groups.len() {
+                    load!(l);
                 }
             }
         }
