@@ -1183,43 +1183,58 @@ mod x86 {
         }
     }
 
-    /// `Real::opacity` per lane (lanes of `m`): the inline polynomial up to ln 2/2, the scalar
-    /// function (its exponential) above.
+    /// `Real::opacity` per lane (lanes of `m`), operation for operation: the series up to
+    /// ln 2/2, `real::thick_opacity` above; the scalar function for negative or NaN depths
+    /// (which segments do not have).
     #[inline]
     #[target_feature(enable = "avx2,avx512f,avx512dq")]
     unsafe fn opacity(t: __m512d, m: u8, thick: &mut u64) -> __m512d {
-        const C: [f64; 13] = [
-            1.0 / 2.0,
-            -1.0 / 6.0,
-            1.0 / 24.0,
-            -1.0 / 120.0,
-            1.0 / 720.0,
-            -1.0 / 5040.0,
-            1.0 / 40320.0,
-            -1.0 / 362_880.0,
-            1.0 / 3_628_800.0,
-            -1.0 / 39_916_800.0,
-            1.0 / 479_001_600.0,
-            -1.0 / 6_227_020_800.0,
-            1.0 / 87_178_291_200.0,
-        ];
-        let cv = |j: usize| _mm512_set1_pd(C[j]);
-        let lin = |a: usize| _mm512_add_pd(cv(a), _mm512_mul_pd(cv(a + 1), t));
-        let t2 = _mm512_mul_pd(t, t);
-        let t4 = _mm512_mul_pd(t2, t2);
-        let t8 = _mm512_mul_pd(t4, t4);
-        let p03 = _mm512_add_pd(lin(0), _mm512_mul_pd(lin(2), t2));
-        let p47 = _mm512_add_pd(lin(4), _mm512_mul_pd(lin(6), t2));
-        let p8c = _mm512_add_pd(_mm512_add_pd(lin(8), _mm512_mul_pd(lin(10), t2)), _mm512_mul_pd(cv(12), t4));
-        let p = _mm512_add_pd(_mm512_add_pd(p03, _mm512_mul_pd(p47, t4)), _mm512_mul_pd(p8c, t8));
-        let alpha = _mm512_mul_pd(t, _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(t, p)));
-        let poly = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, _mm512_setzero_pd())
+        use crate::real::{LN2_HI, LN2_LO, SERIES64, THICK};
+        let series = |t: __m512d| {
+            let cv = |j: usize| _mm512_set1_pd(SERIES64[j]);
+            let lin = |a: usize| _mm512_add_pd(cv(a), _mm512_mul_pd(cv(a + 1), t));
+            let t2 = _mm512_mul_pd(t, t);
+            let t4 = _mm512_mul_pd(t2, t2);
+            let t8 = _mm512_mul_pd(t4, t4);
+            let p03 = _mm512_add_pd(lin(0), _mm512_mul_pd(lin(2), t2));
+            let p47 = _mm512_add_pd(lin(4), _mm512_mul_pd(lin(6), t2));
+            let p8c = _mm512_add_pd(_mm512_add_pd(lin(8), _mm512_mul_pd(lin(10), t2)), _mm512_mul_pd(cv(12), t4));
+            _mm512_add_pd(_mm512_add_pd(p03, _mm512_mul_pd(p47, t4)), _mm512_mul_pd(p8c, t8))
+        };
+        let one = _mm512_set1_pd(1.0);
+        let zero = _mm512_setzero_pd();
+        let poly = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, zero)
             & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(t, _mm512_set1_pd(std::f64::consts::LN_2 / 2.0));
-        let rest = m & !poly;
+        let thin = _mm512_mul_pd(t, _mm512_sub_pd(one, _mm512_mul_pd(t, series(t))));
+        let over = m & !poly & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, zero);
+        let mut alpha = thin;
+        if over != 0 {
+            *thick += u64::from(over.count_ones());
+            // thick_opacity: e^{−τ} = 2^k·e^r, e^r − 1 = r·(1 + r·P(−r)), α = (1 − 2^k) − 2^k·(e^r − 1).
+            let x = _mm512_xor_pd(t, _mm512_set1_pd(-0.0));
+            let k = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_pd(
+                x,
+                _mm512_set1_pd(std::f64::consts::LOG2_E),
+            ));
+            let r = _mm512_sub_pd(
+                _mm512_sub_pd(x, _mm512_mul_pd(k, _mm512_set1_pd(LN2_HI))),
+                _mm512_mul_pd(k, _mm512_set1_pd(LN2_LO)),
+            );
+            let neg_r = _mm512_xor_pd(r, _mm512_set1_pd(-0.0));
+            let q = _mm512_mul_pd(r, _mm512_add_pd(one, _mm512_mul_pd(r, series(neg_r))));
+            let bits = _mm512_slli_epi64::<52>(_mm512_add_epi64(
+                _mm512_cvtpd_epi64(_mm512_min_pd(_mm512_max_pd(k, _mm512_set1_pd(-1022.0)), zero)),
+                _mm512_set1_epi64(1023),
+            ));
+            let s = _mm512_castsi512_pd(bits);
+            let a = _mm512_sub_pd(_mm512_sub_pd(one, s), _mm512_mul_pd(s, q));
+            let a = _mm512_mask_mov_pd(a, _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(t, _mm512_set1_pd(THICK)), one);
+            alpha = _mm512_mask_mov_pd(alpha, over, a);
+        }
+        let rest = m & !poly & !over;
         if rest == 0 {
             return alpha;
         }
-        *thick += u64::from(rest.count_ones());
         let mut a = [0f64; 8];
         let mut tv = [0f64; 8];
         _mm512_storeu_pd(a.as_mut_ptr(), alpha);
