@@ -200,8 +200,9 @@ struct Scratch {
 pub(crate) const GROUP: usize = 256;
 
 /// A round walks each ray until this many cells were queued for it (or it ends), then the
-/// pieces are integrated: rays that terminated early are not walked further.
-const ROUND: i64 = 32;
+/// pieces are integrated: rays that terminated early are not walked further. 64 since the back
+/// end runs in lanes (narrow peaks 4 % faster than 32, and 128 or 256 no faster than 64).
+const ROUND: i64 = 64;
 
 thread_local! {
     static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
