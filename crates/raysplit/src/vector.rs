@@ -35,9 +35,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
 /// Pieces the back end's lanes integrated, pieces they passed to the scalar `feed` (an
-/// extremum inside), and segments whose opacity took the scalar exponential
-/// (`render::vector_back_end_counts`).
-pub(crate) static BACK_END: [AtomicU64; 3] = [AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)];
+/// extremum inside), segments thicker than ln 2/2, and rays the lanes took up again in a later
+/// round (`render::vector_back_end_counts`).
+pub(crate) static BACK_END: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 
 /// Whether this processor runs the vector front end.
 pub(crate) fn available() -> bool {
@@ -280,7 +280,7 @@ impl VectorSplit<'_> {
             while !s.jobs.is_empty() {
                 s.pieces.clear();
                 s.resumed.clear();
-                self.front_end(&s.rays, &s.jobs, &mut s.lanes, &mut s.queue, &mut s.pieces, &mut s.resumed);
+                self.front_end(&s.rays, &s.jobs, &mut s.lanes, &mut s.queue, &mut s.pieces, &mut s.resumed, ROUND);
                 if lanes {
                     // Each ray's pieces together, in ray order (a counting sort), for its lane.
                     s.starts.clear();
@@ -319,6 +319,9 @@ impl VectorSplit<'_> {
                 }
                 s.jobs.clear();
                 s.jobs.extend(s.resumed.iter().filter(|&&j| !integ[j as usize].done));
+                if lanes {
+                    BACK_END[3].fetch_add(s.jobs.len() as u64, Ordering::Relaxed);
+                }
             }
             for (i, r) in integ.iter().enumerate().take(n) {
                 out[s.rays.slot[i]] = r.rgba();
@@ -340,7 +343,9 @@ impl VectorSplit<'_> {
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
     /// the range test, with their cubics, pushed onto `pieces` (each ray's in ray order, rays
-    /// interleaved); rays stopped after `ROUND` cells go to `resumed`, their walks kept.
+    /// interleaved); rays stopped after `round` cells (`ROUND`; tests take fewer) go to
+    /// `resumed`, their walks kept.
+    #[allow(clippy::too_many_arguments)]
     fn front_end(
         &self,
         rays: &TileRays,
@@ -349,7 +354,9 @@ impl VectorSplit<'_> {
         queue: &mut Queue,
         pieces: &mut Vec<Piece>,
         resumed: &mut Vec<u32>,
+        round: i64,
     ) {
+        assert!(round >= 1);
         assert!(available(), "the vector front end needs AVX-512 F and DQ");
         let [nx, ny, nz] = self.dims;
         assert!(nx >= 2 && ny >= 2 && nz >= 2 && self.data.len() == nx * ny * nz);
@@ -357,14 +364,14 @@ impl VectorSplit<'_> {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the processor has AVX-512 F and DQ (asserted above).
         unsafe {
-            x86::front_end(self, rays, jobs, lanes, queue, pieces, resumed);
+            x86::front_end(self, rays, jobs, lanes, queue, pieces, resumed, round);
         }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, MAX_POINTS, QUEUE, ROUND};
+    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, MAX_POINTS, QUEUE};
     use crate::integrate::SplitRay;
     use crate::tf::TfTable;
     use std::arch::x86_64::*;
@@ -396,9 +403,10 @@ mod x86 {
         q: &mut Queue,
         pieces: &mut Vec<Piece>,
         resumed: &mut Vec<u32>,
+        round: i64,
     ) {
         let n = jobs.len();
-        let round = _mm512_set1_epi64(ROUND);
+        let round = _mm512_set1_epi64(round);
         let bits = v.mask.bits.as_ptr().cast::<i64>();
         let max_pos = _mm512_set1_epi64((v.mask.bits.len() * 64 - 1) as i64);
         let zero_i = _mm512_setzero_si512();
@@ -1328,7 +1336,8 @@ mod tests {
         let (mut pieces, mut queue, mut rounds) = (Vec::new(), Queue::new(), 0);
         while !jobs.is_empty() {
             let mut resumed = Vec::new();
-            v.front_end(&rays, &jobs, &mut lanes, &mut queue, &mut pieces, &mut resumed);
+            // Short rounds (this volume's rays queue fewer cells than `ROUND`).
+            v.front_end(&rays, &jobs, &mut lanes, &mut queue, &mut pieces, &mut resumed, 8);
             jobs = resumed;
             rounds += 1;
         }

@@ -14,14 +14,19 @@ use raysplit::{integrate_rays, marschner_lobb, Method, RenderControl, RenderOpti
 
 /// f32 voxels with smooth structure and a little noise (so cells hold extrema too).
 fn smooth_volume(rng: &mut Rng, n: usize) -> Volume {
+    smooth_box(rng, [n; 3])
+}
+
+/// [`smooth_volume`] of any shape.
+fn smooth_box(rng: &mut Rng, dims: [usize; 3]) -> Volume {
     let f = [rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0), rng.uniform(0.5, 3.0)];
-    let mut data = Vec::with_capacity(n * n * n);
-    for z in 0..n {
-        for y in 0..n {
-            for x in 0..n {
-                let v = ((x as f64 * f[0] / n as f64 * 6.0).sin()
-                    + (y as f64 * f[1] / n as f64 * 6.0).cos()
-                    + (z as f64 * f[2] / n as f64 * 6.0).sin())
+    let mut data = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let v = ((x as f64 * f[0] / 24.0 * 6.0).sin()
+                    + (y as f64 * f[1] / 24.0 * 6.0).cos()
+                    + (z as f64 * f[2] / 24.0 * 6.0).sin())
                     / 6.0
                     + 0.5
                     + rng.uniform(-0.02, 0.02);
@@ -30,7 +35,7 @@ fn smooth_volume(rng: &mut Rng, n: usize) -> Volume {
         }
     }
     let spacing = [rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5)];
-    Volume::new(data, [n, n, n], spacing, [0.0; 3]).unwrap()
+    Volume::new(data, dims, spacing, [0.0; 3]).unwrap()
 }
 
 /// A random TF with one colour for all its points (constant on every interval).
@@ -60,6 +65,13 @@ fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
         "extrapolation".into(),
         smooth_volume(&mut rng, 26),
         TransferFunction::new(vec![0.35, 0.5, 0.65], vec![1.5, 0.0, 3.0], vec![[0.4, 0.5, 0.6]; 3]).unwrap(),
+    ));
+    // A long box absorbing everywhere but thinly: rays along it queue more cells than a
+    // round takes, so the lanes take their rays up again in later rounds.
+    cases.push((
+        "long rays".into(),
+        smooth_box(&mut rng, [300, 10, 12]),
+        TransferFunction::new(vec![0.4, 0.5, 0.6], vec![0.002, 0.01, 0.003], vec![[0.4, 0.5, 0.6]; 3]).unwrap(),
     ));
     // Random constant-colour TFs, thin to opaque.
     for (k, sigma) in [(4, 2.0), (7, 20.0), (12, 200.0)] {
@@ -94,14 +106,15 @@ fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
         assert!(err <= 1e-3, "{what}: {err} from the reference");
     }
     let after = vector_back_end_counts();
-    let did: Vec<u64> = (0..3).map(|i| after[i] - before[i]).collect();
+    let did: Vec<u64> = (0..4).map(|i| after[i] - before[i]).collect();
     eprintln!("back end: {did:?}");
     if vector_front_end() {
         assert!(did[0] > 100_000, "only {} pieces in lanes", did[0]);
         assert!(did[1] > 100, "only {} pieces with an extremum passed to the scalar path", did[1]);
-        assert!(did[2] > 1000, "only {} thick segments' exponentials", did[2]);
+        assert!(did[2] > 1000, "only {} thick segments", did[2]);
+        assert!(did[3] > 1000, "only {} rays taken up in a later round", did[3]);
     } else {
-        assert_eq!(did, [0, 0, 0]);
+        assert_eq!(did, [0, 0, 0, 0]);
         eprintln!("no AVX-512 here: both sides were the scalar path");
     }
 
