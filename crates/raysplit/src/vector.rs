@@ -1,5 +1,6 @@
-//! The split's front end for eight rays per instruction (AVX-512): the walk over the cell mask
-//! and each non-empty cell's cubic and range test, for a tile of rays at once.
+//! The split for eight rays per instruction (AVX-512): the front end (the walk over the cell
+//! mask and each non-empty cell's cubic and range test) for a tile of rays at once, and, for
+//! TFs whose colour is constant where they absorb, the back end too.
 //!
 //! One ray's scalar walk is bound by its instructions and their branches (README, "Tuning"),
 //! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
@@ -10,6 +11,16 @@
 //! cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the next ray
 //! of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's pieces come
 //! in ray order, other rays' between them): images are bit-identical to the scalar path.
+//!
+//! The back end in lanes (`x86::back_end`) takes each round's pieces grouped by ray, one ray
+//! per lane, and integrates each lane's pieces in order as `SplitRay::feed` does, operation
+//! for operation: the split points by Newton's safeguarded iteration under the root budget
+//! (each lane iterating until its own stop), the segments' optical depth and opacity
+//! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` (the colour is constant on
+//! the interval, so no quadrature), compositing and early termination. A piece with an
+//! extremum inside goes to the scalar `feed` (its lane's state passed over and back). A TF
+//! with colour ramps where it absorbs, or more than `MAX_POINTS` points, keeps the scalar back
+//! end. Rays are bit-identical to the scalar path (test binary `vector_back_end`).
 //!
 //! The walk goes in rounds: a ray stops once `ROUND` of its cells were queued, its pieces are
 //! integrated, and only rays that have not terminated early walk on in the next round. Unlike
