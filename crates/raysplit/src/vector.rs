@@ -916,9 +916,15 @@ mod x86 {
     /// The split's back end for eight rays at a time, each lane integrating its ray's pieces in
     /// ray order: `SplitRay::feed` operation for operation (split points, segments, compositing,
     /// early termination), for a TF whose colour is constant on every interval that absorbs
-    /// (so no segment needs quadrature). A piece with an extremum inside goes to the scalar
-    /// `feed`, as does the exponential of a thick segment's opacity. `groups` lists each ray
+    /// (so no segment needs quadrature). A piece with an extremum inside (or not clearly
+    /// without one) goes to the scalar `feed`, with its lane's state. `groups` lists each ray
     /// (index into `integ`) with its pieces, `order[start..end]` indices into `pieces`.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512 F and DQ. Memory: a lane gathers only while live, from
+    /// `order` at its position (below its group's end, within `order`) and from `pieces` at
+    /// that entry (an index into `pieces`, as `trace` builds `order`); the TF's tables are read
+    /// by permutes (indices modulo 16).
     #[target_feature(enable = "avx2,avx512f,avx512dq")]
     pub(super) unsafe fn back_end(
         v: &VectorSplit<'_>,
@@ -929,6 +935,8 @@ mod x86 {
         integ: &mut [SplitRay<'_, f64>],
     ) {
         let Some(first) = groups.first() else { return };
+        assert!(groups.iter().all(|&(r, s, e)| s < e && e as usize <= order.len() && (r as usize) < integ.len()));
+        debug_assert!(order.iter().all(|&j| (j as usize) < pieces.len()));
         let budget = integ[first.0 as usize].budget;
         let budgeted = !budget.inv_cost.is_empty();
         let share = _mm512_set1_pd(budget.share);
