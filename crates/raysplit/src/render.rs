@@ -69,7 +69,8 @@ impl std::str::FromStr for Method {
 /// Working precision of the integration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Precision {
-    /// f32 (fast path).
+    /// f32: the scalar path in single precision. Where the processor has AVX-512, `split` in
+    /// f64 takes the vector path instead and is the faster of the two (README, "Ninth round").
     F32,
     /// f64.
     F64,
