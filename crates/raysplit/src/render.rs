@@ -519,7 +519,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         let tf64 = (&table as &dyn std::any::Any).downcast_ref::<TfTable<f64>>();
         let params64 = (&ctx.params as &dyn std::any::Any).downcast_ref::<RayParams<f64>>();
         match (tf64, params64, empty.and_then(|e| e.cells), crate::vector::voxels(data)) {
-            (Some(tf), Some(params), Some(mask), Some(data)) => Some(VectorSplit { mask, data, dims, tf, params }),
+            (Some(tf), Some(params), Some(mask), Some(data)) => Some(VectorSplit::new(mask, data, dims, tf, params)),
             _ => None,
         }
     } else {

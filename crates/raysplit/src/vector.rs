@@ -199,9 +199,7 @@ struct Scratch {
     /// The rays the next round walks on, and those a round stopped before their exit.
     jobs: Vec<u32>,
     resumed: Vec<u32>,
-    /// The back end's lanes: the TF as flat arrays, each round's pieces grouped by ray.
-    #[cfg(target_arch = "x86_64")]
-    tf_lanes: x86::TfLanes,
+    /// Each round's pieces grouped by ray, for the back end's lanes.
     order: Vec<u32>,
     groups: Vec<(u32, u32, u32)>,
     starts: Vec<u32>,
@@ -215,6 +213,47 @@ pub(crate) const GROUP: usize = 256;
 /// end runs in lanes (narrow peaks 4 % faster than 32, and 128 or 256 no faster than 64).
 const ROUND: i64 = 64;
 
+/// The TF as tables of 16 the back end's lanes read by index (`permutex2var`): its points,
+/// and per interval `d0`, `σ0`, `dσ/dv`, `σ_max`, colour and colour slope; per point the
+/// root budget's costs.
+#[derive(Default)]
+struct TfLanes {
+    nd: usize,
+    d: [f64; 16],
+    d0: [f64; 16],
+    s0: [f64; 16],
+    ss: [f64; 16],
+    smax: [f64; 16],
+    col: [[f64; 16]; 3],
+    slope: [[f64; 16]; 3],
+    inv_cost: [f64; 16],
+    rho_max: [f64; 16],
+}
+
+impl TfLanes {
+    /// `tf`'s tables (at most [`MAX_POINTS`] points).
+    fn new(tf: &TfTable<f64>) -> Self {
+        assert!(tf.d.len() <= MAX_POINTS && tf.intervals.len() == tf.d.len() + 1);
+        let mut t = TfLanes { nd: tf.d.len(), ..TfLanes::default() };
+        t.d[..tf.d.len()].copy_from_slice(&tf.d);
+        for (j, iv) in tf.intervals.iter().enumerate() {
+            t.d0[j] = iv.d0;
+            t.s0[j] = iv.sigma0;
+            t.ss[j] = iv.sigma_slope;
+            t.smax[j] = iv.sigma_max;
+            for c in 0..3 {
+                t.col[c][j] = iv.color0[c];
+                t.slope[c][j] = iv.color_slope[c];
+            }
+        }
+        let n = tf.root_inv_cost.len().min(16);
+        t.inv_cost[..n].copy_from_slice(&tf.root_inv_cost[..n]);
+        let n = tf.root_rho_max.len().min(16);
+        t.rho_max[..n].copy_from_slice(&tf.root_rho_max[..n]);
+        t
+    }
+}
+
 thread_local! {
     static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
 }
@@ -226,9 +265,22 @@ pub(crate) struct VectorSplit<'a> {
     pub(crate) dims: [usize; 3],
     pub(crate) tf: &'a TfTable<f64>,
     pub(crate) params: &'a RayParams<f64>,
+    /// The TF's tables for the back end's lanes, when it runs there.
+    tables: Option<TfLanes>,
 }
 
-impl VectorSplit<'_> {
+/// Whether the back end runs in lanes (`x86::back_end`): emission by parts, and a TF whose
+/// colour is constant on every interval that absorbs (no segment needs quadrature), with few
+/// points (the lanes count them one by one, its tables fit two registers each).
+fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {
+    params.emission == crate::integrate::Emission::ByParts
+        && tf.d.len() <= MAX_POINTS
+        && tf.root_inv_cost.len() == tf.d.len()
+        && tf.root_rho_max.len() == tf.d.len()
+        && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
+}
+
+impl<'a> VectorSplit<'a> {
     /// Integrates a group of grid-space rays (`o`, `d`, `d_world` as `grid_ray` gives them),
     /// writing each one's premultiplied RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
@@ -243,8 +295,6 @@ impl VectorSplit<'_> {
                 lanes: Vec::new(),
                 jobs: Vec::new(),
                 resumed: Vec::new(),
-                #[cfg(target_arch = "x86_64")]
-                tf_lanes: x86::TfLanes::default(),
                 order: Vec::new(),
                 groups: Vec::new(),
                 starts: Vec::new(),
@@ -283,11 +333,7 @@ impl VectorSplit<'_> {
                 (0..n).map(|i| SplitRay::new(self.tf, self.params, s.rays.t1[i] - s.rays.t0[i])).collect();
             s.jobs.clear();
             s.jobs.extend(0..n as u32);
-            let lanes = cfg!(target_arch = "x86_64") && self.lanes_back_end();
-            #[cfg(target_arch = "x86_64")]
-            if lanes {
-                s.tf_lanes.fill(self.tf);
-            }
+            let lanes = self.tables.is_some();
             while !s.jobs.is_empty() {
                 s.pieces.clear();
                 s.resumed.clear();
@@ -318,7 +364,9 @@ impl VectorSplit<'_> {
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: the processor has AVX-512 F and DQ (`front_end` asserted it).
                     unsafe {
-                        x86::back_end(self, &s.tf_lanes, &s.pieces, &s.order, &s.groups, &mut integ);
+                        if let Some(tables) = &self.tables {
+                            x86::back_end(self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
+                        }
                     }
                 } else {
                     // Each piece to its ray's integrator as it comes: the pieces hold each ray's
@@ -340,16 +388,17 @@ impl VectorSplit<'_> {
         });
     }
 
-    /// Whether the back end runs in lanes ([`x86::back_end`]): emission by parts, and a TF whose
-    /// colour is constant on every interval that absorbs (no segment needs quadrature), with
-    /// few points (the lanes count them one by one).
-    fn lanes_back_end(&self) -> bool {
-        let tf = self.tf;
-        self.params.emission == crate::integrate::Emission::ByParts
-            && tf.d.len() <= MAX_POINTS
-            && tf.root_inv_cost.len() == tf.d.len()
-            && tf.root_rho_max.len() == tf.d.len()
-            && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
+    /// The vector path for a render; the back end too runs in lanes when [`lanes_back_end`]
+    /// holds (its tables built here, once per render).
+    pub(crate) fn new(
+        mask: &'a CellMask,
+        data: Voxels<'a>,
+        dims: [usize; 3],
+        tf: &'a TfTable<f64>,
+        params: &'a RayParams<f64>,
+    ) -> Self {
+        let tables = (cfg!(target_arch = "x86_64") && lanes_back_end(tf, params)).then(|| TfLanes::new(tf));
+        VectorSplit { mask, data, dims, tf, params, tables }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
@@ -382,9 +431,8 @@ impl VectorSplit<'_> {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Lane, Piece, Queue, TileRays, VectorSplit, Voxels, MAX_POINTS, QUEUE};
+    use super::{Lane, Piece, Queue, TfLanes, TileRays, VectorSplit, Voxels, QUEUE};
     use crate::integrate::SplitRay;
-    use crate::tf::TfTable;
     use std::arch::x86_64::*;
 
     /// `fmin(a, b)` of real.rs (`b < a ? b : a`) is `vminpd(b, a)`; likewise `fmax`. Macros,
@@ -735,46 +783,6 @@ mod x86 {
         q.n = 0;
     }
 
-    /// The TF as tables of 16 the back end's lanes read by index (`permutex2var`): its points,
-    /// and per interval `d0`, `σ0`, `dσ/dv`, `σ_max`, colour and colour slope; per point the
-    /// root budget's costs.
-    #[derive(Default)]
-    pub(super) struct TfLanes {
-        pub(super) nd: usize,
-        pub(super) d: [f64; 16],
-        pub(super) d0: [f64; 16],
-        pub(super) s0: [f64; 16],
-        pub(super) ss: [f64; 16],
-        pub(super) smax: [f64; 16],
-        pub(super) col: [[f64; 16]; 3],
-        pub(super) slope: [[f64; 16]; 3],
-        pub(super) inv_cost: [f64; 16],
-        pub(super) rho_max: [f64; 16],
-    }
-
-    impl TfLanes {
-        /// `tf`'s tables (at most [`MAX_POINTS`] points).
-        pub(super) fn fill(&mut self, tf: &TfTable<f64>) {
-            assert!(tf.d.len() <= MAX_POINTS && tf.intervals.len() == tf.d.len() + 1);
-            *self = TfLanes { nd: tf.d.len(), ..TfLanes::default() };
-            self.d[..tf.d.len()].copy_from_slice(&tf.d);
-            for (j, iv) in tf.intervals.iter().enumerate() {
-                self.d0[j] = iv.d0;
-                self.s0[j] = iv.sigma0;
-                self.ss[j] = iv.sigma_slope;
-                self.smax[j] = iv.sigma_max;
-                for c in 0..3 {
-                    self.col[c][j] = iv.color0[c];
-                    self.slope[c][j] = iv.color_slope[c];
-                }
-            }
-            let n = tf.root_inv_cost.len().min(16);
-            self.inv_cost[..n].copy_from_slice(&tf.root_inv_cost[..n]);
-            let n = tf.root_rho_max.len().min(16);
-            self.rho_max[..n].copy_from_slice(&tf.root_rho_max[..n]);
-        }
-    }
-
     /// `table[i]` per lane (`i` taken modulo 16).
     #[inline(always)]
     unsafe fn perm(table: &[f64; 16], i: __m512i) -> __m512d {
@@ -1064,7 +1072,7 @@ mod x86 {
                 counts[1] += u64::from(scalar.count_ones());
             }
             counts[0] += u64::from(m.count_ones());
-            let mut rgb = [0; 3].map(|_| zero);
+            let mut rgb = [zero; 3];
             for ch in 0..3 {
                 rgb[ch] = _mm512_loadu_pd(st.rgb[ch].as_ptr());
             }
@@ -1327,7 +1335,7 @@ mod tests {
         let mask = CellMask::build::<f64, S>(grid, &blocks, |lo, hi| table.empty_on(lo, hi));
         let es = EmptySpace { bdims: MacroGrid::build(grid).bdims, empty: &blocks, cells: Some(&mask) };
         let params = crate::RenderOptions::default().params::<f64>(1.0);
-        let v = VectorSplit { mask: &mask, data: voxels(grid.data).unwrap(), dims, tf: &table, params: &params };
+        let v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, &table, &params);
         let mut rays = TileRays::default();
         let mut x = 0.271_831_f64;
         let mut next = || {
