@@ -13,7 +13,9 @@
 //! in ray order, other rays' between them): images are bit-identical to the scalar path.
 //!
 //! The back end in lanes (`x86::back_end`) takes each round's pieces grouped by ray, one ray
-//! per lane, and integrates each lane's pieces in order as `SplitRay::feed` does, operation
+//! per lane, sixteen lanes in two registers per value that iterate together (one set's
+//! arithmetic fills the other's waits: each lane's split points follow one another through
+//! divisions), and integrates each lane's pieces in order as `SplitRay::feed` does, operation
 //! for operation: the split points by Newton's safeguarded iteration under the root budget
 //! (each lane iterating until its own stop), the segments' optical depth and opacity
 //! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` (the colour is constant on
@@ -365,7 +367,9 @@ impl<'a> VectorSplit<'a> {
                     // SAFETY: the processor has AVX-512 F and DQ (`front_end` asserted it).
                     unsafe {
                         if let Some(tables) = &self.tables {
-                            x86::back_end(self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
+                            x86::back_end::<{ x86::LANE_SETS }>(
+                                self, tables, &s.pieces, &s.order, &s.groups, &mut integ,
+                            );
                         }
                     }
                 } else {
@@ -783,150 +787,291 @@ mod x86 {
         q.n = 0;
     }
 
+    /// Lane masks over `N` registers: bit `8·b + l` is lane `l` of register `b`.
+    type M = u32;
+
+    /// Register `b`'s eight bits of `m`.
+    #[inline(always)]
+    fn part(m: M, b: usize) -> u8 {
+        (m >> (8 * b)) as u8
+    }
+
+    /// `N` registers of f64 lanes worked as one vector of `8·N` lanes (the back end's sets of
+    /// lanes, interleaved). Each operation is the intrinsic on each register, so a lane's
+    /// arithmetic is that of one register's.
+    #[derive(Clone, Copy)]
+    struct F<const N: usize>([__m512d; N]);
+    /// `N` registers of i64 lanes (as [`F`]).
+    #[derive(Clone, Copy)]
+    struct I<const N: usize>([__m512i; N]);
+
+    macro_rules! lanewise {
+        ($($name:ident => $intr:ident),*) => {$(
+            #[inline(always)]
+            unsafe fn $name(self, o: Self) -> Self {
+                let mut r = self;
+                for b in 0..N {
+                    r.0[b] = $intr(self.0[b], o.0[b]);
+                }
+                r
+            }
+        )*};
+    }
+
+    impl<const N: usize> F<N> {
+        lanewise!(add => _mm512_add_pd, sub => _mm512_sub_pd, mul => _mm512_mul_pd, div => _mm512_div_pd,
+            min => _mm512_min_pd, max => _mm512_max_pd);
+        #[inline(always)]
+        unsafe fn splat(x: f64) -> Self {
+            F([_mm512_set1_pd(x); N])
+        }
+        #[inline(always)]
+        unsafe fn abs(self) -> Self {
+            let mut r = self;
+            for b in 0..N {
+                r.0[b] = _mm512_abs_pd(self.0[b]);
+            }
+            r
+        }
+        /// `self OP o` per lane.
+        #[inline(always)]
+        unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
+            let mut m = 0;
+            for b in 0..N {
+                m |= M::from(_mm512_cmp_pd_mask::<OP>(self.0[b], o.0[b])) << (8 * b);
+            }
+            m
+        }
+        /// `a` in the lanes of `m`, `self` elsewhere.
+        #[inline(always)]
+        unsafe fn select(self, m: M, a: Self) -> Self {
+            let mut r = self;
+            for b in 0..N {
+                r.0[b] = _mm512_mask_mov_pd(self.0[b], part(m, b), a.0[b]);
+            }
+            r
+        }
+        /// `self` in the lanes of `m`, zero elsewhere.
+        #[inline(always)]
+        unsafe fn keep(self, m: M) -> Self {
+            let mut r = self;
+            for b in 0..N {
+                r.0[b] = _mm512_maskz_mov_pd(part(m, b), self.0[b]);
+            }
+            r
+        }
+        #[inline(always)]
+        unsafe fn load(p: &[f64; MAX_LANES]) -> Self {
+            let mut r = F([_mm512_setzero_pd(); N]);
+            for b in 0..N {
+                r.0[b] = _mm512_loadu_pd(p.as_ptr().add(8 * b));
+            }
+            r
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: &mut [f64; MAX_LANES]) {
+            for b in 0..N {
+                _mm512_storeu_pd(p.as_mut_ptr().add(8 * b), self.0[b]);
+            }
+        }
+        #[inline(always)]
+        unsafe fn store_masked(self, p: &mut [f64; MAX_LANES], m: M) {
+            for b in 0..N {
+                _mm512_mask_storeu_pd(p.as_mut_ptr().add(8 * b), part(m, b), self.0[b]);
+            }
+        }
+    }
+
+    impl<const N: usize> I<N> {
+        lanewise!(add => _mm512_add_epi64, sub => _mm512_sub_epi64, max => _mm512_max_epi64);
+        #[inline(always)]
+        unsafe fn splat(x: i64) -> Self {
+            I([_mm512_set1_epi64(x); N])
+        }
+        /// `self OP o` per lane (`_MM_CMPINT_*`).
+        #[inline(always)]
+        unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
+            let mut m = 0;
+            for b in 0..N {
+                m |= M::from(_mm512_cmp_epi64_mask::<OP>(self.0[b], o.0[b])) << (8 * b);
+            }
+            m
+        }
+        #[inline(always)]
+        unsafe fn select(self, m: M, a: Self) -> Self {
+            let mut r = self;
+            for b in 0..N {
+                r.0[b] = _mm512_mask_mov_epi64(self.0[b], part(m, b), a.0[b]);
+            }
+            r
+        }
+        #[inline(always)]
+        unsafe fn keep(self, m: M) -> Self {
+            let mut r = self;
+            for b in 0..N {
+                r.0[b] = _mm512_maskz_mov_epi64(part(m, b), self.0[b]);
+            }
+            r
+        }
+        #[inline(always)]
+        unsafe fn load(p: &[i64; MAX_LANES]) -> Self {
+            let mut r = I([_mm512_setzero_si512(); N]);
+            for b in 0..N {
+                r.0[b] = _mm512_loadu_epi64(p.as_ptr().add(8 * b));
+            }
+            r
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: &mut [i64; MAX_LANES]) {
+            for b in 0..N {
+                _mm512_storeu_epi64(p.as_mut_ptr().add(8 * b), self.0[b]);
+            }
+        }
+    }
+
     /// `table[i]` per lane (`i` taken modulo 16).
     #[inline(always)]
-    unsafe fn perm(table: &[f64; 16], i: __m512i) -> __m512d {
-        _mm512_permutex2var_pd(_mm512_loadu_pd(table.as_ptr()), i, _mm512_loadu_pd(table.as_ptr().add(8)))
+    unsafe fn perm<const N: usize>(table: &[f64; 16], i: I<N>) -> F<N> {
+        let (lo, hi) = (_mm512_loadu_pd(table.as_ptr()), _mm512_loadu_pd(table.as_ptr().add(8)));
+        let mut r = F([lo; N]);
+        for b in 0..N {
+            r.0[b] = _mm512_permutex2var_pd(lo, i.0[b], hi);
+        }
+        r
     }
 
     /// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`.
-    #[inline]
-    #[target_feature(enable = "avx2,avx512f,avx512dq")]
-    unsafe fn count(d: &[f64], v: __m512d, le: bool) -> __m512i {
-        let one = _mm512_set1_epi64(1);
-        let mut n = _mm512_setzero_si512();
+    #[inline(always)]
+    unsafe fn count<const N: usize>(d: &[f64], v: F<N>, le: bool) -> I<N> {
+        let one = I::<N>::splat(1);
+        let mut n = I::<N>::splat(0);
         for &x in d {
-            let x = _mm512_set1_pd(x);
-            let m = if le { _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, v) } else { _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, v) };
-            n = _mm512_mask_add_epi64(n, m, n, one);
+            let x = F::<N>::splat(x);
+            let m = if le { x.cmp::<_CMP_LE_OQ>(v) } else { x.cmp::<_CMP_LT_OQ>(v) };
+            n = n.select(m, n.add(one));
         }
         n
     }
 
     /// `eval3` per lane.
     #[inline(always)]
-    unsafe fn eval3v(c: &[__m512d; 4], t: __m512d) -> __m512d {
-        _mm512_add_pd(
-            _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(c[3], t), c[2]), t), c[1]), t),
-            c[0],
-        )
+    unsafe fn eval3v<const N: usize>(c: &[F<N>; 4], t: F<N>) -> F<N> {
+        c[3].mul(t).add(c[2]).mul(t).add(c[1]).mul(t).add(c[0])
     }
 
     /// `deriv3` per lane: `(3·c₃·t + 2·c₂)·t + c₁`.
     #[inline(always)]
-    unsafe fn deriv3v(c: &[__m512d; 4], t: __m512d) -> __m512d {
-        let (two, three) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0));
-        let a = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(three, c[3]), t), _mm512_mul_pd(two, c[2]));
-        _mm512_add_pd(_mm512_mul_pd(a, t), c[1])
-    }
-
-    #[inline(always)]
-    unsafe fn absv(x: __m512d) -> __m512d {
-        _mm512_abs_pd(x)
+    unsafe fn deriv3v<const N: usize>(c: &[F<N>; 4], t: F<N>) -> F<N> {
+        let (two, three) = (F::<N>::splat(2.0), F::<N>::splat(3.0));
+        three.mul(c[3]).mul(t).add(two.mul(c[2])).mul(t).add(c[1])
     }
 
     /// `RootStop::accepts` per lane.
     #[inline(always)]
-    unsafe fn accepts(a: __m512d, rho_max: __m512d, v2: __m512d, rho: __m512d, dx: __m512d, df: __m512d) -> u8 {
-        let adf = absv(df);
-        let c16 = _mm512_mul_pd(_mm512_set1_pd(16.0), v2);
-        let c4 = _mm512_mul_pd(_mm512_set1_pd(4.0), v2);
-        _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(rho, rho), _mm512_mul_pd(a, adf))
-            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(rho, rho_max)
-            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(c16, rho), _mm512_mul_pd(df, df))
-            & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_mul_pd(c4, absv(dx)), adf)
+    unsafe fn accepts<const N: usize>(a: F<N>, rho_max: F<N>, v2: F<N>, rho: F<N>, dx: F<N>, df: F<N>) -> M {
+        let adf = df.abs();
+        let c16 = F::<N>::splat(16.0).mul(v2);
+        let c4 = F::<N>::splat(4.0).mul(v2);
+        rho.mul(rho).cmp::<_CMP_LE_OQ>(a.mul(adf))
+            & rho.cmp::<_CMP_LE_OQ>(rho_max)
+            & c16.mul(rho).cmp::<_CMP_LE_OQ>(df.mul(df))
+            & c4.mul(dx.abs()).cmp::<_CMP_LE_OQ>(adf)
     }
 
-    /// `monotone_root_within` per lane (lanes of `act`), operation for operation.
+    /// `monotone_root_within` per lane (lanes of `act`), operation for operation; the lanes
+    /// of all `N` registers iterate together.
     #[allow(clippy::too_many_arguments)]
-    #[inline]
-    #[target_feature(enable = "avx2,avx512f,avx512dq")]
-    unsafe fn root(
-        c: &[__m512d; 4],
-        target: __m512d,
-        mut lo: __m512d,
-        mut hi: __m512d,
-        rising: u8,
-        guess: __m512d,
-        stop: (__m512d, __m512d, __m512d),
-        act: u8,
-    ) -> (__m512d, __m512d) {
+    #[inline(always)]
+    unsafe fn root<const N: usize>(
+        c: &[F<N>; 4],
+        target: F<N>,
+        mut lo: F<N>,
+        mut hi: F<N>,
+        rising: M,
+        guess: F<N>,
+        stop: (F<N>, F<N>, F<N>),
+        act: M,
+    ) -> (F<N>, F<N>) {
         let (a, rho_max, v2) = stop;
-        let zero = _mm512_setzero_pd();
-        let half = _mm512_set1_pd(0.5);
-        let two = _mm512_set1_pd(2.0);
-        let three = _mm512_set1_pd(3.0);
-        let eps = _mm512_set1_pd(f64::EPSILON);
-        let eps2 = _mm512_set1_pd(f64::EPSILON * 2.0);
-        let inside = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(guess, lo) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(guess, hi);
-        let mut t = _mm512_mask_mov_pd(_mm512_mul_pd(half, _mm512_add_pd(lo, hi)), inside, guess);
-        let mut dx_old = absv(_mm512_sub_pd(hi, lo));
+        let zero = F::<N>::splat(0.0);
+        let half = F::<N>::splat(0.5);
+        let two = F::<N>::splat(2.0);
+        let three = F::<N>::splat(3.0);
+        let eps = F::<N>::splat(f64::EPSILON);
+        let eps2 = F::<N>::splat(f64::EPSILON * 2.0);
+        let inside = guess.cmp::<_CMP_GT_OQ>(lo) & guess.cmp::<_CMP_LT_OQ>(hi);
+        let mut t = half.mul(lo.add(hi)).select(inside, guess);
+        let mut dx_old = hi.sub(lo).abs();
         let mut dx = dx_old;
-        let mut f = _mm512_sub_pd(eval3v(c, t), target);
+        let mut f = eval3v(c, t).sub(target);
         let mut df = deriv3v(c, t);
-        let mut run = act & !accepts(a, rho_max, v2, absv(f), zero, df);
+        let mut run = act & !accepts(a, rho_max, v2, f.abs(), zero, df);
         let mut iter = 0;
         while run != 0 && iter < 100 {
             iter += 1;
-            let q = _mm512_div_pd(f, df);
-            let tn = _mm512_sub_pd(t, q);
-            let newton = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(df, zero)
-                & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(_mm512_sub_pd(tn, lo), _mm512_sub_pd(tn, hi)), zero)
-                & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(absv(_mm512_mul_pd(two, f)), absv(_mm512_mul_pd(dx_old, df)));
-            dx_old = _mm512_mask_mov_pd(dx_old, run, dx);
+            let q = f.div(df);
+            let tn = t.sub(q);
+            let newton = df.cmp::<_CMP_NEQ_UQ>(zero)
+                & tn.sub(lo).mul(tn.sub(hi)).cmp::<_CMP_LT_OQ>(zero)
+                & two.mul(f).abs().cmp::<_CMP_LE_OQ>(dx_old.mul(df).abs());
+            dx_old = dx_old.select(run, dx);
             let nw = run & newton;
             let bi = run & !newton;
             // Newton's step, and whether the step after it would be below the resolution.
-            let half_f2 = _mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(three, c[3]), t), c[2]);
-            let residual =
-                _mm512_mul_pd(_mm512_mul_pd(_mm512_add_pd(absv(half_f2), absv(_mm512_mul_pd(c[3], q))), q), q);
-            dx = _mm512_mask_mov_pd(dx, nw, q);
-            t = _mm512_mask_mov_pd(t, nw, tn);
-            let res_scale = _mm512_mul_pd(_mm512_mul_pd(eps2, _mm512_max_pd(absv(t), _mm512_sub_pd(hi, lo))), absv(df));
-            let done1 =
-                nw & (_mm512_cmp_pd_mask::<_CMP_LE_OQ>(residual, res_scale) | accepts(a, rho_max, v2, residual, q, df));
+            let half_f2 = three.mul(c[3]).mul(t).add(c[2]);
+            let residual = half_f2.abs().add(c[3].mul(q).abs()).mul(q).mul(q);
+            dx = dx.select(nw, q);
+            t = t.select(nw, tn);
+            let res_scale = eps2.mul(t.abs().max(hi.sub(lo))).mul(df.abs());
+            let done1 = nw & (residual.cmp::<_CMP_LE_OQ>(res_scale) | accepts(a, rho_max, v2, residual, q, df));
             // Bisection.
-            let hb = _mm512_mul_pd(half, _mm512_sub_pd(hi, lo));
-            dx = _mm512_mask_mov_pd(dx, bi, hb);
-            t = _mm512_mask_mov_pd(t, bi, _mm512_add_pd(lo, hb));
+            let hb = half.mul(hi.sub(lo));
+            dx = dx.select(bi, hb);
+            t = t.select(bi, lo.add(hb));
             run &= !done1;
-            let span = _mm512_sub_pd(hi, lo);
-            let done2 = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(absv(dx), _mm512_mul_pd(eps2, _mm512_max_pd(absv(t), span)))
-                | _mm512_cmp_pd_mask::<_CMP_LE_OQ>(span, _mm512_mul_pd(eps, absv(t)));
+            let span = hi.sub(lo);
+            let done2 =
+                dx.abs().cmp::<_CMP_LE_OQ>(eps2.mul(t.abs().max(span))) | span.cmp::<_CMP_LE_OQ>(eps.mul(t.abs()));
             run &= !done2;
-            f = _mm512_mask_mov_pd(f, run, _mm512_sub_pd(eval3v(c, t), target));
-            run &= !_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(f, zero);
-            df = _mm512_mask_mov_pd(df, run, deriv3v(c, t));
-            let neg = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(f, zero);
+            f = f.select(run, eval3v(c, t).sub(target));
+            run &= !f.cmp::<_CMP_EQ_OQ>(zero);
+            df = df.select(run, deriv3v(c, t));
+            let neg = f.cmp::<_CMP_LT_OQ>(zero);
             // (f < 0) == rising: the root is above t.
             let up = !(neg ^ rising);
-            lo = _mm512_mask_mov_pd(lo, run & up, t);
-            hi = _mm512_mask_mov_pd(hi, run & !up, t);
-            let done4 = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(
-                _mm512_sub_pd(hi, lo),
-                _mm512_mul_pd(eps, _mm512_add_pd(absv(lo), absv(hi))),
-            );
+            lo = lo.select(run & up, t);
+            hi = hi.select(run & !up, t);
+            let done4 = hi.sub(lo).cmp::<_CMP_LE_OQ>(eps.mul(lo.abs().add(hi.abs())));
             run &= !done4;
         }
         // t.max(lo).min(hi)
-        (_mm512_min_pd(_mm512_max_pd(t, lo), hi), df)
+        (t.max(lo).min(hi), df)
     }
 
-    /// Each lane's ray's composite and root budget, struct of arrays.
+    /// Each lane's ray's composite and root budget, struct of arrays (up to 16 lanes).
     #[derive(Default, Clone, Copy)]
     struct LaneAcc {
-        rgb: [[f64; 8]; 3],
-        a: [f64; 8],
-        trans: [f64; 8],
-        n: [f64; 8],
+        rgb: [[f64; MAX_LANES]; 3],
+        a: [f64; MAX_LANES],
+        trans: [f64; MAX_LANES],
+        n: [f64; MAX_LANES],
     }
 
-    /// The split's back end for eight rays at a time, each lane integrating its ray's pieces in
-    /// ray order: `SplitRay::feed` operation for operation (split points, segments, compositing,
-    /// early termination), for a TF whose colour is constant on every interval that absorbs
-    /// (so no segment needs quadrature). A piece with an extremum inside (or not clearly
-    /// without one) goes to the scalar `feed`, with its lane's state. `groups` lists each ray
-    /// (index into `integ`) with its pieces, `order[start..end]` indices into `pieces`.
+    /// The most lanes the back end takes (`M` holds their bits).
+    const MAX_LANES: usize = 16;
+
+    /// Sets of eight lanes the back end interleaves: two made the narrow-peak render 5–7 %
+    /// faster than one (one thread); three or four were no faster than two.
+    pub(super) const LANE_SETS: usize = 2;
+
+    /// The split's back end for `8·N` rays at a time (`N` ≤ 2 registers per value, their
+    /// lanes iterating together so that one set's arithmetic fills the other's waits), each
+    /// lane integrating its ray's pieces in ray order: `SplitRay::feed` operation for operation
+    /// (split points, segments, compositing, early termination), for a TF whose colour is
+    /// constant on every interval that absorbs (so no segment needs quadrature). A piece with
+    /// an extremum inside (or not clearly without one) goes to the scalar `feed`, with its
+    /// lane's state. `groups` lists each ray (index into `integ`) with its pieces,
+    /// `order[start..end]` indices into `pieces`.
     ///
     /// # Safety
     /// The processor must have AVX-512 F and DQ. Memory: a lane gathers only while live, from
@@ -934,7 +1079,7 @@ mod x86 {
     /// that entry (an index into `pieces`, as `trace` builds `order`); the TF's tables are read
     /// by permutes (indices modulo 16).
     #[target_feature(enable = "avx2,avx512f,avx512dq")]
-    pub(super) unsafe fn back_end(
+    pub(super) unsafe fn back_end<const N: usize>(
         v: &VectorSplit<'_>,
         tl: &TfLanes,
         pieces: &[Piece],
@@ -943,25 +1088,26 @@ mod x86 {
         integ: &mut [SplitRay<'_, f64>],
     ) {
         let Some(first) = groups.first() else { return };
+        assert!((1..=MAX_LANES / 8).contains(&N));
         assert!(groups.iter().all(|&(r, s, e)| s < e && e as usize <= order.len() && (r as usize) < integ.len()));
         debug_assert!(order.iter().all(|&j| (j as usize) < pieces.len()));
         let budget = integ[first.0 as usize].budget;
         let budgeted = !budget.inv_cost.is_empty();
-        let share = _mm512_set1_pd(budget.share);
+        let share = F::<N>::splat(budget.share);
         let nd = tl.nd;
         let points = &tl.d[..nd];
-        let n_points = _mm512_set1_epi64(nd as i64);
-        let zero = _mm512_setzero_pd();
-        let zero_i = _mm512_setzero_si512();
-        let one_i = _mm512_set1_epi64(1);
-        let one = _mm512_set1_pd(1.0);
-        let (two, three, six) = (_mm512_set1_pd(2.0), _mm512_set1_pd(3.0), _mm512_set1_pd(6.0));
-        let ert = _mm512_set1_pd(v.params.ert);
+        let n_points = I::<N>::splat(nd as i64);
+        let zero = F::<N>::splat(0.0);
+        let zero_i = I::<N>::splat(0);
+        let one_i = I::<N>::splat(1);
+        let one = F::<N>::splat(1.0);
+        let (two, three, six) = (F::<N>::splat(2.0), F::<N>::splat(3.0), F::<N>::splat(6.0));
+        let ert = F::<N>::splat(v.params.ert);
         let mut counts = [0u64; 3];
         let mut st = LaneAcc::default();
-        let mut ray = [0usize; 8];
-        let (mut pos, mut end) = ([0i64; 8], [0i64; 8]);
-        let mut live: u8 = 0;
+        let mut ray = [0usize; MAX_LANES];
+        let (mut pos, mut end) = ([0i64; MAX_LANES], [0i64; MAX_LANES]);
+        let mut live: M = 0;
         let mut next = 0;
         macro_rules! load {
             ($l:expr) => {{
@@ -995,7 +1141,7 @@ mod x86 {
                 it.budget.trans = st.trans[l];
             }};
         }
-        for l in 0..8 {
+        for l in 0..8 * N {
             if next < groups.len() {
                 load!(l);
             }
@@ -1003,51 +1149,47 @@ mod x86 {
         let base = pieces.as_ptr().cast::<f64>();
         while live != 0 {
             // Each live lane's next piece (`pos` is within `order` in live lanes).
-            let pos_v = _mm512_loadu_epi64(pos.as_ptr());
-            let at = _mm512_mask_i64gather_epi32::<4>(_mm256_setzero_si256(), live, pos_v, order.as_ptr().cast());
-            let pv = _mm512_slli_epi64::<3>(_mm512_cvtepu32_epi64(at));
-            let field =
-                |f: i64| _mm512_mask_i64gather_pd::<8>(zero, live, _mm512_add_epi64(pv, _mm512_set1_epi64(f)), base);
+            let pos_v = I::<N>::load(&pos);
+            let mut pv = zero_i;
+            for b in 0..N {
+                let at = _mm512_mask_i64gather_epi32::<4>(
+                    _mm256_setzero_si256(),
+                    part(live, b),
+                    pos_v.0[b],
+                    order.as_ptr().cast(),
+                );
+                pv.0[b] = _mm512_slli_epi64::<3>(_mm512_cvtepu32_epi64(at));
+            }
+            let field = |f: i64| {
+                let mut r = zero;
+                for b in 0..N {
+                    let at = _mm512_add_epi64(pv.0[b], _mm512_set1_epi64(f));
+                    r.0[b] = _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), part(live, b), at, base);
+                }
+                r
+            };
             let c = [field(1), field(2), field(3), field(4)];
             let (len, plo, phi) = (field(5), field(6), field(7));
             let mut m = live;
             // Lanes whose ray terminated in the scalar `feed`.
-            let mut ended: u8 = 0;
+            let mut ended: M = 0;
             // `split_cell_in`: one segment when no point lies inside the piece's range.
             let k_single = count(points, plo, true);
-            let single = _mm512_cmple_epi64_mask(count(points, phi, false), k_single) & m;
+            let single = count(points, phi, false).cmp::<_MM_CMPINT_LE>(k_single) & m;
             // `monotone_pieces`: a piece with an extremum inside goes to the scalar path.
             let b0 = c[1];
-            let b1 = _mm512_add_pd(c[1], _mm512_mul_pd(c[2], len));
-            let b2 = _mm512_add_pd(
-                c[1],
-                _mm512_mul_pd(
-                    _mm512_add_pd(_mm512_mul_pd(two, c[2]), _mm512_mul_pd(_mm512_mul_pd(three, c[3]), len)),
-                    len,
-                ),
-            );
-            let margin = _mm512_mul_pd(
-                _mm512_set1_pd(8.0 * f64::EPSILON),
-                _mm512_add_pd(
-                    absv(c[1]),
-                    _mm512_mul_pd(
-                        _mm512_add_pd(
-                            _mm512_mul_pd(two, absv(c[2])),
-                            _mm512_mul_pd(_mm512_mul_pd(three, absv(c[3])), len),
-                        ),
-                        len,
-                    ),
-                ),
-            );
-            let bmin = _mm512_min_pd(b2, _mm512_min_pd(b1, b0));
-            let bmax = _mm512_max_pd(b2, _mm512_max_pd(b1, b0));
-            let monotone = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(bmin, margin)
-                | _mm512_cmp_pd_mask::<_CMP_LT_OQ>(bmax, _mm512_sub_pd(zero, margin));
+            let b1 = c[1].add(c[2].mul(len));
+            let b2 = c[1].add(two.mul(c[2]).add(three.mul(c[3]).mul(len)).mul(len));
+            let margin = F::<N>::splat(8.0 * f64::EPSILON)
+                .mul(c[1].abs().add(two.mul(c[2].abs()).add(three.mul(c[3].abs()).mul(len)).mul(len)));
+            let bmin = b2.min(b1.min(b0));
+            let bmax = b2.max(b1.max(b0));
+            let monotone = bmin.cmp::<_CMP_GT_OQ>(margin) | bmax.cmp::<_CMP_LT_OQ>(zero.sub(margin));
             let scalar = m & !single & !monotone;
             if scalar != 0 {
-                let mut f = [[0f64; 8]; 7];
+                let mut f = [[0f64; MAX_LANES]; 7];
                 for (j, x) in c.iter().chain([len, plo, phi].iter()).enumerate() {
-                    _mm512_storeu_pd(f[j].as_mut_ptr(), *x);
+                    x.store(&mut f[j]);
                 }
                 let mut s = scalar;
                 while s != 0 {
@@ -1074,104 +1216,90 @@ mod x86 {
             counts[0] += u64::from(m.count_ones());
             let mut rgb = [zero; 3];
             for ch in 0..3 {
-                rgb[ch] = _mm512_loadu_pd(st.rgb[ch].as_ptr());
+                rgb[ch] = F::load(&st.rgb[ch]);
             }
-            let mut acc_a = _mm512_loadu_pd(st.a.as_ptr());
-            let mut trans = _mm512_loadu_pd(st.trans.as_ptr());
-            let mut n = _mm512_loadu_pd(st.n.as_ptr());
+            let mut acc_a = F::<N>::load(&st.a);
+            let mut trans = F::<N>::load(&st.trans);
+            let mut n = F::<N>::load(&st.n);
             let bt = trans;
-            let mut done: u8 = 0;
+            let mut done: M = 0;
             // `split_cell`: the interval at the start, from the first non-zero derivative.
-            let nz1 = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(c[1], zero);
-            let nz2 = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(c[2], zero);
-            let neg = |x: __m512d| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, zero);
+            let nz1 = c[1].cmp::<_CMP_NEQ_UQ>(zero);
+            let nz2 = c[2].cmp::<_CMP_NEQ_UQ>(zero);
+            let neg = |x: F<N>| x.cmp::<_CMP_LT_OQ>(zero);
             let falling = (nz1 & neg(c[1])) | (!nz1 & nz2 & neg(c[2])) | (!nz1 & !nz2 & neg(c[3]));
-            let k_start = _mm512_mask_mov_epi64(count(points, c[0], true), falling, count(points, c[0], false));
-            let mut k = _mm512_mask_mov_epi64(k_start, single, k_single);
+            let k_start = count(points, c[0], true).select(falling, count(points, c[0], false));
+            let mut k = k_start.select(single, k_single);
             // `for_each_crossing` over the one monotone piece [0, len].
             let (sa, sb) = (zero, len);
             let va = eval3v(&c, sa);
             let vb = eval3v(&c, sb);
-            let rising = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(vb, va);
-            let fallp = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(vb, va);
-            let v_lo = _mm512_mask_mov_pd(vb, rising, va);
-            let v_hi = _mm512_mask_mov_pd(va, rising, vb);
+            let rising = vb.cmp::<_CMP_GT_OQ>(va);
+            let fallp = vb.cmp::<_CMP_LT_OQ>(va);
+            let v_lo = vb.select(rising, va);
+            let v_hi = va.select(rising, vb);
             let first = count(points, v_lo, true);
             let endc = count(points, v_hi, false);
             let crossing = m & !single & (rising | fallp);
-            let nroots = _mm512_maskz_mov_epi64(crossing, _mm512_max_epi64(_mm512_sub_epi64(endc, first), zero_i));
-            let mut i = _mm512_mask_mov_epi64(_mm512_sub_epi64(endc, one_i), rising, first);
+            let nroots = endc.sub(first).max(zero_i).keep(crossing);
+            let mut i = endc.sub(one_i).select(rising, first);
             let d_i = perm(&tl.d, i);
-            let secant = _mm512_add_pd(
-                sa,
-                _mm512_mul_pd(_mm512_sub_pd(sb, sa), _mm512_div_pd(_mm512_sub_pd(d_i, va), _mm512_sub_pd(vb, va))),
-            );
-            let has = _mm512_cmpgt_epi64_mask(nroots, zero_i);
-            let mut guess = _mm512_mask_mov_pd(sa, has, secant);
+            let secant = sa.add(sb.sub(sa).mul(d_i.sub(va).div(vb.sub(va))));
+            let has = nroots.cmp::<_MM_CMPINT_NLE>(zero_i);
+            let mut guess = sa.select(has, secant);
             // |v″| is linear in s, so its bound over the cell is at one end.
-            let v2 = _mm512_max_pd(
-                absv(_mm512_mul_pd(two, c[2])),
-                absv(_mm512_add_pd(_mm512_mul_pd(two, c[2]), _mm512_mul_pd(_mm512_mul_pd(six, c[3]), len))),
-            );
+            let v2 = two.mul(c[2]).abs().max(two.mul(c[2]).add(six.mul(c[3]).mul(len)).abs());
             let mut lo_t = sa;
             let mut s_start = zero;
             // emit(s0, s1, k) of the lanes `act`: the segment's opacity and emission, composited.
             macro_rules! emit {
                 ($act:expr, $s0:expr, $s1:expr) => {{
-                    let (act, s0, s1): (u8, __m512d, __m512d) = ($act, $s0, $s1);
-                    let l = _mm512_sub_pd(s1, s0);
+                    let (act, s0, s1): (M, F<N>, F<N>) = ($act, $s0, $s1);
+                    let l = s1.sub(s0);
                     let smax = perm(&tl.smax, k);
-                    let seg = act
-                        & _mm512_cmp_pd_mask::<_CMP_NLE_UQ>(l, zero)
-                        & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(smax, zero);
+                    let seg = act & l.cmp::<_CMP_NLE_UQ>(zero) & smax.cmp::<_CMP_NEQ_UQ>(zero);
                     if seg != 0 {
                         // shift3(cubic, s0)
                         let q0 = eval3v(&c, s0);
-                        let c3x3 = _mm512_mul_pd(three, c[3]);
-                        let q1 = _mm512_add_pd(
-                            _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(c3x3, s0), _mm512_mul_pd(two, c[2])), s0),
-                            c[1],
-                        );
-                        let q2 = _mm512_add_pd(_mm512_mul_pd(c3x3, s0), c[2]);
+                        let c3x3 = three.mul(c[3]);
+                        let q1 = c3x3.mul(s0).add(two.mul(c[2])).mul(s0).add(c[1]);
+                        let q2 = c3x3.mul(s0).add(c[2]);
                         let q3 = c[3];
-                        let constant = _mm512_cmpeq_epi64_mask(k, zero_i) | _mm512_cmpeq_epi64_mask(k, n_points);
-                        let x0 = _mm512_maskz_mov_pd(!constant, _mm512_sub_pd(q0, perm(&tl.d0, k)));
+                        let constant = k.cmp::<_MM_CMPINT_EQ>(zero_i) | k.cmp::<_MM_CMPINT_EQ>(n_points);
+                        let x0 = q0.sub(perm(&tl.d0, k)).keep(!constant);
                         let ss = perm(&tl.ss, k);
-                        let sg0 = _mm512_add_pd(perm(&tl.s0, k), _mm512_mul_pd(ss, x0));
-                        let (sg1, sg2, sg3) = (_mm512_mul_pd(ss, q1), _mm512_mul_pd(ss, q2), _mm512_mul_pd(ss, q3));
+                        let sg0 = perm(&tl.s0, k).add(ss.mul(x0));
+                        let (sg1, sg2, sg3) = (ss.mul(q1), ss.mul(q2), ss.mul(q3));
                         // depth(l) = ((((σ₃/4)·l + σ₂/3)·l + σ₁/2)·l + σ₀)·l
-                        let p = _mm512_add_pd(
-                            _mm512_mul_pd(_mm512_mul_pd(sg3, _mm512_set1_pd(0.25)), l),
-                            _mm512_mul_pd(sg2, _mm512_set1_pd(1.0 / 3.0)),
-                        );
-                        let p = _mm512_add_pd(_mm512_mul_pd(p, l), _mm512_mul_pd(sg1, _mm512_set1_pd(0.5)));
-                        let p = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(p, l), sg0), l);
-                        let tau = _mm512_max_pd(p, zero);
-                        let alpha = opacity(tau, seg, &mut counts[2]);
-                        let w = _mm512_mul_pd(trans, alpha);
-                        for ch in 0..3 {
-                            let c0 = _mm512_add_pd(perm(&tl.col[ch], k), _mm512_mul_pd(perm(&tl.slope[ch], k), x0));
-                            let e = _mm512_mul_pd(c0, alpha);
-                            rgb[ch] = _mm512_mask_add_pd(rgb[ch], seg, rgb[ch], _mm512_mul_pd(trans, e));
+                        let p = sg3.mul(F::splat(0.25)).mul(l).add(sg2.mul(F::splat(1.0 / 3.0)));
+                        let p = p.mul(l).add(sg1.mul(F::splat(0.5)));
+                        let p = p.mul(l).add(sg0).mul(l);
+                        let tau = p.max(zero);
+                        let mut alpha = zero;
+                        for b in 0..N {
+                            alpha.0[b] = opacity(tau.0[b], part(seg, b), &mut counts[2]);
                         }
-                        acc_a = _mm512_mask_add_pd(acc_a, seg, acc_a, w);
-                        trans = _mm512_mask_sub_pd(trans, seg, trans, w);
-                        done |= seg & !_mm512_cmp_pd_mask::<_CMP_GE_OQ>(trans, ert);
+                        let w = trans.mul(alpha);
+                        for ch in 0..3 {
+                            let c0 = perm(&tl.col[ch], k).add(perm(&tl.slope[ch], k).mul(x0));
+                            let e = c0.mul(alpha);
+                            rgb[ch] = rgb[ch].select(seg, rgb[ch].add(trans.mul(e)));
+                        }
+                        acc_a = acc_a.select(seg, acc_a.add(w));
+                        trans = trans.select(seg, trans.sub(w));
+                        done |= seg & !trans.cmp::<_CMP_GE_OQ>(ert);
                     }
                 }};
             }
             let mut j = zero_i;
             loop {
-                let act = m & !done & _mm512_cmpgt_epi64_mask(nroots, j);
+                let act = m & !done & nroots.cmp::<_MM_CMPINT_NLE>(j);
                 if act == 0 {
                     break;
                 }
                 let stop = if budgeted {
-                    n = _mm512_mask_add_pd(n, act, n, one);
-                    let a = _mm512_div_pd(
-                        _mm512_mul_pd(share, perm(&tl.inv_cost, i)),
-                        _mm512_mul_pd(_mm512_mul_pd(bt, n), n),
-                    );
+                    n = n.select(act, n.add(one));
+                    let a = share.mul(perm(&tl.inv_cost, i)).div(bt.mul(n).mul(n));
                     (a, perm(&tl.rho_max, i), v2)
                 } else {
                     (zero, zero, zero)
@@ -1179,28 +1307,29 @@ mod x86 {
                 let target = perm(&tl.d, i);
                 let (r, dv) = root(&c, target, lo_t, sb, rising, guess, stop, act);
                 emit!(act, s_start, r);
-                s_start = _mm512_mask_mov_pd(s_start, act, r);
-                k = _mm512_mask_mov_epi64(k, act, _mm512_mask_add_epi64(i, rising, i, one_i));
-                lo_t = _mm512_mask_mov_pd(lo_t, act, r);
-                let nxt = _mm512_mask_add_epi64(_mm512_sub_epi64(i, one_i), rising, i, one_i);
-                let in_range = _mm512_cmpge_epi64_mask(nxt, zero_i) & _mm512_cmplt_epi64_mask(nxt, n_points);
+                s_start = s_start.select(act, r);
+                let up = i.select(rising, i.add(one_i));
+                k = k.select(act, up);
+                lo_t = lo_t.select(act, r);
+                let nxt = i.sub(one_i).select(rising, i.add(one_i));
+                let in_range = nxt.cmp::<_MM_CMPINT_NLT>(zero_i) & nxt.cmp::<_MM_CMPINT_LT>(n_points);
                 let d_next = perm(&tl.d, nxt);
-                let g = _mm512_add_pd(r, _mm512_div_pd(_mm512_sub_pd(d_next, target), dv));
-                guess = _mm512_mask_mov_pd(guess, act, _mm512_mask_mov_pd(sb, in_range, g));
-                i = _mm512_mask_mov_epi64(i, act, nxt);
-                j = _mm512_add_epi64(j, one_i);
+                let g = r.add(d_next.sub(target).div(dv));
+                guess = guess.select(act, sb.select(in_range, g));
+                i = i.select(act, nxt);
+                j = j.add(one_i);
             }
             emit!(m & !done, s_start, len);
             for ch in 0..3 {
-                _mm512_mask_storeu_pd(st.rgb[ch].as_mut_ptr(), m, rgb[ch]);
+                rgb[ch].store_masked(&mut st.rgb[ch], m);
             }
-            _mm512_mask_storeu_pd(st.a.as_mut_ptr(), m, acc_a);
-            _mm512_mask_storeu_pd(st.trans.as_mut_ptr(), m, trans);
-            _mm512_mask_storeu_pd(st.n.as_mut_ptr(), m, n);
+            acc_a.store_masked(&mut st.a, m);
+            trans.store_masked(&mut st.trans, m);
+            n.store_masked(&mut st.n, m);
             // Lanes whose ray ended (terminated, or out of pieces this round) take the next.
-            let pos_v = _mm512_add_epi64(pos_v, one_i);
-            _mm512_storeu_epi64(pos.as_mut_ptr(), pos_v);
-            let mut retire = live & (done | ended | _mm512_cmpeq_epi64_mask(pos_v, _mm512_loadu_epi64(end.as_ptr())));
+            let pos_v = pos_v.add(one_i);
+            pos_v.store(&mut pos);
+            let mut retire = live & (done | ended | pos_v.cmp::<_MM_CMPINT_EQ>(I::load(&end)));
             while retire != 0 {
                 let l = retire.trailing_zeros() as usize;
                 retire &= retire - 1;
