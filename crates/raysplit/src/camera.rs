@@ -33,6 +33,8 @@ pub struct Camera {
     /// Half the view's extent at unit distance: `tan(fov_y / 2)` (perspective) or half the
     /// view height (orthographic), computed once instead of per pixel.
     half_h: f64,
+    /// `width / height`, likewise.
+    aspect: f64,
 }
 
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -115,7 +117,8 @@ impl Camera {
             Projection::Perspective { fov_y } => (fov_y.to_radians() / 2.0).tan(),
             Projection::Orthographic { height } => height / 2.0,
         };
-        Ok(Camera { eye, target, up, projection, width, height, forward, right, true_up, half_h })
+        let aspect = width as f64 / height as f64;
+        Ok(Camera { eye, target, up, projection, width, height, forward, right, true_up, half_h, aspect })
     }
 
     /// Frames a world box: orbit around its centre by `yaw` (about +z, from +x towards +y) and
@@ -193,9 +196,25 @@ impl Camera {
 
     /// World-space ray (origin, unit direction) of pixel `(x, y)`, through its centre.
     pub fn ray(&self, x: usize, y: usize) -> ([f64; 3], [f64; 3]) {
-        let aspect = self.width as f64 / self.height as f64;
-        let sx = 2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0;
-        let sy = 1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64;
+        self.ray_at(self.screen_x(x), self.screen_y(y))
+    }
+
+    /// Column `x`'s pixel centre in [−1, 1], left to right.
+    #[inline]
+    pub(crate) fn screen_x(&self, x: usize) -> f64 {
+        2.0 * (x as f64 + 0.5) / self.width as f64 - 1.0
+    }
+
+    /// Row `y`'s pixel centre in [−1, 1], top to bottom.
+    #[inline]
+    pub(crate) fn screen_y(&self, y: usize) -> f64 {
+        1.0 - 2.0 * (y as f64 + 0.5) / self.height as f64
+    }
+
+    /// The ray through screen position (`sx`, `sy`) ([`Camera::screen_x`], [`Camera::screen_y`]).
+    #[inline]
+    pub(crate) fn ray_at(&self, sx: f64, sy: f64) -> ([f64; 3], [f64; 3]) {
+        let aspect = self.aspect;
         match self.projection {
             Projection::Perspective { .. } => {
                 let h = self.half_h;

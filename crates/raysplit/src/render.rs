@@ -11,7 +11,7 @@ use crate::integrate::{integrate_ray, unmasked_empty_cells, Emission, Quadrature
 use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
-use crate::traversal::box_interval;
+use crate::traversal::{box_interval, box_interval_inv, recip};
 use crate::vector::{VectorSplit, GROUP};
 use crate::volume::{Grid, Volume, VolumeData, Voxel};
 
@@ -319,6 +319,14 @@ trait Rays: Sync {
     fn image_width(&self) -> Option<usize> {
         None
     }
+    /// The rays of pixels `x0..x1` in each of rows `y0..y1` (an image's: `image_width` is
+    /// `Some`), row after row, appended to `out`.
+    fn tile(&self, y0: usize, y1: usize, x0: usize, x1: usize, out: &mut Vec<([f64; 3], [f64; 3])>) {
+        let w = self.image_width().unwrap_or(0);
+        for y in y0..y1 {
+            out.extend((x0..x1).map(|x| self.ray(y * w + x)));
+        }
+    }
 }
 
 struct CameraRays<'a>(&'a Camera);
@@ -331,6 +339,21 @@ impl Rays for CameraRays<'_> {
     }
     fn image_width(&self) -> Option<usize> {
         Some(self.0.width())
+    }
+    /// As `ray` per pixel (the same values), each column's and row's screen position once.
+    fn tile(&self, y0: usize, y1: usize, x0: usize, x1: usize, out: &mut Vec<([f64; 3], [f64; 3])>) {
+        let mut sx = [0.0; 64];
+        let n = (x1 - x0).min(64);
+        for (k, s) in sx.iter_mut().enumerate().take(n) {
+            *s = self.0.screen_x(x0 + k);
+        }
+        for y in y0..y1 {
+            let sy = self.0.screen_y(y);
+            out.extend((x0..x1).enumerate().map(|(k, x)| {
+                let sx = if k < n { sx[k] } else { self.0.screen_x(x) };
+                self.0.ray_at(sx, sy)
+            }));
+        }
     }
 }
 
@@ -398,6 +421,44 @@ pub fn grid_ray(
     (o, d, d_w.map(|x| x * inv_len))
 }
 
+/// A clipped grid ray: origin, direction, reciprocal direction ([`recip`]), box interval.
+pub(crate) type WalkRay = ([f64; 3], [f64; 3], [f64; 3], f64, f64);
+
+/// A ray as the vector path walks it: [`grid_ray`], then clipped as [`Ray::clip`] does
+/// (`trace`), with the same values as those two compute, but the reciprocal direction found
+/// once for both box intervals and the walk. `last` carries the previous ray's world and grid
+/// origin: every ray of a perspective camera starts at the eye, converted once. `None` when
+/// the ray misses.
+#[inline]
+pub(crate) fn walk_ray(
+    origin: [f64; 3],
+    spacing: [f64; 3],
+    dims: [usize; 3],
+    o_w: [f64; 3],
+    d_w: [f64; 3],
+    last: &mut Option<([f64; 3], [f64; 3])>,
+) -> Option<WalkRay> {
+    let o = match *last {
+        Some((w, g)) if w == o_w => g,
+        _ => {
+            let g = grid_origin(origin, spacing, o_w);
+            *last = Some((o_w, g));
+            g
+        }
+    };
+    let (d, _) = grid_direction(spacing, d_w);
+    let inv = recip(d);
+    let o = match box_interval_inv(o, d, inv, dims) {
+        Some((t_enter, _)) if t_enter > 0.0 => {
+            std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
+        }
+        _ => o,
+    };
+    let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
+    let (t0, t1) = box_interval_inv(o, d, inv, dims)?;
+    Some((o, d, inv, t0, t1))
+}
+
 /// [`grid_ray`] clipped to the box in one go: the entry point (grid units), the direction
 /// (±0 components as +0) and the length inside the box (world); `None` when the ray misses.
 #[inline]
@@ -418,10 +479,22 @@ pub fn clipped_grid_ray(
 /// and the inverse length of `d_w`.
 #[inline(always)]
 fn to_grid(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
+    let (d, inv_len) = grid_direction(spacing, d_w);
+    (grid_origin(origin, spacing, o_w), d, inv_len)
+}
+
+/// A world point in grid units.
+#[inline(always)]
+fn grid_origin(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a])
+}
+
+/// A world direction in grid units (its unit vector divided by the spacing), and its inverse
+/// length.
+#[inline(always)]
+fn grid_direction(spacing: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], f64) {
     let inv_len = 1.0 / norm(d_w);
-    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
-    let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
-    (o, d, inv_len)
+    (std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]), inv_len)
 }
 
 /// Checks a batch of world-space rays: as many directions as origins, finite origins, finite
@@ -519,20 +592,13 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         let tf64 = (&table as &dyn std::any::Any).downcast_ref::<TfTable<f64>>();
         let params64 = (&ctx.params as &dyn std::any::Any).downcast_ref::<RayParams<f64>>();
         match (tf64, params64, empty.and_then(|e| e.cells), crate::vector::voxels(data)) {
-            (Some(tf), Some(params), Some(mask), Some(data)) => Some(VectorSplit::new(mask, data, dims, tf, params)),
+            (Some(tf), Some(params), Some(mask), Some(data)) => {
+                Some(VectorSplit::new(mask, data, dims, origin, spacing, tf, params))
+            }
             _ => None,
         }
     } else {
         None
-    };
-    // A group of rays (a tile or a chunk) through the vector front end.
-    let vector_group = |v: &VectorSplit<'_>, ids: &[usize], res: &mut [[f64; 4]]| {
-        let mut g = [([0.0; 3], [0.0; 3], [0.0; 3]); GROUP];
-        for (k, &i) in ids.iter().enumerate() {
-            let (o_w, d_w) = rays.ray(i);
-            g[k] = grid_ray(origin, spacing, dims, o_w, d_w);
-        }
-        v.trace(&g[..ids.len()], &mut res[..ids.len()]);
     };
     let done = AtomicUsize::new(0);
     // Empty cells tested by their corners (no cell mask), summed per tile.
@@ -568,6 +634,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
             let first = band * TILE * w;
             let n_rows = rows.len() / w;
+            // The vector path's world rays and results, reused by the band's tiles.
+            let mut world = Vec::with_capacity(GROUP);
+            let mut res = [[0f64; 4]; GROUP];
             for x0 in (0..w).step_by(TILE) {
                 // Cancellation and progress per tile (≤ 256 rays), as for ray lists.
                 if cancelled() {
@@ -575,15 +644,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                 }
                 counted(&mut || match &vector {
                     Some(v) => {
-                        let (mut ids, mut res) = ([0usize; GROUP], [[0f64; 4]; GROUP]);
-                        let mut n = 0;
-                        for r in 0..n_rows {
-                            for x in x0..(x0 + TILE).min(w) {
-                                ids[n] = first + r * w + x;
-                                n += 1;
-                            }
-                        }
-                        vector_group(v, &ids[..n], &mut res);
+                        world.clear();
+                        rays.tile(band * TILE, band * TILE + n_rows, x0, (x0 + TILE).min(w), &mut world);
+                        v.trace(&world, &mut res);
                         let mut k = 0;
                         for row in rows.chunks_mut(w) {
                             for slot in row.iter_mut().skip(x0).take(TILE) {
@@ -614,12 +677,12 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
             }
             counted(&mut || match &vector {
                 Some(v) => {
-                    let mut ids = [0usize; GROUP];
-                    for (j, id) in ids.iter_mut().enumerate().take(chunk.len()) {
-                        *id = ci * CHUNK + j;
+                    let mut world = [([0.0; 3], [0.0; 3]); GROUP];
+                    for (j, w) in world.iter_mut().enumerate().take(chunk.len()) {
+                        *w = rays.ray(ci * CHUNK + j);
                     }
                     let mut res = [[0f64; 4]; GROUP];
-                    vector_group(v, &ids[..chunk.len()], &mut res);
+                    v.trace(&world[..chunk.len()], &mut res);
                     for (slot, r) in chunk.iter_mut().zip(&res) {
                         *slot = store(r.map(T::c));
                     }

@@ -24,6 +24,19 @@ pub struct CellSegment<T> {
 /// `[0, dims−1]³`, or `None` when it misses. `d` components may be ±0.
 #[inline]
 pub fn box_interval<T: Real>(o: [T; 3], d: [T; 3], dims: [usize; 3]) -> Option<(T, T)> {
+    box_interval_inv(o, d, recip(d), dims)
+}
+
+/// `1 / d` per component, 0 where `d` is ±0 (components no walk or slab test divides by).
+#[inline]
+pub fn recip<T: Real>(d: [T; 3]) -> [T; 3] {
+    d.map(|x| if x == T::zero() { T::zero() } else { T::one() / x })
+}
+
+/// [`box_interval`] given `inv = recip(d)`: a caller that needs the reciprocal again (two
+/// box intervals and a walk for one direction) divides once.
+#[inline]
+pub fn box_interval_inv<T: Real>(o: [T; 3], d: [T; 3], inv: [T; 3], dims: [usize; 3]) -> Option<(T, T)> {
     let zero = T::zero();
     let mut t0 = zero;
     let mut t1 = T::infinity();
@@ -35,8 +48,7 @@ pub fn box_interval<T: Real>(o: [T; 3], d: [T; 3], dims: [usize; 3]) -> Option<(
                 return None;
             }
         } else {
-            let inv = T::one() / d[a];
-            let (mut ta, mut tb) = ((zero - o[a]) * inv, (hi - o[a]) * inv);
+            let (mut ta, mut tb) = ((zero - o[a]) * inv[a], (hi - o[a]) * inv[a]);
             if ta > tb {
                 std::mem::swap(&mut ta, &mut tb);
             }
@@ -81,6 +93,12 @@ impl<T: Real> CellWalk<T> {
     /// Starts a walk over `[t_enter, t_exit]` (from [`box_interval`]).
     #[inline]
     pub fn new(o: [T; 3], d: [T; 3], dims: [usize; 3], t_enter: T, t_exit: T) -> Self {
+        Self::with_inv(o, d, recip(d), dims, t_enter, t_exit)
+    }
+
+    /// [`CellWalk::new`] given `inv = recip(d)`.
+    #[inline]
+    pub fn with_inv(o: [T; 3], d: [T; 3], inv: [T; 3], dims: [usize; 3], t_enter: T, t_exit: T) -> Self {
         let zero = T::zero();
         let mut w = CellWalk {
             o,
@@ -106,7 +124,7 @@ impl<T: Real> CellWalk<T> {
             let c = c.to_isize().unwrap_or(0).clamp(0, last);
             w.cell[a] = c;
             if d[a] != zero {
-                w.inv[a] = T::one() / d[a];
+                w.inv[a] = inv[a];
                 w.step[a] = if d[a] > zero { 1 } else { -1 };
                 w.out[a] = if d[a] > zero { last + 1 } else { -1 };
                 w.t_next[a] = w.plane_time(a, c);

@@ -38,7 +38,8 @@
 #![allow(unsafe_code)]
 
 use crate::accel::CellMask;
-use crate::integrate::{Ray, RayParams, Rgba, SplitRay};
+use crate::integrate::{RayParams, Rgba, SplitRay};
+use crate::render::{walk_ray, WalkRay};
 use crate::tf::TfTable;
 use crate::traversal::CellWalk;
 use crate::volume::Voxel;
@@ -126,10 +127,34 @@ struct Piece {
 struct TileRays {
     o: [Vec<f64>; 3],
     d: [Vec<f64>; 3],
+    /// `recip(d)`.
+    inv: [Vec<f64>; 3],
     t0: Vec<f64>,
     t1: Vec<f64>,
     /// Index of the ray in the caller's group.
     slot: Vec<usize>,
+}
+
+impl TileRays {
+    fn clear(&mut self) {
+        for v in self.o.iter_mut().chain(self.d.iter_mut()).chain(self.inv.iter_mut()) {
+            v.clear();
+        }
+        self.t0.clear();
+        self.t1.clear();
+        self.slot.clear();
+    }
+
+    /// Appends a clipped ray: origin, direction, `recip(direction)`, box interval.
+    fn push(&mut self, (o, d, inv, t0, t1): WalkRay) {
+        for a in 0..3 {
+            self.o[a].push(o[a]);
+            self.d[a].push(d[a]);
+            self.inv[a].push(inv[a]);
+        }
+        self.t0.push(t0);
+        self.t1.push(t1);
+    }
 }
 
 /// Cell tests waiting for a full batch, struct of arrays.
@@ -175,7 +200,8 @@ impl Lane {
     fn start(rays: &TileRays, i: usize, dims: [usize; 3], strides: [usize; 3]) -> Lane {
         let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
         let d = [rays.d[0][i], rays.d[1][i], rays.d[2][i]];
-        let w = CellWalk::new(o, d, dims, rays.t0[i], rays.t1[i]).with_strides(strides);
+        let inv = [rays.inv[0][i], rays.inv[1][i], rays.inv[2][i]];
+        let w = CellWalk::with_inv(o, d, inv, dims, rays.t0[i], rays.t1[i]).with_strides(strides);
         Lane {
             o: w.o,
             inv: w.inv,
@@ -265,6 +291,9 @@ pub(crate) struct VectorSplit<'a> {
     pub(crate) mask: &'a CellMask,
     pub(crate) data: Voxels<'a>,
     pub(crate) dims: [usize; 3],
+    /// The volume's origin and spacing (world rays to grid rays).
+    origin: [f64; 3],
+    spacing: [f64; 3],
     pub(crate) tf: &'a TfTable<f64>,
     pub(crate) params: &'a RayParams<f64>,
     /// The TF's tables for the back end's lanes, when it runs there.
@@ -283,9 +312,9 @@ fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {
 }
 
 impl<'a> VectorSplit<'a> {
-    /// Integrates a group of grid-space rays (`o`, `d`, `d_world` as `grid_ray` gives them),
-    /// writing each one's premultiplied RGBA to `out` (same order).
-    pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
+    /// Integrates a group of world rays (origin, direction), writing each one's premultiplied
+    /// RGBA to `out` (same order).
+    pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
         debug_assert!(available());
         assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
@@ -302,22 +331,14 @@ impl<'a> VectorSplit<'a> {
                 starts: Vec::new(),
             });
             let tr = &mut s.rays;
-            for v in tr.o.iter_mut().chain(tr.d.iter_mut()) {
-                v.clear();
-            }
-            tr.t0.clear();
-            tr.t1.clear();
-            tr.slot.clear();
-            for (k, &(o, d, dw)) in rays.iter().enumerate() {
+            tr.clear();
+            let mut last = None;
+            for (k, &(o_w, d_w)) in rays.iter().enumerate() {
                 out[k] = [0.0; 4];
-                // As `trace` in render.rs: clipped in the working precision (f64 here).
-                if let Some(ray) = Ray::clip(o, d, dw, self.dims) {
-                    for a in 0..3 {
-                        tr.o[a].push(ray.o[a]);
-                        tr.d[a].push(ray.d[a]);
-                    }
-                    tr.t0.push(ray.t_enter);
-                    tr.t1.push(ray.t_exit);
+                // As `grid_ray` and `trace` in render.rs: clipped in the working precision
+                // (f64 here).
+                if let Some(ray) = walk_ray(self.origin, self.spacing, self.dims, o_w, d_w, &mut last) {
+                    tr.push(ray);
                     tr.slot.push(k);
                 }
             }
@@ -398,11 +419,13 @@ impl<'a> VectorSplit<'a> {
         mask: &'a CellMask,
         data: Voxels<'a>,
         dims: [usize; 3],
+        origin: [f64; 3],
+        spacing: [f64; 3],
         tf: &'a TfTable<f64>,
         params: &'a RayParams<f64>,
     ) -> Self {
         let tables = (cfg!(target_arch = "x86_64") && lanes_back_end(tf, params)).then(|| TfLanes::new(tf));
-        VectorSplit { mask, data, dims, tf, params, tables }
+        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
@@ -1418,7 +1441,7 @@ mod x86 {
 mod tests {
     use super::*;
     use crate::accel::{CellMask, EmptySpace, MacroGrid};
-    use crate::integrate::cells;
+    use crate::integrate::{cells, Ray};
     use crate::volume::Grid;
     use crate::TransferFunction;
 
@@ -1464,7 +1487,7 @@ mod tests {
         let mask = CellMask::build::<f64, S>(grid, &blocks, |lo, hi| table.empty_on(lo, hi));
         let es = EmptySpace { bdims: MacroGrid::build(grid).bdims, empty: &blocks, cells: Some(&mask) };
         let params = crate::RenderOptions::default().params::<f64>(1.0);
-        let v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, &table, &params);
+        let v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, [0.0; 3], [1.0; 3], &table, &params);
         let mut rays = TileRays::default();
         let mut x = 0.271_831_f64;
         let mut next = || {
@@ -1478,12 +1501,7 @@ mod tests {
                 d[i % 3] = 0.0; // in a plane of the grid
             }
             let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { continue };
-            for a in 0..3 {
-                rays.o[a].push(ray.o[a]);
-                rays.d[a].push(ray.d[a]);
-            }
-            rays.t0.push(ray.t_enter);
-            rays.t1.push(ray.t_exit);
+            rays.push((ray.o, ray.d, crate::traversal::recip(ray.d), ray.t_enter, ray.t_exit));
         }
         // Round after round until every walk has reached its exit.
         let strides = mask.strides();
