@@ -349,7 +349,12 @@ impl<'a> VectorSplit<'a> {
             TRACED.fetch_add(n as u64, Ordering::Relaxed);
             let strides = self.mask.strides();
             s.lanes.clear();
-            s.lanes.extend((0..n).map(|i| Lane::start(&s.rays, i, self.dims, strides)));
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the processor has AVX-512 F and DQ (`available`, asserted by `front_end`
+            // before any walk; `trace` is only called where it holds).
+            unsafe {
+                x86::start_lanes(&s.rays, self.dims, strides, &mut s.lanes);
+            }
             // One allocation per group (it borrows the TF, so it cannot live in the scratch); a
             // `GROUP`-long array on the stack instead measured 2–3 % slower.
             let mut integ: Vec<SplitRay<'_, f64>> =
@@ -643,6 +648,90 @@ mod x86 {
         }
         if q.n > 0 {
             test_cells(v, rays, q, pieces);
+        }
+    }
+
+    /// `Lane::start` of every ray of `rays`, eight at a time, into `out` (cleared): the same
+    /// operations as `CellWalk::with_inv` and `with_strides` (the entry cell by floor or ceil,
+    /// clamped; each axis's first crossing). A ray whose first crossing lies at or before its
+    /// entry (rounding puts some there; `CellWalk::pass_entry` then steps) takes the scalar
+    /// `Lane::start`.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512 F and DQ. Loads are masked to the rays present.
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    pub(super) unsafe fn start_lanes(rays: &TileRays, dims: [usize; 3], strides: [usize; 3], out: &mut Vec<Lane>) {
+        let n = rays.t0.len();
+        assert!(rays.o.iter().chain(&rays.d).chain(&rays.inv).all(|v| v.len() == n) && rays.t1.len() == n);
+        out.clear();
+        let zero = _mm512_setzero_pd();
+        let zero_i = _mm512_setzero_si512();
+        let one_i = _mm512_set1_epi64(1);
+        let mut k = 0;
+        while k < n {
+            let valid: u8 = if n - k >= 8 { 0xff } else { (1u8 << (n - k)) - 1 };
+            let ld = |v: &Vec<f64>| _mm512_maskz_loadu_pd(valid, v.as_ptr().add(k));
+            let (t_enter, t_exit) = (ld(&rays.t0), ld(&rays.t1));
+            let (mut o, mut inv, mut t_next) = ([[0f64; 8]; 3], [[0f64; 8]; 3], [[0f64; 8]; 3]);
+            let (mut cell, mut step, mut dlin) = ([[0i64; 8]; 3], [[0i64; 8]; 3], [[0i64; 8]; 3]);
+            let mut tn = [zero; 3];
+            let mut lin = zero_i;
+            for a in 0..3 {
+                let (oa, da, ia) = (ld(&rays.o[a]), ld(&rays.d[a]), ld(&rays.inv[a]));
+                let p = _mm512_add_pd(oa, _mm512_mul_pd(t_enter, da));
+                // For d < 0 a point on plane k belongs to cell k − 1.
+                let down = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(da, zero);
+                let up = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(da, zero);
+                let moving = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(da, zero);
+                let fl = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(p);
+                let ce = _mm512_roundscale_pd::<{ _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC }>(p);
+                let c = _mm512_mask_mov_pd(fl, down, _mm512_sub_pd(ce, _mm512_set1_pd(1.0)));
+                // Out of range or NaN converts to i64::MIN, which the clamp takes to 0 (as
+                // `to_isize().unwrap_or(0).clamp(0, last)`).
+                let last = _mm512_set1_epi64(dims[a] as i64 - 2);
+                let c = _mm512_min_epi64(_mm512_max_epi64(_mm512_cvttpd_epi64(c), zero_i), last);
+                let st = _mm512_mask_mov_epi64(_mm512_maskz_mov_epi64(moving, _mm512_set1_epi64(-1)), up, one_i);
+                let plane = _mm512_cvtepi64_pd(_mm512_mask_add_epi64(c, up, c, one_i));
+                let t = _mm512_mul_pd(_mm512_sub_pd(plane, oa), ia);
+                tn[a] = _mm512_mask_mov_pd(_mm512_set1_pd(f64::INFINITY), moving, t);
+                let stride = _mm512_set1_epi64(strides[a] as i64);
+                lin = _mm512_add_epi64(lin, _mm512_mullo_epi64(c, stride));
+                _mm512_storeu_pd(o[a].as_mut_ptr(), oa);
+                _mm512_storeu_pd(inv[a].as_mut_ptr(), _mm512_maskz_mov_pd(moving, ia));
+                _mm512_storeu_pd(t_next[a].as_mut_ptr(), tn[a]);
+                _mm512_storeu_epi64(cell[a].as_mut_ptr(), c);
+                _mm512_storeu_epi64(step[a].as_mut_ptr(), st);
+                _mm512_storeu_epi64(dlin[a].as_mut_ptr(), _mm512_mullo_epi64(st, stride));
+            }
+            // `pass_entry` returns at once unless the first crossing is before the exit and at
+            // or before the entry.
+            let first = fmin!(fmin!(tn[0], tn[1]), tn[2]);
+            let done =
+                _mm512_cmp_pd_mask::<_CMP_GE_OQ>(first, t_exit) | _mm512_cmp_pd_mask::<_CMP_GT_OQ>(first, t_enter);
+            let (mut t0, mut t1, mut li) = ([0f64; 8], [0f64; 8], [0i64; 8]);
+            _mm512_storeu_pd(t0.as_mut_ptr(), t_enter);
+            _mm512_storeu_pd(t1.as_mut_ptr(), t_exit);
+            _mm512_storeu_epi64(li.as_mut_ptr(), lin);
+            for l in 0..(n - k).min(8) {
+                let i = k + l;
+                if (done >> l) & 1 == 0 {
+                    out.push(Lane::start(rays, i, dims, strides));
+                    continue;
+                }
+                out.push(Lane {
+                    o: [o[0][l], o[1][l], o[2][l]],
+                    inv: [inv[0][l], inv[1][l], inv[2][l]],
+                    cell: [cell[0][l], cell[1][l], cell[2][l]],
+                    step: [step[0][l], step[1][l], step[2][l]],
+                    t_next: [t_next[0][l], t_next[1][l], t_next[2][l]],
+                    t_cur: t0[l],
+                    t_exit: t1[l],
+                    lin: li[l],
+                    dlin: [dlin[0][l], dlin[1][l], dlin[2][l]],
+                    ray: i as i64,
+                });
+            }
+            k += 8;
         }
     }
 
@@ -1537,6 +1626,108 @@ mod tests {
             total += want.len();
         }
         total
+    }
+
+    /// `start_lanes` gives each ray the walk `Lane::start` gives it, bit for bit: random rays,
+    /// rays in grid planes and along axes (zero components of either sign), rays from outside
+    /// whose entry point lies on a plane, and rays whose first crossing rounding put at or
+    /// before their entry (`CellWalk::pass_entry` steps there; rare, so searched for).
+    #[test]
+    fn lanes_start_as_the_scalar_walk() {
+        if !available() {
+            eprintln!("no AVX-512 here: nothing to compare");
+            return;
+        }
+        let mut x = 0.618_034_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        // Whether `pass_entry` steps for this ray: the entry cell's first crossing lies before
+        // the exit and at or before the entry.
+        let steps_at_entry = |o: [f64; 3], d: [f64; 3], inv: [f64; 3], t0: f64, t1: f64, dims: [usize; 3]| {
+            let first = (0..3)
+                .filter(|&a| d[a] != 0.0)
+                .map(|a| {
+                    let p = o[a] + t0 * d[a];
+                    let c = if d[a] < 0.0 { p.ceil() - 1.0 } else { p.floor() };
+                    let c = (c as i64).clamp(0, dims[a] as i64 - 2);
+                    ((c + i64::from(d[a] > 0.0)) as f64 - o[a]) * inv[a]
+                })
+                .fold(f64::INFINITY, f64::min);
+            first < t1 && first <= t0
+        };
+        let (mut stepped, mut total) = (0, 0);
+        for dims in [[23, 17, 19], [2, 9, 5], [40, 2, 2]] {
+            let strides = [1, 7 * 128, 7 * 128 * 31];
+            let mut rays = TileRays::default();
+            let (mut found, mut tries) = (0, 0);
+            for i in 0.. {
+                let mut o: [f64; 3] = std::array::from_fn(|a| next() * (dims[a] - 1) as f64);
+                let mut d: [f64; 3] = std::array::from_fn(|_| next() - 0.5);
+                let search = i >= 2000;
+                if search {
+                    // From outside through the face x = 0 near where y crosses a plane.
+                    let t = 0.5 + next();
+                    let j = 1 + (next() * (dims[1] - 2) as f64) as usize;
+                    d[0] = 0.3 + next();
+                    o = [-t * d[0], j as f64 - t * d[1], o[2]];
+                    tries += 1;
+                } else {
+                    if i % 5 == 0 {
+                        o[i % 3] = ((next() * (dims[i % 3] - 1) as f64) as usize) as f64;
+                        // on a plane
+                    }
+                    if i % 11 == 0 {
+                        o = o.map(f64::floor); // on a vertex
+                    }
+                    if i % 7 == 0 {
+                        d[i % 3] = if i % 2 == 0 { 0.0 } else { -0.0 };
+                    }
+                    if i % 13 == 0 {
+                        d = [0.0; 3];
+                        d[i % 3] = if i % 2 == 0 { 1.0 } else { -1.0 };
+                    }
+                }
+                let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { continue };
+                let inv = crate::traversal::recip(ray.d);
+                let at_entry = steps_at_entry(ray.o, ray.d, inv, ray.t_enter, ray.t_exit, dims);
+                if search && !at_entry {
+                    if found >= 30 || tries > 400_000 {
+                        break;
+                    }
+                    continue;
+                }
+                found += usize::from(search);
+                stepped += usize::from(at_entry);
+                rays.push((ray.o, ray.d, inv, ray.t_enter, ray.t_exit));
+            }
+            let mut got = Vec::new();
+            // SAFETY: AVX-512 F and DQ are present (checked above).
+            unsafe { x86::start_lanes(&rays, dims, strides, &mut got) };
+            assert_eq!(got.len(), rays.t0.len());
+            for (i, g) in got.iter().enumerate() {
+                let want = Lane::start(&rays, i, dims, strides);
+                let bits = |l: &Lane| {
+                    let f = |v: [f64; 3]| v.map(f64::to_bits);
+                    (
+                        f(l.o),
+                        f(l.inv),
+                        l.cell,
+                        l.step,
+                        f(l.t_next),
+                        l.t_cur.to_bits(),
+                        l.t_exit.to_bits(),
+                        l.lin,
+                        l.dlin,
+                        l.ray,
+                    )
+                };
+                assert_eq!(bits(g), bits(&want), "dims {dims:?}, ray {i}");
+                total += 1;
+            }
+        }
+        assert!(total > 5000 && stepped > 20, "{total} rays, {stepped} stepping at their entry: too few");
     }
 
     trait Bits {
