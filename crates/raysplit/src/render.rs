@@ -11,7 +11,7 @@ use crate::integrate::{integrate_ray, unmasked_empty_cells, Emission, Quadrature
 use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
-use crate::traversal::{box_interval, box_interval_inv, recip};
+use crate::traversal::box_interval;
 use crate::vector::{VectorSplit, GROUP};
 use crate::volume::{Grid, Volume, VolumeData, Voxel};
 
@@ -419,44 +419,6 @@ pub fn grid_ray(
         _ => o,
     };
     (o, d, d_w.map(|x| x * inv_len))
-}
-
-/// A clipped grid ray: origin, direction, reciprocal direction ([`recip`]), box interval.
-pub(crate) type WalkRay = ([f64; 3], [f64; 3], [f64; 3], f64, f64);
-
-/// A ray as the vector path walks it: [`grid_ray`], then clipped as [`Ray::clip`] does
-/// (`trace`), with the same values as those two compute, but the reciprocal direction found
-/// once for both box intervals and the walk. `last` carries the previous ray's world and grid
-/// origin: every ray of a perspective camera starts at the eye, converted once. `None` when
-/// the ray misses.
-#[inline]
-pub(crate) fn walk_ray(
-    origin: [f64; 3],
-    spacing: [f64; 3],
-    dims: [usize; 3],
-    o_w: [f64; 3],
-    d_w: [f64; 3],
-    last: &mut Option<([f64; 3], [f64; 3])>,
-) -> Option<WalkRay> {
-    let o = match *last {
-        Some((w, g)) if w == o_w => g,
-        _ => {
-            let g = grid_origin(origin, spacing, o_w);
-            *last = Some((o_w, g));
-            g
-        }
-    };
-    let (d, _) = grid_direction(spacing, d_w);
-    let inv = recip(d);
-    let o = match box_interval_inv(o, d, inv, dims) {
-        Some((t_enter, _)) if t_enter > 0.0 => {
-            std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
-        }
-        _ => o,
-    };
-    let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
-    let (t0, t1) = box_interval_inv(o, d, inv, dims)?;
-    Some((o, d, inv, t0, t1))
 }
 
 /// [`grid_ray`] clipped to the box in one go: the entry point (grid units), the direction

@@ -39,7 +39,6 @@
 
 use crate::accel::CellMask;
 use crate::integrate::{RayParams, Rgba, SplitRay};
-use crate::render::{walk_ray, WalkRay};
 use crate::tf::TfTable;
 use crate::traversal::CellWalk;
 use crate::volume::Voxel;
@@ -134,6 +133,10 @@ struct TileRays {
     /// Index of the ray in the caller's group.
     slot: Vec<usize>,
 }
+
+/// A clipped grid ray: origin, direction, reciprocal direction (`traversal::recip`), box
+/// interval.
+type WalkRay = ([f64; 3], [f64; 3], [f64; 3], f64, f64);
 
 impl TileRays {
     fn clear(&mut self) {
@@ -332,15 +335,14 @@ impl<'a> VectorSplit<'a> {
             });
             let tr = &mut s.rays;
             tr.clear();
-            let mut last = None;
-            for (k, &(o_w, d_w)) in rays.iter().enumerate() {
-                out[k] = [0.0; 4];
-                // As `grid_ray` and `trace` in render.rs: clipped in the working precision
-                // (f64 here).
-                if let Some(ray) = walk_ray(self.origin, self.spacing, self.dims, o_w, d_w, &mut last) {
-                    tr.push(ray);
-                    tr.slot.push(k);
-                }
+            for o in out.iter_mut().take(rays.len()) {
+                *o = [0.0; 4];
+            }
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the processor has AVX-512 F and DQ (`trace` is only called where
+            // `available` holds).
+            unsafe {
+                x86::walk_rays(self.origin, self.spacing, self.dims, rays, tr);
             }
             let n = tr.slot.len();
             if n == 0 {
@@ -648,6 +650,102 @@ mod x86 {
         }
         if q.n > 0 {
             test_cells(v, rays, q, pieces);
+        }
+    }
+
+    /// Each world ray of `rays` as the scalar path takes it, eight at a time: `grid_ray`, then
+    /// `Ray::clip` (render.rs, `trace`), the same operations in the same order (the slab
+    /// tests' `max`/`min` as `f64::max`/`min` take them, the clamp as `f64::clamp`), and the
+    /// reciprocal direction once for both box intervals and the walk. The rays that meet the
+    /// box are appended to `tr`, their index in `rays` to its `slot`.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512 F and DQ.
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    pub(super) unsafe fn walk_rays(
+        origin: [f64; 3],
+        spacing: [f64; 3],
+        dims: [usize; 3],
+        rays: &[([f64; 3], [f64; 3])],
+        tr: &mut TileRays,
+    ) {
+        let zero = _mm512_setzero_pd();
+        let one = _mm512_set1_pd(1.0);
+        let inf = _mm512_set1_pd(f64::INFINITY);
+        let hi = dims.map(|n| _mm512_set1_pd((n - 1) as f64));
+        // `box_interval_inv` per lane: the lanes that meet the box, and the interval.
+        let slab = |o: &[__m512d; 3], d: &[__m512d; 3], inv: &[__m512d; 3]| {
+            let (mut t0, mut t1) = (zero, inf);
+            let mut meet: u8 = 0xff;
+            for a in 0..3 {
+                let still = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(d[a], zero);
+                meet &= !(still
+                    & (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(o[a], zero) | _mm512_cmp_pd_mask::<_CMP_GT_OQ>(o[a], hi[a])));
+                let ta = _mm512_mul_pd(_mm512_sub_pd(zero, o[a]), inv[a]);
+                let tb = _mm512_mul_pd(_mm512_sub_pd(hi[a], o[a]), inv[a]);
+                let swap = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(ta, tb);
+                let (ta, tb) = (_mm512_mask_mov_pd(ta, swap, tb), _mm512_mask_mov_pd(tb, swap, ta));
+                // f64::max(t0, ta): t0 where ta is NaN (vmaxpd returns its second operand).
+                t0 = _mm512_mask_max_pd(t0, !still, ta, t0);
+                t1 = _mm512_mask_min_pd(t1, !still, tb, t1);
+            }
+            let finite = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_abs_pd(t1), inf);
+            (meet & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(t0, t1) & finite, t0, t1)
+        };
+        for (chunk, first) in rays.chunks(8).zip((0..).step_by(8)) {
+            let valid: u8 = if chunk.len() == 8 { 0xff } else { (1u8 << chunk.len()) - 1 };
+            let mut w = [[0f64; 8]; 6];
+            for (l, (o, d)) in chunk.iter().enumerate() {
+                for a in 0..3 {
+                    w[a][l] = o[a];
+                    w[3 + a][l] = d[a];
+                }
+            }
+            let ld = |j: usize| _mm512_loadu_pd(w[j].as_ptr());
+            // `grid_origin`, `grid_direction`: (o_w − origin) / spacing, d_w · (1/|d_w|) / spacing.
+            let mut o = [0, 1, 2]
+                .map(|a| _mm512_div_pd(_mm512_sub_pd(ld(a), _mm512_set1_pd(origin[a])), _mm512_set1_pd(spacing[a])));
+            let dw = [ld(3), ld(4), ld(5)];
+            let dot = _mm512_add_pd(
+                _mm512_add_pd(_mm512_mul_pd(dw[0], dw[0]), _mm512_mul_pd(dw[1], dw[1])),
+                _mm512_mul_pd(dw[2], dw[2]),
+            );
+            let inv_len = _mm512_div_pd(one, _mm512_sqrt_pd(dot));
+            let d = [0, 1, 2].map(|a| _mm512_div_pd(_mm512_mul_pd(dw[a], inv_len), _mm512_set1_pd(spacing[a])));
+            // `recip`: 0 where d is ±0.
+            let inv = d.map(|x| _mm512_maskz_mov_pd(!_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(x, zero), _mm512_div_pd(one, x)));
+            let (meet, t_enter, _) = slab(&o, &d, &inv);
+            let moved = meet & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t_enter, zero);
+            for a in 0..3 {
+                // (o + t·d).clamp(0, dims − 1)
+                let x = _mm512_add_pd(o[a], _mm512_mul_pd(t_enter, d[a]));
+                let x = _mm512_mask_mov_pd(x, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, zero), zero);
+                let x = _mm512_mask_mov_pd(x, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, hi[a]), hi[a]);
+                o[a] = _mm512_mask_mov_pd(o[a], moved, x);
+            }
+            // `Ray::clip`: −0 components as +0, then the box interval again.
+            let d = d.map(|x| _mm512_maskz_mov_pd(!_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(x, zero), x));
+            let (meet, t0, t1) = slab(&o, &d, &inv);
+            let keep = meet & valid;
+            if keep == 0 {
+                continue;
+            }
+            let mut f = [[0f64; 8]; 11];
+            for a in 0..3 {
+                _mm512_storeu_pd(f[a].as_mut_ptr(), o[a]);
+                _mm512_storeu_pd(f[3 + a].as_mut_ptr(), d[a]);
+                _mm512_storeu_pd(f[6 + a].as_mut_ptr(), inv[a]);
+            }
+            _mm512_storeu_pd(f[9].as_mut_ptr(), t0);
+            _mm512_storeu_pd(f[10].as_mut_ptr(), t1);
+            let mut m = keep;
+            while m != 0 {
+                let l = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let v = |j: usize| [f[j][l], f[j + 1][l], f[j + 2][l]];
+                tr.push((v(0), v(3), v(6), f[9][l], f[10][l]));
+                tr.slot.push(first + l);
+            }
         }
     }
 
@@ -1626,6 +1724,84 @@ mod tests {
             total += want.len();
         }
         total
+    }
+
+    /// `walk_rays` clips each world ray as `grid_ray` and `Ray::clip` do, bit for bit (and
+    /// drops the same rays): rays from one eye and from many origins, inside and outside the
+    /// box, along axes and in planes (zero components of either sign), grazing and missing.
+    #[test]
+    fn world_rays_clip_as_the_scalar_path() {
+        if !available() {
+            eprintln!("no AVX-512 here: nothing to compare");
+            return;
+        }
+        let mut x = 0.377_014_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        let (mut hit, mut missed) = (0, 0);
+        for (dims, origin, spacing) in
+            [([23, 17, 19], [0.0; 3], [1.0; 3]), ([9, 40, 5], [-3.0, 0.5, 2.0], [0.7, 0.013, 1.9])]
+        {
+            let size: [f64; 3] = std::array::from_fn(|a| (dims[a] - 1) as f64 * spacing[a]);
+            let eye: [f64; 3] = std::array::from_fn(|a| origin[a] - 0.8 * size[a]);
+            let mut rays = Vec::new();
+            for i in 0..3000 {
+                let inside: [f64; 3] = std::array::from_fn(|a| origin[a] + next() * size[a]);
+                let target: [f64; 3] = std::array::from_fn(|a| origin[a] + (1.4 * next() - 0.2) * size[a]);
+                let o = match i % 4 {
+                    0 | 1 => eye,
+                    2 => inside,
+                    _ => std::array::from_fn(|a| origin[a] + (3.0 * next() - 1.0) * size[a]),
+                };
+                let mut d: [f64; 3] = std::array::from_fn(|a| target[a] - o[a]);
+                if i % 7 == 0 {
+                    d[i % 3] = if i % 2 == 0 { 0.0 } else { -0.0 };
+                }
+                if i % 29 == 0 {
+                    d = [0.0; 3];
+                    d[i % 3] = if i % 2 == 0 { 2.5 } else { -0.3 };
+                }
+                if d == [0.0; 3] {
+                    continue;
+                }
+                rays.push((o, d));
+            }
+            let mut tr = TileRays::default();
+            for group in rays.chunks(GROUP) {
+                tr.clear();
+                // SAFETY: AVX-512 F and DQ are present (checked above).
+                unsafe { x86::walk_rays(origin, spacing, dims, group, &mut tr) };
+                let mut k = 0;
+                for (i, &(o_w, d_w)) in group.iter().enumerate() {
+                    let (o, d, dw) = crate::render::grid_ray(origin, spacing, dims, o_w, d_w);
+                    let Some(ray) = Ray::clip(o, d, dw, dims) else {
+                        missed += 1;
+                        assert!(k == tr.slot.len() || tr.slot[k] != i, "ray {i} misses, yet was kept");
+                        continue;
+                    };
+                    assert_eq!(tr.slot.get(k), Some(&i), "ray {i} meets the box, yet was dropped");
+                    let want = (ray.o, ray.d, crate::traversal::recip(ray.d), ray.t_enter, ray.t_exit);
+                    let v = |f: &[Vec<f64>; 3]| [f[0][k], f[1][k], f[2][k]];
+                    let got = (v(&tr.o), v(&tr.d), v(&tr.inv), tr.t0[k], tr.t1[k]);
+                    let bits = |r: WalkRay| {
+                        (
+                            r.0.map(f64::to_bits),
+                            r.1.map(f64::to_bits),
+                            r.2.map(f64::to_bits),
+                            r.3.to_bits(),
+                            r.4.to_bits(),
+                        )
+                    };
+                    assert_eq!(bits(got), bits(want), "ray {i}: {o_w:?} {d_w:?}");
+                    k += 1;
+                    hit += 1;
+                }
+                assert_eq!(k, tr.slot.len());
+            }
+        }
+        assert!(hit > 3000 && missed > 300, "{hit} rays kept, {missed} missed: too few of either");
     }
 
     /// `start_lanes` gives each ray the walk `Lane::start` gives it, bit for bit: random rays,
