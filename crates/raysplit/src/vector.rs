@@ -1,6 +1,7 @@
-//! The split for eight rays per instruction (AVX-512): the front end (the walk over the cell
-//! mask and each non-empty cell's cubic and range test) for a tile of rays at once, and, for
-//! TFs whose colour is constant where they absorb, the back end too.
+//! The split for eight rays per instruction (AVX-512): the front end (the tile's rays clipped
+//! and their walks started, the walk over the cell mask, and each non-empty cell's cubic and
+//! range test) for a tile of rays at once, and, for TFs whose colour is constant where they
+//! absorb, the back end too.
 //!
 //! One ray's scalar walk is bound by its instructions and their branches (README, "Tuning"),
 //! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
