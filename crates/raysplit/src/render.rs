@@ -441,22 +441,10 @@ pub fn clipped_grid_ray(
 /// and the inverse length of `d_w`.
 #[inline(always)]
 fn to_grid(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
-    let (d, inv_len) = grid_direction(spacing, d_w);
-    (grid_origin(origin, spacing, o_w), d, inv_len)
-}
-
-/// A world point in grid units.
-#[inline(always)]
-fn grid_origin(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a])
-}
-
-/// A world direction in grid units (its unit vector divided by the spacing), and its inverse
-/// length.
-#[inline(always)]
-fn grid_direction(spacing: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], f64) {
     let inv_len = 1.0 / norm(d_w);
-    (std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]), inv_len)
+    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
+    let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
+    (o, d, inv_len)
 }
 
 /// Checks a batch of world-space rays: as many directions as origins, finite origins, finite

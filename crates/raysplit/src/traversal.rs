@@ -24,19 +24,6 @@ pub struct CellSegment<T> {
 /// `[0, dims−1]³`, or `None` when it misses. `d` components may be ±0.
 #[inline]
 pub fn box_interval<T: Real>(o: [T; 3], d: [T; 3], dims: [usize; 3]) -> Option<(T, T)> {
-    box_interval_inv(o, d, recip(d), dims)
-}
-
-/// `1 / d` per component, 0 where `d` is ±0 (components no walk or slab test divides by).
-#[inline]
-pub fn recip<T: Real>(d: [T; 3]) -> [T; 3] {
-    d.map(|x| if x == T::zero() { T::zero() } else { T::one() / x })
-}
-
-/// [`box_interval`] given `inv = recip(d)`: a caller that needs the reciprocal again (two
-/// box intervals and a walk for one direction) divides once.
-#[inline]
-pub fn box_interval_inv<T: Real>(o: [T; 3], d: [T; 3], inv: [T; 3], dims: [usize; 3]) -> Option<(T, T)> {
     let zero = T::zero();
     let mut t0 = zero;
     let mut t1 = T::infinity();
@@ -48,7 +35,8 @@ pub fn box_interval_inv<T: Real>(o: [T; 3], d: [T; 3], inv: [T; 3], dims: [usize
                 return None;
             }
         } else {
-            let (mut ta, mut tb) = ((zero - o[a]) * inv[a], (hi - o[a]) * inv[a]);
+            let inv = T::one() / d[a];
+            let (mut ta, mut tb) = ((zero - o[a]) * inv, (hi - o[a]) * inv);
             if ta > tb {
                 std::mem::swap(&mut ta, &mut tb);
             }
@@ -89,6 +77,12 @@ pub struct CellWalk<T> {
     pub(crate) dlin: [isize; 3],
 }
 
+/// `1 / d` per component, 0 where `d` is ±0 (the components a walk does not divide by).
+#[inline]
+pub fn recip<T: Real>(d: [T; 3]) -> [T; 3] {
+    d.map(|x| if x == T::zero() { T::zero() } else { T::one() / x })
+}
+
 impl<T: Real> CellWalk<T> {
     /// Starts a walk over `[t_enter, t_exit]` (from [`box_interval`]).
     #[inline]
@@ -96,7 +90,7 @@ impl<T: Real> CellWalk<T> {
         Self::with_inv(o, d, recip(d), dims, t_enter, t_exit)
     }
 
-    /// [`CellWalk::new`] given `inv = recip(d)`.
+    /// [`CellWalk::new`] given `inv = recip(d)` (a caller that has it divides once).
     #[inline]
     pub fn with_inv(o: [T; 3], d: [T; 3], inv: [T; 3], dims: [usize; 3], t_enter: T, t_exit: T) -> Self {
         let zero = T::zero();

@@ -674,7 +674,8 @@ mod x86 {
         let one = _mm512_set1_pd(1.0);
         let inf = _mm512_set1_pd(f64::INFINITY);
         let hi = dims.map(|n| _mm512_set1_pd((n - 1) as f64));
-        // `box_interval_inv` per lane: the lanes that meet the box, and the interval.
+        // `box_interval` per lane (its reciprocals given): the lanes that meet the box, and the
+        // interval.
         let slab = |o: &[__m512d; 3], d: &[__m512d; 3], inv: &[__m512d; 3]| {
             let (mut t0, mut t1) = (zero, inf);
             let mut meet: u8 = 0xff;
@@ -703,7 +704,7 @@ mod x86 {
                 }
             }
             let ld = |j: usize| _mm512_loadu_pd(w[j].as_ptr());
-            // `grid_origin`, `grid_direction`: (o_w − origin) / spacing, d_w · (1/|d_w|) / spacing.
+            // `to_grid`: (o_w − origin) / spacing, d_w · (1/|d_w|) / spacing.
             let mut o = [0, 1, 2]
                 .map(|a| _mm512_div_pd(_mm512_sub_pd(ld(a), _mm512_set1_pd(origin[a])), _mm512_set1_pd(spacing[a])));
             let dw = [ld(3), ld(4), ld(5)];
@@ -713,7 +714,7 @@ mod x86 {
             );
             let inv_len = _mm512_div_pd(one, _mm512_sqrt_pd(dot));
             let d = [0, 1, 2].map(|a| _mm512_div_pd(_mm512_mul_pd(dw[a], inv_len), _mm512_set1_pd(spacing[a])));
-            // `recip`: 0 where d is ±0.
+            // `traversal::recip`: 0 where d is ±0; the box intervals divide by the same.
             let inv = d.map(|x| _mm512_maskz_mov_pd(!_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(x, zero), _mm512_div_pd(one, x)));
             let (meet, t_enter, _) = slab(&o, &d, &inv);
             let moved = meet & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t_enter, zero);
