@@ -319,7 +319,8 @@ impl<'a> VectorSplit<'a> {
     /// Integrates a group of world rays (origin, direction), writing each one's premultiplied
     /// RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
-        debug_assert!(available());
+        // The intrinsics below rely on it (a cached feature test, once per group).
+        assert!(available(), "the vector path needs AVX-512 F and DQ");
         assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
@@ -340,8 +341,7 @@ impl<'a> VectorSplit<'a> {
                 *o = [0.0; 4];
             }
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (`trace` is only called where
-            // `available` holds).
+            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
             unsafe {
                 x86::walk_rays(self.origin, self.spacing, self.dims, rays, tr);
             }
@@ -353,8 +353,7 @@ impl<'a> VectorSplit<'a> {
             let strides = self.mask.strides();
             s.lanes.clear();
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (`available`, asserted by `front_end`
-            // before any walk; `trace` is only called where it holds).
+            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
             unsafe {
                 x86::start_lanes(&s.rays, self.dims, strides, &mut s.lanes);
             }
