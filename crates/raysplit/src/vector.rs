@@ -1016,26 +1016,79 @@ mod x86 {
     #[derive(Clone, Copy)]
     struct I<const N: usize>([__m512i; N]);
 
-    macro_rules! lanewise {
-        ($($name:ident => $intr:ident),*) => {$(
-            #[inline(always)]
-            unsafe fn $name(self, o: Self) -> Self {
-                let mut r = self;
-                for b in 0..N {
-                    r.0[b] = $intr(self.0[b], o.0[b]);
+    /// The operations [`F`] and [`I`] share, each the intrinsic on each register: the binary
+    /// `ops`, `splat`, `cmp` (`self OP o` per lane), `select` (`a` in the lanes of `m`, `self`
+    /// elsewhere), `keep` (`self` in the lanes of `m`, zero elsewhere), `load` and `store`.
+    macro_rules! lanes {
+        ($t:ident, $e:ty, $zero:ident, $set1:ident, $cmp:ident, $mov:ident, $movz:ident, $load:ident,
+         $store:ident; $($name:ident => $intr:ident),*) => {
+            impl<const N: usize> $t<N> {
+                $(
+                    #[inline(always)]
+                    unsafe fn $name(self, o: Self) -> Self {
+                        let mut r = self;
+                        for b in 0..N {
+                            r.0[b] = $intr(self.0[b], o.0[b]);
+                        }
+                        r
+                    }
+                )*
+                #[inline(always)]
+                unsafe fn splat(x: $e) -> Self {
+                    $t([$set1(x); N])
                 }
-                r
+                #[inline(always)]
+                unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
+                    let mut m = 0;
+                    for b in 0..N {
+                        m |= M::from($cmp::<OP>(self.0[b], o.0[b])) << (8 * b);
+                    }
+                    m
+                }
+                #[inline(always)]
+                unsafe fn select(self, m: M, a: Self) -> Self {
+                    let mut r = self;
+                    for b in 0..N {
+                        r.0[b] = $mov(self.0[b], part(m, b), a.0[b]);
+                    }
+                    r
+                }
+                #[inline(always)]
+                unsafe fn keep(self, m: M) -> Self {
+                    let mut r = self;
+                    for b in 0..N {
+                        r.0[b] = $movz(part(m, b), self.0[b]);
+                    }
+                    r
+                }
+                #[inline(always)]
+                unsafe fn load(p: &[$e; MAX_LANES]) -> Self {
+                    let mut r = $t([$zero(); N]);
+                    for b in 0..N {
+                        r.0[b] = $load(p.as_ptr().add(8 * b));
+                    }
+                    r
+                }
+                #[inline(always)]
+                unsafe fn store(self, p: &mut [$e; MAX_LANES]) {
+                    for b in 0..N {
+                        $store(p.as_mut_ptr().add(8 * b), self.0[b]);
+                    }
+                }
             }
-        )*};
+        };
     }
 
+    lanes!(F, f64, _mm512_setzero_pd, _mm512_set1_pd, _mm512_cmp_pd_mask, _mm512_mask_mov_pd,
+        _mm512_maskz_mov_pd, _mm512_loadu_pd, _mm512_storeu_pd;
+        add => _mm512_add_pd, sub => _mm512_sub_pd, mul => _mm512_mul_pd, div => _mm512_div_pd,
+        min => _mm512_min_pd, max => _mm512_max_pd);
+    // `cmp` takes `_MM_CMPINT_*` here.
+    lanes!(I, i64, _mm512_setzero_si512, _mm512_set1_epi64, _mm512_cmp_epi64_mask, _mm512_mask_mov_epi64,
+        _mm512_maskz_mov_epi64, _mm512_loadu_epi64, _mm512_storeu_epi64;
+        add => _mm512_add_epi64, sub => _mm512_sub_epi64, max => _mm512_max_epi64);
+
     impl<const N: usize> F<N> {
-        lanewise!(add => _mm512_add_pd, sub => _mm512_sub_pd, mul => _mm512_mul_pd, div => _mm512_div_pd,
-            min => _mm512_min_pd, max => _mm512_max_pd);
-        #[inline(always)]
-        unsafe fn splat(x: f64) -> Self {
-            F([_mm512_set1_pd(x); N])
-        }
         #[inline(always)]
         unsafe fn abs(self) -> Self {
             let mut r = self;
@@ -1044,98 +1097,10 @@ mod x86 {
             }
             r
         }
-        /// `self OP o` per lane.
-        #[inline(always)]
-        unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
-            let mut m = 0;
-            for b in 0..N {
-                m |= M::from(_mm512_cmp_pd_mask::<OP>(self.0[b], o.0[b])) << (8 * b);
-            }
-            m
-        }
-        /// `a` in the lanes of `m`, `self` elsewhere.
-        #[inline(always)]
-        unsafe fn select(self, m: M, a: Self) -> Self {
-            let mut r = self;
-            for b in 0..N {
-                r.0[b] = _mm512_mask_mov_pd(self.0[b], part(m, b), a.0[b]);
-            }
-            r
-        }
-        /// `self` in the lanes of `m`, zero elsewhere.
-        #[inline(always)]
-        unsafe fn keep(self, m: M) -> Self {
-            let mut r = self;
-            for b in 0..N {
-                r.0[b] = _mm512_maskz_mov_pd(part(m, b), self.0[b]);
-            }
-            r
-        }
-        #[inline(always)]
-        unsafe fn load(p: &[f64; MAX_LANES]) -> Self {
-            let mut r = F([_mm512_setzero_pd(); N]);
-            for b in 0..N {
-                r.0[b] = _mm512_loadu_pd(p.as_ptr().add(8 * b));
-            }
-            r
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: &mut [f64; MAX_LANES]) {
-            for b in 0..N {
-                _mm512_storeu_pd(p.as_mut_ptr().add(8 * b), self.0[b]);
-            }
-        }
         #[inline(always)]
         unsafe fn store_masked(self, p: &mut [f64; MAX_LANES], m: M) {
             for b in 0..N {
                 _mm512_mask_storeu_pd(p.as_mut_ptr().add(8 * b), part(m, b), self.0[b]);
-            }
-        }
-    }
-
-    impl<const N: usize> I<N> {
-        lanewise!(add => _mm512_add_epi64, sub => _mm512_sub_epi64, max => _mm512_max_epi64);
-        #[inline(always)]
-        unsafe fn splat(x: i64) -> Self {
-            I([_mm512_set1_epi64(x); N])
-        }
-        /// `self OP o` per lane (`_MM_CMPINT_*`).
-        #[inline(always)]
-        unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
-            let mut m = 0;
-            for b in 0..N {
-                m |= M::from(_mm512_cmp_epi64_mask::<OP>(self.0[b], o.0[b])) << (8 * b);
-            }
-            m
-        }
-        #[inline(always)]
-        unsafe fn select(self, m: M, a: Self) -> Self {
-            let mut r = self;
-            for b in 0..N {
-                r.0[b] = _mm512_mask_mov_epi64(self.0[b], part(m, b), a.0[b]);
-            }
-            r
-        }
-        #[inline(always)]
-        unsafe fn keep(self, m: M) -> Self {
-            let mut r = self;
-            for b in 0..N {
-                r.0[b] = _mm512_maskz_mov_epi64(part(m, b), self.0[b]);
-            }
-            r
-        }
-        #[inline(always)]
-        unsafe fn load(p: &[i64; MAX_LANES]) -> Self {
-            let mut r = I([_mm512_setzero_si512(); N]);
-            for b in 0..N {
-                r.0[b] = _mm512_loadu_epi64(p.as_ptr().add(8 * b));
-            }
-            r
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: &mut [i64; MAX_LANES]) {
-            for b in 0..N {
-                _mm512_storeu_epi64(p.as_mut_ptr().add(8 * b), self.0[b]);
             }
         }
     }
