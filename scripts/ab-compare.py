@@ -8,7 +8,8 @@ whether their images are identical.
 OLD.so and NEW.so are copies of ``raysplit/_raysplit.abi3.so`` from two installs (copy the file
 out of site-packages after each ``pip install --force-reinstall --no-deps .``). SCENE is
 ``narrow`` (Marschner–Lobb 128³ → 512², peaks of width 0.002; the default), ``wide`` (width
-0.05), ``ct`` (``examples/ct_head.json`` at 960×540) or ``mri`` (``examples/mri_colin27.json``
+0.05), ``far`` (narrow, the camera 50 bounding radii away: few rays meet the volume, so it
+times the rays' setup), ``ct`` (``examples/ct_head.json`` at 960×540) or ``mri`` (``examples/mri_colin27.json``
 at 512², the 1 mm Colin27); the scans must lie beside the checkout, as the scene files name them; split adaptive ε = 1e-3 throughout. RUNS defaults to 15, THREADS to 1.
 """
 
@@ -40,10 +41,12 @@ def scene(m, name: str):
         path, size = {"ct": ("ct_head.json", (960, 540)), "mri": ("mri_colin27.json", (512, 512))}[name]
         vol, tf, cam, _ = m.load_scene(str(ROOT / "examples" / path), size=size)
         return vol, tf, cam
-    width = {"narrow": 0.002, "wide": 0.05}[name]
+    width = {"narrow": 0.002, "wide": 0.05, "far": 0.002}[name]
     vol = m.marschner_lobb(128)
     tf = m.TransferFunction.peaks([0.25, 0.5, 0.75], width, 2.0 / width, COLORS)
-    return vol, tf, m.Camera.orbit(vol, yaw=30, pitch=25, width=512, height=512)
+    # `far`: the camera 50 radii away, so few rays meet the volume and the time is the setup's.
+    distance = 50.0 if name == "far" else None
+    return vol, tf, m.Camera.orbit(vol, yaw=30, pitch=25, width=512, height=512, distance=distance)
 
 
 def main() -> None:
@@ -56,7 +59,7 @@ def main() -> None:
         threads = int(sys.argv[5]) if len(sys.argv) > 5 else 1
     except ValueError:
         sys.exit(f"RUNS and THREADS must be whole numbers\n{__doc__}")
-    if name not in ("narrow", "wide", "ct", "mri") or runs < 1 or threads < 1:
+    if name not in ("narrow", "wide", "far", "ct", "mri") or runs < 1 or threads < 1:
         sys.exit(__doc__)
     for path in (old, new):
         if not Path(path).is_file():
