@@ -110,16 +110,43 @@ pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
     }
 }
 
-/// One cell a ray integrates: its cubic, length and value range, and the ray (in the tile).
-/// Laid out as C does (the back end's lanes gather its fields by offset: `cubic` at f64 1).
-#[derive(Debug, Clone, Copy)]
-#[repr(C)]
-struct Piece {
-    ray: u32,
-    cubic: [f64; 4],
-    len: f64,
-    lo: f64,
-    hi: f64,
+/// The cells rays integrate, struct of arrays: each one's ray (in the tile), cubic, length
+/// and value range. The range test stores eight at a time (compressed), the back end's lanes
+/// gather each field by index.
+#[derive(Default)]
+struct Pieces {
+    ray: Vec<u32>,
+    /// `cubic[0..4]`, `len`, `lo`, `hi`.
+    f: [Vec<f64>; 7],
+    /// Pieces held (the arrays are longer: a store writes eight).
+    n: usize,
+}
+
+/// One piece: ray, cubic, length, value range.
+type Piece = (u32, [f64; 4], f64, f64, f64);
+
+impl Pieces {
+    fn clear(&mut self) {
+        self.n = 0;
+    }
+
+    /// Room for `more` pieces, and the overhang of a store of eight past the last.
+    fn reserve(&mut self, more: usize) {
+        let need = self.n + more + 8;
+        if self.ray.len() < need {
+            let len = need.max(2 * self.ray.len());
+            self.ray.resize(len, 0);
+            for f in &mut self.f {
+                f.resize(len, 0.0);
+            }
+        }
+    }
+
+    fn get(&self, j: usize) -> Piece {
+        assert!(j < self.n);
+        let f = |k: usize| self.f[k][j];
+        (self.ray[j], [f(0), f(1), f(2), f(3)], f(4), f(5), f(6))
+    }
 }
 
 /// A tile's clipped rays, struct of arrays (the lanes gather from them).
@@ -167,6 +194,8 @@ struct Queue {
     cell: [Vec<i64>; 3],
     t0: Vec<f64>,
     t1: Vec<f64>,
+    /// Each cell's cubic, between the range test's two passes.
+    cubic: [Vec<f64>; 4],
     n: usize,
 }
 
@@ -181,7 +210,7 @@ impl Queue {
     fn new() -> Self {
         let v = || vec![0; QUEUE + 16];
         let f = || vec![0.0; QUEUE + 16];
-        Queue { ray: v(), cell: [v(), v(), v()], t0: f(), t1: f(), n: 0 }
+        Queue { ray: v(), cell: [v(), v(), v()], t0: f(), t1: f(), cubic: [f(), f(), f(), f()], n: 0 }
     }
 }
 
@@ -225,7 +254,7 @@ impl Lane {
 struct Scratch {
     rays: TileRays,
     queue: Queue,
-    pieces: Vec<Piece>,
+    pieces: Pieces,
     /// Each ray's walk between rounds.
     lanes: Vec<Lane>,
     /// The rays the next round walks on, and those a round stopped before their exit.
@@ -327,7 +356,7 @@ impl<'a> VectorSplit<'a> {
             let s = s.get_or_insert_with(|| Scratch {
                 rays: TileRays::default(),
                 queue: Queue::new(),
-                pieces: Vec::new(),
+                pieces: Pieces::default(),
                 lanes: Vec::new(),
                 jobs: Vec::new(),
                 resumed: Vec::new(),
@@ -372,8 +401,9 @@ impl<'a> VectorSplit<'a> {
                     // Each ray's pieces together, in ray order (a counting sort), for its lane.
                     s.starts.clear();
                     s.starts.resize(n + 1, 0);
-                    for p in &s.pieces {
-                        s.starts[p.ray as usize + 1] += 1;
+                    let rays = &s.pieces.ray[..s.pieces.n];
+                    for &r in rays {
+                        s.starts[r as usize + 1] += 1;
                     }
                     for r in 0..n {
                         s.starts[r + 1] += s.starts[r];
@@ -385,9 +415,9 @@ impl<'a> VectorSplit<'a> {
                         }
                     }
                     s.order.clear();
-                    s.order.resize(s.pieces.len(), 0);
-                    for (j, p) in s.pieces.iter().enumerate() {
-                        let at = &mut s.starts[p.ray as usize];
+                    s.order.resize(rays.len(), 0);
+                    for (j, &r) in rays.iter().enumerate() {
+                        let at = &mut s.starts[r as usize];
                         s.order[*at as usize] = j as u32;
                         *at += 1;
                     }
@@ -404,8 +434,9 @@ impl<'a> VectorSplit<'a> {
                     // Each piece to its ray's integrator as it comes: the pieces hold each ray's
                     // in ray order (other rays' between them), and a ray's integral depends on
                     // its own alone, so no grouping by ray is needed.
-                    for p in &s.pieces {
-                        integ[p.ray as usize].feed(self.tf, self.params, std::iter::once((p.cubic, p.len, p.lo, p.hi)));
+                    for j in 0..s.pieces.n {
+                        let (r, cubic, len, lo, hi) = s.pieces.get(j);
+                        integ[r as usize].feed(self.tf, self.params, std::iter::once((cubic, len, lo, hi)));
                     }
                 }
                 s.jobs.clear();
@@ -436,7 +467,7 @@ impl<'a> VectorSplit<'a> {
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
-    /// the range test, with their cubics, pushed onto `pieces` (each ray's in ray order, rays
+    /// the range test, with their cubics, appended to `pieces` (each ray's in ray order, rays
     /// interleaved); rays stopped after `round` cells (`ROUND`; tests take fewer) go to
     /// `resumed`, their walks kept.
     #[allow(clippy::too_many_arguments)]
@@ -446,7 +477,7 @@ impl<'a> VectorSplit<'a> {
         jobs: &[u32],
         lanes: &mut [Lane],
         queue: &mut Queue,
-        pieces: &mut Vec<Piece>,
+        pieces: &mut Pieces,
         resumed: &mut Vec<u32>,
         round: i64,
     ) {
@@ -465,7 +496,7 @@ impl<'a> VectorSplit<'a> {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Lane, Piece, Queue, TfLanes, TileRays, VectorSplit, Voxels, QUEUE};
+    use super::{Lane, Pieces, Queue, TfLanes, TileRays, VectorSplit, Voxels, QUEUE};
     use crate::integrate::SplitRay;
     use std::arch::x86_64::*;
 
@@ -494,7 +525,7 @@ mod x86 {
         jobs: &[u32],
         saved: &mut [Lane],
         q: &mut Queue,
-        pieces: &mut Vec<Piece>,
+        pieces: &mut Pieces,
         resumed: &mut Vec<u32>,
         round: i64,
     ) {
@@ -887,10 +918,10 @@ mod x86 {
     }
 
     /// Tests the queued cells eight at a time (`cells` in integrate.rs: the cubic from the
-    /// entry point, its range on the piece, the TF's emptiness on that range) and pushes those
-    /// that pass; empties the queue.
+    /// entry point, its range on the piece, the TF's emptiness on that range) and appends those
+    /// that pass to `pieces`; empties the queue.
     #[target_feature(enable = "avx2,avx512f,avx512dq")]
-    unsafe fn test_cells(v: &VectorSplit<'_>, rays: &TileRays, q: &mut Queue, pieces: &mut Vec<Piece>) {
+    unsafe fn test_cells(v: &VectorSplit<'_>, rays: &TileRays, q: &mut Queue, pieces: &mut Pieces) {
         let [nx, ny, _] = v.dims;
         let (sy, sz) = (nx as i64, (nx * ny) as i64);
         let corner = [0, 1, sy, sy + 1, sz, sz + 1, sz + sy, sz + sy + 1];
@@ -902,6 +933,8 @@ mod x86 {
         let margin16 = _mm512_set1_pd(16.0 * f64::EPSILON);
         let (nxv, nyv) = (_mm512_set1_epi64(nx as i64), _mm512_set1_epi64(ny as i64));
         let support = &v.tf.support;
+        // Each cell gives at most one piece; the stores below write eight from `pieces.n`.
+        pieces.reserve(q.n);
         let mut k = 0;
         while k < q.n {
             let valid: u8 = if q.n - k >= 8 { 0xff } else { (1u8 << (q.n - k)) - 1 };
@@ -909,8 +942,7 @@ mod x86 {
             let ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd(valid, s.as_ptr().add(k));
             let ray = _mm512_min_epi64(_mm512_max_epi64(ld_i(&q.ray), zero_i), max_ray);
             let cell = [ld_i(&q.cell[0]), ld_i(&q.cell[1]), ld_i(&q.cell[2])];
-            let (t0, t1) = (ld_f(&q.t0), ld_f(&q.t1));
-            let len = _mm512_sub_pd(t1, t0);
+            let t0 = ld_f(&q.t0);
             // The cell-local entry point, clamped to [0, 1]³ (`.max(0).min(1)`).
             let mut p = [zero; 3];
             let mut d = [zero; 3];
@@ -946,6 +978,22 @@ mod x86 {
             let c1 = _mm512_add_pd(_mm512_add_pd(f0[1], _mm512_mul_pd(p[2], h[1])), _mm512_mul_pd(d[2], h[0]));
             let c2 = _mm512_add_pd(_mm512_add_pd(f0[2], _mm512_mul_pd(p[2], h[2])), _mm512_mul_pd(d[2], h[1]));
             let c3 = _mm512_mul_pd(d[2], h[2]);
+            for (j, x) in [c0, c1, c2, c3].into_iter().enumerate() {
+                _mm512_storeu_pd(q.cubic[j].as_mut_ptr().add(k), x);
+            }
+            k += 8;
+        }
+        // Second pass: each cell's range on its piece and the TF's emptiness there. One pass
+        // doing both measured 6–9 % slower (README, "Eleventh round"): a cell's chain of
+        // gathers and arithmetic is long, and a shorter loop lets more cells be in flight.
+        let mut k = 0;
+        while k < q.n {
+            let valid: u8 = if q.n - k >= 8 { 0xff } else { (1u8 << (q.n - k)) - 1 };
+            let ld_i = |s: &Vec<i64>| _mm512_maskz_loadu_epi64(valid, s.as_ptr().add(k));
+            let ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd(valid, s.as_ptr().add(k));
+            let ray = _mm512_min_epi64(_mm512_max_epi64(ld_i(&q.ray), zero_i), max_ray);
+            let len = _mm512_sub_pd(ld_f(&q.t1), ld_f(&q.t0));
+            let [c0, c1, c2, c3] = [0, 1, 2, 3].map(|j| ld_f(&q.cubic[j]));
             // `cubic_range`, operation for operation.
             let a1 = _mm512_mul_pd(c1, len);
             let a2 = _mm512_mul_pd(_mm512_mul_pd(c2, len), len);
@@ -975,24 +1023,16 @@ mod x86 {
                 }
                 meets |= !ends_before & starts_by;
             }
+            // The passing lanes, compressed, stored at the end of `pieces` (whichever lanes
+            // pass: no branch on how many).
             let pass = meets & valid;
-            if pass != 0 {
-                let mut r = [0i64; 8];
-                _mm512_storeu_epi64(r.as_mut_ptr(), _mm512_maskz_compress_epi64(pass, ray));
-                let mut f = [[0f64; 8]; 7];
-                for (j, x) in [c0, c1, c2, c3, len, lo, hi].into_iter().enumerate() {
-                    _mm512_storeu_pd(f[j].as_mut_ptr(), _mm512_maskz_compress_pd(pass, x));
-                }
-                for j in 0..pass.count_ones() as usize {
-                    pieces.push(Piece {
-                        ray: r[j] as u32,
-                        cubic: [f[0][j], f[1][j], f[2][j], f[3][j]],
-                        len: f[4][j],
-                        lo: f[5][j],
-                        hi: f[6][j],
-                    });
-                }
+            let at = pieces.n;
+            let r = _mm512_cvtepi64_epi32(_mm512_maskz_compress_epi64(pass, ray));
+            _mm256_storeu_si256(pieces.ray.as_mut_ptr().add(at).cast(), r);
+            for (f, x) in pieces.f.iter_mut().zip([c0, c1, c2, c3, len, lo, hi]) {
+                _mm512_storeu_pd(f.as_mut_ptr().add(at), _mm512_maskz_compress_pd(pass, x));
             }
+            pieces.n = at + pass.count_ones() as usize;
             k += 8;
         }
         q.n = 0;
@@ -1258,7 +1298,7 @@ mod x86 {
     pub(super) unsafe fn back_end<const N: usize>(
         v: &VectorSplit<'_>,
         tl: &TfLanes,
-        pieces: &[Piece],
+        pieces: &Pieces,
         order: &[u32],
         groups: &[(u32, u32, u32)],
         integ: &mut [SplitRay<'_, f64>],
@@ -1266,7 +1306,8 @@ mod x86 {
         let Some(first) = groups.first() else { return };
         assert!((1..=MAX_LANES / 8).contains(&N));
         assert!(groups.iter().all(|&(r, s, e)| s < e && e as usize <= order.len() && (r as usize) < integ.len()));
-        debug_assert!(order.iter().all(|&j| (j as usize) < pieces.len()));
+        debug_assert!(order.iter().all(|&j| (j as usize) < pieces.n));
+        assert!(pieces.f.iter().all(|f| f.len() >= pieces.n) && pieces.ray.len() >= pieces.n);
         let budget = integ[first.0 as usize].budget;
         let budgeted = !budget.inv_cost.is_empty();
         let share = F::<N>::splat(budget.share);
@@ -1322,7 +1363,6 @@ mod x86 {
                 load!(l);
             }
         }
-        let base = pieces.as_ptr().cast::<f64>();
         while live != 0 {
             // Each live lane's next piece (`pos` is within `order` in live lanes).
             let pos_v = I::<N>::load(&pos);
@@ -1334,18 +1374,22 @@ mod x86 {
                     pos_v.0[b],
                     order.as_ptr().cast(),
                 );
-                pv.0[b] = _mm512_slli_epi64::<3>(_mm512_cvtepu32_epi64(at));
+                pv.0[b] = _mm512_cvtepu32_epi64(at);
             }
-            let field = |f: i64| {
+            let field = |f: usize| {
                 let mut r = zero;
                 for b in 0..N {
-                    let at = _mm512_add_epi64(pv.0[b], _mm512_set1_epi64(f));
-                    r.0[b] = _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), part(live, b), at, base);
+                    r.0[b] = _mm512_mask_i64gather_pd::<8>(
+                        _mm512_setzero_pd(),
+                        part(live, b),
+                        pv.0[b],
+                        pieces.f[f].as_ptr(),
+                    );
                 }
                 r
             };
-            let c = [field(1), field(2), field(3), field(4)];
-            let (len, plo, phi) = (field(5), field(6), field(7));
+            let c = [field(0), field(1), field(2), field(3)];
+            let (len, plo, phi) = (field(4), field(5), field(6));
             let mut m = live;
             // Lanes whose ray terminated in the scalar `feed`.
             let mut ended: M = 0;
@@ -1660,7 +1704,7 @@ mod tests {
         let strides = mask.strides();
         let mut lanes: Vec<Lane> = (0..rays.t0.len()).map(|i| Lane::start(&rays, i, dims, strides)).collect();
         let mut jobs: Vec<u32> = (0..rays.t0.len() as u32).collect();
-        let (mut pieces, mut queue, mut rounds) = (Vec::new(), Queue::new(), 0);
+        let (mut pieces, mut queue, mut rounds) = (Pieces::default(), Queue::new(), 0);
         while !jobs.is_empty() {
             let mut resumed = Vec::new();
             // Short rounds (this volume's rays queue fewer cells than `ROUND`).
@@ -1681,10 +1725,10 @@ mod tests {
             let want: Vec<_> = cells(grid, Some(es), &ray, |lo, hi| table.empty_on(lo, hi))
                 .map(|c| (c.cubic, c.len, c.lo, c.hi).map_bits())
                 .collect();
-            let got: Vec<_> = pieces
-                .iter()
-                .filter(|p| p.ray as usize == r)
-                .map(|p| (p.cubic, p.len, p.lo, p.hi).map_bits())
+            let got: Vec<_> = (0..pieces.n)
+                .map(|j| pieces.get(j))
+                .filter(|p| p.0 as usize == r)
+                .map(|(_, cubic, len, lo, hi)| (cubic, len, lo, hi).map_bits())
                 .collect();
             assert_eq!(got, want, "{:?} voxels, ray {r}", S::DTYPE);
             total += want.len();
