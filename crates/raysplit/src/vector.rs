@@ -536,6 +536,7 @@ mod x86 {
         let zero_i = _mm512_setzero_si512();
         let one_i = _mm512_set1_epi64(1);
         let c63 = _mm512_set1_epi64(63);
+        let lane_ids = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
         let zd = _mm512_setzero_pd();
         let (mut o, mut inv, mut t_next) = ([zd; 3], [zd; 3], [zd; 3]);
         // A cell index past the box on axis a is -1 or `last_cell[a] + 1`: as unsigned, both are
@@ -631,12 +632,17 @@ mod x86 {
                 let take = active & !empty & long;
                 if take != 0 {
                     let k = q.n;
-                    _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, ray));
+                    // The taken lanes' indices, compressed once; each field is then permuted by
+                    // them (one instruction each, where a compress is two).
+                    let idx = _mm512_maskz_compress_epi64(take, lane_ids);
+                    let pick = |x: __m512i| _mm512_permutexvar_epi64(idx, x);
+                    let pick_pd = |x: __m512d| _mm512_permutexvar_pd(idx, x);
+                    _mm512_storeu_epi64(q.ray.as_mut_ptr().add(k), pick(ray));
                     for a in 0..3 {
-                        _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), _mm512_maskz_compress_epi64(take, cell[a]));
+                        _mm512_storeu_epi64(q.cell[a].as_mut_ptr().add(k), pick(cell[a]));
                     }
-                    _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t_cur));
-                    _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), _mm512_maskz_compress_pd(take, t1));
+                    _mm512_storeu_pd(q.t0.as_mut_ptr().add(k), pick_pd(t_cur));
+                    _mm512_storeu_pd(q.t1.as_mut_ptr().add(k), pick_pd(t1));
                     q.n = k + take.count_ones() as usize;
                     queued = _mm512_mask_add_epi64(queued, take, queued, one_i);
                 }
@@ -933,6 +939,7 @@ mod x86 {
         let margin16 = _mm512_set1_pd(16.0 * f64::EPSILON);
         let (nxv, nyv) = (_mm512_set1_epi64(nx as i64), _mm512_set1_epi64(ny as i64));
         let support = &v.tf.support;
+        let lane_ids = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
         // Each cell gives at most one piece; the stores below write eight from `pieces.n`.
         pieces.reserve(q.n);
         let mut k = 0;
@@ -1027,10 +1034,12 @@ mod x86 {
             // pass: no branch on how many).
             let pass = meets & valid;
             let at = pieces.n;
-            let r = _mm512_cvtepi64_epi32(_mm512_maskz_compress_epi64(pass, ray));
+            // The passing lanes' indices compressed once, each field permuted by them.
+            let idx = _mm512_maskz_compress_epi64(pass, lane_ids);
+            let r = _mm512_cvtepi64_epi32(_mm512_permutexvar_epi64(idx, ray));
             _mm256_storeu_si256(pieces.ray.as_mut_ptr().add(at).cast(), r);
             for (f, x) in pieces.f.iter_mut().zip([c0, c1, c2, c3, len, lo, hi]) {
-                _mm512_storeu_pd(f.as_mut_ptr().add(at), _mm512_maskz_compress_pd(pass, x));
+                _mm512_storeu_pd(f.as_mut_ptr().add(at), _mm512_permutexvar_pd(idx, x));
             }
             pieces.n = at + pass.count_ones() as usize;
             k += 8;
