@@ -298,17 +298,37 @@ impl Image {
     }
 }
 
+/// Runs `f` in the global thread pool, or in one of `threads` threads. Pools of a given size
+/// are kept for later renders (the last [`KEPT_POOLS`] sizes asked for): starting one per
+/// render cost its threads' start and their scratch buffers' first use every time.
 fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
-    match threads {
-        None => Ok(f()),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .map_err(|e| invalid("threads", format!("{n}: could not start the thread pool: {e}")))?;
-            Ok(pool.install(f))
+    use std::sync::{Arc, Mutex};
+    const KEPT_POOLS: usize = 2;
+    static POOLS: Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());
+    let Some(n) = threads else { return Ok(f()) };
+    let kept = {
+        let pools = POOLS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        pools.iter().find(|(k, _)| *k == n).map(|(_, p)| Arc::clone(p))
+    };
+    let pool = match kept {
+        Some(p) => p,
+        None => {
+            let p = Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| invalid("threads", format!("{n}: could not start the thread pool: {e}")))?,
+            );
+            let mut pools = POOLS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            pools.retain(|(k, _)| *k != n);
+            pools.push((n, Arc::clone(&p)));
+            if pools.len() > KEPT_POOLS {
+                pools.remove(0);
+            }
+            p
         }
-    }
+    };
+    Ok(pool.install(f))
 }
 
 /// A ray source: world-space ray of item `i`.
