@@ -600,40 +600,58 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     let result = if let Some(w) = rays.image_width().filter(|&w| bands_pay(w)) {
         // An image goes by bands of TILE rows, each band tile by tile: neighbouring rays meet
         // the same cells, and a tile's rows follow each other while those cells' corners are
-        // still in cache (scanline order left them behind a whole image row earlier).
-        out.par_chunks_mut(TILE * w).enumerate().try_for_each(|(band, rows)| {
-            let first = band * TILE * w;
-            let n_rows = rows.len() / w;
-            // The vector path's world rays and results, reused by the band's tiles.
+        // still in cache (scanline order left them behind a whole image row earlier). The
+        // threads take a band's tiles four at a time, each such run its own task: with whole
+        // bands as tasks one of two threads waited 1 ms for the other in the median 512² render
+        // and up to 6 ms (of 55) in some (a band through the middle of the volume costs several
+        // times one through its edge); with runs, 0.4 ms and at most 0.8 ms (README, "Eleventh
+        // round").
+        const SPAN: usize = 4 * TILE;
+        let runs = w.div_ceil(SPAN);
+        let mut tasks: Vec<(usize, usize, Vec<&mut [O]>)> = Vec::with_capacity(runs * total.div_ceil(TILE * w));
+        for (band, rows) in out.chunks_mut(TILE * w).enumerate() {
+            let mut parts: Vec<Vec<&mut [O]>> = (0..runs).map(|_| Vec::with_capacity(TILE)).collect();
+            for row in rows.chunks_mut(w) {
+                for (part, piece) in parts.iter_mut().zip(row.chunks_mut(SPAN)) {
+                    part.push(piece);
+                }
+            }
+            tasks.extend(parts.into_iter().enumerate().map(|(run, rows)| (band, run * SPAN, rows)));
+        }
+        tasks.into_par_iter().with_max_len(1).try_for_each(|(band, x_start, mut rows)| {
+            let n_rows = rows.len();
+            let x_end = (x_start + SPAN).min(w);
+            // The vector path's world rays and results, reused by the run's tiles.
             let mut world = Vec::with_capacity(GROUP);
             let mut res = [[0f64; 4]; GROUP];
-            for x0 in (0..w).step_by(TILE) {
+            for x0 in (x_start..x_end).step_by(TILE) {
                 // Cancellation and progress per tile (≤ 256 rays), as for ray lists.
                 if cancelled() {
                     return Err(Error::Cancelled);
                 }
+                let x1 = (x0 + TILE).min(x_end);
                 counted(&mut || match &vector {
                     Some(v) => {
                         world.clear();
-                        rays.tile(band * TILE, band * TILE + n_rows, x0, (x0 + TILE).min(w), &mut world);
+                        rays.tile(band * TILE, band * TILE + n_rows, x0, x1, &mut world);
                         v.trace(&world, &mut res);
                         let mut k = 0;
-                        for row in rows.chunks_mut(w) {
-                            for slot in row.iter_mut().skip(x0).take(TILE) {
+                        for row in rows.iter_mut() {
+                            for slot in &mut row[x0 - x_start..x1 - x_start] {
                                 *slot = store(res[k].map(T::c));
                                 k += 1;
                             }
                         }
                     }
                     None => {
-                        for (r, row) in rows.chunks_mut(w).enumerate() {
-                            for (x, slot) in row.iter_mut().enumerate().skip(x0).take(TILE) {
-                                *slot = one(first + r * w + x);
+                        for (r, row) in rows.iter_mut().enumerate() {
+                            for (x, slot) in (x0..x1).zip(&mut row[x0 - x_start..x1 - x_start]) {
+                                *slot = one((band * TILE + r) * w + x);
                             }
                         }
                     }
                 });
-                finish(n_rows * TILE.min(w - x0));
+                finish(n_rows * (x1 - x0));
             }
             Ok(())
         })

@@ -171,13 +171,14 @@ fn identical_for_any_thread_count() {
 #[test]
 fn tiled_image_equals_the_same_rays_in_order() {
     // An image tall enough to go by bands of tiles gives, pixel for pixel, what the same rays
-    // give as a list (chunks in order), in both precisions and with and without the cell mask.
+    // give as a list (chunks in order), in both precisions and with and without the cell mask;
+    // wide enough for several runs of tiles per band, the last run and tile cut short.
     let vol = raysplit::marschner_lobb(20, 6.0, 0.25).unwrap();
     let tf = TransferFunction::peaks(&[0.3, 0.6], 0.01, &[200.0], &[[1.0, 0.5, 0.2]]).unwrap();
-    let cam = raysplit::Camera::orbit(vol.bounds(), 20.0, 25.0, None, 40.0, 45, 131).unwrap();
+    let cam = raysplit::Camera::orbit(vol.bounds(), 20.0, 25.0, None, 40.0, 141, 131).unwrap();
     let (mut o, mut d) = (vec![], vec![]);
     for y in 0..131 {
-        for x in 0..45 {
+        for x in 0..141 {
             let (a, b) = cam.ray(x, y);
             o.push(a);
             d.push(b);
