@@ -1030,18 +1030,20 @@ mod x86 {
                 }
                 meets |= !ends_before & starts_by;
             }
-            // The passing lanes, compressed, stored at the end of `pieces` (whichever lanes
-            // pass: no branch on how many).
+            // The passing lanes stored at the end of `pieces`, eight at a time (no loop over
+            // how many pass); a batch that passes none skips the stores.
             let pass = meets & valid;
-            let at = pieces.n;
-            // The passing lanes' indices compressed once, each field permuted by them.
-            let idx = _mm512_maskz_compress_epi64(pass, lane_ids);
-            let r = _mm512_cvtepi64_epi32(_mm512_permutexvar_epi64(idx, ray));
-            _mm256_storeu_si256(pieces.ray.as_mut_ptr().add(at).cast(), r);
-            for (f, x) in pieces.f.iter_mut().zip([c0, c1, c2, c3, len, lo, hi]) {
-                _mm512_storeu_pd(f.as_mut_ptr().add(at), _mm512_permutexvar_pd(idx, x));
+            if pass != 0 {
+                let at = pieces.n;
+                // The passing lanes' indices compressed once, each field permuted by them.
+                let idx = _mm512_maskz_compress_epi64(pass, lane_ids);
+                let r = _mm512_cvtepi64_epi32(_mm512_permutexvar_epi64(idx, ray));
+                _mm256_storeu_si256(pieces.ray.as_mut_ptr().add(at).cast(), r);
+                for (f, x) in pieces.f.iter_mut().zip([c0, c1, c2, c3, len, lo, hi]) {
+                    _mm512_storeu_pd(f.as_mut_ptr().add(at), _mm512_permutexvar_pd(idx, x));
+                }
+                pieces.n = at + pass.count_ones() as usize;
             }
-            pieces.n = at + pass.count_ones() as usize;
             k += 8;
         }
         q.n = 0;
