@@ -142,6 +142,7 @@ impl Pieces {
         }
     }
 
+    #[inline(always)]
     fn get(&self, j: usize) -> Piece {
         assert!(j < self.n);
         let f = |k: usize| self.f[k][j];
