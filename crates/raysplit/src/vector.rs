@@ -111,8 +111,8 @@ pub(crate) fn voxels<S: Voxel>(data: &[S]) -> Option<Voxels<'_>> {
 }
 
 /// The cells rays integrate, struct of arrays: each one's ray (in the tile), cubic, length
-/// and value range. The range test stores eight at a time (compressed), the back end's lanes
-/// gather each field by index.
+/// and value range. The range test stores eight at a time (the passing lanes moved to the
+/// front by a permute), the back end's lanes gather each field by index.
 #[derive(Default)]
 struct Pieces {
     ray: Vec<u32>,
@@ -943,12 +943,19 @@ mod x86 {
         let lane_ids = _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0);
         // Each cell gives at most one piece; the stores below write eight from `pieces.n`.
         pieces.reserve(q.n);
+        // The batch at `k`: its lanes (eight, or the queue's last few), masked loads from the
+        // queue, and its rays (clamped into `rays`).
+        macro_rules! batch {
+            ($k:ident, $valid:ident, $ld_i:ident, $ld_f:ident, $ray:ident) => {
+                let $valid: u8 = if q.n - $k >= 8 { 0xff } else { (1u8 << (q.n - $k)) - 1 };
+                let $ld_i = |s: &Vec<i64>| _mm512_maskz_loadu_epi64($valid, s.as_ptr().add($k));
+                let $ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd($valid, s.as_ptr().add($k));
+                let $ray = _mm512_min_epi64(_mm512_max_epi64($ld_i(&q.ray), zero_i), max_ray);
+            };
+        }
         let mut k = 0;
         while k < q.n {
-            let valid: u8 = if q.n - k >= 8 { 0xff } else { (1u8 << (q.n - k)) - 1 };
-            let ld_i = |s: &Vec<i64>| _mm512_maskz_loadu_epi64(valid, s.as_ptr().add(k));
-            let ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd(valid, s.as_ptr().add(k));
-            let ray = _mm512_min_epi64(_mm512_max_epi64(ld_i(&q.ray), zero_i), max_ray);
+            batch!(k, valid, ld_i, ld_f, ray);
             let cell = [ld_i(&q.cell[0]), ld_i(&q.cell[1]), ld_i(&q.cell[2])];
             let t0 = ld_f(&q.t0);
             // The cell-local entry point, clamped to [0, 1]³ (`.max(0).min(1)`).
@@ -996,10 +1003,7 @@ mod x86 {
         // gathers and arithmetic is long, and a shorter loop lets more cells be in flight.
         let mut k = 0;
         while k < q.n {
-            let valid: u8 = if q.n - k >= 8 { 0xff } else { (1u8 << (q.n - k)) - 1 };
-            let ld_i = |s: &Vec<i64>| _mm512_maskz_loadu_epi64(valid, s.as_ptr().add(k));
-            let ld_f = |s: &Vec<f64>| _mm512_maskz_loadu_pd(valid, s.as_ptr().add(k));
-            let ray = _mm512_min_epi64(_mm512_max_epi64(ld_i(&q.ray), zero_i), max_ray);
+            batch!(k, valid, _ld_i, ld_f, ray);
             let len = _mm512_sub_pd(ld_f(&q.t1), ld_f(&q.t0));
             let [c0, c1, c2, c3] = [0, 1, 2, 3].map(|j| ld_f(&q.cubic[j]));
             // `cubic_range`, operation for operation.
