@@ -1658,6 +1658,16 @@ mod tests {
     use crate::volume::Grid;
     use crate::TransferFunction;
 
+    /// A fixed pseudo-random sequence in [0, 1) from `seed` (the same recurrence as the other
+    /// modules' tests: reproducible, no dependency).
+    fn sequence(seed: f64) -> impl FnMut() -> f64 {
+        let mut x = seed;
+        move || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        }
+    }
+
     /// Each ray's pieces, cubic, length and range included, are those of the scalar `cells`
     /// bit for bit and in the same order (the image test sees only what reaches a pixel; a
     /// range off by its rounding margin would not show there).
@@ -1702,11 +1712,7 @@ mod tests {
         let params = crate::RenderOptions::default().params::<f64>(1.0);
         let v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, [0.0; 3], [1.0; 3], &table, &params);
         let mut rays = TileRays::default();
-        let mut x = 0.271_831_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            x
-        };
+        let mut next = sequence(0.271_831_f64);
         for i in 0..3000 {
             let o: [f64; 3] = std::array::from_fn(|a| next() * (dims[a] - 1) as f64);
             let mut d: [f64; 3] = std::array::from_fn(|_| next() - 0.5);
@@ -1761,11 +1767,7 @@ mod tests {
             eprintln!("no AVX-512 here: nothing to compare");
             return;
         }
-        let mut x = 0.377_014_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            x
-        };
+        let mut next = sequence(0.377_014_f64);
         let (mut hit, mut missed) = (0, 0);
         for (dims, origin, spacing) in
             [([23, 17, 19], [0.0; 3], [1.0; 3]), ([9, 40, 5], [-3.0, 0.5, 2.0], [0.7, 0.013, 1.9])]
@@ -1840,11 +1842,7 @@ mod tests {
             eprintln!("no AVX-512 here: nothing to compare");
             return;
         }
-        let mut x = 0.618_034_f64;
-        let mut next = || {
-            x = (x * 9301.0 + 0.49297).fract();
-            x
-        };
+        let mut next = sequence(0.618_034_f64);
         // Whether `pass_entry` steps for this ray: the entry cell's first crossing lies before
         // the exit and at or before the entry.
         let steps_at_entry = |o: [f64; 3], d: [f64; 3], inv: [f64; 3], t0: f64, t1: f64, dims: [usize; 3]| {
