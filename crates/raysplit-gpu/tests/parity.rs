@@ -183,6 +183,74 @@ fn arbitrary_rays_match_the_reference() {
     assert!(err <= 1.2e-3, "max error {err:.3e}");
 }
 
+/// The box is closed on the GPU too: rays in each face (along both other axes), along each edge
+/// and starting on a face agree with the CPU reference (which `box_faces.rs` checks against an
+/// independent integrator), on a grid whose faces' world positions round off the face.
+#[test]
+fn rays_on_the_boundary_match_the_reference() {
+    let Some(g) = gpu() else { return };
+    let data: Vec<f64> = {
+        let mut rng = Rng(17);
+        (0..9 * 3 * 4).map(|_| rng.uniform(0.0, 1.0)).collect()
+    };
+    // Spacing and origin for which (hi − origin)/spacing rounds above n − 1 on some axes.
+    let vol = Volume::new(
+        data,
+        [9, 3, 4],
+        [0.9015689971977806, 1.2318775351570506, 1.443151626717878],
+        [1.4953742872161815, 4.074217583459562, -0.32287012711253915],
+    )
+    .unwrap();
+    let tf = TransferFunction::new(
+        vec![0.0, 0.4, 1.0],
+        vec![0.2, 1.5, 0.6],
+        vec![[1.0, 0.2, 0.1], [0.3, 0.9, 0.2], [0.1, 0.3, 1.0]],
+    )
+    .unwrap();
+    let (lo, hi) = vol.bounds();
+    let mid: [f64; 3] = std::array::from_fn(|a| 0.5 * (lo[a] + hi[a]));
+    let (mut o, mut d) = (vec![], vec![]);
+    for a in 0..3 {
+        let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+        for face in [lo[a], hi[a]] {
+            for along in [b, c] {
+                let mut p = mid;
+                p[a] = face;
+                p[along] = lo[along] - 2.0;
+                let mut dir = [0.0; 3];
+                dir[along] = 1.0;
+                o.push(p);
+                d.push(dir);
+                // Starting on the face, along it.
+                let mut p = mid;
+                p[a] = face;
+                o.push(p);
+                d.push(dir.map(|x| -x));
+            }
+        }
+        for (eb, ec) in [(lo[b], lo[c]), (lo[b], hi[c]), (hi[b], lo[c]), (hi[b], hi[c])] {
+            let mut p = [0.0; 3];
+            p[a] = lo[a] - 1.0;
+            p[b] = eb;
+            p[c] = ec;
+            let mut dir = [0.0; 3];
+            dir[a] = 1.0;
+            o.push(p);
+            d.push(dir);
+        }
+    }
+    let ctrl = RenderControl::default();
+    let reference =
+        raysplit::integrate_rays(&vol, &tf, &o, &d, &opts(Method::Reference, Quadrature::Adaptive, 1e-3), &ctrl)
+            .unwrap();
+    assert!(reference.iter().all(|r| r[3] > 0.3), "every boundary ray crosses the volume: {reference:?}");
+    let got = g.integrate_rays(&vol, &tf, &o, &d, &opts(Method::Split, Quadrature::Adaptive, 1e-3), &ctrl).unwrap();
+    for (i, (x, y)) in got.iter().zip(&reference).enumerate() {
+        let err = (0..4).map(|c| (x[c] - y[c]).abs()).fold(0.0, f64::max);
+        assert!(err <= 1.2e-3, "boundary ray {i} ({:?} {:?}): {x:?}, reference {y:?}", o[i], d[i]);
+    }
+}
+
 /// The CPU's segments of one ray in f64, with the same bookkeeping the kernel records.
 fn cpu_segments(
     vol: &Volume,

@@ -431,7 +431,7 @@ pub fn grid_ray(
     o_w: [f64; 3],
     d_w: [f64; 3],
 ) -> ([f64; 3], [f64; 3], [f64; 3]) {
-    let (o, d, inv_len) = to_grid(origin, spacing, o_w, d_w);
+    let (o, d, inv_len) = to_grid(origin, spacing, dims, o_w, d_w);
     let o = match box_interval(o, d, dims) {
         Some((t_enter, _)) if t_enter > 0.0 => {
             std::array::from_fn(|a| (o[a] + t_enter * d[a]).clamp(0.0, (dims[a] - 1) as f64))
@@ -451,20 +451,46 @@ pub fn clipped_grid_ray(
     o_w: [f64; 3],
     d_w: [f64; 3],
 ) -> Option<([f64; 3], [f64; 3], f64)> {
-    let (o, d, _) = to_grid(origin, spacing, o_w, d_w);
+    let (o, d, _) = to_grid(origin, spacing, dims, o_w, d_w);
     let d = d.map(|x| if x == 0.0 { 0.0 } else { x });
     let (t0, t1) = box_interval(o, d, dims)?;
     Some((std::array::from_fn(|a| (o[a] + t0 * d[a]).clamp(0.0, (dims[a] - 1) as f64)), d, t1 - t0))
 }
 
 /// Origin and direction in grid units (`d` the unit world direction divided by the spacing)
-/// and the inverse length of `d_w`.
+/// and the inverse length of `d_w`. An origin coordinate within rounding of a face of the box
+/// ([`face_snap`]) is put on it.
 #[inline(always)]
-fn to_grid(origin: [f64; 3], spacing: [f64; 3], o_w: [f64; 3], d_w: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
+fn to_grid(
+    origin: [f64; 3],
+    spacing: [f64; 3],
+    dims: [usize; 3],
+    o_w: [f64; 3],
+    d_w: [f64; 3],
+) -> ([f64; 3], [f64; 3], f64) {
     let inv_len = 1.0 / norm(d_w);
-    let o: [f64; 3] = std::array::from_fn(|a| (o_w[a] - origin[a]) / spacing[a]);
+    let o: [f64; 3] =
+        std::array::from_fn(|a| face_snap((o_w[a] - origin[a]) / spacing[a], o_w[a], origin[a], spacing[a], dims[a]));
     let d: [f64; 3] = std::array::from_fn(|a| d_w[a] * inv_len / spacing[a]);
     (o, d, inv_len)
+}
+
+/// The grid coordinate `g = (x − origin)/spacing` of a world coordinate `x`, put exactly on the
+/// box face (0 or `n − 1`) when it lies within the rounding of that division and of the face's
+/// own world position `origin + (n − 1)·spacing` (at most `16·ε·((|x| + |origin|)/spacing + n − 1)`
+/// away). The box is closed: a ray in a face plane sees the values there, and without this a
+/// world point computed on the face lands a few ulps outside in about one case in twelve.
+#[inline(always)]
+pub(crate) fn face_snap(g: f64, x: f64, origin: f64, spacing: f64, n: usize) -> f64 {
+    let hi = (n - 1) as f64;
+    let tol = 16.0 * f64::EPSILON * ((x.abs() + origin.abs()) / spacing + hi);
+    if (g - hi).abs() <= tol {
+        hi
+    } else if g.abs() <= tol {
+        0.0
+    } else {
+        g
+    }
 }
 
 /// Checks a batch of world-space rays: as many directions as origins, finite origins, finite

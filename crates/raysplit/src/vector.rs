@@ -741,9 +741,17 @@ mod x86 {
                 }
             }
             let ld = |j: usize| _mm512_loadu_pd(w[j].as_ptr());
-            // `to_grid`: (o_w − origin) / spacing, d_w · (1/|d_w|) / spacing.
-            let mut o = [0, 1, 2]
-                .map(|a| _mm512_div_pd(_mm512_sub_pd(ld(a), _mm512_set1_pd(origin[a])), _mm512_set1_pd(spacing[a])));
+            // `to_grid`: (o_w − origin) / spacing put on a face within rounding (`face_snap`),
+            // d_w · (1/|d_w|) / spacing.
+            let mut o = [0, 1, 2].map(|a| {
+                let (x, org, s) = (ld(a), _mm512_set1_pd(origin[a]), _mm512_set1_pd(spacing[a]));
+                let g = _mm512_div_pd(_mm512_sub_pd(x, org), s);
+                let size = _mm512_add_pd(_mm512_div_pd(_mm512_add_pd(_mm512_abs_pd(x), _mm512_abs_pd(org)), s), hi[a]);
+                let tol = _mm512_mul_pd(_mm512_set1_pd(16.0 * f64::EPSILON), size);
+                let on_hi = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(_mm512_sub_pd(g, hi[a])), tol);
+                let on_lo = !on_hi & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(g), tol);
+                _mm512_mask_mov_pd(_mm512_mask_mov_pd(g, on_hi, hi[a]), on_lo, zero)
+            });
             let dw = [ld(3), ld(4), ld(5)];
             let dot = _mm512_add_pd(
                 _mm512_add_pd(_mm512_mul_pd(dw[0], dw[0]), _mm512_mul_pd(dw[1], dw[1])),
@@ -1760,7 +1768,8 @@ mod tests {
 
     /// `walk_rays` clips each world ray as `grid_ray` and `Ray::clip` do, bit for bit (and
     /// drops the same rays): rays from one eye and from many origins, inside and outside the
-    /// box, along axes and in planes (zero components of either sign), grazing and missing.
+    /// box, along axes and in planes (zero components of either sign), in the box's faces,
+    /// grazing and missing.
     #[test]
     fn world_rays_clip_as_the_scalar_path() {
         if !available() {
@@ -1790,6 +1799,14 @@ mod tests {
                 if i % 29 == 0 {
                     d = [0.0; 3];
                     d[i % 3] = if i % 2 == 0 { 2.5 } else { -0.3 };
+                }
+                let mut o = o;
+                if i % 11 == 0 {
+                    // In a face plane, its world position computed as `Volume::bounds` does
+                    // (the grid coordinate then lies within rounding of the face: snapped).
+                    let a = (i / 11) % 3;
+                    o[a] = if i % 2 == 0 { origin[a] + (dims[a] - 1) as f64 * spacing[a] } else { origin[a] };
+                    d[a] = 0.0;
                 }
                 if d == [0.0; 3] {
                     continue;
