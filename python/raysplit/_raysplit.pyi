@@ -14,9 +14,22 @@ Vec3: TypeAlias = Sequence[float]
 Bounds: TypeAlias = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 class Volume:
-    def __init__(self, data: npt.ArrayLike, *, spacing: Vec3 | None = ..., origin: Vec3 | None = ...) -> None: ...
+    def __init__(
+        self,
+        data: npt.ArrayLike,
+        *,
+        spacing: Vec3 | None = ...,
+        origin: Vec3 | None = ...,
+        nan_value: float | None = ...,
+    ) -> None: ...
     @staticmethod
-    def load(path: str | os.PathLike[str], *, spacing: Vec3 | None = ..., origin: Vec3 | None = ...) -> Volume: ...
+    def load(
+        path: str | os.PathLike[str],
+        *,
+        spacing: Vec3 | None = ...,
+        origin: Vec3 | None = ...,
+        nan_value: float | None = ...,
+    ) -> Volume: ...
     @property
     def data(self) -> np.ndarray: ...
     @property
@@ -29,6 +42,8 @@ class Volume:
     def dtype(self) -> str: ...
     @property
     def value_range(self) -> tuple[float, float]: ...
+    @property
+    def nan_count(self) -> int: ...
     @property
     def bounds(self) -> Bounds: ...
     @property

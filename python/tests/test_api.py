@@ -175,7 +175,9 @@ def test_srgb_and_save(tmp_path, peaks_tf):
     [
         (lambda: rs.Volume(np.zeros((2, 2))), "volume.data"),
         (lambda: rs.Volume(np.zeros((1, 2, 2))), "volume.shape"),
-        (lambda: rs.Volume(np.array([[[np.nan, 0], [0, 0]], [[0, 0], [0, 0]]])), "not finite"),
+        (lambda: rs.Volume(np.array([[[np.inf, 0], [0, 0]], [[0, 0], [0, 0]]])), "not finite"),
+        (lambda: rs.Volume(np.full((2, 2, 2), np.nan)), "all 8 values are NaN"),
+        (lambda: rs.Volume(np.zeros((2, 2, 2)), nan_value=float("nan")), "nan_value"),
         (lambda: rs.Volume(np.zeros((2, 2, 2), complex)), "volume.data"),
         (lambda: rs.Volume(np.zeros((2, 2, 2)), spacing=(1, 0, 1)), "volume.spacing"),
         (lambda: rs.Volume(np.zeros((2, 2, 2)), spacing=(1, 1)), "volume.spacing"),
@@ -309,3 +311,32 @@ def test_bad_mode_options(constant_scene, kw, match):
     vol, tf = constant_scene
     with pytest.raises(ValueError, match=match):
         rs.render(vol, tf, rs.Camera.orbit(vol, width=4, height=4), **kw)
+
+
+def test_nan_voxels_are_missing_data():
+    # NaN outside a "field of view" (as resampled scans carry): those cells are transparent, so
+    # a ray through the hole only sees nothing, and rendering the NaN volume equals rendering
+    # one whose NaN cells' values can never absorb.
+    rng = np.random.default_rng(4)
+    data = rng.uniform(0.2, 0.8, (8, 9, 10))
+    data[:, :, 6:] = np.nan
+    vol = rs.Volume(data)
+    assert vol.nan_count == 8 * 9 * 4
+    lo, hi = vol.value_range
+    assert 0.2 <= lo < hi <= 0.8
+    tf = rs.TransferFunction(density=[0, 1], absorption=[1.0, 1.0], color=[[1, 0.5, 0.2]] * 2)
+    # Along z through x = 7 (in the hole) and x = 2 (in the data).
+    rgba = rs.integrate_rays(vol, tf, [[7, 4, -1], [2, 4, -1]], [[0, 0, 1], [0, 0, 1]])
+    assert np.all(rgba[0] == 0)
+    # Constant σ = 1 over a length 7 in the data: α = 1 − e⁻⁷.
+    assert abs(rgba[1, 3] - (1 - np.exp(-7))) < 1e-9
+    # The cells from x = 5 to 6 touch the missing vertices at x = 6: a ray along x sees the
+    # cells up to x = 5.
+    rgba = rs.integrate_rays(vol, tf, [[-1, 4, 3]], [[1, 0, 0]])
+    assert abs(rgba[0, 3] - (1 - np.exp(-5))) < 1e-9
+    filled = rs.Volume(data, nan_value=0.5)
+    assert filled.nan_count == 0 and filled.copied
+    rgba = rs.integrate_rays(filled, tf, [[-1, 4, 3]], [[1, 0, 0]])
+    assert abs(rgba[0, 3] - (1 - np.exp(-9))) < 1e-9
+    img = rs.render(vol, tf, rs.Camera.orbit(vol, width=16, height=16))
+    assert np.isfinite(img).all() and img[..., 3].max() > 0.5

@@ -78,8 +78,13 @@ def test_file_errors(tmp_path):
         rs.Volume.load(bad)
     nan = tmp_path / "nan.npy"
     np.save(nan, np.full((2, 2, 2), np.nan))
-    with pytest.raises(ValueError, match="not finite"):
+    with pytest.raises(ValueError, match="all 8 values are NaN"):
         rs.Volume.load(nan)
+    holes = np.zeros((2, 2, 2))
+    holes[0, 0, 0] = np.nan
+    np.save(nan, holes)
+    assert rs.Volume.load(nan).nan_count == 1
+    assert rs.Volume.load(nan, nan_value=3.0).value_range == (0.0, 3.0)
     with pytest.raises(OSError, match="unknown volume format"):
         rs.Volume.load(tmp_path / "x.tif")
 
@@ -95,4 +100,26 @@ def test_render_real_ct_head_crop():
     ref = rs.render(vol, tf, cam, method="reference")
     img = rs.render(vol, tf, cam, tolerance=1e-3)
     assert ref[..., 3].max() > 0.05
+    assert rs.metrics.max_abs(img, ref) <= 1e-3
+
+
+def test_nan_in_nibabels_resampled_image():
+    # nibabel's own test image: resampled, NaN outside the original field of view. Our reader
+    # against nibabel's: the same NaN voxels and value range; the volume renders (missing data
+    # transparent), and `info` reports the count.
+    nib = pytest.importorskip("nibabel")
+    path = pathlib.Path(nib.__file__).parent / "tests" / "data" / "resampled_anat_moved.nii"
+    if not path.exists():
+        pytest.skip("nibabel installed without its test data")
+    theirs = np.asanyarray(nib.load(path).dataobj).astype(np.float64)
+    vol = rs.Volume.load(path)
+    assert vol.nan_count == int(np.isnan(theirs).sum()) > 100
+    assert vol.value_range == (np.nanmin(theirs), np.nanmax(theirs))
+    # nibabel's array is (I, J, K); ours (K, J, I).
+    np.testing.assert_array_equal(np.isnan(vol.data), np.isnan(theirs.transpose(2, 1, 0)))
+    lo, hi = vol.value_range
+    tf = rs.TransferFunction(density=[lo, hi], absorption=[0.0, 0.05], color=[[1, 1, 1]] * 2)
+    img = rs.render(vol, tf, rs.Camera.orbit(vol, width=32, height=32), tolerance=1e-3)
+    assert np.isfinite(img).all() and img[..., 3].max() > 0.1
+    ref = rs.render(vol, tf, rs.Camera.orbit(vol, width=32, height=32), method="reference")
     assert rs.metrics.max_abs(img, ref) <= 1e-3

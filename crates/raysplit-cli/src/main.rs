@@ -27,7 +27,8 @@ enum Command {
     /// Time methods against the f64 reference on Marschner–Lobb (a harness, not a test).
     /// `--report` runs the full evaluation harness instead (plots, CT Table 1, VTK peers).
     Bench(bench::BenchArgs),
-    /// Print a volume file's shape, dtype, spacing, origin, value range and histogram.
+    /// Print a volume file's shape, dtype, spacing, origin, value range, missing (NaN) voxels
+    /// and histogram.
     Info {
         /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .npy, .cvol, .dat, .json/.raw).
         file: PathBuf,
@@ -38,6 +39,9 @@ enum Command {
         input: PathBuf,
         /// Output file (.nrrd or .npy).
         output: PathBuf,
+        /// Replace NaN voxels (missing data) by this value.
+        #[arg(long, allow_negative_numbers = true)]
+        nan_value: Option<f64>,
     },
 }
 
@@ -175,6 +179,9 @@ struct RenderArgs {
     size: Option<(usize, usize)>,
     #[command(flatten)]
     method: MethodArgs,
+    /// Replace NaN voxels (missing data, by default transparent) by this value.
+    #[arg(long, allow_negative_numbers = true)]
+    nan_value: Option<f64>,
     /// cpu | gpu (split and stepping in f32 on a Vulkan/Metal/DX12 device).
     #[arg(long, default_value = "cpu")]
     backend: String,
@@ -208,6 +215,10 @@ fn render(args: &RenderArgs) -> Result<()> {
         format
     };
     let vol = scene.volume()?;
+    let vol = match args.nan_value {
+        Some(v) => vol.with_nan_value(v).context("--nan-value")?,
+        None => vol,
+    };
     let tf = scene.transfer_function()?;
     let cam = scene.camera(&vol, args.size)?;
     let opts = args.method.apply(scene.options()?)?;
@@ -277,6 +288,13 @@ fn info(file: &std::path::Path) -> Result<()> {
     writeln!(t, "origin:   ({}, {}, {})", o[0], o[1], o[2])?;
     writeln!(t, "bounds:   ({:.4}, {:.4}, {:.4}) – ({:.4}, {:.4}, {:.4})", b0[0], b0[1], b0[2], b1[0], b1[1], b1[2])?;
     writeln!(t, "range:    {lo} … {hi}")?;
+    let nan = vol.nan_count();
+    if nan > 0 {
+        let share = 100.0 * nan as f64 / vol_count(&vol) as f64;
+        writeln!(t, "missing:  {nan} NaN voxels ({share:.2} %; the cells they touch are transparent)")?;
+    } else {
+        writeln!(t, "missing:  none (no NaN voxels)")?;
+    }
     writeln!(t, "read in:  {secs:.3} s")?;
     writeln!(t, "histogram (16 bins):")?;
     for (i, (edge, count)) in histogram(&vol, 16).iter().enumerate() {
@@ -299,8 +317,12 @@ fn histogram(vol: &raysplit::Volume, bins: usize) -> Vec<(f64, usize)> {
     fn add<T: Voxel>(v: &[T], lo: f64, width: f64, counts: &mut [usize]) {
         let last = counts.len() - 1;
         for x in v {
+            let x = x.to_f64();
+            if x.is_nan() {
+                continue; // missing data
+            }
             #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let b = (((x.to_f64() - lo) / width) as usize).min(last);
+            let b = (((x - lo) / width) as usize).min(last);
             counts[b] += 1;
         }
     }
@@ -314,8 +336,12 @@ fn histogram(vol: &raysplit::Volume, bins: usize) -> Vec<(f64, usize)> {
     counts.into_iter().enumerate().map(|(i, c)| (lo + i as f64 * width, c)).collect()
 }
 
-fn convert(input: &std::path::Path, output: &std::path::Path) -> Result<()> {
+fn convert(input: &std::path::Path, output: &std::path::Path, nan_value: Option<f64>) -> Result<()> {
     let vol = raysplit_io::load_volume(input, None, None)?;
+    let vol = match nan_value {
+        Some(v) => vol.with_nan_value(v).context("--nan-value")?,
+        None => vol,
+    };
     raysplit_io::scene::save_volume(output, &vol)?;
     eprintln!("{} → {} ({:?}, {})", input.display(), output.display(), vol.shape(), vol.dtype().name());
     Ok(())
@@ -347,7 +373,7 @@ fn main() {
         Command::Render(a) => render(a),
         Command::Bench(a) => bench::run(a),
         Command::Info { file } => info(file),
-        Command::Convert { input, output } => convert(input, output),
+        Command::Convert { input, output, nan_value } => convert(input, output, *nan_value),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");

@@ -279,6 +279,13 @@ impl Gpu {
     /// exact in f32, f64 rounds). Errors name the limit a too-large volume exceeds.
     pub fn upload(&self, vol: &Volume) -> Result<GpuVolume> {
         let [nx, ny, nz] = vol.dims();
+        let (lo, hi) = vol.value_range();
+        if lo <= -1e38 || hi >= 3.4e38 {
+            return Err(unsupported(
+                "volume.data",
+                format!("values {lo:e} … {hi:e}: the GPU backend takes values in (−1e38, 3.4e38); use backend='cpu'"),
+            ));
+        }
         let max3d = self.limits.max_texture_dimension_3d as usize;
         for (axis, n) in [("x", nx), ("y", ny), ("z", nz)] {
             if n > max3d {
@@ -841,18 +848,29 @@ fn pack_rays(
         .collect()
 }
 
-/// Voxels `a..b` as f32.
+/// What a NaN voxel (missing data) becomes on the device: WGSL may assume there are no NaNs,
+/// so the kernels recognise missing data by a finite value far below any real data
+/// (`MISSING_BELOW` in the shader, −1e38): a cell with such a corner is transparent.
+pub const MISSING: f32 = -3.0e38;
+
+/// Voxels `a..b` as f32, NaN as [`MISSING`].
 fn to_f32(data: &VolumeData, a: usize, b: usize) -> Vec<f32> {
     fn conv<S: Voxel>(v: &[S]) -> Vec<f32> {
         v.iter().map(|x| x.to_real::<f32>()).collect()
     }
-    match data {
+    let mut out = match data {
         VolumeData::U8(v) => conv(&v.voxels()[a..b]),
         VolumeData::U16(v) => conv(&v.voxels()[a..b]),
         VolumeData::I16(v) => conv(&v.voxels()[a..b]),
         VolumeData::F32(v) => v.voxels()[a..b].to_vec(),
         VolumeData::F64(v) => conv(&v.voxels()[a..b]),
+    };
+    for x in &mut out {
+        if x.is_nan() {
+            *x = MISSING;
+        }
     }
+    out
 }
 
 #[cfg(test)]

@@ -289,13 +289,28 @@ fn trilinear(c: array<f32, 8>, f: vec3<f32>) -> f32 {
     return mix(mix(x00, x10, f.y), mix(x01, x11, f.y), f.z);
 }
 
-// Trilinear value at a grid-space point (clamped to the box).
-fn sample(p: vec3<f32>) -> f32 {
+// Missing data (NaN on the host) is uploaded as −3e38: WGSL may assume no NaN exists. A cell
+// with a corner at or below this is transparent.
+const MISSING_BELOW: f32 = -1e38;
+
+struct Sampled {
+    value: f32,
+    missing: bool,
+}
+
+// Trilinear value at a grid-space point (clamped to the box), and whether its cell has missing
+// data.
+fn sample(p: vec3<f32>) -> Sampled {
     let hi = vec3<f32>(P.dims.xyz) - 2.0;
     let x = max(p, vec3<f32>(0.0));
     let cell = min(floor(x), hi);
     let f = clamp(x - cell, vec3<f32>(0.0), vec3<f32>(1.0));
-    return trilinear(corners(vec3<i32>(cell)), f);
+    let c = corners(vec3<i32>(cell));
+    var lo = c[0];
+    for (var j = 1u; j < 8u; j++) {
+        lo = min(lo, c[j]);
+    }
+    return Sampled(trilinear(c, f), lo <= MISSING_BELOW);
 }
 
 // v(s) along the ray inside a cell (Parker et al. 1998, §6.2): p the cell-local entry point,
@@ -708,8 +723,8 @@ fn split_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 hi = max(hi, c[j]);
             }
             // The interpolant stays inside the corner range: σ = 0 there means no absorption
-            // and no emission, so skipping is exact (§6.3).
-            if empty_on(lo, hi, upper(lo)) {
+            // and no emission, so skipping is exact (§6.3). Missing data is transparent.
+            if lo <= MISSING_BELOW || empty_on(lo, hi, upper(lo)) {
                 continue;
             }
             let local = clamp(o + seg.t0 * d - vec3<f32>(seg.cell), vec3<f32>(0.0), vec3<f32>(1.0));
@@ -783,7 +798,11 @@ fn stepping_main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 t = f32(n_full) * step + 0.5 * rest;
                 dt = rest;
             }
-            let s = tf_eval(sample(o + t * d));
+            let v = sample(o + t * d);
+            if v.missing {
+                continue;
+            }
+            let s = tf_eval(v.value);
             if s.sigma == 0.0 {
                 continue;
             }

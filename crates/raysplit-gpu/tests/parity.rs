@@ -148,6 +148,32 @@ fn stepping_matches_cpu_stepping() {
     }
 }
 
+/// Missing data (NaN voxels) is transparent on the GPU as on the CPU: split against the CPU
+/// reference, stepping against CPU stepping, on a random grid with a NaN ball and scattered NaN.
+#[test]
+fn missing_data_matches_the_cpu() {
+    let Some(g) = gpu() else { return };
+    let (vol, tf) = random_scene(23, 14);
+    let n = 14;
+    let mut rng = Rng(3);
+    let data: Vec<f64> = (0..n * n * n)
+        .map(|i| {
+            let p = [(i % n) as f64, (i / n % n) as f64, (i / (n * n)) as f64];
+            let d2: f64 = p.iter().map(|x| (x - 6.0).powi(2)).sum();
+            if d2 < 12.0 || rng.uniform(0.0, 1.0) < 0.03 {
+                f64::NAN
+            } else {
+                vol.value(i % n, i / n % n, i / (n * n))
+            }
+        })
+        .collect();
+    let holes = Volume::new(data, vol.dims(), vol.spacing(), vol.origin()).unwrap();
+    assert!(holes.nan_count() > 50);
+    let cam = camera(&holes, 40, 60.0);
+    check_split("random 14³ with NaN", &holes, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
+    check_stepping(&g, "stepping with NaN", &holes, &tf, &cam, 0.25);
+}
+
 /// Rays given one by one (`integrate_rays`) agree with the same rays on the CPU; rays that miss
 /// the box or start inside it are handled like the CPU does.
 #[test]
@@ -259,8 +285,12 @@ fn cpu_segments(
     d_w: [f64; 3],
 ) -> Vec<(f64, f64, usize, f64, [f64; 3])> {
     match vol.data() {
-        raysplit::VolumeData::F64(b) => cpu_segments_in(vol, Grid { data: b.voxels(), dims: vol.dims() }, tf, o_w, d_w),
-        raysplit::VolumeData::F32(b) => cpu_segments_in(vol, Grid { data: b.voxels(), dims: vol.dims() }, tf, o_w, d_w),
+        raysplit::VolumeData::F64(b) => {
+            cpu_segments_in(vol, Grid { data: b.voxels(), dims: vol.dims(), nan: vol.nan_count() > 0 }, tf, o_w, d_w)
+        }
+        raysplit::VolumeData::F32(b) => {
+            cpu_segments_in(vol, Grid { data: b.voxels(), dims: vol.dims(), nan: vol.nan_count() > 0 }, tf, o_w, d_w)
+        }
         _ => panic!("float test volumes only"),
     }
 }

@@ -62,6 +62,8 @@ pub enum VolumeSpec {
         spacing: Option<[f64; 3]>,
         /// World position of vertex 0.
         origin: Option<[f64; 3]>,
+        /// Replaces NaN voxels (missing data, else transparent).
+        nan_value: Option<f64>,
     },
 }
 
@@ -268,9 +270,13 @@ impl Scene {
             VolumeSpec::MarschnerLobb { n, fm, alpha } => {
                 raysplit::marschner_lobb(*n, *fm, *alpha).map_err(core_err(Path::new("<scene volume>")))
             }
-            VolumeSpec::File { path, spacing, origin } => {
+            VolumeSpec::File { path, spacing, origin, nan_value } => {
                 let p = self.base_dir.join(path);
-                load_volume(&p, *spacing, *origin)
+                let vol = load_volume(&p, *spacing, *origin)?;
+                match nan_value {
+                    Some(v) => vol.with_nan_value(*v).map_err(core_err(&p)),
+                    None => Ok(vol),
+                }
             }
         }
     }

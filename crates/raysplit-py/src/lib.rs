@@ -99,12 +99,14 @@ fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) 
 
 /// A scalar volume: values at grid vertices, numpy shape (nz, ny, nx), x fastest.
 ///
-/// ``Volume(data, *, spacing=(1, 1, 1), origin=(0, 0, 0))``. ``data`` is any numeric array of
-/// 3 dimensions. C-contiguous arrays of uint8, uint16, int16, float32 or float64 in native
-/// byte order are used without a copy (the volume keeps a reference; do not modify the array
-/// while rendering). Other layouts are copied to C order; other dtypes are converted: bool →
-/// uint8, int8 → int16, float16 → float32, wider integers → float64.
-/// ``spacing`` and ``origin`` are given in (x, y, z) order.
+/// ``Volume(data, *, spacing=(1, 1, 1), origin=(0, 0, 0), nan_value=None)``. ``data`` is any
+/// numeric array of 3 dimensions. C-contiguous arrays of uint8, uint16, int16, float32 or
+/// float64 in native byte order are used without a copy (the volume keeps a reference; do not
+/// modify the array while rendering). Other layouts are copied to C order; other dtypes are
+/// converted: bool → uint8, int8 → int16, float16 → float32, wider integers → float64.
+/// ``spacing`` and ``origin`` are given in (x, y, z) order. NaN values are missing data: every
+/// cell with a NaN corner is transparent (``nan_count`` says how many there are), unless
+/// ``nan_value`` replaces them (a copy); ±inf is an error.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> v = rs.Volume(np.zeros((4, 5, 6), np.uint16), spacing=(1.0, 1.0, 2.0))
@@ -157,6 +159,19 @@ impl PyVolume {
         Ok(PyVolume { inner, array: array.unbind(), copied })
     }
 
+    /// This volume with NaN replaced by `value` (a copy when there are any).
+    fn replace_nan(self, py: Python<'_>, value: f64) -> PyResult<Self> {
+        if self.inner.nan_count() == 0 {
+            // Validates the value all the same.
+            self.inner.clone().with_nan_value(value).map_err(core_err)?;
+            return Ok(self);
+        }
+        let vol = py.detach(|| self.inner.clone().with_nan_value(value)).map_err(core_err)?;
+        let mut out = PyVolume::from_core(py, vol)?;
+        out.copied = true;
+        Ok(out)
+    }
+
     /// Hands a core volume's memory to numpy (no copy when the core owns it alone).
     pub(crate) fn from_core(py: Python<'_>, vol: raysplit::Volume) -> PyResult<Self> {
         let [nz, ny, nx] = vol.shape();
@@ -191,12 +206,13 @@ fn triple(field: &str, v: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
 #[pymethods]
 impl PyVolume {
     #[new]
-    #[pyo3(signature = (data, *, spacing=None, origin=None))]
+    #[pyo3(signature = (data, *, spacing=None, origin=None, nan_value=None))]
     fn new(
         py: Python<'_>,
         data: &Bound<'_, PyAny>,
         spacing: Option<&Bound<'_, PyAny>>,
         origin: Option<&Bound<'_, PyAny>>,
+        nan_value: Option<f64>,
     ) -> PyResult<Self> {
         let np = py.import("numpy")?;
         let arr = if data.hasattr("dtype")? { data.clone() } else { np.call_method1("asarray", (data,))? };
@@ -213,22 +229,38 @@ impl PyVolume {
         let copied = !conv.is(&arr);
         let spacing = spacing.map(|s| triple("volume.spacing", s)).transpose()?.unwrap_or([1.0; 3]);
         let origin = origin.map(|s| triple("volume.origin", s)).transpose()?.unwrap_or([0.0; 3]);
-        PyVolume::from_array(conv, spacing, origin, copied)
+        let vol = PyVolume::from_array(conv, spacing, origin, copied)?;
+        match nan_value {
+            Some(v) => vol.replace_nan(py, v),
+            None => Ok(vol),
+        }
     }
 
-    /// Loads a volume file (by extension: ``.npy``). Spacing and origin override the file's.
+    /// Loads a volume file (by extension: NRRD, NIfTI, ``.npy``, raw + JSON, cvol, dat).
+    /// Spacing and origin override the file's; ``nan_value`` replaces NaN voxels.
     #[staticmethod]
-    #[pyo3(signature = (path, *, spacing=None, origin=None))]
+    #[pyo3(signature = (path, *, spacing=None, origin=None, nan_value=None))]
     fn load(
         py: Python<'_>,
         path: std::path::PathBuf,
         spacing: Option<&Bound<'_, PyAny>>,
         origin: Option<&Bound<'_, PyAny>>,
+        nan_value: Option<f64>,
     ) -> PyResult<Self> {
         let spacing = spacing.map(|s| triple("volume.spacing", s)).transpose()?;
         let origin = origin.map(|s| triple("volume.origin", s)).transpose()?;
         let vol = py.detach(|| raysplit_io::load_volume(&path, spacing, origin)).map_err(io_err)?;
+        let vol = match nan_value {
+            Some(v) => vol.with_nan_value(v).map_err(core_err)?,
+            None => vol,
+        };
         PyVolume::from_core(py, vol)
+    }
+
+    /// How many voxels are NaN (missing data: the cells they touch are transparent).
+    #[getter]
+    fn nan_count(&self) -> usize {
+        self.inner.nan_count()
     }
 
     /// The values as a read-only numpy array of the native dtype, shape (nz, ny, nx).
@@ -261,7 +293,7 @@ impl PyVolume {
     fn dtype(&self) -> &'static str {
         self.inner.dtype().name()
     }
-    /// (min, max) of the values.
+    /// (min, max) of the values that are not NaN.
     #[getter]
     fn value_range(&self) -> (f64, f64) {
         self.inner.value_range()

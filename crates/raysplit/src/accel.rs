@@ -158,6 +158,9 @@ impl CellMask {
                 }
             },
         );
+        if grid.nan {
+            nan_cells(grid, wpr, &mut cells);
+        }
         let mut far = cells.clone();
         // Along x, within each row.
         far.par_chunks_mut(wpr).for_each_init(Vec::new, |src, row| {
@@ -227,6 +230,32 @@ impl CellMask {
         let [s0, s1, s2] = self.strides();
         cell[0] * s0 + cell[1] * s1 + cell[2] * s2
     }
+}
+
+/// Sets the bit of every cell with a NaN corner (missing data: transparent) in `cells`, rows of
+/// `wpr` words per (y, z) cell row as in [`CellMask::build`].
+fn nan_cells<S: Voxel>(grid: &Grid<'_, S>, wpr: usize, cells: &mut [u64]) {
+    use rayon::prelude::*;
+    let [nx, ny, _] = grid.dims;
+    let cy = ny - 1;
+    let nan = |i: usize| grid.data[i].to_f64().is_nan();
+    cells.par_chunks_mut(wpr * cy).enumerate().for_each_init(
+        || vec![false; nx],
+        |cols, (k, slab)| {
+            for (j, words) in slab.chunks_mut(wpr).enumerate() {
+                // Per x: a NaN among the four vertices (j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1).
+                for (x, col) in cols.iter_mut().enumerate() {
+                    let at = |jj: usize, kk: usize| nan(x + nx * (jj + ny * kk));
+                    *col = at(j, k) || at(j + 1, k) || at(j, k + 1) || at(j + 1, k + 1);
+                }
+                for i in 0..nx - 1 {
+                    if cols[i] || cols[i + 1] {
+                        words[i / 64] |= 1 << (i % 64);
+                    }
+                }
+            }
+        },
+    );
 }
 
 /// Word `w` of the bit row `src` moved so that bit `i` holds the row's bit `i + shift` (bits
@@ -341,7 +370,7 @@ mod tests {
                     }
                 })
                 .collect();
-            let grid = Grid { data: &data[..], dims };
+            let grid = Grid { data: &data[..], dims, nan: false };
             // Empty where the range misses [420, 480]: a cell's full corner range decides.
             let test = |lo: f32, hi: f32| hi < 420.0 || lo > 480.0;
             // Blocks 1 and 6 along x (cells 8..16 and 48..56) given as empty.
@@ -393,6 +422,41 @@ mod tests {
     }
 
     #[test]
+    fn cell_mask_marks_cells_with_a_nan_corner_empty() {
+        // Rows longer than a word, scattered NaN vertices (on the faces too); the test itself
+        // calls nothing empty, so exactly the cells with a NaN corner are marked. The macro grid
+        // ignores NaN.
+        let dims = [70, 9, 6];
+        let mut x = 0.271_828_f64;
+        let data: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| {
+                x = (x * 9301.0 + 0.49297).fract();
+                if x < 0.01 {
+                    f32::NAN
+                } else {
+                    x as f32
+                }
+            })
+            .collect();
+        let grid = Grid { data: &data[..], dims, nan: true };
+        let blocks = vec![false; (0..3).map(|a| (dims[a] - 1).div_ceil(BLOCK)).product()];
+        let m = CellMask::build::<f64, _>(&grid, &blocks, |_, _| false);
+        let mut marked = 0;
+        for k in 0..dims[2] - 1 {
+            for j in 0..dims[1] - 1 {
+                for i in 0..dims[0] - 1 {
+                    let nan = grid.corners::<f64>([i, j, k]).iter().any(|c| c.is_nan());
+                    assert_eq!(m.get([i, j, k]), nan, "cell {i} {j} {k}");
+                    marked += usize::from(nan);
+                }
+            }
+        }
+        assert!(marked > 50, "{marked} cells with a NaN corner");
+        let mg = MacroGrid::build(&grid);
+        assert!(mg.range.iter().all(|r| r.0.is_finite() && r.1.is_finite()), "NaN in the macro grid");
+    }
+
+    #[test]
     fn macro_grid_holds_each_blocks_vertex_range() {
         // Sides that are not multiples of the block, one of them a single block.
         let dims = [19, 6, 27];
@@ -403,7 +467,7 @@ mod tests {
                 (x * 200.0 - 100.0) as f32
             })
             .collect();
-        let grid = Grid { data: &data[..], dims };
+        let grid = Grid { data: &data[..], dims, nan: false };
         let mg = MacroGrid::build(&grid);
         assert_eq!(mg.bdims, [3, 1, 4]);
         for bk in 0..mg.bdims[2] {

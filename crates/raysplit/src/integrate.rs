@@ -722,6 +722,10 @@ pub fn cells<'a, T: Real, S: Voxel>(
         }
         let corners = grid.corners::<T>(seg.cell);
         if !masked {
+            // Missing data (a NaN corner) is transparent; a cell mask marks such cells empty.
+            if grid.nan && corners.iter().any(|c| c.is_nan()) {
+                return None;
+            }
             let (mut lo, mut hi) = (corners[0], corners[0]);
             for &c in &corners[1..] {
                 lo = fmin(lo, c);
@@ -875,6 +879,27 @@ fn stepping<T: Real, S: Voxel>(grid: &Grid<'_, S>, tf: &TfTable<T>, p: &RayParam
 mod tests {
     use super::*;
     use crate::volume::trilinear;
+
+    #[test]
+    fn cells_with_a_nan_corner_are_never_yielded() {
+        // A 5×3×3 grid along x whose vertex x = 2 is NaN in one corner row: cells 1 and 2 touch
+        // it. With a `skip` that accepts everything, only cells 0 and 3 come out, also where the
+        // NaN would make the corner and cubic ranges NaN rather than wide.
+        let dims = [5, 3, 3];
+        let mut data: Vec<f64> = (0..45).map(|i| f64::from(i) * 0.01).collect();
+        data[2 + 5 * (1 + 3)] = f64::NAN; // vertex (2, 1, 1)
+        for nan in [true, false] {
+            let grid = Grid { data: &data[..], dims, nan };
+            let ray = Ray::clip([-1.0, 0.5, 0.5], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], dims).unwrap_or_else(|| panic!());
+            let seen: Vec<[usize; 3]> = cells(&grid, None, &ray, |_: f64, _| false).map(|c| c.cell).collect();
+            if nan {
+                assert_eq!(seen, vec![[0, 0, 0], [3, 0, 0]]);
+            } else {
+                // Without the flag the integrators would meet NaN (what the flag prevents).
+                assert_eq!(seen.len(), 4, "{seen:?}");
+            }
+        }
+    }
 
     #[test]
     fn cubic_equals_trilinear() {

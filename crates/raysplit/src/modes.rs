@@ -265,16 +265,18 @@ pub fn preintegrated<T: Real, S: Voxel>(
     let n_full = (len / p.step).floor().to_usize().unwrap_or(0);
     let rest = len - T::c(n_full as f64) * p.step;
     let at = |t: T| grid.sample::<T>([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]]);
+    // A step with an end in missing data (a NaN cell) is transparent.
+    let missing = |a: T, b: T| a.is_nan() || b.is_nan();
     let mut acc = Composite::new();
     let mut vf = at(t_enter);
     for i in 0..=n_full {
         let (t1, step_rgba) = if i < n_full {
             let t1 = t_enter + T::c((i + 1) as f64) * p.step;
             let vb = at(t1);
-            (Some((t1, vb)), table.lookup(vf, vb))
+            (Some((t1, vb)), if missing(vf, vb) { [zero; 4] } else { table.lookup(vf, vb) })
         } else if rest > zero {
             let vb = at(t_exit);
-            (None, linear_step(tf, vf, vb, rest, p, p.quad_tolerance))
+            (None, if missing(vf, vb) { [zero; 4] } else { linear_step(tf, vf, vb, rest, p, p.quad_tolerance) })
         } else {
             break;
         };
@@ -358,7 +360,8 @@ pub fn scale_invariant_stepping<T: Real, S: Voxel>(
         let t1 = if i < n_full { t_enter + T::c((i + 1) as f64) * p.step } else { t_exit };
         let vb = at(t1);
         let (sigma, c) = tf.eval((vf + vb) * T::c(0.5));
-        let alpha = (sigma * (vb - vf).abs()).opacity();
+        // A step with an end in missing data (a NaN cell) is transparent.
+        let alpha = if vf.is_nan() || vb.is_nan() { T::zero() } else { (sigma * (vb - vf).abs()).opacity() };
         acc.sample(c, alpha);
         vf = vb;
         if acc.trans < p.ert {

@@ -524,7 +524,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     out: &mut [O],
     store: impl Fn([T; 4]) -> O + Sync,
 ) -> Result<()> {
-    let grid = Grid { data, dims: vol.dims() };
+    let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<T> = tf.table();
     let params: RayParams<T> = opts.params(vol.min_spacing());
     let (vmin, vmax) = vol.value_range();

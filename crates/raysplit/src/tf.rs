@@ -387,9 +387,12 @@ impl<T: Real> TfTable<T> {
         }
     }
 
-    /// σ and c at value `v` (scaled σ).
+    /// σ and c at value `v` (scaled σ); NaN (missing data) is transparent: σ = 0.
     #[inline(always)]
     pub fn eval(&self, v: T) -> (T, [T; 3]) {
+        if v.is_nan() {
+            return (T::zero(), [T::zero(); 3]);
+        }
         let k = self.upper(v);
         let iv = &self.intervals[k];
         let x = if k == 0 || k == self.d.len() { T::zero() } else { v - iv.d0 };

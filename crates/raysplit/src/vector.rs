@@ -1702,11 +1702,11 @@ mod tests {
             let d = points.iter().map(|p| (p - shift) * scale).collect();
             TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5; 3]; 5]).unwrap()
         };
-        let total = compare(&Grid { data: &f32s[..], dims }, &tf(1.0, 0.0))
-            + compare(&Grid { data: &f64s[..], dims }, &tf(1.0, 0.0))
-            + compare(&Grid { data: &i16s[..], dims }, &tf(65000.0, 0.5))
-            + compare(&Grid { data: &u16s[..], dims }, &tf(65535.0, 0.0))
-            + compare(&Grid { data: &u8s[..], dims }, &tf(255.0, 0.0));
+        let total = compare(&Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(&Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(&Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
+            + compare(&Grid { data: &u16s[..], dims, nan: false }, &tf(65535.0, 0.0))
+            + compare(&Grid { data: &u8s[..], dims, nan: false }, &tf(255.0, 0.0));
         assert!(total > 20_000, "only {total} pieces: the comparison is too thin");
     }
 

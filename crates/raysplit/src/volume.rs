@@ -159,6 +159,8 @@ pub struct Grid<'a, S> {
     pub data: &'a [S],
     /// Vertices per axis `[nx, ny, nz]`.
     pub dims: [usize; 3],
+    /// Whether some voxels are NaN: then cells with a NaN corner are skipped as empty.
+    pub nan: bool,
 }
 
 impl<S: Voxel> Grid<'_, S> {
@@ -233,6 +235,8 @@ pub struct Volume {
     spacing: [f64; 3],
     origin: [f64; 3],
     range: (f64, f64),
+    /// Voxels that are NaN (missing data: the cells they touch are transparent).
+    nan_count: usize,
     macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
     /// The last cell mask built, and the work renders without one have done.
     cell_mask: Arc<std::sync::Mutex<MaskCache>>,
@@ -246,29 +250,49 @@ impl std::fmt::Debug for Volume {
             .field("spacing", &self.spacing)
             .field("origin", &self.origin)
             .field("range", &self.range)
+            .field("nan_count", &self.nan_count)
             .finish()
     }
 }
 
-fn scan<S: Voxel>(v: &[S]) -> Result<(f64, f64)> {
+/// The value range over the voxels that are not NaN, and how many are NaN (missing data,
+/// DESIGN §12). ±∞ is an error.
+fn scan<S: Voxel>(v: &[S]) -> Result<(f64, f64, usize)> {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
+    let mut nan = 0usize;
     for (i, x) in v.iter().enumerate() {
         let x = x.to_f64();
+        if x.is_nan() {
+            nan += 1;
+            continue;
+        }
         if !x.is_finite() {
-            return Err(invalid("volume.data", format!("value {x:?} at flat index {i} is not finite")));
+            return Err(invalid(
+                "volume.data",
+                format!("value {x:?} at flat index {i} is not finite (NaN marks missing data; ±inf is refused)"),
+            ));
         }
         lo = lo.min(x);
         hi = hi.max(x);
     }
-    Ok((lo, hi))
+    if nan == v.len() {
+        return Err(invalid("volume.data", format!("all {nan} values are NaN: there is no data to render")));
+    }
+    Ok((lo, hi, nan))
+}
+
+/// A copy of `v` with NaN replaced by `value`.
+fn replace_nan<S: Voxel>(v: &[S], value: S) -> Vec<S> {
+    v.iter().map(|&x| if x.to_f64().is_nan() { value } else { x }).collect()
 }
 
 impl Volume {
     /// A volume of `dims = [nx, ny, nz]` vertices (x fastest in `data`).
     ///
-    /// Every axis needs at least 2 vertices (a box of non-zero size); all values must be
-    /// finite; spacing positive and finite; origin finite.
+    /// Every axis needs at least 2 vertices (a box of non-zero size); values must be finite or
+    /// NaN (missing data: every cell with a NaN corner is transparent, DESIGN §12), not all
+    /// NaN; spacing positive and finite; origin finite.
     pub fn new(data: impl Into<VolumeData>, dims: [usize; 3], spacing: [f64; 3], origin: [f64; 3]) -> Result<Self> {
         let data = data.into();
         for (a, &n) in dims.iter().enumerate() {
@@ -301,14 +325,48 @@ impl Volume {
         if origin.iter().any(|s| !s.is_finite()) {
             return Err(invalid("volume.origin", format!("{origin:?}: each must be finite")));
         }
-        let range = match &data {
+        let (lo, hi, nan_count) = match &data {
             VolumeData::U8(b) => scan(b.voxels())?,
             VolumeData::U16(b) => scan(b.voxels())?,
             VolumeData::I16(b) => scan(b.voxels())?,
             VolumeData::F32(b) => scan(b.voxels())?,
             VolumeData::F64(b) => scan(b.voxels())?,
         };
-        Ok(Volume { data, dims, spacing, origin, range, macro_grid: Arc::default(), cell_mask: Arc::default() })
+        Ok(Volume {
+            data,
+            dims,
+            spacing,
+            origin,
+            range: (lo, hi),
+            nan_count,
+            macro_grid: Arc::default(),
+            cell_mask: Arc::default(),
+        })
+    }
+
+    /// The volume with its NaN voxels replaced by `value` (finite, and representable in the
+    /// storage dtype): a copy of the data when there are any, else the volume itself.
+    pub fn with_nan_value(self, value: f64) -> Result<Self> {
+        if !value.is_finite() {
+            return Err(invalid("volume.nan_value", format!("{value:?}: must be finite")));
+        }
+        if self.nan_count == 0 {
+            return Ok(self);
+        }
+        let data: VolumeData = match &self.data {
+            VolumeData::F32(b) => {
+                #[allow(clippy::cast_possible_truncation)]
+                let v = value as f32;
+                if !v.is_finite() {
+                    return Err(invalid("volume.nan_value", format!("{value}: out of float32 range")));
+                }
+                replace_nan(b.voxels(), v).into()
+            }
+            VolumeData::F64(b) => replace_nan(b.voxels(), value).into(),
+            // Integer storage holds no NaN.
+            _ => return Ok(self),
+        };
+        Volume::new(data, self.dims, self.spacing, self.origin)
     }
 
     /// The storage.
@@ -319,13 +377,13 @@ impl Volume {
     pub fn macro_grid(&self) -> &crate::accel::MacroGrid {
         self.macro_grid.get_or_init(|| {
             use crate::accel::MacroGrid;
-            let dims = self.dims;
+            let (dims, nan) = (self.dims, self.nan_count > 0);
             match &self.data {
-                VolumeData::U8(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
-                VolumeData::U16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
-                VolumeData::I16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
-                VolumeData::F32(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
-                VolumeData::F64(b) => MacroGrid::build(&Grid { data: b.voxels(), dims }),
+                VolumeData::U8(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
+                VolumeData::U16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
+                VolumeData::I16(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
+                VolumeData::F32(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
+                VolumeData::F64(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
             }
         })
     }
@@ -407,9 +465,13 @@ impl Volume {
     pub fn origin(&self) -> [f64; 3] {
         self.origin
     }
-    /// (min, max) of the values.
+    /// (min, max) of the values that are not NaN.
     pub fn value_range(&self) -> (f64, f64) {
         self.range
+    }
+    /// How many voxels are NaN (missing data).
+    pub fn nan_count(&self) -> usize {
+        self.nan_count
     }
     /// The world box `(lower, upper)` from vertex 0 to vertex n−1.
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
@@ -509,7 +571,7 @@ mod tests {
         let e = Volume::new(vec![0u8; 4], [2, 2, 1], [1.0; 3], [0.0; 3]).unwrap_err();
         assert!(e.to_string().contains("volume.shape"), "{e}");
         let mut d = vec![0f32; 8];
-        d[3] = f32::NAN;
+        d[3] = f32::NEG_INFINITY;
         let e = Volume::new(d, [2, 2, 2], [1.0; 3], [0.0; 3]).unwrap_err();
         assert!(e.to_string().contains("flat index 3"), "{e}");
         let e = Volume::new(vec![0u8; 8], [2, 2, 2], [1.0, 0.0, 1.0], [0.0; 3]).unwrap_err();
@@ -520,7 +582,7 @@ mod tests {
     fn corners_and_sample() {
         let data: Vec<u16> = (0..27).collect();
         let v = Volume::new(data.clone(), [3, 3, 3], [1.0; 3], [0.0; 3]).unwrap();
-        let g = Grid { data: &data[..], dims: v.dims() };
+        let g = Grid { data: &data[..], dims: v.dims(), nan: false };
         let c: [f64; 8] = g.corners([1, 1, 1]);
         assert_eq!(c, [13.0, 14.0, 16.0, 17.0, 22.0, 23.0, 25.0, 26.0]);
         // Linear data: trilinear is exact everywhere.

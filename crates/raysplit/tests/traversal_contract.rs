@@ -41,7 +41,7 @@ fn check<T: Real>(o: [f64; 3], d: [f64; 3], dims: [usize; 3], data: &[f32]) -> R
     prop_assert!(!segs.is_empty());
     prop_assert_eq!(segs[0].t0, t0);
     prop_assert_eq!(segs[segs.len() - 1].t1, t1);
-    let grid = Grid { data, dims };
+    let grid = Grid { data, dims, nan: false };
     let eps = T::c(if T::EPS.to_f64() > 1e-10 { 1e-4 } else { 1e-10 });
     for (i, s) in segs.iter().enumerate() {
         prop_assert!(s.t1 >= s.t0);
