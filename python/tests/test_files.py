@@ -123,3 +123,19 @@ def test_nan_in_nibabels_resampled_image():
     assert np.isfinite(img).all() and img[..., 3].max() > 0.1
     ref = rs.render(vol, tf, rs.Camera.orbit(vol, width=32, height=32), method="reference")
     assert rs.metrics.max_abs(img, ref) <= 1e-3
+
+
+@pytest.mark.parametrize("encoding", ["bzip2", "gzip", "raw"])
+@pytest.mark.parametrize("detached", [False, True])
+def test_nrrd_written_by_pynrrd(tmp_path, encoding, detached):
+    # pynrrd as the peer writer: its bzip2 (and gzip, raw), attached and detached, read back
+    # value for value with its spacing.
+    nrrd = pytest.importorskip("nrrd")
+    rng = np.random.default_rng(9)
+    data = rng.normal(size=(6, 5, 4)).astype(np.float32)  # pynrrd index order (x, y, z)
+    path = tmp_path / ("v.nhdr" if detached else "v.nrrd")
+    header = {"encoding": encoding, "spacings": [0.5, 1.0, 2.0]}
+    nrrd.write(str(path), data, header, detached_header=detached)
+    vol = rs.Volume.load(path)
+    assert vol.shape == (4, 5, 6) and vol.spacing == (0.5, 1.0, 2.0)
+    np.testing.assert_array_equal(vol.data, data.T)

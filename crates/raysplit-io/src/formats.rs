@@ -110,7 +110,7 @@ pub fn read_raw_json(path: &Path) -> Result<Volume> {
     };
     let [nz, ny, nx] = s.shape;
     let dims = [nx, ny, nz];
-    let data = read_raw(&raw, s.header_offset, ty, dims, big)?;
+    let data = read_raw(&raw, s.header_offset, ty, dims, big).map_err(|e| e.via(path))?;
     Volume::new(data, dims, s.spacing, s.origin).map_err(invalid(path))
 }
 
@@ -195,6 +195,6 @@ pub fn read_dat(path: &Path) -> Result<Volume> {
     if !raw.exists() {
         return Err(IoError::format(path, "ObjectFileName", format!("the data file {} is missing", raw.display())));
     }
-    let data = read_raw(&raw, 0, ty, dims, false)?;
+    let data = read_raw(&raw, 0, ty, dims, false).map_err(|e| e.via(path))?;
     Volume::new(data, dims, thick, [0.0; 3]).map_err(invalid(path))
 }

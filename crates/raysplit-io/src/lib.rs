@@ -70,6 +70,26 @@ impl IoError {
     pub(crate) fn format(path: &std::path::Path, field: &str, reason: impl Into<String>) -> Self {
         IoError::Format { path: path.display().to_string(), field: field.to_string(), reason: reason.into() }
     }
+
+    /// An error about a header's data file (detached NRRD, raw + JSON, `.dat`, NIfTI `.hdr` +
+    /// `.img`) named as `header → data: …`: the user opened the header and may not know the
+    /// data file's name.
+    pub(crate) fn via(self, header: &std::path::Path) -> Self {
+        let prefix = |path: String| {
+            let h = header.display().to_string();
+            if path == h || path.starts_with(&format!("{h} → ")) {
+                path
+            } else {
+                format!("{h} → {path}")
+            }
+        };
+        match self {
+            IoError::Os { path, error } => IoError::Os { path: prefix(path), error },
+            IoError::Format { path, field, reason } => IoError::Format { path: prefix(path), field, reason },
+            IoError::Unsupported { path, reason } => IoError::Unsupported { path: prefix(path), reason },
+            IoError::Invalid { path, error } => IoError::Invalid { path: prefix(path), error },
+        }
+    }
 }
 
 /// Result with [`IoError`].

@@ -233,9 +233,12 @@ pub fn read(path: &Path) -> Result<Volume> {
         read_samples(path, &mut r, h.ty, n, h.big_endian)?
     } else {
         let img = image_path(path)?;
-        let mut ri = open(&img)?;
-        std::io::copy(&mut (&mut ri).take(h.vox_offset), &mut std::io::sink()).map_err(|e| IoError::os(&img, e))?;
-        read_samples(&img, &mut ri, h.ty, n, h.big_endian)?
+        let read_img = || -> Result<_> {
+            let mut ri = open(&img)?;
+            std::io::copy(&mut (&mut ri).take(h.vox_offset), &mut std::io::sink()).map_err(|e| IoError::os(&img, e))?;
+            read_samples(&img, &mut ri, h.ty, n, h.big_endian)
+        };
+        read_img().map_err(|e| e.via(path))?
     };
     let data = if h.slope != 0.0 && h.slope.is_finite() && h.inter.is_finite() && !(h.slope == 1.0 && h.inter == 0.0) {
         rescale(data, h.slope, h.inter)

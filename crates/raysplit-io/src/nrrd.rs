@@ -1,6 +1,6 @@
 //! NRRD (`.nrrd`, detached `.nhdr`): reader and writer, following the NRRD format spec
-//! (teem.sourceforge.net/nrrd/format.html). Supported: dimension 3; encodings raw, gzip and
-//! ascii; every scalar type name and alias; endianness; spacing from `space directions`
+//! (teem.sourceforge.net/nrrd/format.html). Supported: dimension 3; encodings raw, gzip,
+//! bzip2 and ascii; every scalar type name and alias; endianness; spacing from `space directions`
 //! (axis-aligned) or `spacings`; `space origin`; detached data (`data file`), `line skip`
 //! and `byte skip`. Comments (`#`) and `key:=value` pairs are skipped, unknown fields ignored.
 //! Orientation: spacing is the length of each axis' direction; a negative or permuted axis
@@ -76,7 +76,7 @@ pub struct Header {
     pub ty: Scalar,
     /// Sizes, x fastest.
     pub sizes: [usize; 3],
-    /// Encoding name (raw, gzip, ascii).
+    /// Encoding name (raw, gzip, bzip2, ascii).
     pub encoding: String,
     /// Big-endian data.
     pub big_endian: bool,
@@ -149,9 +149,7 @@ pub fn parse_header(path: &Path, r: &mut impl BufRead) -> Result<Header> {
         "raw" => "raw",
         "gzip" | "gz" => "gzip",
         "ascii" | "text" | "txt" => "ascii",
-        "bzip2" | "bz2" => {
-            return Err(IoError::format(path, "encoding", "bzip2 is not supported; re-save with gzip or raw encoding"))
-        }
+        "bzip2" | "bz2" => "bzip2",
         other => return Err(IoError::format(path, "encoding", format!("unknown encoding {other:?}"))),
     }
     .to_string();
@@ -264,6 +262,12 @@ fn read_data(path: &Path, h: &Header, mut r: Box<dyn BufRead + '_>) -> Result<Vo
             expect_end(path, &mut z)?;
             Ok(data)
         }
+        "bzip2" => {
+            let mut z = bzip2::bufread::MultiBzDecoder::new(r);
+            let data = read_samples(path, &mut z, h.ty, n, h.big_endian)?;
+            expect_end(path, &mut z)?;
+            Ok(data)
+        }
         _ => read_ascii(path, &mut r, h.ty, n),
     }
 }
@@ -295,9 +299,9 @@ pub fn read(path: &Path) -> Result<Volume> {
                 }
                 std::io::copy(&mut (&mut br).take(len - n), &mut std::io::sink()).map_err(|e| IoError::os(df, e))?;
                 let h0 = Header { byte_skip: 0, ..h.clone() };
-                read_data(df, &h0, Box::new(br))?
+                read_data(df, &h0, Box::new(br)).map_err(|e| e.via(path))?
             } else {
-                read_data(df, &h, Box::new(br))?
+                read_data(df, &h, Box::new(br)).map_err(|e| e.via(path))?
             }
         }
     };

@@ -245,6 +245,51 @@ fn nrrd_detached() {
     .unwrap();
     let e = err(&h3);
     assert!(e.contains("data file") && e.contains("missing.raw"), "{e}");
+    // A data file too short, or not what its encoding says: the error names the header the
+    // user opened, then the data file (`sizes_mismatch.nhdr → water.raw: …`).
+    std::fs::write(tmp("water.raw"), &le[..10]).unwrap();
+    let h4 = tmp("sizes_mismatch.nhdr");
+    std::fs::write(&h4, "NRRD0004\ntype: uint16\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: water.raw\n\n")
+        .unwrap();
+    let e = err(&h4);
+    assert!(e.contains("sizes_mismatch.nhdr → ") && e.contains("water.raw: ") && e.contains("truncated"), "{e}");
+    let h5 = tmp("gz_mismatch.nhdr");
+    std::fs::write(&h5, "NRRD0004\ntype: uint16\ndimension: 3\nsizes: 2 2 2\nencoding: gzip\ndata file: water.raw\n\n")
+        .unwrap();
+    let e = err(&h5);
+    assert!(e.contains("gz_mismatch.nhdr → ") && e.contains("water.raw"), "{e}");
+}
+
+#[test]
+fn nrrd_bzip2_attached_and_detached() {
+    // bzip2 (`bzip2` / `bz2`), as teem and pynrrd write it; also concatenated streams.
+    let bz = |bytes: &[u8]| {
+        let mut e = bzip2::write::BzEncoder::new(Vec::new(), bzip2::Compression::fast());
+        e.write_all(bytes).unwrap();
+        e.finish().unwrap()
+    };
+    let vals: Vec<f32> = (0..60).map(|i| i as f32 * 0.5 - 3.0).collect();
+    let le: Vec<u8> = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let want: Vec<f64> = vals.iter().map(|&v| f64::from(v)).collect();
+    for enc in ["bzip2", "bz2"] {
+        let p = tmp(&format!("var-{enc}.nrrd"));
+        let h = format!("NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nencoding: {enc}\n\n");
+        std::fs::write(&p, nrrd_bytes(&h, &bz(&le))).unwrap();
+        assert_eq!(values(&load_volume(&p, None, None).unwrap()), want, "{enc}");
+    }
+    let two = [bz(&le[..100]), bz(&le[100..])].concat();
+    std::fs::write(tmp("bz-data.raw.bz2"), two).unwrap();
+    let h = tmp("bz-detached.nhdr");
+    std::fs::write(
+        &h,
+        "NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nencoding: bzip2\ndata file: bz-data.raw.bz2\n\n",
+    )
+    .unwrap();
+    assert_eq!(values(&load_volume(&h, None, None).unwrap()), want);
+    // Truncated: an error naming the header and the data file.
+    std::fs::write(tmp("bz-data.raw.bz2"), &bz(&le)[..30]).unwrap();
+    let e = err(&h);
+    assert!(e.contains("bz-detached.nhdr → ") && e.contains("bz-data.raw.bz2"), "{e}");
 }
 
 /// A NIfTI-1 header written field by field from the specification.
@@ -306,6 +351,10 @@ fn nifti_variants() {
     std::fs::write(tmp("pair.hdr"), &h[..348]).unwrap();
     std::fs::write(tmp("pair.img"), &le).unwrap();
     assert_eq!(values(&load_volume(&tmp("pair.hdr"), None, None).unwrap()), values(&v));
+    // A short image file: named after the header the user opened.
+    std::fs::write(tmp("pair.img"), &le[..7]).unwrap();
+    let e = err(&tmp("pair.hdr"));
+    assert!(e.contains("pair.hdr → ") && e.contains("pair.img: ") && e.contains("truncated"), "{e}");
     std::fs::remove_file(tmp("pair.img")).unwrap();
     assert!(err(&tmp("pair.hdr")).contains("missing"));
 }
@@ -376,6 +425,17 @@ fn cvol_dat_and_raw_json() {
     }
     let v = load_volume(&tmp("r.json"), Some([9.0; 3]), Some([0.0; 3])).unwrap();
     assert_eq!((v.spacing(), v.origin()), ([9.0; 3], [0.0; 3]));
+    // Short data files: errors name the description the user opened, then the data file.
+    std::fs::write(tmp("short.raw"), [0u8; 5]).unwrap();
+    std::fs::write(tmp("short.json"), r#"{"shape": [2, 2, 3], "dtype": "int16", "file": "short.raw"}"#).unwrap();
+    let e = err(&tmp("short.json"));
+    assert!(e.contains("short.json → ") && e.contains("short.raw: "), "{e}");
+    std::fs::write(tmp("short.dat"), "ObjectFileName: short.raw\nResolution: 3 2 2\nFormat: USHORT\n").unwrap();
+    let e = err(&tmp("short.dat"));
+    assert!(e.contains("short.dat → ") && e.contains("short.raw: "), "{e}");
+    // Opened as the raw file itself (its sidecar beside it): named once.
+    let e = err(&tmp("short.raw"));
+    assert!(!e.contains(" → "), "{e}");
 }
 
 #[test]
@@ -388,7 +448,7 @@ fn bad_files_give_errors_naming_file_and_field() {
         ("gz-truncated.nrrd", nrrd_bytes(&ok_header.replace("raw", "gzip"), &gz(&data)[..12]), "data"),
         ("magic.nrrd", nrrd_bytes("NRRX0004\n", &data), "magic"),
         ("enc.nrrd", nrrd_bytes(&ok_header.replace("raw", "lz4"), &data), "encoding"),
-        ("bz.nrrd", nrrd_bytes(&ok_header.replace("raw", "bzip2"), &data), "bzip2"),
+        ("bz.nrrd", nrrd_bytes(&ok_header.replace("raw", "bzip2"), &data), "data"),
         ("type.nrrd", nrrd_bytes(&ok_header.replace("uint16", "quaternion"), &data), "type"),
         ("dim.nrrd", nrrd_bytes(&ok_header.replace("dimension: 3", "dimension: 4"), &data), "dimension"),
         ("sizes.nrrd", nrrd_bytes(&ok_header.replace("2 2 2", "2 2"), &data), "sizes"),
@@ -404,6 +464,11 @@ fn bad_files_give_errors_naming_file_and_field() {
         (
             "nan.nrrd",
             nrrd_bytes(&ok_header.replace("uint16", "float"), &[f32::NAN.to_le_bytes(); 8].concat()),
+            "all 8 values are NaN",
+        ),
+        (
+            "inf.nrrd",
+            nrrd_bytes(&ok_header.replace("uint16", "float"), &[f32::INFINITY.to_le_bytes(); 8].concat()),
             "not finite",
         ),
         ("bad.nii", vec![0u8; 400], "sizeof_hdr"),
