@@ -140,7 +140,7 @@ fn bad_input_gives_clear_errors() {
     bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
     bytes.extend_from_slice(h.as_bytes());
     for i in 0..8 {
-        bytes.extend_from_slice(&(if i == 5 { f32::NAN } else { 1.0 }).to_le_bytes());
+        bytes.extend_from_slice(&(if i == 5 { f32::INFINITY } else { 1.0 }).to_le_bytes());
     }
     std::fs::write(&nan_vol, &bytes).unwrap();
     let nan_scene = tmp("nan.json");

@@ -254,11 +254,13 @@ fn tf_in(k: u32, v: f32) -> TfSample {
 // [upper(lo), lower(hi)) and the per-interval prefix counts of points with σ > 0 say whether
 // any of them has σ > 0. Exact, O(log N). `k_lo` = upper(lo), which the caller needs as well.
 fn empty_on(lo: f32, hi: f32, k_lo: u32) -> bool {
-    if tf_in(k_lo, lo).sigma > 0.0 || tf_in(upper(hi), hi).sigma > 0.0 {
+    // At hi both sides count: a step down to 0 there leaves σ > 0 just below it (equal
+    // otherwise).
+    let i1 = lower(hi);
+    if tf_in(k_lo, lo).sigma > 0.0 || tf_in(upper(hi), hi).sigma > 0.0 || tf_in(i1, hi).sigma > 0.0 {
         return false;
     }
     let i0 = k_lo;
-    let i1 = lower(hi);
     if i1 <= i0 {
         return true;
     }
@@ -594,8 +596,13 @@ fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, k_lo: u32, hi
         var lo_s = sa;
         if vb > va {
             let i_end = lower(vb);
-            for (var i = upper(va); i < i_end; i++) {
-                let r = monotone_root(cubic, points[i], lo_s, sb);
+            let i_start = upper(va);
+            for (var i = i_start; i < i_end; i++) {
+                // The second point of a step is crossed where the first was (as on the CPU).
+                var r = lo_s;
+                if i == i_start || points[i] != points[i - 1u] {
+                    r = monotone_root(cubic, points[i], lo_s, sb);
+                }
                 if !emit_segment(acc, cubic, s_start, r, k, tol_per_len, t_cell) {
                     return false;
                 }
@@ -605,10 +612,14 @@ fn split_cell(acc: ptr<function, Acc>, cubic: vec4<f32>, len: f32, k_lo: u32, hi
             }
         } else if vb < va {
             let i_end = upper(vb);
-            var i = lower(va);
+            let i_start = lower(va);
+            var i = i_start;
             while i > i_end {
                 i -= 1u;
-                let r = monotone_root(cubic, points[i], lo_s, sb);
+                var r = lo_s;
+                if i + 1u == i_start || points[i] != points[i + 1u] {
+                    r = monotone_root(cubic, points[i], lo_s, sb);
+                }
                 if !emit_segment(acc, cubic, s_start, r, k, tol_per_len, t_cell) {
                     return false;
                 }

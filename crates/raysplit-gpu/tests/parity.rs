@@ -148,6 +148,41 @@ fn stepping_matches_cpu_stepping() {
     }
 }
 
+/// Step transfer functions (two points at one position, DESIGN §3) on the GPU: split against
+/// the CPU reference, stepping against CPU stepping.
+#[test]
+fn step_transfer_functions_match_the_cpu() {
+    let Some(g) = gpu() else { return };
+    let (vol, _) = random_scene(31, 12);
+    let tf = TransferFunction::new(
+        vec![0.2, 0.35, 0.35, 0.5, 0.5, 0.7, 0.85, 0.85],
+        vec![0.0, 0.0, 1.2, 1.2, 0.0, 0.4, 2.0, 0.3],
+        vec![
+            [0.2, 0.4, 0.9],
+            [0.2, 0.4, 0.9],
+            [0.9, 0.5, 0.1],
+            [0.9, 0.5, 0.1],
+            [0.5; 3],
+            [0.3, 0.9, 0.3],
+            [1.0; 3],
+            [0.6, 0.1, 0.1],
+        ],
+    )
+    .unwrap();
+    let cam = camera(&vol, 40, 140.0);
+    check_split("random 12³ step TF", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
+    check_split("random 12³ step TF", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 2e-3);
+    check_stepping(&g, "stepping, step TF", &vol, &tf, &cam, 0.25);
+    // Cells whose corner range ends exactly at a step down to σ = 0, from σ = 0 at its start:
+    // σ > 0 only strictly inside, where no control point lies (values 0 and 5 only).
+    let mut rng = Rng(8);
+    let data: Vec<u8> = (0..10 * 10 * 10).map(|_| if rng.uniform(0.0, 1.0) < 0.5 { 0 } else { 5 }).collect();
+    let vol = Volume::new(data, [10; 3], [1.0; 3], [0.0; 3]).unwrap();
+    let tf =
+        TransferFunction::new(vec![0.0, 5.0, 5.0, 10.0], vec![0.0, 0.8, 0.0, 0.0], vec![[0.9, 0.6, 0.3]; 4]).unwrap();
+    check_split("binary 10³, step down at 5", &vol, &tf, &camera(&vol, 32, 30.0), Quadrature::Adaptive, 1e-3, 1.2e-3);
+}
+
 /// Missing data (NaN voxels) is transparent on the GPU as on the CPU: split against the CPU
 /// reference, stepping against CPU stepping, on a random grid with a NaN ball and scattered NaN.
 #[test]

@@ -91,7 +91,7 @@ fn default_one() -> f64 {
 pub enum TfSpec {
     /// One list of control points.
     Points {
-        /// Positions (data units), increasing.
+        /// Positions (data units), non-decreasing (two equal ones: a step).
         density: Vec<f64>,
         /// σ per world length at each point.
         absorption: Vec<f64>,

@@ -343,7 +343,9 @@ fn marschner_lobb(py: Python<'_>, n: i64, fm: f64, alpha: f64) -> PyResult<PyVol
 // Transfer function
 
 /// A piecewise-linear transfer function: absorption σ ≥ 0 (per world length) and linear RGB
-/// colour at control points ``density[0] < … < density[N−1]``, constant outside them.
+/// colour at control points ``density[0] ≤ … ≤ density[N−1]``, constant outside them. Two
+/// points at one position make a step (a jump, right-continuous: at the step value the upper
+/// point applies); ``split`` and ``reference`` integrate it exactly.
 ///
 /// >>> import raysplit as rs
 /// >>> tf = rs.TransferFunction(density=[0, 1], absorption=[0, 2], color=[[1, 0, 0], [0, 0, 1]])

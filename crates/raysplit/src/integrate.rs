@@ -256,8 +256,16 @@ pub fn for_each_crossing<T: Real>(
         let mut lo = sa;
         if vb > va {
             let range = count_le(d, va)..count_lt(d, vb);
+            let first = range.start;
             let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
             for i in range {
+                // The second point of a step (DESIGN §3) is crossed where the first was.
+                if i > first && d[i] == d[i - 1] {
+                    if !f(lo, i, true) {
+                        return false;
+                    }
+                    continue;
+                }
                 let stop = budget.next(i, v2);
                 let (r, dv) = monotone_root_within(c, d[i], lo, sb, true, guess, &stop);
                 if !f(r, i, true) {
@@ -268,8 +276,15 @@ pub fn for_each_crossing<T: Real>(
             }
         } else if vb < va {
             let range = (count_le(d, vb)..count_lt(d, va)).rev();
-            let mut guess = range.clone().next().map_or(sa, |i| secant(d[i]));
+            let first = range.clone().next();
+            let mut guess = first.map_or(sa, |i| secant(d[i]));
             for i in range {
+                if Some(i) != first && d[i] == d[i + 1] {
+                    if !f(lo, i, false) {
+                        return false;
+                    }
+                    continue;
+                }
                 let stop = budget.next(i, v2);
                 let (r, dv) = monotone_root_within(c, d[i], lo, sb, false, guess, &stop);
                 if !f(r, i, false) {

@@ -21,10 +21,20 @@ fn check_positions(field: &str, d: &[f64]) -> Result<()> {
         if !x.is_finite() {
             return Err(invalid(field, format!("position {i} is {x:?}; positions must be finite")));
         }
-        if i > 0 && *x <= d[i - 1] {
+        if i > 0 && *x < d[i - 1] {
             return Err(invalid(
                 field,
-                format!("positions must increase strictly, but [{}] = {} ≥ [{i}] = {x}", i - 1, d[i - 1]),
+                format!("positions must not decrease, but [{}] = {} > [{i}] = {x}", i - 1, d[i - 1]),
+            ));
+        }
+        if i > 1 && *x == d[i - 2] {
+            return Err(invalid(
+                field,
+                format!(
+                    "[{}], [{}] and [{i}] are all {x}: at most two points may share a position (a step)",
+                    i - 2,
+                    i - 1
+                ),
             ));
         }
     }
@@ -49,10 +59,11 @@ fn check_color(field: &str, c: &[[f64; 3]]) -> Result<()> {
     Ok(())
 }
 
-/// Piecewise-linear interpolation with constant extrapolation.
+/// Piecewise-linear interpolation with constant extrapolation; at a step (two points at one
+/// position) the upper side applies (right-continuous, DESIGN §3).
 fn interp<const K: usize>(pos: &[f64], val: &[[f64; K]], v: f64) -> [f64; K] {
     let n = pos.len();
-    if v <= pos[0] {
+    if v < pos[0] {
         return val[0];
     }
     if v >= pos[n - 1] {
@@ -63,8 +74,23 @@ fn interp<const K: usize>(pos: &[f64], val: &[[f64; K]], v: f64) -> [f64; K] {
     std::array::from_fn(|c| val[k - 1][c] + (val[k][c] - val[k - 1][c]) * w)
 }
 
+/// [`interp`]'s limit from below at `v` (the lower side of a step there).
+fn interp_left<const K: usize>(pos: &[f64], val: &[[f64; K]], v: f64) -> [f64; K] {
+    let n = pos.len();
+    if v <= pos[0] {
+        return val[0];
+    }
+    if v > pos[n - 1] {
+        return val[n - 1];
+    }
+    let k = pos.partition_point(|&d| d < v); // pos[k-1] < v <= pos[k]
+    let w = (v - pos[k - 1]) / (pos[k] - pos[k - 1]);
+    std::array::from_fn(|c| val[k - 1][c] + (val[k][c] - val[k - 1][c]) * w)
+}
+
 impl TransferFunction {
-    /// A TF from control points `density[0] < … < density[N−1]` with absorption and colour.
+    /// A TF from control points `density[0] ≤ … ≤ density[N−1]` with absorption and colour; at
+    /// most two points share a position: a step (jump) there, right-continuous.
     pub fn new(density: Vec<f64>, absorption: Vec<f64>, color: Vec<[f64; 3]>) -> Result<Self> {
         check_positions("tf.density", &density)?;
         if absorption.len() != density.len() {
@@ -92,11 +118,23 @@ impl TransferFunction {
         check_absorption("tf.absorption_points", &absorption.iter().map(|p| p.1).collect::<Vec<_>>())?;
         let cval: Vec<[f64; 3]> = color.iter().map(|p| p.1).collect();
         check_color("tf.color_points", &cval)?;
-        let mut density: Vec<f64> = apos.iter().chain(&cpos).copied().collect();
-        density.sort_by(f64::total_cmp);
-        density.dedup();
-        let absorption = density.iter().map(|&v| interp(&apos, &aval, v)[0]).collect();
-        let color = density.iter().map(|&v| interp(&cpos, &cval, v)).collect();
+        let mut unique: Vec<f64> = apos.iter().chain(&cpos).copied().collect();
+        unique.sort_by(f64::total_cmp);
+        unique.dedup();
+        // A step on either axis is a step of the merged TF: its position twice, the values
+        // from below, then from above (the other axis is continuous there).
+        let (mut density, mut absorption, mut color) = (Vec::new(), Vec::new(), Vec::new());
+        for &v in &unique {
+            let steps = |pos: &[f64]| pos.iter().filter(|&&x| x == v).count() > 1;
+            if steps(&apos) || steps(&cpos) {
+                density.push(v);
+                absorption.push(interp_left(&apos, &aval, v)[0]);
+                color.push(interp_left(&cpos, &cval, v));
+            }
+            density.push(v);
+            absorption.push(interp(&apos, &aval, v)[0]);
+            color.push(interp(&cpos, &cval, v));
+        }
         TransferFunction::new(density, absorption, color)
     }
 
@@ -264,9 +302,11 @@ pub fn crossing_costs(tf: &TransferFunction) -> Vec<(f64, f64)> {
     let n = d.len();
     let sigma = |k: usize| tf.absorption[k] * s;
     // Slopes of the interval below point k (k = 0: the constant extrapolation) and above it.
-    let sigma_slope = |k: usize| if k == 0 || k == n { 0.0 } else { (sigma(k) - sigma(k - 1)) / (d[k] - d[k - 1]) };
+    // Interval k spans [d[k−1], d[k]]; a step's zero-width interval has no slope.
+    let flat = |k: usize| k == 0 || k == n || d[k] == d[k - 1];
+    let sigma_slope = |k: usize| if flat(k) { 0.0 } else { (sigma(k) - sigma(k - 1)) / (d[k] - d[k - 1]) };
     let color_slope = |k: usize, c: usize| {
-        if k == 0 || k == n {
+        if flat(k) {
             0.0
         } else {
             (tf.color[k][c] - tf.color[k - 1][c]) / (d[k] - d[k - 1])
@@ -275,6 +315,11 @@ pub fn crossing_costs(tf: &TransferFunction) -> Vec<(f64, f64)> {
     let c_max = tf.color.iter().flatten().fold(0.0f64, |m, &c| m.max(c.abs()));
     (0..n)
         .map(|k| {
+            // A step: σ or c jumps there, so a misplaced split point costs in proportion to
+            // its distance, not its square; its crossings are found to the last bit.
+            if (k > 0 && d[k - 1] == d[k]) || (k + 1 < n && d[k + 1] == d[k]) {
+                return (f64::INFINITY, 0.0);
+            }
             let below = if k > 0 { d[k] - d[k - 1] } else { f64::INFINITY };
             let above = if k + 1 < n { d[k + 1] - d[k] } else { f64::INFINITY };
             let rho_max = 0.5 * below.min(above);
@@ -314,6 +359,12 @@ impl<T: Real> TfTable<T> {
             let (d0, d1) = (tf.density[k - 1], tf.density[k]);
             let w = d1 - d0;
             let (a0, a1) = (tf.absorption[k - 1] * s, tf.absorption[k] * s);
+            if w == 0.0 {
+                // A step's interval has zero width: no value lies in it (at the step the upper
+                // side applies), only a split segment of zero length between its two crossings.
+                intervals.push(Interval { sigma_max: T::zero(), ..constant(k) });
+                continue;
+            }
             intervals.push(Interval {
                 d0: T::c(d0),
                 sigma0: T::c(a0),
@@ -335,13 +386,16 @@ impl<T: Real> TfTable<T> {
             }
             _ => support.push((lo, lo_in, hi, hi_in)),
         };
+        // σ at a point's position: the upper side of a step there (right-continuous).
+        let at = |k: usize| if k + 1 < n && tf.density[k + 1] == tf.density[k] { sigma[k + 1] } else { sigma[k] };
         if sigma[0] > zero {
-            push(T::neg_infinity(), false, d[0], true);
+            push(T::neg_infinity(), false, d[0], at(0) > zero);
         }
         for k in 1..n {
             let (s0, s1) = (sigma[k - 1], sigma[k]);
-            if s0 > zero || s1 > zero {
-                push(d[k - 1], s0 > zero, d[k], s1 > zero);
+            // A step's zero-width interval holds no value.
+            if (s0 > zero || s1 > zero) && tf.density[k - 1] != tf.density[k] {
+                push(d[k - 1], at(k - 1) > zero, d[k], at(k) > zero);
             }
         }
         if sigma[n - 1] > zero {
@@ -406,8 +460,10 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let e = TransferFunction::new(vec![0.0, 0.0], vec![1.0, 1.0], vec![[0.0; 3]; 2]).unwrap_err();
-        assert!(e.to_string().contains("tf.density"), "{e}");
+        let e = TransferFunction::new(vec![1.0, 0.0], vec![1.0, 1.0], vec![[0.0; 3]; 2]).unwrap_err();
+        assert!(e.to_string().contains("tf.density") && e.to_string().contains("decrease"), "{e}");
+        let e = TransferFunction::new(vec![0.0, 1.0, 1.0, 1.0], vec![1.0; 4], vec![[0.0; 3]; 4]).unwrap_err();
+        assert!(e.to_string().contains("tf.density") && e.to_string().contains("at most two"), "{e}");
         let e = TransferFunction::new(vec![0.0], vec![1.0], vec![[0.0; 3]]).unwrap_err();
         assert!(e.to_string().contains("at least 2"), "{e}");
         let e = TransferFunction::new(vec![0.0, 1.0], vec![1.0, -1.0], vec![[0.0; 3]; 2]).unwrap_err();
@@ -455,24 +511,71 @@ mod tests {
         }
     }
 
-    /// The emptiness test by definition, interval by interval: σ > 0 somewhere on [lo, hi]?
+    /// The emptiness test by definition: σ > 0 somewhere on [lo, hi]? σ is right-continuous
+    /// (`sigma`) and linear inside each interval of non-zero width, where its values reach the
+    /// interval's end values as limits.
     fn empty_by_intervals(tf: &TransferFunction, lo: f64, hi: f64) -> bool {
         let (d, a) = (tf.density(), tf.absorption());
         let n = d.len();
-        if a[0] > 0.0 && lo <= d[0] || a[n - 1] > 0.0 && hi >= d[n - 1] {
+        // The values at lo, hi and every control point between.
+        if tf.sigma(lo) > 0.0 || tf.sigma(hi) > 0.0 || d.iter().any(|&x| x >= lo && x <= hi && tf.sigma(x) > 0.0) {
+            return false;
+        }
+        // Below the first point σ is a[0].
+        if lo < d[0] && a[0] > 0.0 {
             return false;
         }
         for k in 1..n {
+            if d[k - 1] == d[k] {
+                continue; // a step: no values strictly between
+            }
             let (x0, x1) = (lo.max(d[k - 1]), hi.min(d[k]));
-            if x0 > x1 {
+            if x0 >= x1 {
                 continue;
             }
-            // σ is linear on [d[k−1], d[k]]: positive somewhere on [x0, x1] iff at an end.
-            if tf.sigma(x0) > 0.0 || tf.sigma(x1) > 0.0 {
+            // Linear on [d[k−1], d[k]] with these end values: positive on [x0, x1) iff at an end.
+            let lin = |x: f64| a[k - 1] + (a[k] - a[k - 1]) * (x - d[k - 1]) / (d[k] - d[k - 1]);
+            if lin(x0) > 0.0 || lin(x1) > 0.0 {
                 return false;
             }
         }
         true
+    }
+
+    #[test]
+    fn steps_are_right_continuous() {
+        // Up from 0 to 2 at 0.3, down to 0 at 0.6, a colour step at 0.8.
+        let tf = TransferFunction::new(
+            vec![0.0, 0.3, 0.3, 0.6, 0.6, 0.8, 0.8, 1.0],
+            vec![0.0, 0.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+            vec![[0.1; 3], [0.1; 3], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5; 3], [0.5; 3], [0.9; 3], [0.9; 3]],
+        )
+        .unwrap();
+        assert_eq!((tf.sigma(0.2999), tf.sigma(0.3), tf.sigma(0.45)), (0.0, 2.0, 2.0));
+        assert_eq!((tf.sigma(0.5999), tf.sigma(0.6)), (2.0, 0.0));
+        assert_eq!((tf.rgb(0.7999), tf.rgb(0.8)), ([0.5; 3], [0.9; 3]));
+        let t = tf.table::<f64>();
+        for v in [0.0, 0.2999, 0.3, 0.45, 0.5999, 0.6, 0.7, 0.8, 0.9, 1.0, 2.0] {
+            let (sigma, c) = t.eval(v);
+            assert_eq!(sigma, tf.sigma(v), "σ at {v}");
+            assert_eq!(c, tf.rgb(v), "colour at {v}");
+        }
+        assert!(t.empty_on(0.0, 0.2999) && !t.empty_on(0.0, 0.3) && !t.empty_on(0.5, 0.6));
+        assert!(t.empty_on(0.6, 0.6) && t.empty_on(0.6, 2.0) && !t.empty_on(0.59, 2.0));
+        // A step at the first point: below it the lower value, at it the upper.
+        let first = TransferFunction::new(vec![0.5, 0.5, 1.0], vec![3.0, 0.0, 0.0], vec![[1.0; 3]; 3]).unwrap();
+        assert_eq!((first.sigma(0.4), first.sigma(0.5)), (3.0, 0.0));
+        let t = first.table::<f64>();
+        assert!(t.empty_on(0.5, 3.0) && !t.empty_on(0.4999, 0.5));
+        // Merged axes keep a step on either axis.
+        let m = TransferFunction::from_axes(
+            &[(0.0, 0.0), (0.5, 0.0), (0.5, 4.0), (1.0, 4.0)],
+            &[(0.0, [0.2; 3]), (1.0, [1.0; 3])],
+        )
+        .unwrap();
+        assert_eq!(m.density(), &[0.0, 0.5, 0.5, 1.0]);
+        assert_eq!((m.sigma(0.4999), m.sigma(0.5)), (0.0, 4.0));
+        assert!((m.rgb(0.5)[0] - 0.6).abs() < 1e-15 && (m.rgb(0.4999)[0] - 0.6).abs() < 1e-4);
     }
 
     #[test]
@@ -494,6 +597,15 @@ mod tests {
             TransferFunction::peaks(&[0.2, 0.5, 0.8], 0.1, &[3.0], &[[1.0; 3]]).unwrap(),
             TransferFunction::new(vec![0.0, 0.3, 0.6, 1.0], vec![1.0, 0.0, 2.0, 2.0], vec![[0.5; 3]; 4]).unwrap(),
             TransferFunction::new(vec![0.0, 0.5, 1.0], vec![2.0, 0.0, 3.0], vec![[0.5; 3]; 3]).unwrap(),
+            // Steps: up and down, one at the first point, one into another ramp.
+            TransferFunction::new(
+                vec![0.1, 0.1, 0.3, 0.3, 0.5, 0.7, 0.7, 0.9],
+                vec![1.0, 0.0, 0.0, 2.0, 2.0, 0.0, 1.5, 0.0],
+                vec![[0.5; 3]; 8],
+            )
+            .unwrap(),
+            TransferFunction::new(vec![0.2, 0.4, 0.4, 0.6, 0.6], vec![0.0, 3.0, 0.0, 0.0, 1.0], vec![[0.5; 3]; 5])
+                .unwrap(),
         ];
         let mut x = 0.123_456_f64;
         let mut next = || {

@@ -336,13 +336,15 @@ pub(crate) struct VectorSplit<'a> {
 
 /// Whether the back end runs in lanes (`x86::back_end`): emission by parts, and a TF whose
 /// colour is constant on every interval that absorbs (no segment needs quadrature), with few
-/// points (the lanes count them one by one, its tables fit two registers each).
+/// points (the lanes count them one by one, its tables fit two registers each), and no steps.
 fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {
     params.emission == crate::integrate::Emission::ByParts
         && tf.d.len() <= MAX_POINTS
         && tf.root_inv_cost.len() == tf.d.len()
         && tf.root_rho_max.len() == tf.d.len()
         && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
+        // A step's two crossings share one root (`for_each_crossing`); the lanes find each.
+        && tf.d.windows(2).all(|w| w[0] < w[1])
 }
 
 impl<'a> VectorSplit<'a> {
