@@ -195,3 +195,15 @@ def test_example_scenes_follow_the_schema_and_load():
     }
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, schema)
+
+
+def test_gpu_probe_keeps_driver_chatter_out_of_the_terminal():
+    # On a headless machine without XDG_RUNTIME_DIR, Mesa's Vulkan layer makes libwayland print
+    # an error while adapters are enumerated; the user must not see it unless RAYSPLIT_LOG asks.
+    env = {k: v for k, v in os.environ.items() if k not in ("XDG_RUNTIME_DIR", "RAYSPLIT_LOG")}
+    code = "import raysplit as rs\ntry:\n    print(rs.gpu_info())\nexcept RuntimeError as e:\n    print('no GPU:', e)"
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    if r.stdout.startswith("no GPU") and os.environ.get("RAYSPLIT_REQUIRE_GPU"):
+        pytest.fail(r.stdout)
+    assert "XDG_RUNTIME_DIR" not in r.stderr and r.stderr.strip() == "", r.stderr

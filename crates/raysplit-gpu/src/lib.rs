@@ -101,6 +101,48 @@ impl std::fmt::Debug for Gpu {
 
 static SHARED: OnceLock<std::result::Result<Arc<Gpu>, String>> = OnceLock::new();
 
+/// Keeps driver chatter out of the user's terminal while adapters are enumerated: on a
+/// headless machine Mesa's Vulkan device-selection layer asks libwayland for a display, and
+/// libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set" to the process's stderr.
+/// Only when that can happen (no usable `XDG_RUNTIME_DIR`) and `RAYSPLIT_LOG` is not set is
+/// file descriptor 2 pointed at /dev/null, for that moment only; errors still come back as values.
+struct QuietStderr {
+    #[cfg(unix)]
+    saved: Option<std::os::fd::OwnedFd>,
+}
+
+impl QuietStderr {
+    fn new() -> Self {
+        #[cfg(unix)]
+        {
+            use std::os::fd::AsFd;
+            let runtime_dir_ok = std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+            if runtime_dir_ok || std::env::var_os("RAYSPLIT_LOG").is_some() {
+                return QuietStderr { saved: None };
+            }
+            let saved = std::io::stderr().as_fd().try_clone_to_owned().ok();
+            let silenced = saved.is_some()
+                && std::fs::OpenOptions::new()
+                    .write(true)
+                    .open("/dev/null")
+                    .is_ok_and(|null| rustix::stdio::dup2_stderr(&null).is_ok());
+            QuietStderr { saved: if silenced { saved } else { None } }
+        }
+        #[cfg(not(unix))]
+        QuietStderr {}
+    }
+}
+
+impl Drop for QuietStderr {
+    fn drop(&mut self) {
+        #[cfg(unix)]
+        if let Some(fd) = self.saved.take() {
+            // Restoring can only fail if fd 2 was closed under us; nothing better to do then.
+            let _ = rustix::stdio::dup2_stderr(&fd);
+        }
+    }
+}
+
 impl Gpu {
     /// The process-wide device, created on first use (adapter discovery and shader compilation
     /// take a moment; every later call reuses them).
@@ -119,6 +161,7 @@ impl Gpu {
     /// Opens a device: Vulkan, Metal or DX12 (or what `WGPU_BACKEND` names), the high-performance
     /// adapter unless `RAYSPLIT_GPU_ADAPTER` names part of another's name.
     pub fn new() -> Result<Gpu> {
+        let quiet = QuietStderr::new();
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
         if std::env::var_os("WGPU_BACKEND").is_none() {
             desc.backends = wgpu::Backends::PRIMARY;
@@ -146,6 +189,7 @@ impl Gpu {
                 ))
             })?,
         };
+        drop(quiet);
         let info = adapter.get_info();
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
