@@ -74,6 +74,8 @@ class TransferFunction:
         opacity_scale: float = ...,
     ) -> TransferFunction: ...
     @staticmethod
+    def auto(volume: Volume, colormap: str = ..., *, opacity_scale: float = ...) -> TransferFunction: ...
+    @staticmethod
     def from_colormap(
         name: str,
         *,

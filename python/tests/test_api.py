@@ -2,6 +2,7 @@
 
 import math
 import os
+import pathlib
 import tempfile
 
 import numpy as np
@@ -11,6 +12,7 @@ import raysplit as rs
 
 # Where a refused image would have gone (nothing may appear in the working directory).
 SCRATCH_PNG = os.path.join(tempfile.gettempdir(), "raysplit-refused.png")
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def closed_form(sigma, length, rgb):
@@ -340,3 +342,67 @@ def test_nan_voxels_are_missing_data():
     assert abs(rgba[0, 3] - (1 - np.exp(-9))) < 1e-9
     img = rs.render(vol, tf, rs.Camera.orbit(vol, width=16, height=16))
     assert np.isfinite(img).all() and img[..., 3].max() > 0.5
+
+
+def test_step_transfer_function_closed_form():
+    # Values x/10 along x; σ 0.1 (red) on [0.3, 0.6), 0.3 (blue) from 0.6 on: a ray along x
+    # crosses 3 units of red, then 4 of blue, both integrated exactly at the steps.
+    data = np.broadcast_to(np.arange(11) / 10.0, (2, 2, 11)).copy()
+    vol = rs.Volume(data)
+    tf = rs.TransferFunction(
+        density=[0.3, 0.3, 0.6, 0.6],
+        absorption=[0.0, 0.1, 0.1, 0.3],
+        color=[[1, 0, 0], [1, 0, 0], [1, 0, 0], [0, 0, 1]],
+    )
+    assert tf.sigma(0.3) == 0.1 and tf.sigma(0.2999) == 0.0 and tf.rgb(0.6) == (0.0, 0.0, 1.0)
+    a1 = 1 - math.exp(-0.3)
+    a2 = (1 - math.exp(-1.2)) * math.exp(-0.3)
+    want = np.array([a1, 0.0, a2, a1 + a2])
+    for method in ["split", "reference"]:
+        rgba = rs.integrate_rays(vol, tf, [[-1, 0.5, 0.5]], [[1, 0, 0]], method=method)
+        assert np.abs(rgba[0] - want).max() < 1e-9, (method, rgba[0], want)
+
+
+def test_automatic_transfer_function():
+    vol = rs.Volume.load(ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd")
+    tf = rs.TransferFunction.auto(vol)
+    d, a = tf.density, tf.absorption
+    lo, hi = vol.value_range
+    assert len(d) == 17 and lo <= d[0] < d[-1] <= hi and all(x < y for x, y in zip(d, d[1:]))
+    # Absorption rises from 0 to 16 / (box diagonal); colour from viridis' first to last.
+    b0, b1 = vol.bounds
+    diag = math.dist(b0, b1)
+    assert a[0] == 0.0 and a[-1] == pytest.approx(16 / diag) and all(x < y for x, y in zip(a, a[1:]))
+    assert tf.color[0] == pytest.approx(
+        [((0.267004 + 0.055) / 1.055) ** 2.4, 0.004874 / 12.92, ((0.329415 + 0.055) / 1.055) ** 2.4], rel=1e-4
+    )
+    # The crop holds no dominant background bin: the ramp runs from the 1st to the 99.9th
+    # percentile (to within a histogram bin).
+    values = np.asarray(vol.data, dtype=np.float64)
+    assert abs((values < d[0]).mean() - 0.01) < 0.002 and abs((values > d[-1]).mean() - 0.001) < 0.001
+    gray = rs.TransferFunction.auto(vol, "gray", opacity_scale=2.0)
+    assert gray.density == d and all(c[0] == c[1] == c[2] for c in gray.color) and gray.opacity_scale == 2.0
+    with pytest.raises(ValueError, match="viridis"):
+        rs.TransferFunction.auto(vol, "rainbow")
+    # A volume file is a scene: its TF is the automatic one.
+    _vol, scene_tf, _cam, _opts = rs.load_scene(ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd", size=(8, 8))
+    assert scene_tf.density == d and scene_tf.absorption == a and scene_tf.color == tf.color
+
+
+def test_builtin_colormaps_match_matplotlib():
+    # The built-in maps are matplotlib's 256-entry tables (interpolated linearly), sampled at 65
+    # points: exact there, within the documented bound between.
+    mpl = pytest.importorskip("matplotlib")
+
+    def to_srgb(y):
+        return np.where(y <= 0.0031308, 12.92 * y, 1.055 * np.abs(y) ** (1 / 2.4) - 0.055)
+
+    bounds = {"cividis": 0.01, "plasma": 0.0055}
+    for name in ["viridis", "magma", "inferno", "plasma", "cividis", "gray", "bone"]:
+        lut = mpl.colormaps[name](np.linspace(0, 1, 256))[:, :3]
+        for samples, bound in [(65, 1e-6), (1001, bounds.get(name, 0.0025))]:
+            tf = rs.TransferFunction.from_colormap(name, range=(0.0, 1.0), samples=samples)
+            w = np.array(tf.density) * 255
+            want = np.stack([np.interp(w, np.arange(256), lut[:, k]) for k in range(3)], axis=1)
+            err = np.abs(to_srgb(np.array(tf.color)) - want).max()
+            assert err < bound, (name, samples, err)

@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
 use raysplit::{RenderControl, RenderOptions};
-use raysplit_io::scene::{emission, quadrature, Scene};
+use raysplit_io::scene::{emission, quadrature, Scene, TfSpec};
 
 #[derive(Parser)]
 #[command(name = "raysplit", version, about = "Controlled-precision direct volume rendering by analytic ray splitting")]
@@ -166,8 +166,17 @@ impl MethodArgs {
 
 #[derive(clap::Args)]
 struct RenderArgs {
-    /// Scene file (JSON, see docs/scene-format.md); omitted renders the built-in scene.
+    /// Scene file (JSON, see docs/scene-format.md) or a volume file (rendered with a fitted
+    /// camera and the automatic TF); omitted renders the built-in scene.
     scene: Option<PathBuf>,
+    /// Transfer function file (JSON: any scene `transfer_function` form, or a scene whose TF is
+    /// taken), replacing the scene's.
+    #[arg(long, value_name = "TF.json", conflicts_with = "colormap")]
+    tf: Option<PathBuf>,
+    /// The automatic TF with this built-in colormap (viridis, magma, inferno, plasma, cividis,
+    /// gray, bone), replacing the scene's TF.
+    #[arg(long, value_name = "NAME")]
+    colormap: Option<String>,
     /// Output image: .png (8-bit sRGB), .npy (float32 premultiplied linear RGBA).
     #[arg(short, long, default_value = "raysplit.png")]
     output: PathBuf,
@@ -201,10 +210,17 @@ fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
 }
 
 fn render(args: &RenderArgs) -> Result<()> {
-    let scene = match &args.scene {
-        Some(p) => Scene::load(p)?,
+    let mut scene = match &args.scene {
+        Some(p) => Scene::open(p)?,
         None => Scene::default_scene(),
     };
+    if let Some(p) = &args.tf {
+        scene.transfer_function = TfSpec::load(p)?;
+    }
+    if let Some(name) = &args.colormap {
+        raysplit::Colormap::get(name).context("--colormap")?;
+        scene.transfer_function = TfSpec::Auto { colormap: Some(name.clone()), opacity_scale: 1.0 };
+    }
     let format = raysplit_io::ImageFormat::from_path(&args.output)?;
     let format = if args.png16 {
         if format != raysplit_io::ImageFormat::Png8 {
@@ -219,7 +235,7 @@ fn render(args: &RenderArgs) -> Result<()> {
         Some(v) => vol.with_nan_value(v).context("--nan-value")?,
         None => vol,
     };
-    let tf = scene.transfer_function()?;
+    let tf = scene.transfer_function_for(&vol)?;
     let cam = scene.camera(&vol, args.size)?;
     let opts = args.method.apply(scene.options()?)?;
     let gpu = match args.backend.as_str() {
@@ -310,30 +326,10 @@ fn vol_count(vol: &raysplit::Volume) -> usize {
 
 /// Counts per bin of `bins` equal bins over the value range; returns (left edge, count).
 fn histogram(vol: &raysplit::Volume, bins: usize) -> Vec<(f64, usize)> {
-    use raysplit::volume::Voxel;
     let (lo, hi) = vol.value_range();
     let width = if hi > lo { (hi - lo) / bins as f64 } else { 1.0 };
-    let mut counts = vec![0usize; bins];
-    fn add<T: Voxel>(v: &[T], lo: f64, width: f64, counts: &mut [usize]) {
-        let last = counts.len() - 1;
-        for x in v {
-            let x = x.to_f64();
-            if x.is_nan() {
-                continue; // missing data
-            }
-            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-            let b = (((x - lo) / width) as usize).min(last);
-            counts[b] += 1;
-        }
-    }
-    match vol.data() {
-        raysplit::VolumeData::U8(b) => add(b.voxels(), lo, width, &mut counts),
-        raysplit::VolumeData::U16(b) => add(b.voxels(), lo, width, &mut counts),
-        raysplit::VolumeData::I16(b) => add(b.voxels(), lo, width, &mut counts),
-        raysplit::VolumeData::F32(b) => add(b.voxels(), lo, width, &mut counts),
-        raysplit::VolumeData::F64(b) => add(b.voxels(), lo, width, &mut counts),
-    }
-    counts.into_iter().enumerate().map(|(i, c)| (lo + i as f64 * width, c)).collect()
+    #[allow(clippy::cast_possible_truncation)]
+    vol.histogram(bins).into_iter().enumerate().map(|(i, c)| (lo + i as f64 * width, c as usize)).collect()
 }
 
 fn convert(input: &std::path::Path, output: &std::path::Path, nan_value: Option<f64>) -> Result<()> {

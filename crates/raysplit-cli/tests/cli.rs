@@ -286,3 +286,110 @@ fn a_closed_pipe_ends_quietly() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(out.status.success(), "{:?}: {err}", out.status);
 }
+
+/// The float32 RGBA values of an .npy image the CLI wrote.
+fn npy_pixels(path: &std::path::Path) -> Vec<[f32; 4]> {
+    let bytes = std::fs::read(path).unwrap();
+    bytes[128..]
+        .chunks_exact(16)
+        .map(|p| std::array::from_fn(|c| f32::from_le_bytes(p[4 * c..4 * c + 4].try_into().unwrap())))
+        .collect()
+}
+
+fn render_npy(args: &[&std::ffi::OsStr], name: &str) -> Vec<[f32; 4]> {
+    let out_path = tmp(name);
+    let out = bin().arg("render").args(args).args(["--size", "40x32", "-q", "-o"]).arg(&out_path).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    npy_pixels(&out_path)
+}
+
+#[test]
+fn a_volume_file_renders_with_a_fitted_camera_and_the_automatic_tf() {
+    let fixture = root().join("tests/fixtures/ct-head-crop.nrrd");
+    let auto = render_npy(&[fixture.as_os_str()], "auto.npy");
+    assert!(auto.iter().any(|p| p[3] > 0.2), "nothing visible");
+    // The same as a scene spelling out the documented defaults: the library's automatic TF
+    // (viridis) as control points, the default orbit camera.
+    let vol = raysplit_io::load_volume(&fixture, None, None).unwrap();
+    let tf = raysplit::TransferFunction::auto(&vol, "viridis").unwrap();
+    let scene = tmp("auto_scene.json");
+    let spelled = serde_json::json!({
+        "volume": {"type": "file", "path": fixture},
+        "transfer_function": {"type": "points", "density": tf.density(), "absorption": tf.absorption(), "color": tf.color()},
+    });
+    std::fs::write(&scene, spelled.to_string()).unwrap();
+    assert_eq!(auto, render_npy(&[scene.as_os_str()], "spelled.npy"));
+    // "type": "auto" in a scene is the same TF.
+    let auto_scene = tmp("auto_type.json");
+    let spec = serde_json::json!({"volume": {"type": "file", "path": fixture}, "transfer_function": {"type": "auto"}});
+    std::fs::write(&auto_scene, spec.to_string()).unwrap();
+    assert_eq!(auto, render_npy(&[auto_scene.as_os_str()], "auto_type.npy"));
+
+    // --colormap gray: every point is grey, so the premultiplied channels are equal.
+    let gray = render_npy(&[fixture.as_os_str(), "--colormap".as_ref(), "gray".as_ref()], "gray.npy");
+    assert!(gray.iter().all(|p| p[0] == p[1] && p[1] == p[2]), "gray is not grey");
+    // Opacity is the colour's business only through rounding (the quadrature splits where
+    // the emission needs it).
+    assert!(gray.iter().zip(&auto).all(|(g, a)| (g[3] - a[3]).abs() < 1e-5), "the colormap changed the opacity");
+
+    // --tf replaces the TF of a scene (or gives one to a volume file).
+    let tf_file = tmp("peaks_tf.json");
+    let peaks = serde_json::json!({"type": "peaks", "centers": [100.0], "width": 80.0, "absorption": [0.5], "colors": [[1, 0.5, 0.2]]});
+    std::fs::write(&tf_file, peaks.to_string()).unwrap();
+    let with_tf = render_npy(&[fixture.as_os_str(), "--tf".as_ref(), tf_file.as_os_str()], "with_tf.npy");
+    let peaks_scene = tmp("peaks_scene.json");
+    let spec = serde_json::json!({"volume": {"type": "file", "path": fixture}, "transfer_function": peaks});
+    std::fs::write(&peaks_scene, spec.to_string()).unwrap();
+    assert_eq!(with_tf, render_npy(&[peaks_scene.as_os_str()], "peaks_scene.npy"));
+    assert_ne!(with_tf, auto);
+    // A whole scene given as --tf lends its TF.
+    let from_scene = render_npy(&[fixture.as_os_str(), "--tf".as_ref(), peaks_scene.as_os_str()], "tf_scene.npy");
+    assert_eq!(with_tf, from_scene);
+
+    fails_with(&["render", fixture.to_str().unwrap(), "--colormap", "rainbow"], "viridis");
+    fails_with(
+        &["render", fixture.to_str().unwrap(), "--colormap", "gray", "--tf", tf_file.to_str().unwrap()],
+        "cannot be used with",
+    );
+    let bad_tf = tmp("bad_peaks.json");
+    std::fs::write(&bad_tf, r#"{"type": "peaks", "centers": [1]}"#).unwrap();
+    fails_with(&["render", fixture.to_str().unwrap(), "--tf", bad_tf.to_str().unwrap()], "bad_peaks.json");
+    let notes = tmp("notes.txt");
+    std::fs::write(&notes, "not a volume").unwrap();
+    let err = fails_with(&["render", notes.to_str().unwrap()], "notes.txt");
+    assert!(err.contains("scene") && err.contains(".nrrd") && err.contains(".nii.gz"), "{err}");
+}
+
+#[test]
+fn info_counts_missing_voxels_and_nan_value_fills_them() {
+    // 3×3×3 float32 with the centre voxel NaN.
+    let path = tmp("holes.npy");
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let mut h = "{'descr': '<f4', 'fortran_order': False, 'shape': (3, 3, 3), }".to_string();
+    while !(10 + h.len() + 1).is_multiple_of(64) {
+        h.push(' ');
+    }
+    h.push('\n');
+    bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(h.as_bytes());
+    for i in 0..27 {
+        bytes.extend_from_slice(&(if i == 13 { f32::NAN } else { 1.0 + i as f32 }).to_le_bytes());
+    }
+    std::fs::write(&path, &bytes).unwrap();
+    let out = bin().arg("info").arg(&path).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("missing:  1 NaN voxels"), "{text}");
+    assert!(text.contains("range:    1 … 27"), "{text}");
+
+    // Every cell touches the centre: transparent by default, visible once the hole is filled.
+    let empty = render_npy(&[path.as_os_str()], "holes.npy.out.npy");
+    assert!(empty.iter().all(|p| p[3] == 0.0), "missing cells are not transparent");
+    let filled = render_npy(&[path.as_os_str(), "--nan-value".as_ref(), "14".as_ref()], "filled.npy");
+    assert!(filled.iter().any(|p| p[3] > 0.05), "filled volume shows nothing");
+    let converted = tmp("filled_copy.nrrd");
+    let out = bin().arg("convert").arg(&path).arg(&converted).args(["--nan-value", "-2"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let vol = raysplit_io::load_volume(&converted, None, None).unwrap();
+    assert_eq!((vol.nan_count(), vol.value(1, 1, 1)), (0, -2.0));
+}

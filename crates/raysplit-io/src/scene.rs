@@ -86,9 +86,18 @@ fn default_one() -> f64 {
     tag = "type",
     rename_all = "snake_case",
     deny_unknown_fields,
-    expecting = r#"a transfer_function object with "type": "points", "axes" or "peaks""#
+    expecting = r#"a transfer_function object with "type": "points", "axes", "peaks" or "auto""#
 )]
 pub enum TfSpec {
+    /// The volume's automatic TF ([`TransferFunction::auto`]): a colormap ramp over the robust
+    /// range of its histogram.
+    Auto {
+        /// A built-in colormap (default viridis).
+        colormap: Option<String>,
+        /// Factor on σ.
+        #[serde(default = "default_one")]
+        opacity_scale: f64,
+    },
     /// One list of control points.
     Points {
         /// Positions (data units), non-decreasing (two equal ones: a step).
@@ -281,10 +290,79 @@ impl Scene {
         }
     }
 
-    /// Builds the transfer function.
+    /// Builds the transfer function; an `auto` one needs the volume
+    /// ([`Scene::transfer_function_for`]).
     pub fn transfer_function(&self) -> Result<TransferFunction> {
+        self.transfer_function.build(None)
+    }
+
+    /// Builds the transfer function for the scene's volume `vol` (which an `auto` TF reads).
+    pub fn transfer_function_for(&self, vol: &Volume) -> Result<TransferFunction> {
+        self.transfer_function.build(Some(vol))
+    }
+
+    /// The scene in `path`, whatever it is: a scene file (`.json` with a `volume` key), or a
+    /// volume file of any readable format (another `.json` is a raw volume's sidecar),
+    /// which becomes a scene with the default orbit camera and the automatic TF. Anything else
+    /// is an error naming the formats expected.
+    pub fn open(path: &Path) -> Result<Self> {
+        let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+        if name.ends_with(".json") {
+            let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
+            // A raw volume's sidecar has no `volume` key; text that is not JSON at all gets the
+            // scene parser's error.
+            let is_scene = match serde_json::from_str::<serde_json::Value>(&text) {
+                Ok(serde_json::Value::Object(m)) => m.contains_key("volume"),
+                _ => true,
+            };
+            if is_scene {
+                return Scene::parse(&text, path, path.parent().unwrap_or(Path::new(".")));
+            }
+        } else if !VOLUME_EXTENSIONS.iter().any(|e| name.ends_with(e)) {
+            if !path.exists() {
+                return Err(IoError::os(path, std::io::Error::from(std::io::ErrorKind::NotFound)));
+            }
+            return Err(IoError::Unsupported {
+                path: path.display().to_string(),
+                reason: format!(
+                    "neither a scene (.json with a \"volume\" key) nor a volume file (endings: {})",
+                    VOLUME_EXTENSIONS.join(" ")
+                ),
+            });
+        }
+        Ok(Scene::for_volume(path))
+    }
+
+    /// A scene of the volume file `path`: default orbit camera, automatic TF, default options.
+    pub fn for_volume(path: &Path) -> Self {
+        let file = path.file_name().map_or_else(|| path.to_path_buf(), PathBuf::from);
+        Scene {
+            volume: VolumeSpec::File { path: file, spacing: None, origin: None, nan_value: None },
+            transfer_function: TfSpec::Auto { colormap: None, opacity_scale: 1.0 },
+            camera: CameraSpec::default(),
+            render: RenderSpec::default(),
+            base_dir: path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+        }
+    }
+}
+
+impl TfSpec {
+    /// The TF this describes; `vol` is what an `auto` TF reads.
+    pub fn build(&self, vol: Option<&Volume>) -> Result<TransferFunction> {
         let e = core_err(Path::new("<scene transfer_function>"));
-        let (tf, scale) = match &self.transfer_function {
+        let (tf, scale) = match self {
+            TfSpec::Auto { colormap, opacity_scale } => {
+                let Some(vol) = vol else {
+                    return Err(IoError::Invalid {
+                        path: "<scene transfer_function>".into(),
+                        error: raysplit::Error::InvalidArgument {
+                            field: "transfer_function".into(),
+                            reason: "an \"auto\" transfer function needs its volume".into(),
+                        },
+                    });
+                };
+                (TransferFunction::auto(vol, colormap.as_deref().unwrap_or("viridis")), *opacity_scale)
+            }
             TfSpec::Points { density, absorption, color, opacity_scale } => {
                 (TransferFunction::new(density.clone(), absorption.clone(), color.clone()), *opacity_scale)
             }
@@ -300,6 +378,23 @@ impl Scene {
         tf.and_then(|t| t.with_opacity_scale(scale)).map_err(e)
     }
 
+    /// Reads a transfer function file: a JSON object of any `transfer_function` form (or a
+    /// whole scene, whose `transfer_function` is taken).
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| IoError::os(path, e))?;
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| IoError::format(path, "transfer function", crate::json_error(&e)))?;
+        let value = match value {
+            serde_json::Value::Object(mut m) if m.contains_key("volume") && m.contains_key("transfer_function") => {
+                m.remove("transfer_function").unwrap_or_default()
+            }
+            v => v,
+        };
+        serde_json::from_value(value).map_err(|e| IoError::format(path, "transfer function", crate::json_error(&e)))
+    }
+}
+
+impl Scene {
     /// Builds the camera for `vol`; `size` overrides the scene's image size.
     pub fn camera(&self, vol: &Volume, size: Option<(usize, usize)>) -> Result<Camera> {
         let e = core_err(Path::new("<scene camera>"));
@@ -487,5 +582,45 @@ mod tests {
             assert!(e.contains(want), "{text}: {e}");
             assert!(!e.contains("Spec") && !e.contains("usize") && !e.contains("f64"), "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn open_tells_scenes_from_volumes() {
+        let dir = std::env::temp_dir().join(format!("raysplit-scene-open-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // A raw volume: its sidecar is a .json without a `volume` key.
+        std::fs::write(dir.join("v.raw"), [0u8, 10, 20, 30, 40, 50, 60, 70]).unwrap();
+        std::fs::write(dir.join("v.json"), r#"{"file": "v.raw", "shape": [2, 2, 2], "dtype": "uint8"}"#).unwrap();
+        let s = Scene::open(&dir.join("v.json")).unwrap();
+        assert!(matches!(s.transfer_function, TfSpec::Auto { .. }));
+        let vol = s.volume().unwrap();
+        assert_eq!((vol.dims(), vol.value(1, 1, 1)), ([2; 3], 70.0));
+        assert_eq!(s.transfer_function_for(&vol).unwrap().density().len(), 17);
+        // An auto TF without its volume is an error, not a guess.
+        assert!(s.transfer_function().unwrap_err().to_string().contains("needs its volume"));
+        // A scene: a .json with a `volume` key.
+        let scene = r#"{"volume": {"type": "file", "path": "v.json"}, "transfer_function": {"type": "auto", "colormap": "gray"}}"#;
+        std::fs::write(dir.join("s.json"), scene).unwrap();
+        let s = Scene::open(&dir.join("s.json")).unwrap();
+        let tf = s.transfer_function_for(&s.volume().unwrap()).unwrap();
+        assert!(tf.color().iter().all(|c| c[0] == c[1] && c[1] == c[2]));
+        // TF files: a bare TF object, or a scene whose TF is taken.
+        assert!(
+            matches!(TfSpec::load(&dir.join("s.json")).unwrap(), TfSpec::Auto { colormap: Some(c), .. } if c == "gray")
+        );
+        std::fs::write(
+            dir.join("tf.json"),
+            r#"{"type": "peaks", "centers": [0.5], "width": 0.1, "absorption": [1], "colors": [[1,1,1]]}"#,
+        )
+        .unwrap();
+        assert!(matches!(TfSpec::load(&dir.join("tf.json")).unwrap(), TfSpec::Peaks { .. }));
+        let e = TfSpec::load(&dir.join("v.json")).unwrap_err().to_string();
+        assert!(e.contains("v.json") && e.contains("transfer function"), "{e}");
+        // Neither: the error lists what was expected.
+        std::fs::write(dir.join("notes.txt"), "hello").unwrap();
+        let e = Scene::open(&dir.join("notes.txt")).unwrap_err().to_string();
+        assert!(e.contains("notes.txt") && e.contains("scene") && e.contains(".nrrd"), "{e}");
+        let e = Scene::open(&dir.join("absent.txt")).unwrap_err().to_string();
+        assert!(e.contains("absent.txt"), "{e}");
     }
 }

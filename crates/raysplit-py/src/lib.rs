@@ -441,9 +441,28 @@ impl PyTf {
         Ok(PyTf { inner: tf })
     }
 
-    /// A TF from a matplotlib colormap (matplotlib needed) sampled at ``samples`` points over
-    /// ``range`` = (lo, hi) in data units, with absorption ramping linearly from
-    /// ``absorption[0]`` at lo to ``absorption[1]`` at hi.
+    /// The automatic TF of ``volume`` (what ``raysplit render VOLUME-FILE`` shows): a
+    /// ``colormap`` ramp (a built-in name) between robust percentiles of its histogram, the
+    /// dominant background bin left out, absorption rising with value to 16 / (box diagonal).
+    ///
+    /// >>> import raysplit as rs
+    /// >>> tf = rs.TransferFunction.auto(rs.marschner_lobb(16))
+    /// >>> len(tf.density), tf.absorption[0]
+    /// (17, 0.0)
+    #[staticmethod]
+    #[pyo3(signature = (volume, colormap="viridis", *, opacity_scale=1.0))]
+    fn auto(py: Python<'_>, volume: &PyVolume, colormap: &str, opacity_scale: f64) -> PyResult<Self> {
+        let tf = py
+            .detach(|| raysplit::TransferFunction::auto(&volume.inner, colormap))
+            .and_then(|t| t.with_opacity_scale(opacity_scale))
+            .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
+    /// A TF from a colormap sampled at ``samples`` points over ``range`` = (lo, hi) in data
+    /// units, with absorption ramping linearly from ``absorption[0]`` at lo to
+    /// ``absorption[1]`` at hi. The built-in maps (viridis, magma, inferno, plasma, cividis,
+    /// gray, bone) need nothing else; any other name is looked up in matplotlib.
     #[staticmethod]
     #[pyo3(signature = (name, *, range, absorption=(0.0, 1.0), samples=32, opacity_scale=1.0))]
     fn from_colormap(
@@ -461,27 +480,31 @@ impl PyTf {
         if !(range.0.is_finite() && range.1.is_finite() && range.0 < range.1) {
             return Err(value_err("range", format!("{range:?}: need finite lo < hi")));
         }
-        let mpl = py.import("matplotlib").map_err(|_| {
-            pyo3::exceptions::PyImportError::new_err(
-                "TransferFunction.from_colormap needs matplotlib (pip install matplotlib)",
-            )
-        })?;
-        let cmap = mpl
-            .getattr("colormaps")?
-            .get_item(name)
-            .map_err(|_| value_err("name", format!("{name:?} is not a matplotlib colormap")))?;
-        let n = samples;
-        let mut density = Vec::with_capacity(n);
-        let mut absn = Vec::with_capacity(n);
-        let mut color = Vec::with_capacity(n);
-        for i in 0..n {
-            let w = i as f64 / (n - 1) as f64;
-            density.push(range.0 + w * (range.1 - range.0));
-            absn.push(absorption.0 + w * (absorption.1 - absorption.0));
-            let rgba: (f64, f64, f64, f64) = cmap.call1((w,))?.extract()?;
-            // matplotlib colours are sRGB; the TF's are linear.
-            color.push([rgba.0, rgba.1, rgba.2].map(srgb_to_linear));
-        }
+        let ws: Vec<f64> = (0..samples).map(|i| i as f64 / (samples - 1) as f64).collect();
+        let color: Vec<[f64; 3]> = match raysplit::Colormap::get(name) {
+            Ok(c) => ws.iter().map(|&w| c.linear(w)).collect(),
+            Err(_) => {
+                let mpl = py.import("matplotlib").map_err(|_| {
+                    pyo3::exceptions::PyImportError::new_err(format!(
+                        "{name:?} is not a built-in colormap ({}); other names need matplotlib (pip install matplotlib)",
+                        raysplit::colormap::NAMES.join(", ")
+                    ))
+                })?;
+                let cmap = mpl
+                    .getattr("colormaps")?
+                    .get_item(name)
+                    .map_err(|_| value_err("name", format!("{name:?} is not a built-in or matplotlib colormap")))?;
+                ws.iter()
+                    .map(|&w| {
+                        let rgba: (f64, f64, f64, f64) = cmap.call1((w,))?.extract()?;
+                        // matplotlib colours are sRGB; the TF's are linear.
+                        Ok([rgba.0, rgba.1, rgba.2].map(srgb_to_linear))
+                    })
+                    .collect::<PyResult<_>>()?
+            }
+        };
+        let density = ws.iter().map(|w| range.0 + w * (range.1 - range.0)).collect();
+        let absn = ws.iter().map(|w| absorption.0 + w * (absorption.1 - absorption.0)).collect();
         let tf = raysplit::TransferFunction::new(density, absn, color)
             .and_then(|t| t.with_opacity_scale(opacity_scale))
             .map_err(core_err)?;
@@ -1003,8 +1026,9 @@ fn save_image(
     raysplit_io::image::save_image_named(&path, &im, fmt, bg, "img").map_err(io_err)
 }
 
-/// Loads a JSON scene file (or the built-in default scene when ``path`` is None) and
-/// returns ``(volume, tf, camera, options)`` where options is a dict of render keywords.
+/// Loads a JSON scene file, or a volume file as a scene (default orbit camera, automatic
+/// TF), or the built-in default scene when ``path`` is None; returns
+/// ``(volume, tf, camera, options)`` where options is a dict of render keywords.
 #[pyfunction]
 #[pyo3(signature = (path=None, *, size=None))]
 fn load_scene<'py>(
@@ -1014,11 +1038,11 @@ fn load_scene<'py>(
 ) -> PyResult<(PyVolume, PyTf, PyCamera, Bound<'py, PyDict>)> {
     let size = size.map(|(w, h)| Ok::<_, PyErr>((count("size width", w)?, count("size height", h)?))).transpose()?;
     let scene = match &path {
-        Some(p) => raysplit_io::Scene::load(p).map_err(io_err)?,
+        Some(p) => raysplit_io::Scene::open(p).map_err(io_err)?,
         None => raysplit_io::Scene::default_scene(),
     };
     let vol = py.detach(|| scene.volume()).map_err(io_err)?;
-    let tf = scene.transfer_function().map_err(io_err)?;
+    let tf = py.detach(|| scene.transfer_function_for(&vol)).map_err(io_err)?;
     let cam = scene.camera(&vol, size).map_err(io_err)?;
     let o = scene.options().map_err(io_err)?;
     let d = PyDict::new(py);

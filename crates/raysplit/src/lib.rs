@@ -7,7 +7,9 @@
 //! integrates each segment ([`integrate::segment`]), compositing front to back.
 
 pub mod accel;
+mod auto_tf;
 pub mod camera;
+pub mod colormap;
 pub mod error;
 pub mod integrate;
 pub mod modes;
@@ -20,6 +22,7 @@ mod vector;
 pub mod volume;
 
 pub use camera::{Camera, Projection};
+pub use colormap::Colormap;
 pub use error::{Error, Result};
 pub use integrate::{Emission, Quadrature};
 pub use modes::Shading;

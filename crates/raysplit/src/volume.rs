@@ -473,6 +473,45 @@ impl Volume {
     pub fn nan_count(&self) -> usize {
         self.nan_count
     }
+
+    /// Voxel counts in `bins` equal bins over [`Volume::value_range`] (the maximum in the last
+    /// bin; NaN voxels not counted). A constant volume puts every voxel in bin 0.
+    pub fn histogram(&self, bins: usize) -> Vec<u64> {
+        fn count<S: Voxel>(v: &[S], lo: f64, scale: f64, bins: usize) -> Vec<u64> {
+            v.par_chunks(1 << 16)
+                .fold(
+                    || vec![0u64; bins],
+                    |mut h, chunk| {
+                        for x in chunk {
+                            let x = x.to_f64();
+                            if !x.is_nan() {
+                                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                                let b = ((x - lo) * scale) as usize;
+                                h[b.min(bins - 1)] += 1;
+                            }
+                        }
+                        h
+                    },
+                )
+                .reduce(
+                    || vec![0u64; bins],
+                    |mut a, b| {
+                        a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                        a
+                    },
+                )
+        }
+        let bins = bins.max(1);
+        let (lo, hi) = self.range;
+        let scale = if hi > lo { bins as f64 / (hi - lo) } else { 0.0 };
+        match &self.data {
+            VolumeData::U8(b) => count(b.voxels(), lo, scale, bins),
+            VolumeData::U16(b) => count(b.voxels(), lo, scale, bins),
+            VolumeData::I16(b) => count(b.voxels(), lo, scale, bins),
+            VolumeData::F32(b) => count(b.voxels(), lo, scale, bins),
+            VolumeData::F64(b) => count(b.voxels(), lo, scale, bins),
+        }
+    }
     /// The world box `(lower, upper)` from vertex 0 to vertex n−1.
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
         let mut hi = self.origin;

@@ -1,0 +1,138 @@
+//! The automatic transfer function of a volume: what `raysplit render VOLUME-FILE` and
+//! `rs.TransferFunction.auto` show when the user gives none (DESIGN §12).
+
+use crate::colormap::Colormap;
+use crate::error::{invalid, Result};
+use crate::tf::TransferFunction;
+use crate::volume::Volume;
+
+/// Bins of the histogram the rule reads.
+const BINS: usize = 1024;
+/// Control points of the ramp.
+const POINTS: usize = 17;
+
+impl TransferFunction {
+    /// A transfer function for `vol` from its histogram, by a fixed rule:
+    ///
+    /// 1. The histogram of the values (1024 equal bins over the value range, NaN ignored).
+    /// 2. The background: the most populated bin, when it holds at least 20 % of the voxels
+    ///    (air in a CT, the zero outside an MRI's head), is left out of what follows.
+    /// 3. The ramp spans the 1st to the 99.9th percentile `[lo, hi]` of the remaining voxels,
+    ///    and starts above the background bin when that lies below them.
+    /// 4. Absorption rises with value as `σ(v) = σ_max·w²`, `w = (v − lo)/(hi − lo)` (so dense
+    ///    structures stand out from the bulk), 0 below `lo`, `σ_max` above `hi`, with
+    ///    `σ_max = 16/L`, `L` the box's diagonal: a ray through a region of value `hi` is
+    ///    opaque long before it crosses the volume. Colour follows `colormap` along `w`.
+    ///
+    /// 17 control points from `lo` to `hi`. A volume whose values are all equal gets a ramp
+    /// around that value.
+    pub fn auto(vol: &Volume, colormap: &str) -> Result<TransferFunction> {
+        let cmap = Colormap::get(colormap)?;
+        let (vmin, vmax) = vol.value_range();
+        let (lo, hi) = if vmax > vmin { ramp_span(&vol.histogram(BINS), vmin, vmax) } else { (vmin - 0.5, vmax + 0.5) };
+        let (b0, b1) = vol.bounds();
+        let diag = (0..3).map(|a| (b1[a] - b0[a]).powi(2)).sum::<f64>().sqrt();
+        if !(diag.is_finite() && diag > 0.0) {
+            return Err(invalid("volume", "the box has no size: no absorption scale"));
+        }
+        let sigma_max = 16.0 / diag;
+        let mut density = Vec::with_capacity(POINTS);
+        let mut absorption = Vec::with_capacity(POINTS);
+        let mut color = Vec::with_capacity(POINTS);
+        for i in 0..POINTS {
+            let w = i as f64 / (POINTS - 1) as f64;
+            density.push(lo + w * (hi - lo));
+            absorption.push(sigma_max * w * w);
+            color.push(cmap.linear(w));
+        }
+        TransferFunction::new(density, absorption, color)
+    }
+}
+
+/// `[lo, hi]` of the ramp from a histogram of `counts.len()` bins over `[vmin, vmax]`
+/// (steps 2–3 of [`TransferFunction::auto`]).
+fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
+    let n = counts.len();
+    let width = (vmax - vmin) / n as f64;
+    let total: u64 = counts.iter().sum();
+    let (mode, &top) = counts.iter().enumerate().max_by_key(|&(i, &c)| (c, std::cmp::Reverse(i))).unwrap_or((0, &0));
+    let background = (top * 5 >= total && top < total).then_some(mode);
+    let rest = total - background.map_or(0, |b| counts[b]);
+    // The value below which a share `q` of the remaining voxels lies (linear within a bin).
+    let quantile = |q: f64| {
+        #[allow(clippy::cast_precision_loss)]
+        let target = q * rest as f64;
+        let mut seen = 0.0;
+        for (i, &c) in counts.iter().enumerate() {
+            if Some(i) == background || c == 0 {
+                continue;
+            }
+            #[allow(clippy::cast_precision_loss)]
+            let c = c as f64;
+            if seen + c >= target {
+                return vmin + width * (i as f64 + ((target - seen) / c).clamp(0.0, 1.0));
+            }
+            seen += c;
+        }
+        vmax
+    };
+    let (mut lo, hi) = (quantile(0.01), quantile(0.999));
+    if let Some(b) = background {
+        let above = vmin + width * (b + 1) as f64;
+        if above <= hi && b as f64 * width + vmin <= lo {
+            lo = lo.max(above);
+        }
+    }
+    if hi > lo {
+        (lo, hi)
+    } else {
+        (vmin, vmax)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ramp_skips_the_background_and_the_tails() {
+        // 70 % background at 0, the rest spread evenly over 100 … 200, a few outliers at 1000.
+        let mut counts = vec![0u64; 1000];
+        counts[0] = 7000;
+        for c in &mut counts[100..200] {
+            *c = 29;
+        }
+        counts[999] = 2;
+        let (lo, hi) = ramp_span(&counts, 0.0, 1000.0);
+        // 1 % and 99.9 % of the 2902 voxels outside the background.
+        assert!((lo - 101.0).abs() < 0.1, "{lo}");
+        assert!((hi - 199.9).abs() < 0.2, "{hi}");
+        // No dominant bin: plain percentiles.
+        let flat = vec![10u64; 100];
+        let (lo, hi) = ramp_span(&flat, 0.0, 1.0);
+        assert!((lo - 0.01).abs() < 1e-9 && (hi - 0.999).abs() < 1e-9, "{lo} {hi}");
+    }
+
+    #[test]
+    fn auto_tf_follows_its_rule() {
+        // Half the voxels 0 (background), the rest a ramp 1 … 100 along x.
+        let (nx, ny, nz) = (101, 4, 4);
+        let data: Vec<u16> = (0..nx * ny * nz).map(|i| if (i / nx) % 2 == 0 { 0 } else { (i % nx) as u16 }).collect();
+        let vol = Volume::new(data, [nx, ny, nz], [1.0, 2.0, 3.0], [0.0; 3]).unwrap_or_else(|e| panic!("{e}"));
+        let tf = TransferFunction::auto(&vol, "magma").unwrap_or_else(|e| panic!("{e}"));
+        let d = tf.density();
+        assert_eq!(d.len(), 17);
+        assert!(d[0] > 0.9 && d[0] < 3.0 && d[16] > 98.0 && d[16] <= 100.0, "{d:?}");
+        let diag = (100f64.powi(2) + 6f64.powi(2) + 9f64.powi(2)).sqrt();
+        assert_eq!(tf.sigma(0.0), 0.0);
+        assert!((tf.sigma(1e6) - 16.0 / diag).abs() < 1e-12);
+        let mid = 0.5 * (d[0] + d[16]);
+        assert!((tf.sigma(mid) - 0.25 * 16.0 / diag).abs() < 1e-12);
+        let magma = Colormap::get("magma").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(tf.rgb(d[16]), magma.linear(1.0));
+        assert!(TransferFunction::auto(&vol, "nope").is_err());
+        // Constant data still gets a TF.
+        let flat = Volume::new(vec![7u8; 8], [2, 2, 2], [1.0; 3], [0.0; 3]).unwrap_or_else(|e| panic!("{e}"));
+        assert!(TransferFunction::auto(&flat, "gray").is_ok());
+    }
+}
