@@ -27,6 +27,9 @@ enum Command {
     /// Time methods against the f64 reference on Marschner–Lobb (a harness, not a test).
     /// `--report` runs the full evaluation harness instead (plots, CT Table 1, VTK peers).
     Bench(bench::BenchArgs),
+    /// Open the interactive viewer in the browser: previews while you drag, the exact frame
+    /// at rest, a transfer function editor over the histogram, Save PNG (exact, with its scene).
+    View(ViewArgs),
     /// Print a volume file's shape, dtype, spacing, origin, value range, missing (NaN) voxels
     /// and histogram.
     Info {
@@ -199,6 +202,151 @@ struct RenderArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args)]
+struct ViewArgs {
+    /// Scene file, volume file (automatic TF), or a PNG raysplit saved; omitted: the built-in scene.
+    scene: Option<PathBuf>,
+    /// Port to listen on; 0 picks a free one.
+    #[arg(long, default_value_t = 0)]
+    port: u16,
+    /// Address to bind. Anything but loopback lets other machines reach the viewer (the token
+    /// still guards it).
+    #[arg(long, default_value = "127.0.0.1")]
+    host: String,
+    /// Do not open a browser.
+    #[arg(long)]
+    no_browser: bool,
+    /// cpu | gpu (split and stepping on the GPU; other options fall back to the CPU).
+    #[arg(long, default_value = "cpu")]
+    backend: String,
+    /// Transfer function file, replacing the scene's (as in `render`).
+    #[arg(long, value_name = "TF.json", conflicts_with = "colormap")]
+    tf: Option<PathBuf>,
+    /// The automatic TF with this built-in colormap (as in `render`).
+    #[arg(long, value_name = "NAME")]
+    colormap: Option<String>,
+    /// Replace NaN voxels (missing data, by default transparent) by this value.
+    #[arg(long, allow_negative_numbers = true)]
+    nan_value: Option<f64>,
+    /// Most pixels of a preview frame (frames no larger go straight to the exact one).
+    #[arg(long, default_value_t = raysplit_view::PREVIEW_PIXELS)]
+    preview_pixels: usize,
+}
+
+/// The scene a `render` or `view` argument names, with `--tf` / `--colormap` applied.
+fn open_scene(path: Option<&std::path::Path>, tf: Option<&std::path::Path>, colormap: Option<&str>) -> Result<Scene> {
+    let mut scene = match path {
+        Some(p) => Scene::open(p)?,
+        None => Scene::default_scene(),
+    };
+    if let Some(p) = tf {
+        scene.transfer_function = TfSpec::load(p)?;
+    }
+    if let Some(name) = colormap {
+        raysplit::Colormap::get(name).context("--colormap")?;
+        scene.transfer_function = TfSpec::Auto { colormap: Some(name.to_string()), opacity_scale: 1.0 };
+    }
+    Ok(scene)
+}
+
+fn view(args: &ViewArgs) -> Result<()> {
+    let scene = open_scene(args.scene.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
+    let vol = scene.volume()?;
+    let mut volume_json = raysplit_view::volume_json_of(&scene);
+    let vol = match args.nan_value {
+        Some(v) => {
+            volume_json["nan_value"] = serde_json::json!(v);
+            vol.with_nan_value(v).context("--nan-value")?
+        }
+        None => vol,
+    };
+    let backend = match args.backend.as_str() {
+        "cpu" => raysplit_view::Backend::Cpu,
+        "gpu" => {
+            let g = raysplit_gpu::Gpu::shared()?;
+            eprintln!("GPU: {}", g.adapter_name());
+            let gv = g.upload(&vol)?;
+            raysplit_view::Backend::Gpu(g, std::sync::Arc::new(gv))
+        }
+        other => bail!("--backend {other:?}: expected cpu or gpu"),
+    };
+    let viewer = raysplit_view::Viewer::new(vol, &scene, volume_json, backend)?;
+    viewer.set_preview_pixels(args.preview_pixels);
+    let loopback = matches!(args.host.as_str(), "127.0.0.1" | "localhost" | "::1");
+    if !loopback {
+        eprintln!(
+            "warning: binding {} lets other machines reach the viewer; the token in the address is all that guards it",
+            args.host
+        );
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let opts = raysplit_view::ServeOptions { host: args.host.clone(), port: args.port, token: None };
+    let open_browser = !args.no_browser;
+    rt.block_on(async {
+        // Handlers are in place before the address is printed: a signal right after it stops
+        // the server cleanly.
+        let shutdown = shutdown_signal()?;
+        raysplit_view::serve(
+            std::sync::Arc::clone(&viewer),
+            opts,
+            |served| {
+                // The line tools and tests wait for; flushed at once.
+                let _ = print_out(&format!("raysplit view: {}\n", served.url));
+                eprintln!("Ctrl-C to stop");
+                if open_browser {
+                    open_in_browser(&served.url);
+                }
+            },
+            shutdown,
+        )
+        .await
+    })
+    .with_context(|| format!("serving on {}:{}", args.host, args.port))?;
+    viewer.close();
+    Ok(())
+}
+
+/// A future that resolves on Ctrl-C (SIGINT) or SIGTERM, its handlers installed now.
+fn shutdown_signal() -> std::io::Result<impl std::future::Future<Output = ()> + Send + 'static> {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut int = signal(SignalKind::interrupt())?;
+        let mut term = signal(SignalKind::terminate())?;
+        Ok(async move {
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
+        })
+    }
+    #[cfg(not(unix))]
+    {
+        Ok(async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+    }
+}
+
+fn open_in_browser(url: &str) {
+    let cmd = if cfg!(target_os = "macos") {
+        ("open", vec![url])
+    } else if cfg!(windows) {
+        ("cmd", vec!["/C", "start", "", url])
+    } else {
+        ("xdg-open", vec![url])
+    };
+    let spawned = std::process::Command::new(cmd.0)
+        .args(&cmd.1)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn();
+    if spawned.is_err() {
+        eprintln!("could not start a browser ({}): open the address above", cmd.0);
+    }
+}
+
 fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("{s:?}: expected WxH, e.g. 512x512"))?;
     let w = w.parse::<usize>().map_err(|_| format!("{s:?}: width is not a whole number"))?;
@@ -210,17 +358,7 @@ fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
 }
 
 fn render(args: &RenderArgs) -> Result<()> {
-    let mut scene = match &args.scene {
-        Some(p) => Scene::open(p)?,
-        None => Scene::default_scene(),
-    };
-    if let Some(p) = &args.tf {
-        scene.transfer_function = TfSpec::load(p)?;
-    }
-    if let Some(name) = &args.colormap {
-        raysplit::Colormap::get(name).context("--colormap")?;
-        scene.transfer_function = TfSpec::Auto { colormap: Some(name.clone()), opacity_scale: 1.0 };
-    }
+    let scene = open_scene(args.scene.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
     let format = raysplit_io::ImageFormat::from_path(&args.output)?;
     let format = if args.png16 {
         if format != raysplit_io::ImageFormat::Png8 {
@@ -367,6 +505,7 @@ fn main() {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Render(a) => render(a),
+        Command::View(a) => view(a),
         Command::Bench(a) => bench::run(a),
         Command::Info { file } => info(file),
         Command::Convert { input, output, nan_value } => convert(input, output, *nan_value),

@@ -1,7 +1,6 @@
 //! Image writers: premultiplied linear RGBA composited over a background and sRGB-encoded for
 //! PNG (8 or 16 bit), or kept as float32 `.npy` (H, W, 4).
 
-use std::io::BufWriter;
 use std::path::Path;
 
 use raysplit::Image;
@@ -66,18 +65,73 @@ pub fn to_srgb16(img: &Image, background: [f64; 3]) -> Vec<u16> {
     composite(img, background).iter().flat_map(|p| p.map(|x| (linear_to_srgb(x) * 65535.0).round() as u16)).collect()
 }
 
-fn write_png(path: &Path, img: &Image, depth: png::BitDepth, bytes: &[u8]) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(|e| IoError::os(path, e))?;
-    let w = BufWriter::new(file);
+/// The PNG text chunk keyword that carries a scene (`raysplit render SHOT.png` reads it back).
+pub const SCENE_KEYWORD: &str = "raysplit-scene";
+
+/// Encodes `img` as an 8- or 16-bit sRGB PNG composited over `background`, with text chunks
+/// `(keyword, text)` before the image data (tEXt where the text is ASCII, else iTXt).
+/// `fast` trades size for encoding time (the viewer's frames).
+pub fn encode_png(
+    img: &Image,
+    sixteen: bool,
+    background: [f64; 3],
+    text: &[(&str, &str)],
+    fast: bool,
+) -> std::result::Result<Vec<u8>, String> {
+    let bytes: Vec<u8> = if sixteen {
+        to_srgb16(img, background).iter().flat_map(|v| v.to_be_bytes()).collect()
+    } else {
+        to_srgb8(img, background)
+    };
+    let mut out = Vec::with_capacity(bytes.len() / 2 + 1024);
     #[allow(clippy::cast_possible_truncation)]
-    let mut enc = png::Encoder::new(w, img.width as u32, img.height as u32);
+    let mut enc = png::Encoder::new(&mut out, img.width as u32, img.height as u32);
     enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(depth);
+    enc.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
     enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-    let to_err = |e: png::EncodingError| IoError::format(path, "png", e.to_string());
-    let mut writer = enc.write_header().map_err(to_err)?;
-    writer.write_image_data(bytes).map_err(to_err)?;
-    writer.finish().map_err(to_err)
+    if fast {
+        enc.set_compression(png::Compression::Fast);
+    }
+    for (k, t) in text {
+        let r = if t.is_ascii() {
+            enc.add_text_chunk((*k).to_string(), (*t).to_string())
+        } else {
+            enc.add_itxt_chunk((*k).to_string(), (*t).to_string())
+        };
+        r.map_err(|e| e.to_string())?;
+    }
+    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(&bytes).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+fn write_png(path: &Path, img: &Image, sixteen: bool, background: [f64; 3], text: &[(&str, &str)]) -> Result<()> {
+    let bytes = encode_png(img, sixteen, background, text, false).map_err(|e| IoError::format(path, "png", e))?;
+    std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
+}
+
+/// The text of the chunk `keyword` in the PNG file `path` (tEXt, zTXt or iTXt); `None` when
+/// the file has none.
+pub fn read_png_text(path: &Path, keyword: &str) -> Result<Option<String>> {
+    let file = std::fs::File::open(path).map_err(|e| IoError::os(path, e))?;
+    let to_err = |e: png::DecodingError| IoError::format(path, "png", e.to_string());
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file)).read_info().map_err(to_err)?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    // Chunks after the image data are only seen once it is read.
+    reader.next_frame(&mut buf).map_err(to_err)?;
+    reader.finish().map_err(to_err)?;
+    let info = reader.info();
+    if let Some(c) = info.uncompressed_latin1_text.iter().find(|c| c.keyword == keyword) {
+        return Ok(Some(c.text.clone()));
+    }
+    if let Some(c) = info.compressed_latin1_text.iter().find(|c| c.keyword == keyword) {
+        return c.get_text().map(Some).map_err(to_err);
+    }
+    match info.utf8_text.iter().find(|c| c.keyword == keyword) {
+        Some(c) => c.get_text().map(Some).map_err(to_err),
+        None => Ok(None),
+    }
 }
 
 /// Checks that sRGB can hold `img` over `background`: it has no value for NaN or infinity, and
@@ -110,16 +164,25 @@ pub fn save_image_named(
     background: [f64; 3],
     field: &str,
 ) -> Result<()> {
+    save_image_with_text(path, img, format, background, field, &[])
+}
+
+/// [`save_image_named`] with PNG text chunks `(keyword, text)` (ignored for `.npy`).
+pub fn save_image_with_text(
+    path: &Path,
+    img: &Image,
+    format: ImageFormat,
+    background: [f64; 3],
+    field: &str,
+    text: &[(&str, &str)],
+) -> Result<()> {
     if format != ImageFormat::Npy {
         check_finite(img, background, field)
             .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })?;
     }
     match format {
-        ImageFormat::Png8 => write_png(path, img, png::BitDepth::Eight, &to_srgb8(img, background)),
-        ImageFormat::Png16 => {
-            let bytes: Vec<u8> = to_srgb16(img, background).iter().flat_map(|v| v.to_be_bytes()).collect();
-            write_png(path, img, png::BitDepth::Sixteen, &bytes)
-        }
+        ImageFormat::Png8 => write_png(path, img, false, background, text),
+        ImageFormat::Png16 => write_png(path, img, true, background, text),
         ImageFormat::Npy => crate::npy::write_f32(path, &[img.height, img.width, 4], &img.data),
     }
 }

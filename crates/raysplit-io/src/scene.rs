@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use raysplit::{Camera, Emission, Method, Precision, Projection, Quadrature, RenderOptions, TransferFunction, Volume};
 
@@ -34,7 +34,7 @@ pub struct Scene {
 }
 
 /// The volume of a scene.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(
     tag = "type",
     rename_all = "snake_case",
@@ -59,10 +59,13 @@ pub enum VolumeSpec {
         /// Path, relative to the scene file.
         path: PathBuf,
         /// Voxel spacing (x, y, z).
+        #[serde(skip_serializing_if = "Option::is_none")]
         spacing: Option<[f64; 3]>,
         /// World position of vertex 0.
+        #[serde(skip_serializing_if = "Option::is_none")]
         origin: Option<[f64; 3]>,
         /// Replaces NaN voxels (missing data, else transparent).
+        #[serde(skip_serializing_if = "Option::is_none")]
         nan_value: Option<f64>,
     },
 }
@@ -318,6 +321,17 @@ impl Scene {
             if is_scene {
                 return Scene::parse(&text, path, path.parent().unwrap_or(Path::new(".")));
             }
+        } else if name.ends_with(".png") {
+            return match crate::image::read_png_text(path, crate::image::SCENE_KEYWORD)? {
+                Some(text) => Scene::parse(&text, path, path.parent().unwrap_or(Path::new("."))),
+                None => Err(IoError::Unsupported {
+                    path: path.display().to_string(),
+                    reason: format!(
+                        "a PNG without a \"{}\" text chunk (only images raysplit saved with their scene are scenes)",
+                        crate::image::SCENE_KEYWORD
+                    ),
+                }),
+            };
         } else if !VOLUME_EXTENSIONS.iter().any(|e| name.ends_with(e)) {
             if !path.exists() {
                 return Err(IoError::os(path, std::io::Error::from(std::io::ErrorKind::NotFound)));
@@ -325,7 +339,7 @@ impl Scene {
             return Err(IoError::Unsupported {
                 path: path.display().to_string(),
                 reason: format!(
-                    "neither a scene (.json with a \"volume\" key) nor a volume file (endings: {})",
+                    "neither a scene (.json with a \"volume\" key, or a .png raysplit saved) nor a volume file (endings: {})",
                     VOLUME_EXTENSIONS.join(" ")
                 ),
             });
@@ -448,6 +462,70 @@ impl Scene {
         o.si_stepping = r.si_stepping.unwrap_or(false);
         o.validate().map_err(e)?;
         Ok(o)
+    }
+
+    /// The scene as JSON with every default filled in and every TF, camera and option in one
+    /// canonical form (`points`, `look_at`, all render keys), for the volume `vol` it describes;
+    /// a file volume's path made absolute so the JSON loads from anywhere. `Scene::parse` of it
+    /// gives the same images.
+    pub fn normalized(&self, vol: &Volume) -> Result<serde_json::Value> {
+        use serde_json::json;
+        let volume = match &self.volume {
+            VolumeSpec::File { path, spacing, origin, nan_value } => {
+                let p = self.base_dir.join(path);
+                let p = std::fs::canonicalize(&p).unwrap_or(p);
+                serde_json::to_value(VolumeSpec::File {
+                    path: p,
+                    spacing: *spacing,
+                    origin: *origin,
+                    nan_value: *nan_value,
+                })
+            }
+            v => serde_json::to_value(v),
+        }
+        .map_err(|e| IoError::format(Path::new("<scene volume>"), "scene", e.to_string()))?;
+        let tf = self.transfer_function_for(vol)?;
+        let cam = self.camera(vol, None)?;
+        let o = self.options()?;
+        let mut camera = json!({
+            "type": "look_at", "eye": cam.eye(), "target": cam.target(), "up": cam.up(),
+            "width": cam.width(), "height": cam.height(),
+        });
+        match cam.projection() {
+            Projection::Perspective { fov_y } => camera["fov_y"] = json!(fov_y),
+            Projection::Orthographic { height } => camera["view_height"] = json!(height),
+        }
+        let mut render = json!({
+            "method": o.method.name(),
+            "tolerance": o.tolerance,
+            "step": o.step,
+            "precision": if o.precision == Precision::F32 { "f32" } else { "f64" },
+            "emission": if o.emission == Emission::Direct { "direct" } else { "by_parts" },
+            "background": self.background(),
+            "table_size": o.table_size,
+            "shading": o.shading.is_some(),
+            "si_stepping": o.si_stepping,
+        });
+        match o.quadrature {
+            Quadrature::Adaptive => render["quadrature"] = json!("adaptive"),
+            Quadrature::Simpson(n) => {
+                render["quadrature"] = json!("simpson");
+                render["samples"] = json!(n);
+            }
+        }
+        if !o.isovalues.is_empty() {
+            render["isovalues"] = json!(o.isovalues);
+            render["iso_colors"] = json!(o.iso_colors);
+        }
+        Ok(json!({
+            "volume": volume,
+            "transfer_function": {
+                "type": "points", "density": tf.density(), "absorption": tf.absorption(),
+                "color": tf.color(), "opacity_scale": tf.opacity_scale(),
+            },
+            "camera": camera,
+            "render": render,
+        }))
     }
 
     /// The background for PNG output (default black).

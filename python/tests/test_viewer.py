@@ -1,0 +1,364 @@
+"""`raysplit view`: the server's protocol (token, scene API, frames, Save PNG, bad input) and
+the page in a real browser (headless Chromium driven by Playwright)."""
+
+import json
+import os
+import pathlib
+import signal
+import struct
+import subprocess
+import time
+import urllib.error
+import urllib.request
+import zlib
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-quic",
+]
+
+SCENE = {
+    "volume": {"type": "marschner_lobb", "n": 41},
+    "transfer_function": {
+        "type": "peaks",
+        "centers": [0.25, 0.5, 0.75],
+        "width": 0.05,
+        "absorption": [40.0],
+        "colors": [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]],
+    },
+    "camera": {"type": "orbit", "yaw": 30, "pitch": 25, "width": 160, "height": 120},
+    "render": {"method": "split", "tolerance": 1e-3},
+}
+
+
+def cli_binary():
+    for profile in ("release", "debug"):
+        p = ROOT / "target" / profile / "raysplit"
+        if p.exists():
+            return p
+    pytest.skip("the raysplit CLI is not built (cargo build -p raysplit-cli)")
+
+
+class Server:
+    def __init__(self, proc, url):
+        self.proc = proc
+        self.url = url
+        self.base, self.token = url.split("/?token=")
+
+    def api(self, path, token=True):
+        sep = "&" if "?" in path else "?"
+        return f"{self.base}{path}{sep}token={self.token}" if token else f"{self.base}{path}"
+
+    def request(self, path, method="GET", body=None, token=True):
+        req = urllib.request.Request(self.api(path, token), data=body, method=method)
+        try:
+            with urllib.request.urlopen(req, timeout=60) as r:
+                return r.status, dict(r.headers), r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, dict(e.headers), e.read()
+
+    def scene(self):
+        status, _, body = self.request("/api/scene")
+        assert status == 200
+        return json.loads(body)
+
+    def put(self, patch):
+        body = patch if isinstance(patch, bytes) else json.dumps(patch).encode()
+        return self.request("/api/scene", "PUT", body)
+
+    def exact_frame(self, version=None, after=0, timeout=120):
+        """The first exact frame after `after` (of state `version`, if given)."""
+        end = time.time() + timeout
+        while time.time() < end:
+            status, headers, body = self.request(f"/api/frame?after={after}")
+            if status == 204:
+                continue
+            assert status == 200, body
+            h = {k.lower(): v for k, v in headers.items()}
+            after = int(h["x-raysplit-frame"])
+            if h["x-raysplit-state"] == "exact" and (version is None or int(h["x-raysplit-version"]) == version):
+                return after, body
+        raise AssertionError("no exact frame")
+
+
+@pytest.fixture
+def server(tmp_path):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    proc = subprocess.Popen(
+        [cli_binary(), "view", scene, "--no-browser", "--port", "0", "--preview-pixels", "4800"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    line = proc.stdout.readline()
+    assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
+    s = Server(proc, line.split(": ", 1)[1].strip())
+    yield s
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0, proc.stderr.read()
+
+
+def png_text(data, keyword):
+    """The text of chunk `keyword` (tEXt or iTXt) of PNG bytes, parsed independently."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    i = 8
+    while i < len(data):
+        (n,) = struct.unpack(">I", data[i : i + 4])
+        kind = data[i + 4 : i + 8]
+        chunk = data[i + 8 : i + 8 + n]
+        i += 12 + n
+        if kind == b"tEXt":
+            k, _, t = chunk.partition(b"\0")
+            if k.decode() == keyword:
+                return t.decode("latin-1")
+        if kind == b"iTXt":
+            k, _, rest = chunk.partition(b"\0")
+            if k.decode() == keyword:
+                compressed, _method = rest[0], rest[1]
+                rest = rest[2:].split(b"\0", 2)[2]
+                return (zlib.decompress(rest) if compressed else rest).decode()
+    return None
+
+
+def png_pixels(path):
+    image = pytest.importorskip("matplotlib.image")
+    return np.rint(image.imread(path)[..., :3] * 255).astype(int)
+
+
+def test_token_guards_everything(server):
+    for path in ["/", "/viewer.js", "/api/scene", "/api/histogram", "/api/frame", "/api/save.png"]:
+        assert server.request(path, token=False)[0] == 401, path
+        status, _, body = server.request(f"{path}?token=wrong", token=False)
+        assert status == 403 and b"raysplit" not in body, path
+    status, _, body = server.request("/")
+    assert status == 200 and b'id="view"' in body and b"save-png" in body
+    # Page and script come from the binary: nothing refers to another host.
+    status, _, js = server.request("/viewer.js")
+    assert status == 200 and b"http" not in js.replace(b"x-raysplit", b"")
+
+
+def test_scene_api_and_frames(server):
+    s = server.scene()
+    assert s["camera"]["type"] == "look_at" and s["camera"]["width"] == 160
+    assert s["transfer_function"]["type"] == "points" and s["render"]["tolerance"] == 1e-3
+    _, first = server.exact_frame()
+    assert first[:8] == b"\x89PNG\r\n\x1a\n"
+    # A TF change: the scene answers with it normalized, and frames of the new state follow.
+    status, _, body = server.put({"transfer_function": {"type": "auto", "colormap": "gray"}})
+    assert status == 200, body
+    s2 = json.loads(body)
+    assert len(s2["transfer_function"]["density"]) == 17 and s2["camera"] == s["camera"]
+    assert server.scene() == s2
+    # The histogram the editor draws.
+    status, _, body = server.request("/api/histogram")
+    h = json.loads(body)
+    assert status == 200 and len(h["counts"]) == 256 and h["lo"] < h["hi"]
+
+
+@pytest.mark.parametrize(
+    ("patch", "needle"),
+    [
+        (b"{not json", "not JSON"),
+        (b"[1, 2]", "JSON object"),
+        ({"volume": {"type": "marschner_lobb"}}, "volume"),
+        ({"rendr": {}}, "rendr"),
+        ({"render": {"tolerance": "nan"}}, "tolerance"),
+        ({"render": {"tolerance": -1}}, "tolerance"),
+        ({"camera": {"type": "orbit", "width": 5000, "height": 10}}, "too large"),
+        (
+            {
+                "transfer_function": {
+                    "type": "points",
+                    "density": [1, 0],
+                    "absorption": [1, 1],
+                    "color": [[1, 1, 1]] * 2,
+                }
+            },
+            "density",
+        ),
+    ],
+)
+def test_bad_messages_are_refused_and_the_server_keeps_serving(server, patch, needle):
+    before = server.scene()
+    status, _, body = server.put(patch)
+    assert 400 <= status < 500, body
+    assert needle in json.loads(body)["error"], body
+    assert server.scene() == before
+    assert server.request("/api/histogram")[0] == 200
+
+
+def test_save_png_is_exact_and_reproducible(server, tmp_path):
+    server.put({"render": {**server.scene()["render"], "tolerance": 1e-4}})
+    status, _, png = server.request("/api/save.png")
+    assert status == 200 and png[:8] == b"\x89PNG\r\n\x1a\n"
+    embedded = json.loads(png_text(png, "raysplit-scene"))
+    assert embedded == server.scene() and embedded["render"]["tolerance"] == 1e-4
+    shot = tmp_path / "shot.png"
+    shot.write_bytes(png)
+    again = tmp_path / "again.png"
+    r = subprocess.run([cli_binary(), "render", shot, "-q", "-o", again], capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(png_pixels(shot), png_pixels(again))
+    # Against the f64 reference of the same scene: within ε = 1e-4 before quantisation, so at
+    # most one 8-bit level apart.
+    ref = tmp_path / "ref.npy"
+    r = subprocess.run(
+        [cli_binary(), "render", shot, "-q", "--method", "reference", "-o", ref],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert r.returncode == 0, r.stderr
+    rgba = np.load(ref).astype(np.float64)
+    rgb = np.clip(rgba[..., :3], 0, 1)
+    srgb = np.where(rgb <= 0.0031308, 12.92 * rgb, 1.055 * rgb ** (1 / 2.4) - 0.055)
+    assert np.abs(png_pixels(shot) - np.rint(srgb * 255)).max() <= 1
+
+
+def test_sigterm_stops_cleanly(tmp_path):
+    proc = subprocess.Popen(
+        [cli_binary(), "view", "--no-browser", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline().startswith("raysplit view: ")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 0
+
+
+def test_view_of_a_non_scene_names_the_formats(tmp_path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("hello")
+    r = subprocess.run(
+        [cli_binary(), "view", notes, "--no-browser"], capture_output=True, text=True, timeout=30, check=False
+    )
+    assert r.returncode == 1 and "notes.txt" in r.stderr and ".nrrd" in r.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# In a real browser
+
+
+@pytest.fixture
+def page(server):
+    if os.environ.get("CI"):
+        from playwright import sync_api  # CI installs it: missing is a failure there
+    else:
+        sync_api = pytest.importorskip("playwright.sync_api")
+    if not os.path.exists(CHROMIUM):
+        if os.environ.get("CI"):
+            pytest.fail("chromium missing in CI")
+        pytest.skip("no chromium at /usr/bin/chromium (apt-get install chromium)")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        pg = browser.new_page(accept_downloads=True)
+        pg.goto(server.url)
+        yield pg, server
+        browser.close()
+
+
+def wait_exact(pg, after, timeout=120_000):
+    pg.wait_for_function(
+        f"() => {{ const v = document.getElementById('view'); return v.dataset.state === 'exact' && Number(v.dataset.frame) > {after}; }}",
+        timeout=timeout,
+    )
+    return int(pg.get_attribute("#view", "data-frame"))
+
+
+def test_page_loads_drags_to_previews_and_rests_exact(page):
+    pg, server = page
+    frame = wait_exact(pg, 0)
+    assert "exact: split ε 1e-3, 160×120" in pg.inner_text("#status")
+    # Record every state the image shows from here on.
+    pg.evaluate(
+        """() => { window.seen = []; new MutationObserver(() => window.seen.push(document.getElementById('view').dataset.state))
+             .observe(document.getElementById('view'), { attributes: true, attributeFilter: ['data-frame'] }); }"""
+    )
+    eye = server.scene()["camera"]["eye"]
+    box = pg.locator("#view").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    pg.mouse.move(x, y)
+    pg.mouse.down()
+    for i in range(1, 13):
+        pg.mouse.move(x + 8 * i, y + 2 * i)
+        pg.wait_for_timeout(30)
+    pg.mouse.up()
+    wait_exact(pg, frame)
+    seen = pg.evaluate("() => window.seen")
+    assert "preview" in seen and seen[-1] == "exact", seen
+    assert "preview:" not in pg.inner_text("#status")
+    assert server.scene()["camera"]["eye"] != eye
+    # Wheel zoom moves the eye toward the target.
+    before = np.linalg.norm(np.subtract(server.scene()["camera"]["eye"], server.scene()["camera"]["target"]))
+    pg.mouse.move(x, y)
+    pg.mouse.wheel(0, -400)
+    wait_exact(pg, int(pg.get_attribute("#view", "data-frame")))
+    pg.wait_for_timeout(200)
+    s = server.scene()
+    assert np.linalg.norm(np.subtract(s["camera"]["eye"], s["camera"]["target"])) < before
+
+
+def test_tf_editor_adds_and_drags_points(page):
+    pg, server = page
+    frame = wait_exact(pg, 0)
+    n = len(server.scene()["transfer_function"]["density"])
+    box = pg.locator("#tf").bounding_box()
+    # A click on empty canvas adds a point there.
+    pg.mouse.click(box["x"] + box["width"] * 0.1, box["y"] + box["height"] * 0.3)
+    pg.wait_for_timeout(300)
+    tf = server.scene()["transfer_function"]
+    assert len(tf["density"]) == n + 1
+    added = min(range(len(tf["density"])), key=lambda i: abs(tf["density"][i] - 0.1))
+    assert tf["absorption"][added] > 0
+    frame = wait_exact(pg, frame)
+    # Dragging it down to the axis removes its absorption.
+    px = box["x"] + box["width"] * 0.1
+    pg.mouse.move(px, box["y"] + box["height"] * 0.3)
+    pg.mouse.down()
+    pg.mouse.move(px, box["y"] + box["height"] * 0.7, steps=5)
+    pg.mouse.move(px, box["y"] + box["height"] + 30, steps=5)
+    pg.mouse.up()
+    wait_exact(pg, frame)
+    tf = server.scene()["transfer_function"]
+    assert len(tf["density"]) == n + 1 and tf["absorption"][added] == 0.0
+    # A preset replaces the TF.
+    pg.select_option("#preset", "auto:magma")
+    pg.wait_for_timeout(300)
+    assert len(server.scene()["transfer_function"]["density"]) == 17
+
+
+def test_controls_and_save_png_in_the_browser(page, tmp_path):
+    pg, server = page
+    frame = wait_exact(pg, 0)
+    pg.select_option("#tolerance", "0.0001")
+    frame = wait_exact(pg, frame)
+    assert "ε 1e-4" in pg.inner_text("#status") and server.scene()["render"]["tolerance"] == 1e-4
+    pg.fill("#width", "120")
+    pg.press("#width", "Enter")
+    pg.dispatch_event("#width", "change")
+    wait_exact(pg, frame)
+    pg.wait_for_timeout(200)
+    assert server.scene()["camera"]["width"] == 120
+    with pg.expect_download() as d:
+        pg.click("#save-png")
+    path = tmp_path / "saved.png"
+    d.value.save_as(path)
+    data = path.read_bytes()
+    scene = json.loads(png_text(data, "raysplit-scene"))
+    assert scene["camera"]["width"] == 120 and scene["render"]["tolerance"] == 1e-4
+    again = tmp_path / "again.png"
+    r = subprocess.run([cli_binary(), "render", path, "-q", "-o", again], capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(png_pixels(path), png_pixels(again))
+    # A bad value from a control shows an error and changes nothing.
+    pg.fill("#isovalues", "0.3, banana")
+    pg.dispatch_event("#isovalues", "change")
+    assert "isovalues" in pg.inner_text("#error")
