@@ -30,6 +30,7 @@ from ._raysplit import (
     save_image,
     to_srgb8,
 )
+from .viewer import Viewer, view
 
 
 def __getattr__(name):
@@ -53,6 +54,7 @@ __all__ = [
     "REFERENCE_TOLERANCE",
     "Camera",
     "TransferFunction",
+    "Viewer",
     "Volume",
     "bench",
     "gpu_info",
@@ -63,4 +65,5 @@ __all__ = [
     "render",
     "save_image",
     "to_srgb8",
+    "view",
 ]

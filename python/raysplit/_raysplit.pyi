@@ -184,3 +184,43 @@ def load_scene(
     path: str | os.PathLike[str] | None = ..., *, size: tuple[int, int] | None = ...
 ) -> tuple[Volume, TransferFunction, Camera, dict[str, Any]]: ...
 def gpu_info() -> str: ...
+
+class _Viewer:
+    def __init__(
+        self,
+        volume: Volume,
+        tf: TransferFunction,
+        camera: Camera,
+        *,
+        method: str = ...,
+        tolerance: float = ...,
+        step: float = ...,
+        quadrature: str | None = ...,
+        samples: int | None = ...,
+        shading: bool | dict[str, float] | None = ...,
+        background: tuple[float, float, float] = ...,
+        backend: str = ...,
+        host: str = ...,
+        port: int = ...,
+        preview_pixels: int = ...,
+    ) -> None: ...
+    @staticmethod
+    def open(
+        path: str | os.PathLike[str] | None = ...,
+        *,
+        tf: str | os.PathLike[str] | None = ...,
+        colormap: str | None = ...,
+        nan_value: float | None = ...,
+        backend: str = ...,
+        host: str = ...,
+        port: int = ...,
+        preview_pixels: int = ...,
+    ) -> _Viewer: ...
+    @property
+    def url(self) -> str: ...
+    def scene_json(self) -> str: ...
+    def update_json(self, patch: str) -> str: ...
+    def set_tf(self, tf: TransferFunction) -> str: ...
+    def set_camera(self, camera: Camera) -> str: ...
+    def snapshot(self) -> npt.NDArray[np.float32]: ...
+    def close(self) -> None: ...

@@ -133,7 +133,10 @@ def test_stub_matches_compiled_module():
         if isinstance(n, ast.AnnAssign) and not (isinstance(n.annotation, ast.Name) and n.annotation.id == "TypeAlias")
     }
     public = {n for n in dir(_raysplit) if not n.startswith("_")}
-    assert public == set(stub_funcs) | set(stub_classes) | stub_vars
+    stubbed = set(stub_funcs) | set(stub_classes) | stub_vars
+    assert public == {n for n in stubbed if not n.startswith("_")}
+    # Private classes the package's Python code uses (the viewer's core) are stubbed too.
+    assert all(hasattr(_raysplit, n) for n in stubbed)
     for name, node in stub_funcs.items():
         params = [a.arg for a in node.args.args + node.args.kwonlyargs]
         assert params == list(inspect.signature(getattr(_raysplit, name)).parameters), name

@@ -175,6 +175,7 @@ def test_scene_api_and_frames(server):
         ({"render": {"tolerance": "nan"}}, "tolerance"),
         ({"render": {"tolerance": -1}}, "tolerance"),
         ({"camera": {"type": "orbit", "width": 5000, "height": 10}}, "too large"),
+        ({"render": {"crop": [[0, 0, 0], [50, 5, 5]]}}, "crop"),
         (
             {
                 "transfer_function": {
@@ -362,3 +363,139 @@ def test_controls_and_save_png_in_the_browser(page, tmp_path):
     pg.fill("#isovalues", "0.3, banana")
     pg.dispatch_event("#isovalues", "change")
     assert "isovalues" in pg.inner_text("#error")
+
+
+def test_python_viewer_state_and_snapshot():
+    import raysplit as rs
+
+    vol = rs.marschner_lobb(33)
+    cam = rs.Camera.orbit(vol, yaw=40, width=64, height=48)
+    with rs.view(vol, camera=cam, tolerance=1e-4) as v:
+        assert v.url.startswith("http://127.0.0.1:") and "token=" in v.url
+        with urllib.request.urlopen(v.url, timeout=30) as r:
+            assert r.status == 200 and b'id="view"' in r.read()
+        assert 'src="http://127.0.0.1:' in v._repr_html_()
+        # The automatic TF by default; the snapshot is the exact image rs.render gives the state.
+        assert v.tf.density == rs.TransferFunction.auto(vol).density
+        want = rs.render(vol, rs.TransferFunction.auto(vol), cam, tolerance=1e-4)
+        assert np.abs(v.snapshot() - want).max() < 1e-6
+        # Setting the TF and camera from Python, then the scene's render key.
+        tf = rs.TransferFunction.peaks([0.5], 0.1, 20.0, [1.0, 0.5, 0.2])
+        v.tf = tf
+        v.camera = rs.Camera.orbit(vol, yaw=120, width=40, height=30)
+        v.scene = {"render": {"method": "stepping", "step": 0.25}}
+        s = v.scene
+        assert s["render"]["method"] == "stepping" and s["camera"]["width"] == 40
+        assert s["volume"]["type"] == "in_memory" and s["volume"]["shape"] == [33, 33, 33]
+        want = rs.render(vol, tf, rs.Camera.orbit(vol, yaw=120, width=40, height=30), method="stepping", step=0.25)
+        assert np.abs(v.snapshot() - want).max() < 1e-6
+        # What the viewer refuses is a ValueError and changes nothing.
+        with pytest.raises(ValueError, match="tolerance"):
+            v.scene = {"render": {"tolerance": -1}}
+        assert v.scene == s
+        url = v.url
+    with pytest.raises(urllib.error.URLError):
+        urllib.request.urlopen(url, timeout=5)
+
+
+def test_crop_is_exactly_the_sub_volume_and_the_viewer_renders_it(server, tmp_path):
+    # render.crop against numpy's slice of the same volume, written as its own file and placed
+    # where it lies: the same cells, so the same image.
+    import raysplit as rs
+
+    vol = rs.marschner_lobb(41)
+    data = np.asarray(vol.data)
+    (x0, y0, z0), (x1, y1, z1) = (5, 0, 10), (30, 40, 33)
+    sub = np.ascontiguousarray(data[z0 : z1 + 1, y0 : y1 + 1, x0 : x1 + 1])
+    sp = vol.spacing
+    origin = [vol.origin[0] + x0 * sp[0], vol.origin[1] + y0 * sp[1], vol.origin[2] + z0 * sp[2]]
+    np.save(tmp_path / "sub.npy", sub)
+    cam = server.scene()["camera"]
+    tf = SCENE["transfer_function"]
+    cropped = {**SCENE, "camera": cam, "render": {"crop": [[x0, y0, z0], [x1, y1, z1]]}}
+    sliced = {
+        "volume": {"type": "file", "path": "sub.npy", "spacing": list(sp), "origin": origin},
+        "transfer_function": tf,
+        "camera": cam,
+    }
+    images = []
+    for name, scene in [("cropped", cropped), ("sliced", sliced)]:
+        (tmp_path / f"{name}.json").write_text(json.dumps(scene))
+        out = tmp_path / f"{name}.npy"
+        r = subprocess.run(
+            [cli_binary(), "render", tmp_path / f"{name}.json", "-q", "-o", out],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert r.returncode == 0, r.stderr
+        images.append(np.load(out))
+    assert np.array_equal(images[0], images[1])
+    # The viewer renders the crop too: its saved PNG equals the CLI's.
+    status, _, body = server.put({"render": {**server.scene()["render"], "crop": [[x0, y0, z0], [x1, y1, z1]]}})
+    assert status == 200, body
+    status, _, png = server.request("/api/save.png")
+    (tmp_path / "shot.png").write_bytes(png)
+    r = subprocess.run(
+        [cli_binary(), "render", tmp_path / "cropped.json", "-q", "-o", tmp_path / "cli.png"], check=False
+    )
+    assert r.returncode == 0
+    assert np.array_equal(png_pixels(tmp_path / "shot.png"), png_pixels(tmp_path / "cli.png"))
+
+
+def test_transparent_png_keeps_alpha(tmp_path):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps({**SCENE, "render": {"method": "split", "background": [1, 1, 1]}}))
+    npy, png = tmp_path / "img.npy", tmp_path / "img.png"
+    for out, extra in [(npy, []), (png, ["--transparent"])]:
+        r = subprocess.run(
+            [cli_binary(), "render", scene, "-q", "-o", out, *extra], capture_output=True, text=True, check=False
+        )
+        assert r.returncode == 0, r.stderr
+    data = png.read_bytes()
+    assert data[24:26] == bytes([8, 6])  # IHDR: 8 bits, colour type 6 (RGBA)
+    image = pytest.importorskip("matplotlib.image")
+    rgba = image.imread(png).astype(np.float64)
+    want = np.load(npy).astype(np.float64)
+    alpha = want[..., 3]
+    assert np.abs(rgba[..., 3] - alpha).max() <= 0.5 / 255 + 1e-6
+    # Straight colour: the premultiplied colour over alpha, sRGB-encoded (the white background
+    # left out).
+    seen = alpha > 0.2
+    lin = np.clip(want[..., :3] / np.maximum(alpha, 1e-9)[..., None], 0, 1)
+    srgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
+    assert seen.any() and np.abs(rgba[..., :3][seen] - srgb[seen]).max() <= 0.5 / 255 + 1e-6
+
+
+def test_python_console_script_views_and_stops_cleanly(tmp_path):
+    # The package's `raysplit` command (installed beside the interpreter) serves the viewer
+    # from Python; SIGINT and SIGTERM stop it with status 0.
+    import sys
+
+    script = pathlib.Path(sys.executable).parent / "raysplit"
+    cmd = [script] if script.exists() else [sys.executable, "-m", "raysplit.cli"]
+    fixture = ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd"
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        proc = subprocess.Popen(
+            [*cmd, "view", fixture, "--no-browser", "--port", "0", "--colormap", "bone"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = proc.stdout.readline()
+        assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
+        s = Server(proc, line.split(": ", 1)[1].strip())
+        scene = s.scene()
+        assert scene["volume"]["path"].endswith("ct-head-crop.nrrd")
+        assert len(scene["transfer_function"]["density"]) == 17
+        assert s.request("/", token=False)[0] == 401
+        proc.send_signal(sig)
+        assert proc.wait(timeout=30) == 0, proc.stderr.read()
+    r = subprocess.run(
+        [*cmd, "view", tmp_path / "absent.nrrd", "--no-browser"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert r.returncode == 1 and "absent.nrrd" in r.stderr

@@ -186,6 +186,9 @@ struct RenderArgs {
     /// Write a 16-bit PNG instead of 8-bit.
     #[arg(long)]
     png16: bool,
+    /// PNG with alpha instead of composited over the background.
+    #[arg(long)]
+    transparent: bool,
     /// Image size WxH, overriding the scene's.
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
@@ -375,6 +378,7 @@ fn render(args: &RenderArgs) -> Result<()> {
     };
     let tf = scene.transfer_function_for(&vol)?;
     let cam = scene.camera(&vol, args.size)?;
+    let vol = scene.cropped(vol)?;
     let opts = args.method.apply(scene.options()?)?;
     let gpu = match args.backend.as_str() {
         "cpu" => None,
@@ -396,7 +400,8 @@ fn render(args: &RenderArgs) -> Result<()> {
     };
     let secs = start.elapsed().as_secs_f64();
     bar.finish();
-    raysplit_io::image::save_image_as(&args.output, &img, format, scene.background())
+    let background = if args.transparent || scene.transparent() { None } else { Some(scene.background()) };
+    raysplit_io::image::save_image_with_text(&args.output, &img, format, background, "image", &[])
         .with_context(|| format!("writing {}", args.output.display()))?;
     let rays = (img.width * img.height) as f64;
     eprintln!(

@@ -68,25 +68,43 @@ pub fn to_srgb16(img: &Image, background: [f64; 3]) -> Vec<u16> {
 /// The PNG text chunk keyword that carries a scene (`raysplit render SHOT.png` reads it back).
 pub const SCENE_KEYWORD: &str = "raysplit-scene";
 
-/// Encodes `img` as an 8- or 16-bit sRGB PNG composited over `background`, with text chunks
-/// `(keyword, text)` before the image data (tEXt where the text is ASCII, else iTXt).
-/// `fast` trades size for encoding time (the viewer's frames).
+/// Straight (not premultiplied) sRGB colour and linear alpha per pixel, each in [0, 1]: what
+/// a PNG with alpha holds. A fully transparent pixel is black.
+pub fn straight_srgba(img: &Image) -> Vec<[f64; 4]> {
+    img.data
+        .chunks_exact(4)
+        .map(|p| {
+            let a = f64::from(p[3]).clamp(0.0, 1.0);
+            let c = |x: f32| if a > 0.0 { linear_to_srgb(f64::from(x) / a) } else { 0.0 };
+            [c(p[0]), c(p[1]), c(p[2]), a]
+        })
+        .collect()
+}
+
+/// Encodes `img` as an 8- or 16-bit sRGB PNG composited over `background`, or with an alpha
+/// channel when `background` is `None` (transparent), with text chunks `(keyword, text)`
+/// before the image data (tEXt where the text is ASCII, else iTXt). `fast` trades size for
+/// encoding time (the viewer's frames).
 pub fn encode_png(
     img: &Image,
     sixteen: bool,
-    background: [f64; 3],
+    background: Option<[f64; 3]>,
     text: &[(&str, &str)],
     fast: bool,
 ) -> std::result::Result<Vec<u8>, String> {
-    let bytes: Vec<u8> = if sixteen {
-        to_srgb16(img, background).iter().flat_map(|v| v.to_be_bytes()).collect()
-    } else {
-        to_srgb8(img, background)
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let bytes: Vec<u8> = match (background, sixteen) {
+        (Some(bg), true) => to_srgb16(img, bg).iter().flat_map(|v| v.to_be_bytes()).collect(),
+        (Some(bg), false) => to_srgb8(img, bg),
+        (None, true) => {
+            straight_srgba(img).iter().flatten().flat_map(|x| ((x * 65535.0).round() as u16).to_be_bytes()).collect()
+        }
+        (None, false) => straight_srgba(img).iter().flatten().map(|x| (x * 255.0).round() as u8).collect(),
     };
     let mut out = Vec::with_capacity(bytes.len() / 2 + 1024);
     #[allow(clippy::cast_possible_truncation)]
     let mut enc = png::Encoder::new(&mut out, img.width as u32, img.height as u32);
-    enc.set_color(png::ColorType::Rgb);
+    enc.set_color(if background.is_some() { png::ColorType::Rgb } else { png::ColorType::Rgba });
     enc.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
     enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
     if fast {
@@ -106,7 +124,13 @@ pub fn encode_png(
     Ok(out)
 }
 
-fn write_png(path: &Path, img: &Image, sixteen: bool, background: [f64; 3], text: &[(&str, &str)]) -> Result<()> {
+fn write_png(
+    path: &Path,
+    img: &Image,
+    sixteen: bool,
+    background: Option<[f64; 3]>,
+    text: &[(&str, &str)],
+) -> Result<()> {
     let bytes = encode_png(img, sixteen, background, text, false).map_err(|e| IoError::format(path, "png", e))?;
     std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
 }
@@ -164,20 +188,21 @@ pub fn save_image_named(
     background: [f64; 3],
     field: &str,
 ) -> Result<()> {
-    save_image_with_text(path, img, format, background, field, &[])
+    save_image_with_text(path, img, format, Some(background), field, &[])
 }
 
-/// [`save_image_named`] with PNG text chunks `(keyword, text)` (ignored for `.npy`).
+/// [`save_image_named`] with PNG text chunks `(keyword, text)` (ignored for `.npy`); a PNG
+/// `background` of `None` writes alpha instead of compositing.
 pub fn save_image_with_text(
     path: &Path,
     img: &Image,
     format: ImageFormat,
-    background: [f64; 3],
+    background: Option<[f64; 3]>,
     field: &str,
     text: &[(&str, &str)],
 ) -> Result<()> {
     if format != ImageFormat::Npy {
-        check_finite(img, background, field)
+        check_finite(img, background.unwrap_or([0.0; 3]), field)
             .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })?;
     }
     match format {

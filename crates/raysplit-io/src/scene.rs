@@ -246,6 +246,11 @@ pub struct RenderSpec {
     pub shading: Option<bool>,
     /// `scale_invariant` by stepping.
     pub si_stepping: Option<bool>,
+    /// Render only the cells between these vertices: `[[x0, y0, z0], [x1, y1, z1]]`, vertex
+    /// indices, inclusive.
+    pub crop: Option<[[usize; 3]; 2]>,
+    /// PNG output with alpha instead of composited over the background.
+    pub transparent: Option<bool>,
 }
 
 fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
@@ -469,7 +474,6 @@ impl Scene {
     /// a file volume's path made absolute so the JSON loads from anywhere. `Scene::parse` of it
     /// gives the same images.
     pub fn normalized(&self, vol: &Volume) -> Result<serde_json::Value> {
-        use serde_json::json;
         let volume = match &self.volume {
             VolumeSpec::File { path, spacing, origin, nan_value } => {
                 let p = self.base_dir.join(path);
@@ -487,51 +491,98 @@ impl Scene {
         let tf = self.transfer_function_for(vol)?;
         let cam = self.camera(vol, None)?;
         let o = self.options()?;
-        let mut camera = json!({
-            "type": "look_at", "eye": cam.eye(), "target": cam.target(), "up": cam.up(),
-            "width": cam.width(), "height": cam.height(),
-        });
-        match cam.projection() {
-            Projection::Perspective { fov_y } => camera["fov_y"] = json!(fov_y),
-            Projection::Orthographic { height } => camera["view_height"] = json!(height),
+        let mut v = normalized_parts(&tf, &cam, &o, self.background());
+        v["volume"] = volume;
+        if let Some(c) = self.render.crop {
+            v["render"]["crop"] = serde_json::json!(c);
         }
-        let mut render = json!({
-            "method": o.method.name(),
-            "tolerance": o.tolerance,
-            "step": o.step,
-            "precision": if o.precision == Precision::F32 { "f32" } else { "f64" },
-            "emission": if o.emission == Emission::Direct { "direct" } else { "by_parts" },
-            "background": self.background(),
-            "table_size": o.table_size,
-            "shading": o.shading.is_some(),
-            "si_stepping": o.si_stepping,
-        });
-        match o.quadrature {
-            Quadrature::Adaptive => render["quadrature"] = json!("adaptive"),
-            Quadrature::Simpson(n) => {
-                render["quadrature"] = json!("simpson");
-                render["samples"] = json!(n);
-            }
+        v["render"]["transparent"] = serde_json::json!(self.transparent());
+        Ok(v)
+    }
+
+    /// The volume to render: `vol` cropped to `render.crop` when the scene has one (the TF,
+    /// automatic or not, is built from the whole volume).
+    pub fn cropped(&self, vol: Volume) -> Result<Volume> {
+        match self.render.crop {
+            Some([lo, hi]) => vol.cropped(lo, hi).map_err(core_err(Path::new("<scene render>"))),
+            None => Ok(vol),
         }
-        if !o.isovalues.is_empty() {
-            render["isovalues"] = json!(o.isovalues);
-            render["iso_colors"] = json!(o.iso_colors);
-        }
-        Ok(json!({
-            "volume": volume,
-            "transfer_function": {
-                "type": "points", "density": tf.density(), "absorption": tf.absorption(),
-                "color": tf.color(), "opacity_scale": tf.opacity_scale(),
-            },
-            "camera": camera,
-            "render": render,
-        }))
+    }
+
+    /// Whether PNG output keeps alpha (`render.transparent`) instead of compositing.
+    pub fn transparent(&self) -> bool {
+        self.render.transparent == Some(true)
     }
 
     /// The background for PNG output (default black).
     pub fn background(&self) -> [f64; 3] {
         self.render.background.unwrap_or([0.0; 3])
     }
+}
+
+/// The `transfer_function`, `camera` and `render` keys of a normalized scene (see
+/// [`Scene::normalized`]) for built objects: what a viewer of an in-memory volume starts from.
+pub fn normalized_parts(
+    tf: &TransferFunction,
+    cam: &Camera,
+    o: &RenderOptions,
+    background: [f64; 3],
+) -> serde_json::Value {
+    serde_json::json!({
+        "transfer_function": tf_json(tf),
+        "camera": camera_json(cam),
+        "render": render_json(o, background),
+    })
+}
+
+/// A TF as a scene's `transfer_function` (`points`).
+pub fn tf_json(tf: &TransferFunction) -> serde_json::Value {
+    serde_json::json!({
+        "type": "points", "density": tf.density(), "absorption": tf.absorption(),
+        "color": tf.color(), "opacity_scale": tf.opacity_scale(),
+    })
+}
+
+/// A camera as a scene's `camera` (`look_at`).
+pub fn camera_json(cam: &Camera) -> serde_json::Value {
+    use serde_json::json;
+    let mut camera = json!({
+        "type": "look_at", "eye": cam.eye(), "target": cam.target(), "up": cam.up(),
+        "width": cam.width(), "height": cam.height(),
+    });
+    match cam.projection() {
+        Projection::Perspective { fov_y } => camera["fov_y"] = json!(fov_y),
+        Projection::Orthographic { height } => camera["view_height"] = json!(height),
+    }
+    camera
+}
+
+/// Options and background as a scene's `render`, every key present.
+pub fn render_json(o: &RenderOptions, background: [f64; 3]) -> serde_json::Value {
+    use serde_json::json;
+    let mut render = json!({
+        "method": o.method.name(),
+        "tolerance": o.tolerance,
+        "step": o.step,
+        "precision": if o.precision == Precision::F32 { "f32" } else { "f64" },
+        "emission": if o.emission == Emission::Direct { "direct" } else { "by_parts" },
+        "background": background,
+        "table_size": o.table_size,
+        "shading": o.shading.is_some(),
+        "si_stepping": o.si_stepping,
+    });
+    match o.quadrature {
+        Quadrature::Adaptive => render["quadrature"] = json!("adaptive"),
+        Quadrature::Simpson(n) => {
+            render["quadrature"] = json!("simpson");
+            render["samples"] = json!(n);
+        }
+    }
+    if !o.isovalues.is_empty() {
+        render["isovalues"] = json!(o.isovalues);
+        render["iso_colors"] = json!(o.iso_colors);
+    }
+    render
 }
 
 /// The quadrature for a name (`adaptive` default, `simpson`) and optional sample count.

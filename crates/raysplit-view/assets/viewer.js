@@ -396,6 +396,17 @@ function syncControls() {
   $("shading").checked = r.shading;
   $("isovalues").value = (r.isovalues || []).join(", ");
   $("background").value = hex(r.background);
+  $("transparent").checked = r.transparent;
+  const crop = r.crop || [[0, 0, 0], hist ? hist.dims.map((n) => n - 1) : [1, 1, 1]];
+  $("crop").checked = Boolean(r.crop);
+  ["x", "y", "z"].forEach((axis, a) => {
+    $(`crop-${axis}0`).value = crop[0][a];
+    $(`crop-${axis}1`).value = crop[1][a];
+    if (hist) {
+      $(`crop-${axis}0`).max = hist.dims[a] - 2;
+      $(`crop-${axis}1`).max = hist.dims[a] - 1;
+    }
+  });
   if (document.activeElement !== $("width")) $("width").value = scene.camera.width;
   if (document.activeElement !== $("height")) $("height").value = scene.camera.height;
 }
@@ -403,6 +414,7 @@ function syncControls() {
 function sendRender(change) {
   const r = { ...scene.render, ...change };
   if (r.quadrature === "adaptive") delete r.samples;
+  if (!r.crop) delete r.crop;
   if (!r.isovalues || r.isovalues.length === 0) {
     delete r.isovalues;
     delete r.iso_colors;
@@ -416,6 +428,7 @@ $("step").addEventListener("change", (e) => sendRender({ step: Number(e.target.v
 $("quadrature").addEventListener("change", (e) => sendRender({ quadrature: e.target.value }));
 $("shading").addEventListener("change", (e) => sendRender({ shading: e.target.checked }));
 $("background").addEventListener("input", (e) => sendRender({ background: unhex(e.target.value) }));
+$("transparent").addEventListener("change", (e) => sendRender({ transparent: e.target.checked }));
 $("isovalues").addEventListener("change", (e) => {
   const v = e.target.value
     .split(/[ ,;]+/)
@@ -428,6 +441,22 @@ $("isovalues").addEventListener("change", (e) => {
   const colors = v.map((_, i) => scene.render.iso_colors?.[i] || [1, 1, 1, 0.5]);
   sendRender({ isovalues: v, iso_colors: colors });
 });
+function sendCrop() {
+  if (!$("crop").checked) {
+    sendRender({ crop: null });
+    return;
+  }
+  const v = (id) => Math.round(Number($(id).value));
+  sendRender({
+    crop: [
+      [v("crop-x0"), v("crop-y0"), v("crop-z0")],
+      [v("crop-x1"), v("crop-y1"), v("crop-z1")],
+    ],
+  });
+}
+for (const id of ["crop", "crop-x0", "crop-x1", "crop-y0", "crop-y1", "crop-z0", "crop-z1"]) {
+  $(id).addEventListener("change", sendCrop);
+}
 for (const id of ["width", "height"]) {
   $(id).addEventListener("change", () => orbit && sendCamera());
 }

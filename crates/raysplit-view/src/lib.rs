@@ -24,8 +24,13 @@ pub use server::{serve, ServeOptions, Served};
 pub const MAX_SIDE: usize = 4096;
 /// The most pixels of one frame.
 pub const MAX_PIXELS: usize = 4096 * 2304;
-/// Previews have at most this many pixels (the exact frame's size divided by a whole factor).
+/// Previews have at most this many pixels (the exact frame's size divided by a whole factor),
+/// fewer where the machine renders too slowly for that.
 pub const PREVIEW_PIXELS: usize = 256 * 256;
+/// Previews are sized to take about this long (from the measured rate of earlier previews).
+pub const PREVIEW_SECONDS: f64 = 0.03;
+/// Previews have at least this many pixels (unless the frame is smaller).
+pub const MIN_PREVIEW_PIXELS: usize = 64 * 64;
 /// Previews' ε is at least this (ε is nearly free: their speed comes from their size).
 pub const PREVIEW_TOLERANCE: f64 = 1e-2;
 
@@ -52,6 +57,13 @@ pub struct Frame {
     pub status: String,
 }
 
+/// A crop box: `[[x0, y0, z0], [x1, y1, z1]]` vertex indices (`render.crop`).
+pub type Crop = [[usize; 3]; 2];
+
+/// The current state's exact image, its normalized scene and PNG background (`None`:
+/// transparent).
+pub type Exact = (Arc<Image>, Value, Option<[f64; 3]>);
+
 /// The state: a normalized scene and what it builds.
 struct State {
     version: u64,
@@ -59,7 +71,9 @@ struct State {
     tf: TransferFunction,
     cam: Camera,
     opts: RenderOptions,
-    background: [f64; 3],
+    /// `None` for a transparent background (frames and saved PNGs keep alpha).
+    background: Option<[f64; 3]>,
+    crop: Option<Crop>,
 }
 
 /// One viewer session: the volume, the state, the render worker's mailbox and the frames.
@@ -77,6 +91,8 @@ pub struct Viewer {
     backend: Backend,
     histogram: Value,
     preview_pixels: AtomicUsize,
+    /// The last cropped volume made (`render.crop`), kept while the crop stays.
+    cropped: Mutex<Option<(Crop, Arc<Volume>)>>,
 }
 
 /// An error a client caused (HTTP 400) or the server met.
@@ -98,12 +114,22 @@ impl Viewer {
     /// A viewer of `vol` starting at `scene` (whose `volume` key is replaced by `volume_json`
     /// in what is served and saved). Starts the render worker.
     pub fn new(vol: Volume, scene: &Scene, volume_json: Value, backend: Backend) -> Result<Arc<Viewer>, ViewError> {
+        let first = scene.normalized(&vol).map_err(err)?;
+        Viewer::from_json(vol, first, scene.base_dir.clone(), volume_json, backend)
+    }
+
+    /// A viewer of `vol` starting at the scene JSON `first` (its `volume` key is replaced by
+    /// `volume_json`; relative paths resolve against `base_dir`).
+    pub fn from_json(
+        vol: Volume,
+        first: Value,
+        base_dir: PathBuf,
+        volume_json: Value,
+        backend: Backend,
+    ) -> Result<Arc<Viewer>, ViewError> {
         let vol = Arc::new(vol);
-        let base_dir = scene.base_dir.clone();
-        let mut first = scene.normalized(&vol).map_err(err)?;
-        first["volume"] = volume_json.clone();
         let (lo, hi) = vol.value_range();
-        let histogram = json!({"lo": lo, "hi": hi, "counts": vol.histogram(256)});
+        let histogram = json!({"lo": lo, "hi": hi, "counts": vol.histogram(256), "dims": vol.dims()});
         let state = build(&vol, &base_dir, &volume_json, &first, 1)?;
         let viewer = Arc::new(Viewer {
             vol,
@@ -118,6 +144,7 @@ impl Viewer {
             backend,
             histogram,
             preview_pixels: AtomicUsize::new(PREVIEW_PIXELS),
+            cropped: Mutex::new(None),
         });
         let worker = Arc::clone(&viewer);
         std::thread::Builder::new().name("raysplit-view-render".into()).spawn(move || worker.run()).map_err(err)?;
@@ -151,9 +178,9 @@ impl Viewer {
     }
 
     /// Replaces the keys of `patch` (`transfer_function`, `camera`, `render`) in the state and
-    /// returns the new normalized scene; anything else (a `volume` key, unknown keys, a scene
+    /// returns the new normalized scene and its version; anything else (a `volume` key, unknown keys, a scene
     /// the renderer refuses, an absurd size) is an error and leaves the state as it was.
-    pub fn update(&self, patch: &Value) -> Result<Value, ViewError> {
+    pub fn update(&self, patch: &Value) -> Result<(Value, u64), ViewError> {
         let Value::Object(patch) = patch else {
             return Err(err("expected a JSON object with transfer_function, camera and/or render"));
         };
@@ -175,7 +202,7 @@ impl Viewer {
         *st = new;
         self.cancel.store(true, Ordering::SeqCst);
         self.wake.notify_all();
-        Ok(st.scene.clone())
+        Ok((st.scene.clone(), st.version))
     }
 
     /// Waits for a frame newer than `after` (up to `timeout`); `None` on timeout.
@@ -190,10 +217,10 @@ impl Viewer {
 
     /// The exact image of the current state (the last exact frame when it shows this state,
     /// else a fresh render), its normalized scene and background.
-    pub fn exact(&self) -> Result<(Arc<Image>, Value, [f64; 3]), ViewError> {
-        let (version, scene, tf, cam, opts, bg) = {
+    pub fn exact(&self) -> Result<Exact, ViewError> {
+        let (version, scene, tf, cam, opts, bg, crop) = {
             let st = lock(&self.state);
-            (st.version, st.scene.clone(), st.tf.clone(), st.cam.clone(), st.opts.clone(), st.background)
+            (st.version, st.scene.clone(), st.tf.clone(), st.cam.clone(), st.opts.clone(), st.background, st.crop)
         };
         if let Some((v, img)) = lock(&self.last_exact).as_ref() {
             if *v == version {
@@ -201,7 +228,7 @@ impl Viewer {
             }
         }
         let never = AtomicBool::new(false);
-        let img = self.render(&tf, &cam, &opts, &never).map_err(err)?;
+        let img = self.render(crop, &tf, &cam, &opts, &never).map_err(err)?;
         Ok((Arc::new(img), scene, bg))
     }
 
@@ -221,23 +248,40 @@ impl Viewer {
         self.wake.notify_all();
     }
 
+    /// The volume a state renders: the whole one, or its crop (made once per crop).
+    fn volume_for(&self, crop: Option<Crop>) -> raysplit::Result<Arc<Volume>> {
+        let Some(c) = crop else { return Ok(Arc::clone(&self.vol)) };
+        let mut cache = lock(&self.cropped);
+        if let Some((k, v)) = cache.as_ref() {
+            if *k == c {
+                return Ok(Arc::clone(v));
+            }
+        }
+        let v = Arc::new(self.vol.cropped(c[0], c[1])?);
+        *cache = Some((c, Arc::clone(&v)));
+        Ok(v)
+    }
+
     fn render(
         &self,
+        crop: Option<Crop>,
         tf: &TransferFunction,
         cam: &Camera,
         opts: &RenderOptions,
         cancel: &AtomicBool,
     ) -> raysplit::Result<Image> {
         let ctrl = RenderControl { cancel: Some(cancel), progress: None };
+        let vol = self.volume_for(crop)?;
         if let Backend::Gpu(gpu, gv) = &self.backend {
-            if raysplit_gpu::check_options(opts).is_ok() {
+            // The resident volume is the whole one; crops render on the CPU.
+            if crop.is_none() && raysplit_gpu::check_options(opts).is_ok() {
                 return gpu.render_uploaded(gv, &self.vol, tf, cam, opts, &ctrl).map_err(|e| match e {
                     raysplit_gpu::GpuError::Core(e) => e,
                     e => raysplit::Error::InvalidArgument { field: "backend".into(), reason: e.to_string() },
                 });
             }
         }
-        raysplit::render(&self.vol, tf, cam, opts, &ctrl)
+        raysplit::render(&vol, tf, cam, opts, &ctrl)
     }
 
     /// The render worker: for each new state a preview, then (unless the state changed) the
@@ -245,8 +289,12 @@ impl Viewer {
     fn run(&self) {
         let mut done = 0u64;
         let mut frame_id = 0u64;
+        // Preview pixels rendered per second (a running estimate): previews are sized to take
+        // about PREVIEW_SECONDS, so they keep up with a drag on any machine and scene.
+        let mut rate: Option<f64> = None;
+        let never = AtomicBool::new(false);
         loop {
-            let (version, tf, cam, opts, bg) = {
+            let (version, tf, cam, opts, bg, crop) = {
                 let mut st = lock(&self.state);
                 while st.version == done && !self.closed.load(Ordering::SeqCst) {
                     st = self.wake.wait(st).unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -255,19 +303,31 @@ impl Viewer {
                     return;
                 }
                 self.cancel.store(false, Ordering::SeqCst);
-                (st.version, st.tf.clone(), st.cam.clone(), st.opts.clone(), st.background)
+                (st.version, st.tf.clone(), st.cam.clone(), st.opts.clone(), st.background, st.crop)
             };
             let mut stages = Vec::with_capacity(2);
-            if let Some(p) = preview(&cam, &opts, self.preview_pixels.load(Ordering::SeqCst)) {
+            let most = self.preview_pixels.load(Ordering::SeqCst);
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let budget =
+                rate.map_or(most, |r| ((r * PREVIEW_SECONDS) as usize).clamp(MIN_PREVIEW_PIXELS.min(most), most));
+            if let Some(p) = preview(&cam, &opts, budget) {
                 stages.push((false, p));
             }
             stages.push((true, (cam.clone(), opts.clone())));
             let mut finished = true;
             for (exact, (c, o)) in stages {
                 let start = Instant::now();
-                match self.render(&tf, &c, &o, &self.cancel) {
+                // A preview is short and always finishes (a drag would otherwise cancel every
+                // one of them); the exact frame gives way to any change.
+                let cancel = if exact { &self.cancel } else { &never };
+                match self.render(crop, &tf, &c, &o, cancel) {
                     Ok(img) => {
                         let secs = start.elapsed().as_secs_f64();
+                        if !exact {
+                            #[allow(clippy::cast_precision_loss)]
+                            let r = (c.width() * c.height()) as f64 / secs.max(1e-4);
+                            rate = Some(rate.map_or(r, |old| 0.5 * old + 0.5 * r));
+                        }
                         frame_id += 1;
                         let png = raysplit_io::image::encode_png(&img, false, bg, &[], true).unwrap_or_default();
                         let status = status(exact, &o, &c, secs);
@@ -369,13 +429,23 @@ fn build(vol: &Volume, base_dir: &Path, volume_json: &Value, scene: &Value, vers
         )));
     }
     let opts = s.options().map_err(err)?;
+    let crop = s.render.crop;
+    if let Some([lo, hi]) = crop {
+        let dims = vol.dims();
+        if !(0..3).all(|a| lo[a] < hi[a] && hi[a] < dims[a]) {
+            return Err(err(format!(
+                "render.crop: {lo:?} – {hi:?} (x, y, z vertex indices) must satisfy lo < hi ≤ n − 1 on every axis; the volume has {dims:?} vertices"
+            )));
+        }
+    }
     let background = s.background();
     if !background.iter().all(|b| b.is_finite()) {
         return Err(err("render.background: components must be finite"));
     }
+    let background = if s.transparent() { None } else { Some(background) };
     let mut normalized = s.normalized(vol).map_err(err)?;
     normalized["volume"] = volume_json.clone();
-    Ok(State { version, scene: normalized, tf, cam, opts, background })
+    Ok(State { version, scene: normalized, tf, cam, opts, background, crop })
 }
 
 /// The `volume` key for a scene loaded from a file: the scene's own, a file's path absolute.
@@ -397,5 +467,49 @@ pub fn volume_json_of(scene: &Scene) -> Value {
             v
         }
         other => serde_json::to_value(other).unwrap_or(Value::Null),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn previews_divide_the_size_and_loosen_epsilon() {
+        let vol = raysplit::marschner_lobb(9, 6.0, 0.25).unwrap_or_else(|e| panic!("{e}"));
+        let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 1024, 768).unwrap_or_else(|e| panic!("{e}"));
+        let opts = RenderOptions { method: Method::Reference, tolerance: 1e-5, ..RenderOptions::default() };
+        let Some((c, o)) = preview(&cam, &opts, PREVIEW_PIXELS) else { panic!("no preview") };
+        // 1024×768 / 4 = 256×192 is the first whole factor within 65536 pixels.
+        assert_eq!((c.width(), c.height()), (256, 192));
+        assert_eq!((o.method, o.tolerance), (Method::Split, PREVIEW_TOLERANCE));
+        assert_eq!(c.eye(), cam.eye());
+        let small = cam.with_size(200, 100).unwrap_or_else(|e| panic!("{e}"));
+        assert!(preview(&small, &opts, PREVIEW_PIXELS).is_none());
+    }
+
+    #[test]
+    fn updates_replace_keys_or_change_nothing() {
+        let scene = Scene::default_scene();
+        let vol = raysplit::marschner_lobb(9, 6.0, 0.25).unwrap_or_else(|e| panic!("{e}"));
+        let v = Viewer::new(vol, &scene, json!({"type": "marschner_lobb", "n": 9}), Backend::Cpu)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let before = v.scene();
+        for bad in [
+            json!({"volume": {}}),
+            json!({"camera": {"type": "orbit", "width": 0}}),
+            json!({"render": {"crop": [[0, 0, 0], [9, 1, 1]]}}),
+            json!({"render": {"method": "magic"}}),
+            json!(3),
+        ] {
+            assert!(v.update(&bad).is_err(), "{bad}");
+            assert_eq!(v.scene(), before);
+        }
+        let (after, version) = v.update(&json!({"render": {"tolerance": 1e-4}})).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((after["render"]["tolerance"].as_f64(), version), (Some(1e-4), 2));
+        // The render key was replaced whole: the rest of it is back to the defaults.
+        assert_eq!(after["render"]["method"], "split");
+        assert_eq!(after["camera"], before["camera"]);
+        v.close();
     }
 }

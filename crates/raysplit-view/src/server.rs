@@ -149,7 +149,11 @@ async fn put_scene(State(app): State<App>, body: Bytes) -> Response {
         Err(e) => return client_error(format!("not JSON: {e}")),
     };
     match app.viewer.update(&patch) {
-        Ok(scene) => json_response(&scene),
+        Ok((scene, version)) => {
+            let mut r = json_response(&scene);
+            r.headers_mut().insert("x-raysplit-version", HeaderValue::from(version));
+            r
+        }
         Err(e) => client_error(e),
     }
 }

@@ -512,6 +512,45 @@ impl Volume {
             VolumeData::F64(b) => count(b.voxels(), lo, scale, bins),
         }
     }
+    /// The sub-volume of vertices `lo[a] ..= hi[a]` on each axis (x, y, z), placed where it
+    /// lies in this volume's world (origin moved by `lo·spacing`): rendering it is rendering
+    /// this volume's cells inside that box, exactly. Each axis keeps at least 2 vertices.
+    pub fn cropped(&self, lo: [usize; 3], hi: [usize; 3]) -> Result<Volume> {
+        for a in 0..3 {
+            if !(lo[a] < hi[a] && hi[a] < self.dims[a]) {
+                return Err(invalid(
+                    "crop",
+                    format!(
+                        "{:?} – {:?} (x, y, z vertex indices) must satisfy lo < hi ≤ n − 1 on every axis; the volume has {:?} vertices",
+                        lo, hi, self.dims
+                    ),
+                ));
+            }
+        }
+        let [nx, ny, _] = self.dims;
+        let dims: [usize; 3] = std::array::from_fn(|a| hi[a] - lo[a] + 1);
+        fn copy<T: Copy>(v: &[T], lo: [usize; 3], hi: [usize; 3], nx: usize, ny: usize) -> Vec<T> {
+            let mut out = Vec::with_capacity((hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1));
+            for k in lo[2]..=hi[2] {
+                for j in lo[1]..=hi[1] {
+                    let row = (k * ny + j) * nx;
+                    out.extend_from_slice(&v[row + lo[0]..=row + hi[0]]);
+                }
+            }
+            out
+        }
+        let data: VolumeData = match &self.data {
+            VolumeData::U8(b) => copy(b.voxels(), lo, hi, nx, ny).into(),
+            VolumeData::U16(b) => copy(b.voxels(), lo, hi, nx, ny).into(),
+            VolumeData::I16(b) => copy(b.voxels(), lo, hi, nx, ny).into(),
+            VolumeData::F32(b) => copy(b.voxels(), lo, hi, nx, ny).into(),
+            VolumeData::F64(b) => copy(b.voxels(), lo, hi, nx, ny).into(),
+        };
+        #[allow(clippy::cast_precision_loss)]
+        let origin = std::array::from_fn(|a| self.origin[a] + lo[a] as f64 * self.spacing[a]);
+        Volume::new(data, dims, self.spacing, origin)
+    }
+
     /// The world box `(lower, upper)` from vertex 0 to vertex n−1.
     pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
         let mut hi = self.origin;
@@ -574,6 +613,23 @@ pub fn marschner_lobb(n: usize, fm: f64, alpha: f64) -> Result<Volume> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn crops_keep_values_and_place() {
+        let dims = [5, 4, 3];
+        let data: Vec<u16> = (0..60).collect();
+        let vol = Volume::new(data, dims, [0.5, 2.0, 1.0], [10.0, 20.0, 30.0]).unwrap_or_else(|e| panic!("{e}"));
+        let c = vol.cropped([1, 0, 1], [3, 2, 2]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.dims(), [3, 3, 2]);
+        assert_eq!(c.origin(), [10.5, 20.0, 31.0]);
+        for (i, j, k) in [(0, 0, 0), (2, 2, 1), (1, 2, 0)] {
+            assert_eq!(c.value(i, j, k), vol.value(i + 1, j, k + 1));
+        }
+        assert_eq!(c.value_range(), (21.0, 53.0));
+        for (lo, hi) in [([1, 0, 1], [1, 2, 2]), ([0, 0, 0], [5, 3, 2]), ([2, 0, 0], [1, 3, 2])] {
+            assert!(vol.cropped(lo, hi).unwrap_err().to_string().contains("crop"));
+        }
+    }
+
     use super::*;
 
     #[test]
