@@ -27,6 +27,7 @@ from ._raysplit import (
     load_scene,
     marschner_lobb,
     render,
+    render_certified,
     save_image,
     to_srgb8,
 )
@@ -63,6 +64,7 @@ __all__ = [
     "marschner_lobb",
     "metrics",
     "render",
+    "render_certified",
     "save_image",
     "to_srgb8",
     "view",

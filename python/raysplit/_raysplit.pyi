@@ -176,6 +176,26 @@ def integrate_rays(
     skip_empty: bool = ...,
     simd: bool = ...,
 ) -> npt.NDArray[np.float64]: ...
+def render_certified(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    *,
+    bits: int = ...,
+    background: tuple[float, float, float] = ...,
+    method: str = ...,
+    tolerance: float = ...,
+    step: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    backend: str = ...,
+    shading: bool | dict[str, float] | None = ...,
+    skip_empty: bool = ...,
+    simd: bool = ...,
+) -> tuple[npt.NDArray[Any], dict[str, Any]]: ...
 def to_srgb8(img: npt.ArrayLike, background: tuple[float, float, float] = ...) -> npt.NDArray[np.uint8]: ...
 def save_image(
     path: str | os.PathLike[str], img: npt.ArrayLike, *, background: tuple[float, float, float] = ..., bits: int = ...

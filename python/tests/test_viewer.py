@@ -499,3 +499,21 @@ def test_python_console_script_views_and_stops_cleanly(tmp_path):
         check=False,
     )
     assert r.returncode == 1 and "absent.nrrd" in r.stderr
+
+
+def test_certified_save_png(server, tmp_path):
+    status, _, body = server.put({"render": {**server.scene()["render"], "certify": True}})
+    assert status == 200, body
+    status, _, png = server.request("/api/save.png")
+    assert status == 200
+    scene = json.loads(png_text(png, "raysplit-scene"))
+    assert scene["render"]["certify"] is True
+    shot, again = tmp_path / "shot.png", tmp_path / "again.png"
+    shot.write_bytes(png)
+    r = subprocess.run([cli_binary(), "render", shot, "-o", again], capture_output=True, text=True, check=False)
+    assert r.returncode == 0 and "certified 8-bit" in r.stderr, r.stderr
+    assert np.array_equal(png_pixels(shot), png_pixels(again))
+    # Certification needs a background to composite over.
+    server.put({"render": {**server.scene()["render"], "transparent": True}})
+    status, _, body = server.request("/api/save.png")
+    assert status == 400 and b"transparent" in body

@@ -189,6 +189,10 @@ struct RenderArgs {
     /// PNG with alpha instead of composited over the background.
     #[arg(long)]
     transparent: bool,
+    /// Certified PNG: every channel equals the rounding of the exact value (rays whose
+    /// rounding ε leaves open are integrated again at a tighter ε); split or reference only.
+    #[arg(long)]
+    certify: bool,
     /// Image size WxH, overriding the scene's.
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
@@ -390,6 +394,10 @@ fn render(args: &RenderArgs) -> Result<()> {
         }
         other => bail!("--backend {other:?}: expected cpu or gpu"),
     };
+    let certify = args.certify || scene.certify();
+    if certify {
+        return render_certified(args, &scene, &vol, &tf, &cam, &opts, format, gpu.is_some());
+    }
     let bar = progress::Bar::new(!args.quiet, "render");
     let report = |done: usize, total: usize| bar.update(done, total);
     let ctrl = RenderControl { cancel: None, progress: Some(&report) };
@@ -412,6 +420,59 @@ fn render(args: &RenderArgs) -> Result<()> {
         describe(&opts),
         secs,
         rays / secs / 1e6,
+        args.output.display()
+    );
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render_certified(
+    args: &RenderArgs,
+    scene: &Scene,
+    vol: &raysplit::Volume,
+    tf: &raysplit::TransferFunction,
+    cam: &raysplit::Camera,
+    opts: &RenderOptions,
+    format: raysplit_io::ImageFormat,
+    gpu: bool,
+) -> Result<()> {
+    if gpu {
+        bail!(
+            "--certify renders on the CPU (the GPU's f32 bound cannot be refined to the f64 floor); drop --backend gpu"
+        );
+    }
+    let bits = match format {
+        raysplit_io::ImageFormat::Png8 => 8,
+        raysplit_io::ImageFormat::Png16 => 16,
+        raysplit_io::ImageFormat::Npy => {
+            bail!("--certify writes a PNG (its codes are what is certified), got {}", args.output.display())
+        }
+    };
+    if args.transparent || scene.transparent() {
+        bail!("--certify composites over the background; it cannot be combined with --transparent");
+    }
+    let bar = progress::Bar::new(!args.quiet, "render");
+    let report = |done: usize, total: usize| bar.update(done, total);
+    let ctrl = RenderControl { cancel: None, progress: Some(&report) };
+    let start = Instant::now();
+    let c = raysplit_io::certify::render_certified(vol, tf, cam, opts, bits, scene.background(), &ctrl)?;
+    let secs = start.elapsed().as_secs_f64();
+    bar.finish();
+    raysplit_io::certify::save_certified_png(&args.output, &c, &[])
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    let n = c.width * c.height;
+    eprintln!(
+        "{}: {}×{} {} certified {}-bit in {:.3} s: {} rays refined ({:.2} %) in {} rounds, {} undecided → {}",
+        opts.method.name(),
+        c.width,
+        c.height,
+        describe(opts),
+        bits,
+        secs,
+        c.refined,
+        100.0 * c.refined as f64 / n.max(1) as f64,
+        c.rounds,
+        c.undecided,
         args.output.display()
     );
     Ok(())

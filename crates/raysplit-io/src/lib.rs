@@ -1,5 +1,6 @@
 //! Files for raysplit: image writers (PNG 8/16-bit, `.npy`), volume readers, JSON scenes.
 
+pub mod certify;
 pub mod formats;
 pub mod image;
 pub mod nifti;

@@ -251,6 +251,8 @@ pub struct RenderSpec {
     pub crop: Option<[[usize; 3]; 2]>,
     /// PNG output with alpha instead of composited over the background.
     pub transparent: Option<bool>,
+    /// Certified quantised PNG output: every channel the rounding of the exact value.
+    pub certify: Option<bool>,
 }
 
 fn core_err(path: &Path) -> impl Fn(raysplit::Error) -> IoError + '_ {
@@ -497,6 +499,7 @@ impl Scene {
             v["render"]["crop"] = serde_json::json!(c);
         }
         v["render"]["transparent"] = serde_json::json!(self.transparent());
+        v["render"]["certify"] = serde_json::json!(self.certify());
         Ok(v)
     }
 
@@ -507,6 +510,11 @@ impl Scene {
             Some([lo, hi]) => vol.cropped(lo, hi).map_err(core_err(Path::new("<scene render>"))),
             None => Ok(vol),
         }
+    }
+
+    /// Whether PNG output is certified (`render.certify`).
+    pub fn certify(&self) -> bool {
+        self.render.certify == Some(true)
     }
 
     /// Whether PNG output keeps alpha (`render.transparent`) instead of compositing.

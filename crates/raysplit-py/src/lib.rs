@@ -895,6 +895,83 @@ fn render<'py>(
     PyArray1::from_vec(py, img.data).reshape([img.height, img.width, 4])
 }
 
+/// Renders and certifies the quantised image: every channel of the returned ``bits``-bit
+/// sRGB image (composited over ``background``, linear RGB) equals the rounding of the exact
+/// integral's value. Rays whose rounding the first pass leaves open are integrated again at a
+/// tighter ε, down to the f64 floor. Returns ``(image, info)``: ``image`` uint8 or uint16
+/// (H, W, 3); ``info`` a dict with ``refined`` and ``undecided`` (ray counts), ``rounds``, and
+/// ``bound`` (H, W): the tolerance each pixel's channels were finally bounded by. Methods
+/// ``split`` and ``reference`` only (others have no bound: ValueError); CPU only.
+///
+/// >>> import raysplit as rs
+/// >>> vol = rs.marschner_lobb(16)
+/// >>> tf = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.05, 40.0, [0.9, 0.5, 0.2])
+/// >>> img, info = rs.render_certified(vol, tf, rs.Camera.orbit(vol, width=32, height=24))
+/// >>> img.shape, img.dtype.name, info["undecided"]
+/// ((24, 32, 3), 'uint8', 0)
+#[pyfunction]
+#[pyo3(signature = (volume, tf, camera, *, bits=8, background=(0.0, 0.0, 0.0), method="split", tolerance=1e-3,
+                    step=0.1, quadrature=None, samples=None, precision="f64", emission="by_parts", threads=None,
+                    backend="cpu", shading=None, skip_empty=true, simd=true))]
+#[allow(clippy::too_many_arguments)]
+fn render_certified<'py>(
+    py: Python<'py>,
+    volume: &PyVolume,
+    tf: &PyTf,
+    camera: &PyCamera,
+    bits: u32,
+    background: (f64, f64, f64),
+    method: &str,
+    tolerance: f64,
+    step: f64,
+    quadrature: Option<&str>,
+    samples: Option<i64>,
+    precision: &str,
+    emission: &str,
+    threads: Option<i64>,
+    backend: &str,
+    shading: Option<&Bound<'_, PyAny>>,
+    skip_empty: bool,
+    simd: bool,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
+    let modes = ModeArgs {
+        table_size: 512,
+        isovalues: None,
+        iso_colors: None,
+        shading: shading_arg(shading)?,
+        si_stepping: false,
+        skip_empty,
+        simd,
+    };
+    let (opts, gpu) =
+        options(method, tolerance, step, quadrature, samples, precision, emission, threads, backend, modes)?;
+    if gpu {
+        return Err(value_err(
+            "backend",
+            "render_certified runs on the CPU (the GPU's f32 bound cannot be refined to the f64 floor)",
+        ));
+    }
+    let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
+    let bg = [background.0, background.1, background.2];
+    let c = interruptible(py, |ctrl| {
+        raysplit_io::certify::render_certified(vol, tf, cam, &opts, bits, bg, ctrl).map_err(core_err)
+    })?;
+    let (h, w) = (c.height, c.width);
+    let image: Bound<'py, PyAny> = if bits == 8 {
+        #[allow(clippy::cast_possible_truncation)]
+        let v: Vec<u8> = c.codes.iter().map(|&x| x as u8).collect();
+        PyArray1::from_vec(py, v).reshape([h, w, 3])?.into_any()
+    } else {
+        PyArray1::from_vec(py, c.codes).reshape([h, w, 3])?.into_any()
+    };
+    let info = PyDict::new(py);
+    info.set_item("refined", c.refined)?;
+    info.set_item("undecided", c.undecided)?;
+    info.set_item("rounds", c.rounds)?;
+    info.set_item("bound", PyArray1::from_vec(py, c.bound).reshape([h, w])?)?;
+    Ok((image, info))
+}
+
 fn rows3(py: Python<'_>, field: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 3]>> {
     let np = py.import("numpy")?;
     let kw = PyDict::new(py);
@@ -1316,6 +1393,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyCamera>()?;
     m.add_function(wrap_pyfunction!(marschner_lobb, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(render_certified, m)?)?;
     m.add_function(wrap_pyfunction!(integrate_rays, m)?)?;
     m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(to_srgb8, m)?)?;

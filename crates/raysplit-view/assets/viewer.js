@@ -397,6 +397,7 @@ function syncControls() {
   $("isovalues").value = (r.isovalues || []).join(", ");
   $("background").value = hex(r.background);
   $("transparent").checked = r.transparent;
+  $("certify").checked = r.certify;
   const crop = r.crop || [[0, 0, 0], hist ? hist.dims.map((n) => n - 1) : [1, 1, 1]];
   $("crop").checked = Boolean(r.crop);
   ["x", "y", "z"].forEach((axis, a) => {
@@ -429,6 +430,7 @@ $("quadrature").addEventListener("change", (e) => sendRender({ quadrature: e.tar
 $("shading").addEventListener("change", (e) => sendRender({ shading: e.target.checked }));
 $("background").addEventListener("input", (e) => sendRender({ background: unhex(e.target.value) }));
 $("transparent").addEventListener("change", (e) => sendRender({ transparent: e.target.checked }));
+$("certify").addEventListener("change", (e) => sendRender({ certify: e.target.checked }));
 $("isovalues").addEventListener("change", (e) => {
   const v = e.target.value
     .split(/[ ,;]+/)

@@ -234,11 +234,31 @@ impl Viewer {
 
     /// The current state's exact frame as a PNG carrying its scene (text chunk
     /// `raysplit-scene`): what Save PNG downloads.
+    /// With `render.certify` the PNG is certified: every channel the rounding of the exact value.
     pub fn save_png(&self) -> Result<Vec<u8>, ViewError> {
+        let certify = lock(&self.state).scene["render"]["certify"] == json!(true);
+        if certify {
+            return self.save_certified_png();
+        }
         let (img, scene, bg) = self.exact()?;
         let text = serde_json::to_string_pretty(&scene).map_err(err)?;
         raysplit_io::image::encode_png(&img, false, bg, &[(raysplit_io::image::SCENE_KEYWORD, &text)], false)
             .map_err(err)
+    }
+
+    fn save_certified_png(&self) -> Result<Vec<u8>, ViewError> {
+        let (scene, tf, cam, opts, bg, crop) = {
+            let st = lock(&self.state);
+            (st.scene.clone(), st.tf.clone(), st.cam.clone(), st.opts.clone(), st.background, st.crop)
+        };
+        let Some(bg) = bg else {
+            return Err(err("render.certify composites over the background; turn transparent off to certify"));
+        };
+        let vol = self.volume_for(crop).map_err(err)?;
+        let c = raysplit_io::certify::render_certified(&vol, &tf, &cam, &opts, 8, bg, &RenderControl::default())
+            .map_err(err)?;
+        let text = serde_json::to_string_pretty(&scene).map_err(err)?;
+        raysplit_io::certify::encode_certified_png(&c, &[(raysplit_io::image::SCENE_KEYWORD, &text)]).map_err(err)
     }
 
     /// Stops the render worker.
