@@ -433,7 +433,7 @@ def configs(level: str, ct: pathlib.Path | None) -> dict:
             "perf_volumes": [64, 128, 256, 512],
         }
     if level == "standard":
-        # The README's run: paper sizes for ML (two widths, one yaw) and the CT head at 1920×1080.
+        # The documented run (docs/performance/evaluation.md): paper sizes for ML (two widths, one yaw) and the CT head at 1920×1080.
         return {
             "n": 128,
             "size": 512,
@@ -594,7 +594,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m raysplit.bench", description=__doc__.split("\n")[0])
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="a few minutes on 2 cores (default)")
-    g.add_argument("--standard", action="store_true", help="the README's run: paper sizes, two widths (~5 min)")
+    g.add_argument("--standard", action="store_true", help="the documented run: paper sizes, two widths (~5 min)")
     g.add_argument("--full", action="store_true", help="the paper's sizes, all widths and yaws (may take an hour)")
     g.add_argument("--tiny", action="store_true", help="seconds; for tests")
     ap.add_argument("--out", required=True, help="output directory")

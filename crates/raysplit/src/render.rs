@@ -70,7 +70,7 @@ impl std::str::FromStr for Method {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Precision {
     /// f32: the scalar path in single precision. Where the processor has AVX-512, `split` in
-    /// f64 takes the vector path instead and is the faster of the two (README, "Ninth round").
+    /// f64 takes the vector path instead and is the faster of the two (docs/performance/history.md, ninth round).
     F32,
     /// f64.
     F64,
@@ -133,7 +133,7 @@ impl Default for RenderOptions {
             step: 0.1,
             quadrature: Quadrature::Adaptive,
             emission: Emission::ByParts,
-            // f64 by default on the CPU: as fast as f32 here (measured in the README) and free
+            // f64 by default on the CPU: as fast as f32 here (measured: docs/performance/history.md) and free
             // of f32's ~1e-5 voxel position rounding, which costs ~3e-4 at 0.002-wide peaks.
             precision: Precision::F64,
             threads: None,
@@ -539,8 +539,9 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     // more cells than that (an image), not for a handful of rays through a large volume; one
     // the volume kept from an earlier render with the same test is used by any render, and
     // renders without one count what it would have saved, so that repeated renders build it
-    // once that exceeds its cost (Volume::cell_mask). The factor 4 was measured (README,
-    // "Eighth round"): cold renders with it against 16 and 1, from 128² to 1024² pixels.
+    // once that exceeds its cost (Volume::cell_mask). The factor 4 was measured
+    // (docs/performance/history.md, eighth round): cold renders with it against 16 and 1,
+    // from 128² to 1024² pixels.
     let cells_total: usize = grid.dims.iter().map(|n| n - 1).product();
     let longest = *grid.dims.iter().max().unwrap_or(&2);
     let mask_pays = rays.count().saturating_mul(longest) >= 4 * cells_total;
@@ -630,8 +631,8 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
         // threads take a band's tiles four at a time, each such run its own task: with whole
         // bands as tasks one of two threads waited 1 ms for the other in the median 512² render
         // and up to 6 ms (of 55) in some (a band through the middle of the volume costs several
-        // times one through its edge); with runs, 0.4 ms and at most 0.8 ms (README, "Eleventh
-        // round").
+        // times one through its edge); with runs, 0.4 ms and at most 0.8 ms
+        // (docs/performance/history.md, eleventh round).
         const SPAN: usize = 4 * TILE;
         let runs = w.div_ceil(SPAN);
         let mut tasks: Vec<(usize, usize, Vec<&mut [O]>)> = Vec::with_capacity(runs * total.div_ceil(TILE * w));

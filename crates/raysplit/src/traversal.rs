@@ -270,7 +270,7 @@ impl<T: Real> CellWalk<T> {
 
     /// Moves every axis whose crossing time is `tn` to the next cell; true when that leaves
     /// the box. Written as selects; x86-64 builds still branch per axis, which measured about
-    /// 3× faster than a branchless blend, one long dependency chain (README, fifth round).
+    /// 3× faster than a branchless blend, one long dependency chain (docs/performance/history.md, fifth round).
     #[inline(always)]
     fn cross(&mut self, tn: T) -> bool {
         let mut leave = false;

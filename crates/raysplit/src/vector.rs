@@ -3,7 +3,7 @@
 //! range test) for a tile of rays at once, and, for TFs whose colour is constant where they
 //! absorb, the back end too.
 //!
-//! One ray's scalar walk is bound by its instructions and their branches (README, "Tuning"),
+//! One ray's scalar walk is bound by its instructions and their branches (docs/performance/history.md),
 //! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
 //! eight, the mask bit of each lane's cell is gathered, and the cells it marks non-empty are
 //! queued (stream compaction) and tested eight at a time: corners gathered, the cubic formed
@@ -1009,7 +1009,7 @@ mod x86 {
             k += 8;
         }
         // Second pass: each cell's range on its piece and the TF's emptiness there. One pass
-        // doing both measured 6–9 % slower (README, "Eleventh round"): a cell's chain of
+        // doing both measured 6–9 % slower (docs/performance/history.md, eleventh round): a cell's chain of
         // gathers and arithmetic is long, and a shorter loop lets more cells be in flight.
         let mut k = 0;
         while k < q.n {
