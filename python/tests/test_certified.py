@@ -71,6 +71,16 @@ def test_certified_png_from_the_cli_equals_python(tmp_path):
     vol, tf, cam, opts = rs.load_scene(None, size=(40, 30))
     img, _ = rs.render_certified(vol, tf, cam, tolerance=opts["tolerance"])
     assert np.array_equal(np.rint(image.imread(out)[..., :3] * 255).astype(np.uint8), img)
+    # .npy: the floats certified and, beside them, each pixel's bound.
+    npy = tmp_path / "c.npy"
+    r = subprocess.run(
+        [cli, "render", "--certify", "--size", "40x30", "-o", npy], capture_output=True, text=True, check=False
+    )
+    assert r.returncode == 0, r.stderr
+    rgba, bound = np.load(npy), np.load(tmp_path / "c.bound.npy")
+    assert rgba.shape == (30, 40, 4) and bound.shape == (30, 40) and bound.dtype == np.float64
+    refined = int(r.stderr.split(" rays refined")[0].rsplit(" ", 1)[1])
+    assert (bound < bound.max()).sum() == refined and bound.max() <= opts["tolerance"]
     r = subprocess.run(
         [cli, "render", "--certify", "--method", "stepping", "-o", out], capture_output=True, text=True, check=False
     )

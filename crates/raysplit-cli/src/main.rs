@@ -191,6 +191,7 @@ struct RenderArgs {
     transparent: bool,
     /// Certified PNG: every channel equals the rounding of the exact value (rays whose
     /// rounding ε leaves open are integrated again at a tighter ε); split or reference only.
+    /// With a .npy output: the float image it certifies and OUT.bound.npy, each pixel's bound.
     #[arg(long)]
     certify: bool,
     /// Image size WxH, overriding the scene's.
@@ -441,12 +442,11 @@ fn render_certified(
             "--certify renders on the CPU (the GPU's f32 bound cannot be refined to the f64 floor); drop --backend gpu"
         );
     }
+    // A .npy output keeps the floats the 8-bit codes were certified from, and beside it
+    // OUT.bound.npy: the tolerance each pixel was finally bounded by.
     let bits = match format {
-        raysplit_io::ImageFormat::Png8 => 8,
         raysplit_io::ImageFormat::Png16 => 16,
-        raysplit_io::ImageFormat::Npy => {
-            bail!("--certify writes a PNG (its codes are what is certified), got {}", args.output.display())
-        }
+        _ => 8,
     };
     if args.transparent || scene.transparent() {
         bail!("--certify composites over the background; it cannot be combined with --transparent");
@@ -458,8 +458,16 @@ fn render_certified(
     let c = raysplit_io::certify::render_certified(vol, tf, cam, opts, bits, scene.background(), &ctrl)?;
     let secs = start.elapsed().as_secs_f64();
     bar.finish();
-    raysplit_io::certify::save_certified_png(&args.output, &c, &[])
-        .with_context(|| format!("writing {}", args.output.display()))?;
+    if format == raysplit_io::ImageFormat::Npy {
+        raysplit_io::image::save_image_as(&args.output, &c.image, format, scene.background())
+            .with_context(|| format!("writing {}", args.output.display()))?;
+        let bound_path = args.output.with_extension("bound.npy");
+        raysplit_io::npy::write_f64(&bound_path, &[c.height, c.width], &c.bound)
+            .with_context(|| format!("writing {}", bound_path.display()))?;
+    } else {
+        raysplit_io::certify::save_certified_png(&args.output, &c, &[])
+            .with_context(|| format!("writing {}", args.output.display()))?;
+    }
     let n = c.width * c.height;
     eprintln!(
         "{}: {}×{} {} certified {}-bit in {:.3} s: {} rays refined ({:.2} %) in {} rounds, {} undecided → {}",

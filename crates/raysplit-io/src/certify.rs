@@ -22,11 +22,11 @@ const SHRINK: f64 = 256.0;
 const F32_SLACK: f64 = 1.2e-7;
 
 /// What certification did.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Certified {
     /// Code values, RGB per pixel, row 0 at the top (8-bit values in a u16 when `bits` is 8).
     pub codes: Vec<u16>,
-    /// Width and height.
+    /// Width.
     pub width: usize,
     /// Height.
     pub height: usize,
@@ -38,8 +38,11 @@ pub struct Certified {
     pub undecided: usize,
     /// Refinement rounds run.
     pub rounds: usize,
-    /// Per pixel, the tolerance its channels were finally bounded by.
+    /// Per pixel, the tolerance its premultiplied channels were finally bounded by.
     pub bound: Vec<f64>,
+    /// The float image the codes come from: the first pass, refined rays replaced by their
+    /// last integration (float32 premultiplied linear RGBA, as `render` returns).
+    pub image: Image,
 }
 
 /// Code values of linear values: code `k + 1` starts at `thresholds[k]`, the linear value whose
@@ -110,7 +113,7 @@ pub fn render_certified(
     let first = opts.tolerance.min(0.5 / (scale * 12.92 * 2.0));
     let mut fopts = opts.clone();
     fopts.tolerance = first;
-    let img: Image = raysplit::render(vol, tf, cam, &fopts, ctrl)?;
+    let mut img: Image = raysplit::render(vol, tf, cam, &fopts, ctrl)?;
     let (w, h) = (img.width, img.height);
     let n = w * h;
     let tol = if opts.method == Method::Reference { raysplit::REFERENCE_TOLERANCE } else { first };
@@ -170,6 +173,8 @@ pub fn render_certified(
         last.clear();
         for (&i, p) in open.iter().zip(again) {
             bound[i] = eps;
+            #[allow(clippy::cast_possible_truncation)]
+            img.data[4 * i..4 * i + 4].copy_from_slice(&p.map(|x| x as f32));
             match decide(p, eps) {
                 Some(c) => codes_out[3 * i..3 * i + 3].copy_from_slice(&c),
                 None => {
@@ -192,7 +197,17 @@ pub fn render_certified(
             codes_out[3 * i + c] = code;
         }
     }
-    Ok(Certified { codes: codes_out, width: w, height: h, bits, refined, undecided: open.len(), rounds, bound })
+    Ok(Certified {
+        codes: codes_out,
+        width: w,
+        height: h,
+        bits,
+        refined,
+        undecided: open.len(),
+        rounds,
+        bound,
+        image: img,
+    })
 }
 
 /// Encodes a certified image as PNG (8 or 16 bits as it was certified), with text chunks.

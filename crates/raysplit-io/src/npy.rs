@@ -32,6 +32,16 @@ pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
 }
 
+/// Writes a little-endian float64 array.
+pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> Result<()> {
+    let mut bytes = header("<f8", shape);
+    bytes.reserve(data.len() * 8);
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
+}
+
 /// Writes a volume as a `(nz, ny, nx)` array of its native dtype.
 pub fn write_volume(path: &Path, vol: &Volume) -> Result<()> {
     let [nz, ny, nx] = vol.shape();
