@@ -86,7 +86,7 @@ def test_file_errors(tmp_path):
     assert rs.Volume.load(nan).nan_count == 1
     assert rs.Volume.load(nan, nan_value=3.0).value_range == (0.0, 3.0)
     with pytest.raises(OSError, match="unknown volume format"):
-        rs.Volume.load(tmp_path / "x.tif")
+        rs.Volume.load(tmp_path / "x.xyz")
 
 
 def test_render_real_ct_head_crop():
@@ -139,3 +139,68 @@ def test_nrrd_written_by_pynrrd(tmp_path, encoding, detached):
     vol = rs.Volume.load(path)
     assert vol.shape == (4, 5, 6) and vol.spacing == (0.5, 1.0, 2.0)
     np.testing.assert_array_equal(vol.data, data.T)
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "uint16", "int16", "float32", "float64", "int8", "uint32"])
+def test_tiff_stacks_written_by_tifffile(tmp_path, dtype):
+    tifffile = pytest.importorskip("tifffile")
+    rng = np.random.default_rng(3)
+    data = (rng.uniform(0, 100, (5, 6, 7))).astype(dtype)
+    # Plain multi-page TIFF: spacing 1; ImageJ hyperstack: resolution tags and spacing=;
+    # OME-TIFF: PhysicalSize*; BigTIFF.
+    plain, ij, ome, big = (tmp_path / n for n in ("plain.tif", "ij.tif", "ome.ome.tif", "big.tiff"))
+    tifffile.imwrite(plain, data)
+    if dtype in ("uint8", "uint16", "float32"):
+        tifffile.imwrite(ij, data, imagej=True, resolution=(1 / 0.5, 1 / 0.25), metadata={"spacing": 2.5, "unit": "um"})
+    tifffile.imwrite(ome, data, ome=True, metadata={"PhysicalSizeX": 0.3, "PhysicalSizeY": 0.4, "PhysicalSizeZ": 1.5})
+    tifffile.imwrite(big, data, bigtiff=True)
+    want_dtype = {"int8": np.int16, "uint32": np.float64}.get(dtype, np.dtype(dtype))
+    for path, spacing in [(plain, (1, 1, 1)), (ij, (0.5, 0.25, 2.5)), (ome, (0.3, 0.4, 1.5)), (big, (1, 1, 1))]:
+        if not path.exists():
+            continue
+        vol = rs.Volume.load(path)
+        assert vol.shape == (5, 6, 7), path
+        assert np.asarray(vol.data).dtype == want_dtype, (path, np.asarray(vol.data).dtype)
+        np.testing.assert_array_equal(np.asarray(vol.data), tifffile.imread(path).astype(want_dtype))
+        assert vol.spacing == pytest.approx(spacing), (path, vol.spacing)
+
+
+def test_tiff_that_is_not_a_volume(tmp_path):
+    tifffile = pytest.importorskip("tifffile")
+    rgb = tmp_path / "rgb.tif"
+    tifffile.imwrite(rgb, np.zeros((3, 8, 9, 3), np.uint8), photometric="rgb")
+    with pytest.raises(OSError, match="one channel"):
+        rs.Volume.load(rgb)
+    single = tmp_path / "single.tif"
+    tifffile.imwrite(single, np.zeros((8, 9), np.uint16))
+    with pytest.raises(OSError, match="at least 2"):
+        rs.Volume.load(single)
+    broken = tmp_path / "broken.tif"
+    broken.write_bytes(b"II*\x00garbage")
+    with pytest.raises(OSError, match=r"broken\.tif"):
+        rs.Volume.load(broken)
+
+
+def test_truncated_and_corrupted_tiffs_are_errors(tmp_path):
+    tifffile = pytest.importorskip("tifffile")
+    good = tmp_path / "good.tif"
+    stack = np.arange(5 * 6 * 7, dtype=np.uint16).reshape(5, 6, 7)
+    tifffile.imwrite(good, stack, compression="zlib", photometric="minisblack")
+    np.testing.assert_array_equal(np.asarray(rs.Volume.load(good).data), stack)
+    data = good.read_bytes()
+    rng = np.random.default_rng(11)
+    bad = tmp_path / "bad.tif"
+    # (The last bytes of what tifffile writes are metadata, not pixels: cut into the pixels.)
+    for n in [8, 16, 40, len(data) // 2]:
+        bad.write_bytes(data[:n])
+        with pytest.raises(OSError, match=r"bad\.tif"):
+            rs.Volume.load(bad)
+    for _ in range(40):
+        b = bytearray(data)
+        for i in rng.integers(0, len(b), 6):
+            b[i] = int(rng.integers(0, 256))
+        bad.write_bytes(bytes(b))
+        try:
+            rs.Volume.load(bad)
+        except (OSError, ValueError):
+            pass  # an error naming the file, or a volume whose values changed: never a crash

@@ -33,7 +33,7 @@ enum Command {
     /// Print a volume file's shape, dtype, spacing, origin, value range, missing (NaN) voxels
     /// and histogram.
     Info {
-        /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .npy, .cvol, .dat, .json/.raw).
+        /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .tif/.tiff, .npy, .cvol, .dat, .json/.raw).
         file: PathBuf,
     },
     /// Convert a volume file to .nrrd (gzip) or .npy, keeping dtype, spacing and origin.

@@ -8,6 +8,7 @@ pub mod npy;
 pub mod nrrd;
 pub mod samples;
 pub mod scene;
+pub mod tiff;
 
 pub use image::{save_image, to_srgb8, ImageFormat};
 pub use scene::{load_volume, Scene, DEFAULT_SCENE};

@@ -623,7 +623,7 @@ pub fn emission(name: &str) -> raysplit::Result<Emission> {
 
 /// The volume formats `load_volume` reads, by file name ending.
 pub const VOLUME_EXTENSIONS: &[&str] =
-    &[".nrrd", ".nhdr", ".nii", ".nii.gz", ".hdr", ".npy", ".cvol", ".dat", ".json", ".raw"];
+    &[".nrrd", ".nhdr", ".nii", ".nii.gz", ".hdr", ".npy", ".cvol", ".dat", ".json", ".raw", ".tif", ".tiff"];
 
 /// Loads a volume file by its name's ending: NRRD (`.nrrd`, `.nhdr`), NIfTI (`.nii`,
 /// `.nii.gz`, `.hdr`), `.npy`, `.cvol`, `.dat` (+ raw), raw + JSON sidecar (`.json`, or
@@ -641,6 +641,8 @@ pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 
         crate::formats::read_cvol(path)?
     } else if name.ends_with(".dat") {
         crate::formats::read_dat(path)?
+    } else if name.ends_with(".tif") || name.ends_with(".tiff") {
+        crate::tiff::read(path)?
     } else if name.ends_with(".json") || name.ends_with(".raw") {
         crate::formats::read_raw_json(path)?
     } else {
