@@ -25,6 +25,10 @@ def _view(args: argparse.Namespace) -> int:
         port=args.port,
     )
     url = core.url
+    # Handlers first: a signal right after the address is printed stops the server cleanly.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(
             f"warning: binding {args.host} lets other machines reach the viewer; the token in the address is all that guards it",
@@ -34,9 +38,6 @@ def _view(args: argparse.Namespace) -> int:
     print("Ctrl-C to stop", file=sys.stderr)
     if not args.no_browser:
         webbrowser.open(url)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     while not stop.wait(0.2):
         pass
     core.close()

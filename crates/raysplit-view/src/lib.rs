@@ -2,8 +2,9 @@
 //! a preview (fewer pixels, a looser ε) as soon as the state changes and the exact frame (the
 //! scene's own ε and size) once it has not changed since, and serves a page to drive it.
 //!
-//! The newest state wins: a render in progress is cancelled when the state changes, so at most
-//! one frame is in flight and no queue builds up. Frames reach the page by long polling
+//! The newest state wins: an exact render in progress is cancelled when the state changes
+//! (previews are short and always finish, so a drag keeps getting frames); one frame is in
+//! flight at a time and no queue builds up. Frames reach the page by long polling
 //! (`GET /api/frame?after=N`). Every request needs the session's random token. The contract
 //! (element ids, `/api/scene`, the PNG text chunk) is fixed in the design brief §10.
 
@@ -51,7 +52,7 @@ pub struct Frame {
     pub version: u64,
     /// The exact frame of its state (else a preview).
     pub exact: bool,
-    /// 8-bit sRGB PNG.
+    /// 8-bit sRGB PNG (RGBA when the background is transparent; empty for an error frame).
     pub png: Vec<u8>,
     /// `preview: split ε 1e-2, 256×256, 24 ms` and the like.
     pub status: String,
@@ -305,7 +306,7 @@ impl Viewer {
     }
 
     /// The render worker: for each new state a preview, then (unless the state changed) the
-    /// exact frame; a change cancels whatever is being rendered.
+    /// exact frame, which a change cancels.
     fn run(&self) {
         let mut done = 0u64;
         let mut frame_id = 0u64;
