@@ -368,7 +368,7 @@ def test_automatic_transfer_function():
     tf = rs.TransferFunction.auto(vol)
     d, a = tf.density, tf.absorption
     lo, hi = vol.value_range
-    assert len(d) == 17 and lo <= d[0] < d[-1] <= hi and all(x < y for x, y in zip(d, d[1:]))
+    assert len(d) == 9 and lo <= d[0] < d[-1] <= hi and all(x < y for x, y in zip(d, d[1:]))
     # Absorption rises from 0 to 16 / (box diagonal); colour from viridis' first to last.
     b0, b1 = vol.bounds
     diag = math.dist(b0, b1)

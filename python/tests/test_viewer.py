@@ -157,7 +157,7 @@ def test_scene_api_and_frames(server):
     status, _, body = server.put({"transfer_function": {"type": "auto", "colormap": "gray"}})
     assert status == 200, body
     s2 = json.loads(body)
-    assert len(s2["transfer_function"]["density"]) == 17 and s2["camera"] == s["camera"]
+    assert len(s2["transfer_function"]["density"]) == 9 and s2["camera"] == s["camera"]
     assert server.scene() == s2
     # The histogram the editor draws.
     status, _, body = server.request("/api/histogram")
@@ -333,7 +333,7 @@ def test_tf_editor_adds_and_drags_points(page):
     # A preset replaces the TF.
     pg.select_option("#preset", "auto:magma")
     pg.wait_for_timeout(300)
-    assert len(server.scene()["transfer_function"]["density"]) == 17
+    assert len(server.scene()["transfer_function"]["density"]) == 9
 
 
 def test_controls_and_save_png_in_the_browser(page, tmp_path):
@@ -487,7 +487,7 @@ def test_python_console_script_views_and_stops_cleanly(tmp_path):
         s = Server(proc, line.split(": ", 1)[1].strip())
         scene = s.scene()
         assert scene["volume"]["path"].endswith("ct-head-crop.nrrd")
-        assert len(scene["transfer_function"]["density"]) == 17
+        assert len(scene["transfer_function"]["density"]) == 9
         assert s.request("/", token=False)[0] == 401
         proc.send_signal(sig)
         assert proc.wait(timeout=30) == 0, proc.stderr.read()

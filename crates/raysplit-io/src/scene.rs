@@ -734,7 +734,7 @@ mod tests {
         assert!(matches!(s.transfer_function, TfSpec::Auto { .. }));
         let vol = s.volume().unwrap();
         assert_eq!((vol.dims(), vol.value(1, 1, 1)), ([2; 3], 70.0));
-        assert_eq!(s.transfer_function_for(&vol).unwrap().density().len(), 17);
+        assert_eq!(s.transfer_function_for(&vol).unwrap().density().len(), 9);
         // An auto TF without its volume is an error, not a guess.
         assert!(s.transfer_function().unwrap_err().to_string().contains("needs its volume"));
         // A scene: a .json with a `volume` key.

@@ -448,7 +448,7 @@ impl PyTf {
     /// >>> import raysplit as rs
     /// >>> tf = rs.TransferFunction.auto(rs.marschner_lobb(16))
     /// >>> len(tf.density), tf.absorption[0]
-    /// (17, 0.0)
+    /// (9, 0.0)
     #[staticmethod]
     #[pyo3(signature = (volume, colormap="viridis", *, opacity_scale=1.0))]
     fn auto(py: Python<'_>, volume: &PyVolume, colormap: &str, opacity_scale: f64) -> PyResult<Self> {
