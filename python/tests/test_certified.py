@@ -55,13 +55,8 @@ def test_certified_equals_the_quantised_reference(bits):
         assert (info["bound"] < info["bound"].max()).sum() == info["refined"] or info["refined"] == 0
 
 
-def test_certified_png_from_the_cli_equals_python(tmp_path):
-    cli = next(
-        (p for p in (ROOT / "target" / "release" / "raysplit", ROOT / "target" / "debug" / "raysplit") if p.exists()),
-        None,
-    )
-    if cli is None:
-        pytest.skip("the raysplit CLI is not built")
+def test_certified_png_from_the_cli_equals_python(tmp_path, raysplit_cli):
+    cli = raysplit_cli
     image = pytest.importorskip("matplotlib.image")
     out = tmp_path / "c.png"
     r = subprocess.run(

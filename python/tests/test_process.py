@@ -21,17 +21,9 @@ from raysplit import _raysplit
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def cli_binary():
-    for profile in ("release", "debug"):
-        p = ROOT / "target" / profile / "raysplit"
-        if p.exists():
-            return p
-    pytest.skip("the raysplit CLI is not built (cargo build -p raysplit-cli)")
-
-
-def test_cli_and_python_give_the_same_image(tmp_path):
+def test_cli_and_python_give_the_same_image(tmp_path, raysplit_cli):
     out = tmp_path / "cli.npy"
-    subprocess.run([cli_binary(), "render", "--size", "40x30", "-q", "-o", out], check=True, capture_output=True)
+    subprocess.run([raysplit_cli, "render", "--size", "40x30", "-q", "-o", out], check=True, capture_output=True)
     vol, tf, cam, opts = rs.load_scene(None, size=(40, 30))
     img = rs.render(vol, tf, cam, **opts)
     np.testing.assert_array_equal(np.load(out), img)

@@ -40,14 +40,6 @@ SCENE = {
 }
 
 
-def cli_binary():
-    for profile in ("release", "debug"):
-        p = ROOT / "target" / profile / "raysplit"
-        if p.exists():
-            return p
-    pytest.skip("the raysplit CLI is not built (cargo build -p raysplit-cli)")
-
-
 class Server:
     def __init__(self, proc, url):
         self.proc = proc
@@ -90,22 +82,22 @@ class Server:
         raise AssertionError("no exact frame")
 
 
-@pytest.fixture
-def server(tmp_path):
-    scene = tmp_path / "scene.json"
-    scene.write_text(json.dumps(SCENE))
-    proc = subprocess.Popen(
-        [cli_binary(), "view", scene, "--no-browser", "--port", "0", "--preview-pixels", "4800"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+def start_view(cmd):
+    """Starts `cmd` (a `raysplit view` command line) and waits for the address it prints."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
-    s = Server(proc, line.split(": ", 1)[1].strip())
+    return Server(proc, line.split(": ", 1)[1].strip())
+
+
+@pytest.fixture
+def server(tmp_path, raysplit_cli):
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(SCENE))
+    s = start_view([raysplit_cli, "view", scene, "--no-browser", "--port", "0", "--preview-pixels", "4800"])
     yield s
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=30) == 0, proc.stderr.read()
+    s.proc.send_signal(signal.SIGINT)
+    assert s.proc.wait(timeout=30) == 0, s.proc.stderr.read()
 
 
 def png_text(data, keyword):
@@ -198,7 +190,7 @@ def test_bad_messages_are_refused_and_the_server_keeps_serving(server, patch, ne
     assert server.request("/api/histogram")[0] == 200
 
 
-def test_save_png_is_exact_and_reproducible(server, tmp_path):
+def test_save_png_is_exact_and_reproducible(server, tmp_path, raysplit_cli):
     server.put({"render": {**server.scene()["render"], "tolerance": 1e-4}})
     status, _, png = server.request("/api/save.png")
     assert status == 200 and png[:8] == b"\x89PNG\r\n\x1a\n"
@@ -207,14 +199,14 @@ def test_save_png_is_exact_and_reproducible(server, tmp_path):
     shot = tmp_path / "shot.png"
     shot.write_bytes(png)
     again = tmp_path / "again.png"
-    r = subprocess.run([cli_binary(), "render", shot, "-q", "-o", again], capture_output=True, text=True, check=False)
+    r = subprocess.run([raysplit_cli, "render", shot, "-q", "-o", again], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
     assert np.array_equal(png_pixels(shot), png_pixels(again))
     # Against the f64 reference of the same scene: within ε = 1e-4 before quantisation, so at
     # most one 8-bit level apart.
     ref = tmp_path / "ref.npy"
     r = subprocess.run(
-        [cli_binary(), "render", shot, "-q", "--method", "reference", "-o", ref],
+        [raysplit_cli, "render", shot, "-q", "--method", "reference", "-o", ref],
         capture_output=True,
         text=True,
         check=False,
@@ -226,20 +218,17 @@ def test_save_png_is_exact_and_reproducible(server, tmp_path):
     assert np.abs(png_pixels(shot) - np.rint(srgb * 255)).max() <= 1
 
 
-def test_sigterm_stops_cleanly(tmp_path):
-    proc = subprocess.Popen(
-        [cli_binary(), "view", "--no-browser", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    assert proc.stdout.readline().startswith("raysplit view: ")
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=30) == 0
+def test_sigterm_stops_cleanly(tmp_path, raysplit_cli):
+    s = start_view([raysplit_cli, "view", "--no-browser", "--port", "0"])
+    s.proc.send_signal(signal.SIGTERM)
+    assert s.proc.wait(timeout=30) == 0
 
 
-def test_view_of_a_non_scene_names_the_formats(tmp_path):
+def test_view_of_a_non_scene_names_the_formats(tmp_path, raysplit_cli):
     notes = tmp_path / "notes.txt"
     notes.write_text("hello")
     r = subprocess.run(
-        [cli_binary(), "view", notes, "--no-browser"], capture_output=True, text=True, timeout=30, check=False
+        [raysplit_cli, "view", notes, "--no-browser"], capture_output=True, text=True, timeout=30, check=False
     )
     assert r.returncode == 1 and "notes.txt" in r.stderr and ".nrrd" in r.stderr
 
@@ -336,7 +325,7 @@ def test_tf_editor_adds_and_drags_points(page):
     assert len(server.scene()["transfer_function"]["density"]) == 9
 
 
-def test_controls_and_save_png_in_the_browser(page, tmp_path):
+def test_controls_and_save_png_in_the_browser(page, tmp_path, raysplit_cli):
     pg, server = page
     frame = wait_exact(pg, 0)
     pg.select_option("#tolerance", "0.0001")
@@ -356,7 +345,7 @@ def test_controls_and_save_png_in_the_browser(page, tmp_path):
     scene = json.loads(png_text(data, "raysplit-scene"))
     assert scene["camera"]["width"] == 120 and scene["render"]["tolerance"] == 1e-4
     again = tmp_path / "again.png"
-    r = subprocess.run([cli_binary(), "render", path, "-q", "-o", again], capture_output=True, text=True, check=False)
+    r = subprocess.run([raysplit_cli, "render", path, "-q", "-o", again], capture_output=True, text=True, check=False)
     assert r.returncode == 0, r.stderr
     assert np.array_equal(png_pixels(path), png_pixels(again))
     # A bad value from a control shows an error and changes nothing.
@@ -398,7 +387,7 @@ def test_python_viewer_state_and_snapshot():
         urllib.request.urlopen(url, timeout=5)
 
 
-def test_crop_is_exactly_the_sub_volume_and_the_viewer_renders_it(server, tmp_path):
+def test_crop_is_exactly_the_sub_volume_and_the_viewer_renders_it(server, tmp_path, raysplit_cli):
     # render.crop against numpy's slice of the same volume, written as its own file and placed
     # where it lies: the same cells, so the same image.
     import raysplit as rs
@@ -423,7 +412,7 @@ def test_crop_is_exactly_the_sub_volume_and_the_viewer_renders_it(server, tmp_pa
         (tmp_path / f"{name}.json").write_text(json.dumps(scene))
         out = tmp_path / f"{name}.npy"
         r = subprocess.run(
-            [cli_binary(), "render", tmp_path / f"{name}.json", "-q", "-o", out],
+            [raysplit_cli, "render", tmp_path / f"{name}.json", "-q", "-o", out],
             capture_output=True,
             text=True,
             check=False,
@@ -437,19 +426,19 @@ def test_crop_is_exactly_the_sub_volume_and_the_viewer_renders_it(server, tmp_pa
     status, _, png = server.request("/api/save.png")
     (tmp_path / "shot.png").write_bytes(png)
     r = subprocess.run(
-        [cli_binary(), "render", tmp_path / "cropped.json", "-q", "-o", tmp_path / "cli.png"], check=False
+        [raysplit_cli, "render", tmp_path / "cropped.json", "-q", "-o", tmp_path / "cli.png"], check=False
     )
     assert r.returncode == 0
     assert np.array_equal(png_pixels(tmp_path / "shot.png"), png_pixels(tmp_path / "cli.png"))
 
 
-def test_transparent_png_keeps_alpha(tmp_path):
+def test_transparent_png_keeps_alpha(tmp_path, raysplit_cli):
     scene = tmp_path / "scene.json"
     scene.write_text(json.dumps({**SCENE, "render": {"method": "split", "background": [1, 1, 1]}}))
     npy, png = tmp_path / "img.npy", tmp_path / "img.png"
     for out, extra in [(npy, []), (png, ["--transparent"])]:
         r = subprocess.run(
-            [cli_binary(), "render", scene, "-q", "-o", out, *extra], capture_output=True, text=True, check=False
+            [raysplit_cli, "render", scene, "-q", "-o", out, *extra], capture_output=True, text=True, check=False
         )
         assert r.returncode == 0, r.stderr
     data = png.read_bytes()
@@ -476,15 +465,8 @@ def test_python_console_script_views_and_stops_cleanly(tmp_path):
     cmd = [script] if script.exists() else [sys.executable, "-m", "raysplit.cli"]
     fixture = ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd"
     for sig in (signal.SIGINT, signal.SIGTERM):
-        proc = subprocess.Popen(
-            [*cmd, "view", fixture, "--no-browser", "--port", "0", "--colormap", "bone"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = proc.stdout.readline()
-        assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
-        s = Server(proc, line.split(": ", 1)[1].strip())
+        s = start_view([*cmd, "view", fixture, "--no-browser", "--port", "0", "--colormap", "bone"])
+        proc = s.proc
         scene = s.scene()
         assert scene["volume"]["path"].endswith("ct-head-crop.nrrd")
         assert len(scene["transfer_function"]["density"]) == 9
@@ -501,7 +483,7 @@ def test_python_console_script_views_and_stops_cleanly(tmp_path):
     assert r.returncode == 1 and "absent.nrrd" in r.stderr
 
 
-def test_certified_save_png(server, tmp_path):
+def test_certified_save_png(server, tmp_path, raysplit_cli):
     status, _, body = server.put({"render": {**server.scene()["render"], "certify": True}})
     assert status == 200, body
     status, _, png = server.request("/api/save.png")
@@ -510,7 +492,7 @@ def test_certified_save_png(server, tmp_path):
     assert scene["render"]["certify"] is True
     shot, again = tmp_path / "shot.png", tmp_path / "again.png"
     shot.write_bytes(png)
-    r = subprocess.run([cli_binary(), "render", shot, "-o", again], capture_output=True, text=True, check=False)
+    r = subprocess.run([raysplit_cli, "render", shot, "-o", again], capture_output=True, text=True, check=False)
     assert r.returncode == 0 and "certified 8-bit" in r.stderr, r.stderr
     assert np.array_equal(png_pixels(shot), png_pixels(again))
     # Certification needs a background to composite over.

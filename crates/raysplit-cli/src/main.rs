@@ -260,7 +260,7 @@ fn open_scene(path: Option<&std::path::Path>, tf: Option<&std::path::Path>, colo
 fn view(args: &ViewArgs) -> Result<()> {
     let scene = open_scene(args.scene.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
     let vol = scene.volume()?;
-    let mut volume_json = raysplit_view::volume_json_of(&scene);
+    let mut volume_json = scene.volume_json()?;
     let vol = match args.nan_value {
         Some(v) => {
             volume_json["nan_value"] = serde_json::json!(v);

@@ -364,18 +364,8 @@ fn a_volume_file_renders_with_a_fitted_camera_and_the_automatic_tf() {
 fn info_counts_missing_voxels_and_nan_value_fills_them() {
     // 3×3×3 float32 with the centre voxel NaN.
     let path = tmp("holes.npy");
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    let mut h = "{'descr': '<f4', 'fortran_order': False, 'shape': (3, 3, 3), }".to_string();
-    while !(10 + h.len() + 1).is_multiple_of(64) {
-        h.push(' ');
-    }
-    h.push('\n');
-    bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(h.as_bytes());
-    for i in 0..27 {
-        bytes.extend_from_slice(&(if i == 13 { f32::NAN } else { 1.0 + i as f32 }).to_le_bytes());
-    }
-    std::fs::write(&path, &bytes).unwrap();
+    let values: Vec<f32> = (0..27u8).map(|i| if i == 13 { f32::NAN } else { 1.0 + f32::from(i) }).collect();
+    raysplit_io::npy::write_f32(&path, &[3, 3, 3], &values).unwrap();
     let out = bin().arg("info").arg(&path).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);

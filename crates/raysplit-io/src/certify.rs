@@ -218,24 +218,7 @@ pub fn encode_certified_png(c: &Certified, text: &[(&str, &str)]) -> std::result
     } else {
         c.codes.iter().flat_map(|v| v.to_be_bytes()).collect()
     };
-    let mut out = Vec::with_capacity(bytes.len() / 2 + 1024);
-    #[allow(clippy::cast_possible_truncation)]
-    let mut enc = png::Encoder::new(&mut out, c.width as u32, c.height as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(if c.bits == 8 { png::BitDepth::Eight } else { png::BitDepth::Sixteen });
-    enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-    for (k, t) in text {
-        let r = if t.is_ascii() {
-            enc.add_text_chunk((*k).to_string(), (*t).to_string())
-        } else {
-            enc.add_itxt_chunk((*k).to_string(), (*t).to_string())
-        };
-        r.map_err(|e| e.to_string())?;
-    }
-    let mut writer = enc.write_header().map_err(|e| e.to_string())?;
-    writer.write_image_data(&bytes).map_err(|e| e.to_string())?;
-    writer.finish().map_err(|e| e.to_string())?;
-    Ok(out)
+    crate::image::encode_samples(&bytes, c.width, c.height, png::ColorType::Rgb, c.bits == 16, text, false)
 }
 
 /// Writes a certified image as PNG, with text chunks.

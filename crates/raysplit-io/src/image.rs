@@ -101,10 +101,25 @@ pub fn encode_png(
         }
         (None, false) => straight_srgba(img).iter().flatten().map(|x| (x * 255.0).round() as u8).collect(),
     };
+    let color = if background.is_some() { png::ColorType::Rgb } else { png::ColorType::Rgba };
+    encode_samples(&bytes, img.width, img.height, color, sixteen, text, fast)
+}
+
+/// Encodes sRGB samples (8-bit, or 16-bit big-endian when `sixteen`) of `color` as a PNG with
+/// text chunks `(keyword, text)` before the image data (tEXt where ASCII, else iTXt).
+pub fn encode_samples(
+    bytes: &[u8],
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    sixteen: bool,
+    text: &[(&str, &str)],
+    fast: bool,
+) -> std::result::Result<Vec<u8>, String> {
     let mut out = Vec::with_capacity(bytes.len() / 2 + 1024);
     #[allow(clippy::cast_possible_truncation)]
-    let mut enc = png::Encoder::new(&mut out, img.width as u32, img.height as u32);
-    enc.set_color(if background.is_some() { png::ColorType::Rgb } else { png::ColorType::Rgba });
+    let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
+    enc.set_color(color);
     enc.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
     enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
     if fast {
@@ -119,7 +134,7 @@ pub fn encode_png(
         r.map_err(|e| e.to_string())?;
     }
     let mut writer = enc.write_header().map_err(|e| e.to_string())?;
-    writer.write_image_data(&bytes).map_err(|e| e.to_string())?;
+    writer.write_image_data(bytes).map_err(|e| e.to_string())?;
     writer.finish().map_err(|e| e.to_string())?;
     Ok(out)
 }

@@ -24,21 +24,17 @@ fn header(descr: &str, shape: &[usize]) -> Vec<u8> {
 
 /// Writes a little-endian float32 array.
 pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
-    let mut bytes = header("<f4", shape);
-    bytes.reserve(data.len() * 4);
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
+    write_le(path, "<f4", shape, data.iter().flat_map(|v| v.to_le_bytes()))
 }
 
 /// Writes a little-endian float64 array.
 pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> Result<()> {
-    let mut bytes = header("<f8", shape);
-    bytes.reserve(data.len() * 8);
-    for v in data {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
+    write_le(path, "<f8", shape, data.iter().flat_map(|v| v.to_le_bytes()))
+}
+
+fn write_le(path: &Path, descr: &str, shape: &[usize], payload: impl Iterator<Item = u8>) -> Result<()> {
+    let mut bytes = header(descr, shape);
+    bytes.extend(payload);
     std::fs::write(path, bytes).map_err(|e| IoError::os(path, e))
 }
 

@@ -471,30 +471,34 @@ impl Scene {
         Ok(o)
     }
 
+    /// The `volume` key as JSON, a file's path made absolute (so it loads from anywhere).
+    pub fn volume_json(&self) -> Result<serde_json::Value> {
+        let spec = match &self.volume {
+            VolumeSpec::File { path, spacing, origin, nan_value } => {
+                let p = self.base_dir.join(path);
+                let p = std::fs::canonicalize(&p).unwrap_or(p);
+                VolumeSpec::File { path: p, spacing: *spacing, origin: *origin, nan_value: *nan_value }
+            }
+            v => v.clone(),
+        };
+        serde_json::to_value(spec).map_err(|e| IoError::format(Path::new("<scene volume>"), "scene", e.to_string()))
+    }
+
     /// The scene as JSON with every default filled in and every TF, camera and option in one
     /// canonical form (`points`, `look_at`, all render keys), for the volume `vol` it describes;
     /// a file volume's path made absolute so the JSON loads from anywhere. `Scene::parse` of it
     /// gives the same images.
     pub fn normalized(&self, vol: &Volume) -> Result<serde_json::Value> {
-        let volume = match &self.volume {
-            VolumeSpec::File { path, spacing, origin, nan_value } => {
-                let p = self.base_dir.join(path);
-                let p = std::fs::canonicalize(&p).unwrap_or(p);
-                serde_json::to_value(VolumeSpec::File {
-                    path: p,
-                    spacing: *spacing,
-                    origin: *origin,
-                    nan_value: *nan_value,
-                })
-            }
-            v => serde_json::to_value(v),
-        }
-        .map_err(|e| IoError::format(Path::new("<scene volume>"), "scene", e.to_string()))?;
         let tf = self.transfer_function_for(vol)?;
         let cam = self.camera(vol, None)?;
         let o = self.options()?;
-        let mut v = normalized_parts(&tf, &cam, &o, self.background());
-        v["volume"] = volume;
+        self.normalized_from(&tf, &cam, &o)
+    }
+
+    /// [`Scene::normalized`] from the TF, camera and options already built from this scene.
+    pub fn normalized_from(&self, tf: &TransferFunction, cam: &Camera, o: &RenderOptions) -> Result<serde_json::Value> {
+        let mut v = normalized_parts(tf, cam, o, self.background());
+        v["volume"] = self.volume_json()?;
         if let Some(c) = self.render.crop {
             v["render"]["crop"] = serde_json::json!(c);
         }
@@ -565,7 +569,8 @@ pub fn camera_json(cam: &Camera) -> serde_json::Value {
     camera
 }
 
-/// Options and background as a scene's `render`, every key present.
+/// Options and background as a scene's `render`, every key present (`transparent` and `certify`
+/// false: those are the scene's, [`Scene::normalized`] sets them).
 pub fn render_json(o: &RenderOptions, background: [f64; 3]) -> serde_json::Value {
     use serde_json::json;
     let mut render = json!({
@@ -578,6 +583,8 @@ pub fn render_json(o: &RenderOptions, background: [f64; 3]) -> serde_json::Value
         "table_size": o.table_size,
         "shading": o.shading.is_some(),
         "si_stepping": o.si_stepping,
+        "transparent": false,
+        "certify": false,
     });
     match o.quadrature {
         Quadrature::Adaptive => render["quadrature"] = json!("adaptive"),

@@ -1247,7 +1247,7 @@ impl PyViewer {
                 raysplit_io::scene::TfSpec::Auto { colormap: Some(name.to_string()), opacity_scale: 1.0 };
         }
         let vol = py.detach(|| scene.volume()).map_err(io_err)?;
-        let mut volume_json = raysplit_view::volume_json_of(&scene);
+        let mut volume_json = scene.volume_json().map_err(io_err)?;
         let vol = match nan_value {
             Some(v) => {
                 volume_json["nan_value"] = serde_json::json!(v);

@@ -464,31 +464,9 @@ fn build(vol: &Volume, base_dir: &Path, volume_json: &Value, scene: &Value, vers
         return Err(err("render.background: components must be finite"));
     }
     let background = if s.transparent() { None } else { Some(background) };
-    let mut normalized = s.normalized(vol).map_err(err)?;
+    let mut normalized = s.normalized_from(&tf, &cam, &opts).map_err(err)?;
     normalized["volume"] = volume_json.clone();
     Ok(State { version, scene: normalized, tf, cam, opts, background, crop })
-}
-
-/// The `volume` key for a scene loaded from a file: the scene's own, a file's path absolute.
-pub fn volume_json_of(scene: &Scene) -> Value {
-    match &scene.volume {
-        raysplit_io::scene::VolumeSpec::File { path, spacing, origin, nan_value } => {
-            let p = scene.base_dir.join(path);
-            let p = std::fs::canonicalize(&p).unwrap_or(p);
-            let mut v = json!({"type": "file", "path": p});
-            if let Some(s) = spacing {
-                v["spacing"] = json!(s);
-            }
-            if let Some(o) = origin {
-                v["origin"] = json!(o);
-            }
-            if let Some(n) = nan_value {
-                v["nan_value"] = json!(n);
-            }
-            v
-        }
-        other => serde_json::to_value(other).unwrap_or(Value::Null),
-    }
 }
 
 #[cfg(test)]
