@@ -26,6 +26,7 @@ class Volume:
     def load(
         path: str | os.PathLike[str],
         *,
+        series: str | None = ...,
         spacing: Vec3 | None = ...,
         origin: Vec3 | None = ...,
         nan_value: float | None = ...,
@@ -201,7 +202,7 @@ def save_image(
     path: str | os.PathLike[str], img: npt.ArrayLike, *, background: tuple[float, float, float] = ..., bits: int = ...
 ) -> None: ...
 def load_scene(
-    path: str | os.PathLike[str] | None = ..., *, size: tuple[int, int] | None = ...
+    path: str | os.PathLike[str] | None = ..., *, size: tuple[int, int] | None = ..., series: str | None = ...
 ) -> tuple[Volume, TransferFunction, Camera, dict[str, Any]]: ...
 def gpu_info() -> str: ...
 
@@ -231,6 +232,7 @@ class _Viewer:
         tf: str | os.PathLike[str] | None = ...,
         colormap: str | None = ...,
         nan_value: float | None = ...,
+        series: str | None = ...,
         backend: str = ...,
         host: str = ...,
         port: int = ...,

@@ -327,7 +327,7 @@ def ct_section(cfg: dict, progress: Progress) -> dict:
     vol = rs.Volume.load(path)
     tf = rs.TransferFunction(**CT_TF)
     w, h = cfg["ct_size"]
-    cam = rs.Camera.orbit(vol, yaw=-60, pitch=20, fov_y=35, width=w, height=h)
+    cam = rs.Camera.orbit(vol, yaw=120, pitch=20, fov_y=35, width=w, height=h)
     ref, t_ref = timed(lambda: rs.render(vol, tf, cam, method="reference"))
     progress.step("CT: reference")
     rows = [{"method": "reference", "seconds": t_ref}]

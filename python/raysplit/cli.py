@@ -20,6 +20,7 @@ def _view(args: argparse.Namespace) -> int:
         tf=args.tf,
         colormap=args.colormap,
         nan_value=args.nan_value,
+        series=args.series,
         backend=args.backend,
         host=args.host,
         port=args.port,
@@ -51,7 +52,7 @@ def _render(args: argparse.Namespace) -> int:
     if args.size:
         w, _, h = args.size.lower().partition("x")
         size = (int(w), int(h))
-    vol, tf, cam, opts = rs.load_scene(args.scene, size=size)
+    vol, tf, cam, opts = rs.load_scene(args.scene, size=size, series=args.series)
     img = rs.render(vol, tf, cam, **opts)
     rs.save_image(args.output, img)
     print(f"{opts['method']}: {img.shape[1]}×{img.shape[0]} → {args.output}", file=sys.stderr)
@@ -62,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="raysplit", description="Controlled-precision direct volume rendering")
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("view", help="open the interactive viewer in the browser")
-    v.add_argument("scene", nargs="?", help="scene file, volume file or a PNG raysplit saved (default: built-in scene)")
+    v.add_argument(
+        "scene", nargs="?", help="scene, volume file, DICOM folder or a PNG raysplit saved (default: built-in scene)"
+    )
     v.add_argument("--port", type=int, default=0, help="port (0: a free one)")
     v.add_argument("--host", default="127.0.0.1", help="address to bind")
     v.add_argument("--no-browser", action="store_true", help="do not open a browser")
@@ -70,10 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--tf", help="transfer function file replacing the scene's")
     v.add_argument("--colormap", help="the automatic TF with this built-in colormap")
     v.add_argument("--nan-value", type=float, help="replace NaN voxels by this value")
+    v.add_argument("--series", help="the DICOM series of a folder holding several (SeriesInstanceUID or SeriesNumber)")
     r = sub.add_parser("render", help="render a scene, volume file or saved PNG to an image")
     r.add_argument("scene", nargs="?")
     r.add_argument("-o", "--output", default="raysplit.png")
     r.add_argument("--size", help="WxH")
+    r.add_argument("--series", help="the DICOM series of a folder holding several")
     args = p.parse_args(argv)
     if args.command == "view" and args.tf and args.colormap:
         p.error("--tf cannot be used with --colormap")

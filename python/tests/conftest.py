@@ -1,4 +1,9 @@
+import json
 import pathlib
+import subprocess
+import time
+import urllib.error
+import urllib.request
 
 import numpy as np
 import pytest
@@ -30,3 +35,59 @@ def raysplit_cli():
         if p.exists():
             return p
     pytest.skip("the raysplit CLI is not built (cargo build -p raysplit-cli)")
+
+
+class Server:
+    def __init__(self, proc, url):
+        self.proc = proc
+        self.url = url
+        self.base, self.token = url.split("/?token=")
+
+    def api(self, path, token=True):
+        sep = "&" if "?" in path else "?"
+        return f"{self.base}{path}{sep}token={self.token}" if token else f"{self.base}{path}"
+
+    def request(self, path, method="GET", body=None, token=True):
+        req = urllib.request.Request(self.api(path, token), data=body, method=method)
+        try:
+            with urllib.request.urlopen(req, timeout=60) as r:
+                return r.status, dict(r.headers), r.read()
+        except urllib.error.HTTPError as e:
+            return e.code, dict(e.headers), e.read()
+
+    def scene(self):
+        status, _, body = self.request("/api/scene")
+        assert status == 200
+        return json.loads(body)
+
+    def put(self, patch):
+        body = patch if isinstance(patch, bytes) else json.dumps(patch).encode()
+        return self.request("/api/scene", "PUT", body)
+
+    def exact_frame(self, version=None, after=0, timeout=120):
+        """The first exact frame after `after` (of state `version`, if given)."""
+        end = time.time() + timeout
+        while time.time() < end:
+            status, headers, body = self.request(f"/api/frame?after={after}")
+            if status == 204:
+                continue
+            assert status == 200, body
+            h = {k.lower(): v for k, v in headers.items()}
+            after = int(h["x-raysplit-frame"])
+            if h["x-raysplit-state"] == "exact" and (version is None or int(h["x-raysplit-version"]) == version):
+                return after, body
+        raise AssertionError("no exact frame")
+
+
+def _start_view(cmd):
+    """Starts `cmd` (a `raysplit view` command line) and waits for the address it prints."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
+    return Server(proc, line.split(": ", 1)[1].strip())
+
+
+@pytest.fixture
+def start_view():
+    """Starts a `raysplit view` command line and returns a `Server` once it prints its address."""
+    return _start_view

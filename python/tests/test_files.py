@@ -26,10 +26,15 @@ def test_ct_head_matches_pynrrd():
     nrrd = pytest.importorskip("nrrd")
     p = scan("ct-head.nrrd")
     vol = rs.Volume.load(p)
-    data, header = nrrd.read(str(p))  # index order (x, y, z)
+    data, header = nrrd.read(str(p))  # index order (x, y, z), LPS with positive directions
+    assert header["space"] == "left-posterior-superior"
     assert vol.dtype == "int16" and vol.shape == data.T.shape
-    np.testing.assert_array_equal(vol.data, data.T)
-    np.testing.assert_allclose(vol.spacing, np.abs(np.diag(header["space directions"])))
+    # In RAS+ the file's x and y run backwards: reversed, the box starts at the negated far corner.
+    np.testing.assert_array_equal(vol.data, data[::-1, ::-1, :].T)
+    d = np.diag(header["space directions"])
+    np.testing.assert_allclose(vol.spacing, np.abs(d))
+    far = (np.array(data.shape) - 1) * d
+    np.testing.assert_allclose(vol.origin, [-far[0], -far[1], 0.0])
     assert vol.value_range == (-1024.0, 2986.0)
 
 
@@ -51,7 +56,8 @@ def test_fixtures_and_their_statistics():
     ct = rs.Volume.load(FIXTURES / "ct-head-crop.nrrd")
     e = expected["ct-head-crop.nrrd"]
     assert list(ct.shape) == e["shape_zyx"] and int(ct.data.astype(np.int64).sum()) == e["sum"]
-    assert int(ct.data[5, 20, 10]) == e["value_xyz_10_20_5"]
+    # expected.json indexes the file (LPS, 64 × 64 in x and y); our array is RAS+.
+    assert int(ct.data[5, 63 - 20, 63 - 10]) == e["value_xyz_10_20_5"]
     mri = rs.Volume.load(FIXTURES / "mri-colin27-crop.nii.gz")
     e = expected["mri-colin27-crop.nii.gz"]
     assert int(mri.data[11, 7, 3]) == e["value_ijk_3_7_11"] and list(mri.origin) == e["origin"]
@@ -111,11 +117,11 @@ def test_nan_in_nibabels_resampled_image():
     path = pathlib.Path(nib.__file__).parent / "tests" / "data" / "resampled_anat_moved.nii"
     if not path.exists():
         pytest.skip("nibabel installed without its test data")
-    theirs = np.asanyarray(nib.load(path).dataobj).astype(np.float64)
+    theirs = np.asanyarray(nib.as_closest_canonical(nib.load(path)).dataobj).astype(np.float64)
     vol = rs.Volume.load(path)
     assert vol.nan_count == int(np.isnan(theirs).sum()) > 100
     assert vol.value_range == (np.nanmin(theirs), np.nanmax(theirs))
-    # nibabel's array is (I, J, K); ours (K, J, I).
+    # nibabel's canonical array is (I, J, K); ours (K, J, I).
     np.testing.assert_array_equal(np.isnan(vol.data), np.isnan(theirs.transpose(2, 1, 0)))
     lo, hi = vol.value_range
     tf = rs.TransferFunction(density=[lo, hi], absorption=[0.0, 0.05], color=[[1, 1, 1]] * 2)

@@ -7,7 +7,6 @@ import pathlib
 import signal
 import struct
 import subprocess
-import time
 import urllib.error
 import urllib.request
 import zlib
@@ -40,58 +39,8 @@ SCENE = {
 }
 
 
-class Server:
-    def __init__(self, proc, url):
-        self.proc = proc
-        self.url = url
-        self.base, self.token = url.split("/?token=")
-
-    def api(self, path, token=True):
-        sep = "&" if "?" in path else "?"
-        return f"{self.base}{path}{sep}token={self.token}" if token else f"{self.base}{path}"
-
-    def request(self, path, method="GET", body=None, token=True):
-        req = urllib.request.Request(self.api(path, token), data=body, method=method)
-        try:
-            with urllib.request.urlopen(req, timeout=60) as r:
-                return r.status, dict(r.headers), r.read()
-        except urllib.error.HTTPError as e:
-            return e.code, dict(e.headers), e.read()
-
-    def scene(self):
-        status, _, body = self.request("/api/scene")
-        assert status == 200
-        return json.loads(body)
-
-    def put(self, patch):
-        body = patch if isinstance(patch, bytes) else json.dumps(patch).encode()
-        return self.request("/api/scene", "PUT", body)
-
-    def exact_frame(self, version=None, after=0, timeout=120):
-        """The first exact frame after `after` (of state `version`, if given)."""
-        end = time.time() + timeout
-        while time.time() < end:
-            status, headers, body = self.request(f"/api/frame?after={after}")
-            if status == 204:
-                continue
-            assert status == 200, body
-            h = {k.lower(): v for k, v in headers.items()}
-            after = int(h["x-raysplit-frame"])
-            if h["x-raysplit-state"] == "exact" and (version is None or int(h["x-raysplit-version"]) == version):
-                return after, body
-        raise AssertionError("no exact frame")
-
-
-def start_view(cmd):
-    """Starts `cmd` (a `raysplit view` command line) and waits for the address it prints."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    assert line.startswith("raysplit view: http://127.0.0.1:"), (line, proc.stderr.read() if proc.poll() else "")
-    return Server(proc, line.split(": ", 1)[1].strip())
-
-
 @pytest.fixture
-def server(tmp_path, raysplit_cli):
+def server(tmp_path, raysplit_cli, start_view):
     scene = tmp_path / "scene.json"
     scene.write_text(json.dumps(SCENE))
     s = start_view([raysplit_cli, "view", scene, "--no-browser", "--port", "0", "--preview-pixels", "4800"])
@@ -218,7 +167,7 @@ def test_save_png_is_exact_and_reproducible(server, tmp_path, raysplit_cli):
     assert np.abs(png_pixels(shot) - np.rint(srgb * 255)).max() <= 1
 
 
-def test_sigterm_stops_cleanly(tmp_path, raysplit_cli):
+def test_sigterm_stops_cleanly(tmp_path, raysplit_cli, start_view):
     s = start_view([raysplit_cli, "view", "--no-browser", "--port", "0"])
     s.proc.send_signal(signal.SIGTERM)
     assert s.proc.wait(timeout=30) == 0
@@ -456,7 +405,7 @@ def test_transparent_png_keeps_alpha(tmp_path, raysplit_cli):
     assert seen.any() and np.abs(rgba[..., :3][seen] - srgb[seen]).max() <= 0.5 / 255 + 1e-6
 
 
-def test_python_console_script_views_and_stops_cleanly(tmp_path):
+def test_python_console_script_views_and_stops_cleanly(tmp_path, start_view):
     # The package's `raysplit` command (installed beside the interpreter) serves the viewer
     # from Python; SIGINT and SIGTERM stop it with status 0.
     import sys

@@ -159,7 +159,7 @@ pub fn run(quick: bool, ct: Option<&Path>, out: Option<&PathBuf>) -> Result<()> 
             let vol =
                 raysplit_io::load_volume(path, None, None).with_context(|| format!("loading {}", path.display()))?;
             let (w, h) = if quick { (480, 270) } else { (1920, 1080) };
-            let cam = Camera::orbit(vol.bounds(), -60.0, 20.0, None, 35.0, w, h)?;
+            let cam = Camera::orbit(vol.bounds(), 120.0, 20.0, None, 35.0, w, h)?;
             let tf = ct_tf()?;
             let scene = Scene { name: format!("CT head → {w}×{h}"), vol: &vol, tf: &tf, cam: &cam };
             let (step, converged) = converged_step(&g, &scene, 1.0 / 64.0)?;

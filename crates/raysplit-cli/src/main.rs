@@ -30,16 +30,23 @@ enum Command {
     /// Open the interactive viewer in the browser: previews while you drag, the exact frame
     /// at rest, a transfer function editor over the histogram, Save PNG (exact, with its scene).
     View(ViewArgs),
-    /// Print a volume file's shape, dtype, spacing, origin, value range, missing (NaN) voxels
-    /// and histogram.
+    /// Print a volume file's shape, dtype, spacing, origin, orientation, value range, missing
+    /// (NaN) voxels and histogram.
     Info {
-        /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .tif/.tiff, .npy, .cvol, .dat, .json/.raw).
+        /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .tif/.tiff, .dcm, .npy, .cvol, .dat,
+        /// .json/.raw) or a folder holding a DICOM series.
         file: PathBuf,
+        /// The DICOM series to read from a folder holding several (SeriesInstanceUID or SeriesNumber).
+        #[arg(long, value_name = "UID|NUMBER")]
+        series: Option<String>,
     },
     /// Convert a volume file to .nrrd (gzip) or .npy, keeping dtype, spacing and origin.
     Convert {
-        /// Input volume file.
+        /// Input volume file or DICOM folder.
         input: PathBuf,
+        /// The DICOM series to read from a folder holding several (SeriesInstanceUID or SeriesNumber).
+        #[arg(long, value_name = "UID|NUMBER")]
+        series: Option<String>,
         /// Output file (.nrrd or .npy).
         output: PathBuf,
         /// Replace NaN voxels (missing data) by this value.
@@ -169,9 +176,12 @@ impl MethodArgs {
 
 #[derive(clap::Args)]
 struct RenderArgs {
-    /// Scene file (JSON, see docs/scene-format.md) or a volume file (rendered with a fitted
-    /// camera and the automatic TF); omitted renders the built-in scene.
+    /// Scene file (JSON, see docs/scene-format.md), a volume file or a DICOM folder (rendered
+    /// with a fitted camera and the automatic TF); omitted renders the built-in scene.
     scene: Option<PathBuf>,
+    /// The DICOM series to read from a folder holding several (SeriesInstanceUID or SeriesNumber).
+    #[arg(long, value_name = "UID|NUMBER")]
+    series: Option<String>,
     /// Transfer function file (JSON: any scene `transfer_function` form, or a scene whose TF is
     /// taken), replacing the scene's.
     #[arg(long, value_name = "TF.json", conflicts_with = "colormap")]
@@ -212,8 +222,12 @@ struct RenderArgs {
 
 #[derive(clap::Args)]
 struct ViewArgs {
-    /// Scene file, volume file (automatic TF), or a PNG raysplit saved; omitted: the built-in scene.
+    /// Scene file, volume file or DICOM folder (automatic TF), or a PNG raysplit saved; omitted:
+    /// the built-in scene.
     scene: Option<PathBuf>,
+    /// The DICOM series to read from a folder holding several (SeriesInstanceUID or SeriesNumber).
+    #[arg(long, value_name = "UID|NUMBER")]
+    series: Option<String>,
     /// Port to listen on; 0 picks a free one.
     #[arg(long, default_value_t = 0)]
     port: u16,
@@ -242,11 +256,19 @@ struct ViewArgs {
 }
 
 /// The scene a `render` or `view` argument names, with `--tf` / `--colormap` applied.
-fn open_scene(path: Option<&std::path::Path>, tf: Option<&std::path::Path>, colormap: Option<&str>) -> Result<Scene> {
+fn open_scene(
+    path: Option<&std::path::Path>,
+    series: Option<&str>,
+    tf: Option<&std::path::Path>,
+    colormap: Option<&str>,
+) -> Result<Scene> {
     let mut scene = match path {
         Some(p) => Scene::open(p)?,
         None => Scene::default_scene(),
     };
+    if let Some(s) = series {
+        scene.set_series(s).context("--series")?;
+    }
     if let Some(p) = tf {
         scene.transfer_function = TfSpec::load(p)?;
     }
@@ -258,7 +280,8 @@ fn open_scene(path: Option<&std::path::Path>, tf: Option<&std::path::Path>, colo
 }
 
 fn view(args: &ViewArgs) -> Result<()> {
-    let scene = open_scene(args.scene.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
+    let scene =
+        open_scene(args.scene.as_deref(), args.series.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
     let vol = scene.volume()?;
     let mut volume_json = scene.volume_json()?;
     let vol = match args.nan_value {
@@ -366,7 +389,8 @@ fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
 }
 
 fn render(args: &RenderArgs) -> Result<()> {
-    let scene = open_scene(args.scene.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
+    let scene =
+        open_scene(args.scene.as_deref(), args.series.as_deref(), args.tf.as_deref(), args.colormap.as_deref())?;
     let format = raysplit_io::ImageFormat::from_path(&args.output)?;
     let format = if args.png16 {
         if format != raysplit_io::ImageFormat::Png8 {
@@ -497,10 +521,10 @@ pub(crate) fn print_out(text: &str) -> Result<()> {
     }
 }
 
-fn info(file: &std::path::Path) -> Result<()> {
+fn info(file: &std::path::Path, series: Option<&str>) -> Result<()> {
     use std::fmt::Write as _;
     let start = Instant::now();
-    let vol = raysplit_io::load_volume(file, None, None)?;
+    let (vol, orientation) = raysplit_io::scene::load_volume_oriented(file, series)?;
     let secs = start.elapsed().as_secs_f64();
     let [nz, ny, nx] = vol.shape();
     let (lo, hi) = vol.value_range();
@@ -515,6 +539,10 @@ fn info(file: &std::path::Path) -> Result<()> {
     writeln!(t, "spacing:  ({}, {}, {})  (x, y, z)", s[0], s[1], s[2])?;
     writeln!(t, "origin:   ({}, {}, {})", o[0], o[1], o[2])?;
     writeln!(t, "bounds:   ({:.4}, {:.4}, {:.4}) – ({:.4}, {:.4}, {:.4})", b0[0], b0[1], b0[2], b1[0], b1[1], b1[2])?;
+    match orientation {
+        Some(o) => writeln!(t, "orientation: {o}")?,
+        None => writeln!(t, "orientation: none in the format (array axes are x, y, z)")?,
+    }
     writeln!(t, "range:    {lo} … {hi}")?;
     let nan = vol.nan_count();
     if nan > 0 {
@@ -544,13 +572,19 @@ fn histogram(vol: &raysplit::Volume, bins: usize) -> Vec<(f64, usize)> {
     vol.histogram(bins).into_iter().enumerate().map(|(i, c)| (lo + i as f64 * width, c as usize)).collect()
 }
 
-fn convert(input: &std::path::Path, output: &std::path::Path, nan_value: Option<f64>) -> Result<()> {
-    let vol = raysplit_io::load_volume(input, None, None)?;
+fn convert(
+    input: &std::path::Path,
+    series: Option<&str>,
+    output: &std::path::Path,
+    nan_value: Option<f64>,
+) -> Result<()> {
+    let (vol, orientation) = raysplit_io::scene::load_volume_oriented(input, series)?;
+    let anatomical = orientation.is_some_and(|o| o.space != raysplit_io::orient::Space::Plain);
     let vol = match nan_value {
         Some(v) => vol.with_nan_value(v).context("--nan-value")?,
         None => vol,
     };
-    raysplit_io::scene::save_volume(output, &vol)?;
+    raysplit_io::scene::save_volume(output, &vol, anatomical)?;
     eprintln!("{} → {} ({:?}, {})", input.display(), output.display(), vol.shape(), vol.dtype().name());
     Ok(())
 }
@@ -581,8 +615,8 @@ fn main() {
         Command::Render(a) => render(a),
         Command::View(a) => view(a),
         Command::Bench(a) => bench::run(a),
-        Command::Info { file } => info(file),
-        Command::Convert { input, output, nan_value } => convert(input, output, *nan_value),
+        Command::Info { file, series } => info(file, series.as_deref()),
+        Command::Convert { input, series, output, nan_value } => convert(input, series.as_deref(), output, *nan_value),
     };
     if let Err(e) = r {
         eprintln!("error: {e:#}");

@@ -204,6 +204,16 @@ fn info_and_convert() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("(32, 64, 64)") && text.contains("int16") && text.contains("-873 … 967"), "{text}");
     assert!(text.contains("histogram"));
+    assert!(text.contains("orientation: LPS (header frame LPS) → RAS; reversed along x, y"), "{text}");
+    // Anatomical input converts to a RAS NRRD at the same place: read back, the same volume.
+    let ras = tmp("crop-ras.nrrd");
+    assert!(bin().arg("convert").arg(&fixture).arg(&ras).status().unwrap().success());
+    let (a, b) =
+        (raysplit_io::load_volume(&fixture, None, None).unwrap(), raysplit_io::load_volume(&ras, None, None).unwrap());
+    assert_eq!((a.dims(), a.spacing(), a.origin()), (b.dims(), b.spacing(), b.origin()));
+    assert_eq!(a.value(3, 40, 17), b.value(3, 40, 17));
+    let out = bin().arg("info").arg(&ras).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("orientation: RAS (header frame RAS) → RAS; array unchanged"));
     let npy = tmp("crop.npy");
     let nrrd = tmp("crop.nrrd");
     assert!(bin().arg("convert").arg(&fixture).arg(&npy).status().unwrap().success());

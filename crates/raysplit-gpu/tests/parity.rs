@@ -616,7 +616,7 @@ fn full_ct_head_matches_the_reference() {
         .unwrap()
         .transfer_function()
         .unwrap();
-    let cam = Camera::orbit(vol.bounds(), -60.0, 20.0, None, 35.0, 96, 54).unwrap();
+    let cam = Camera::orbit(vol.bounds(), 120.0, 20.0, None, 35.0, 96, 54).unwrap();
     check_split("CT head", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 1.2e-3);
     check_split("CT head", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
     check_stepping(&g, "CT head stepping", &vol, &tf, &cam, 0.5);

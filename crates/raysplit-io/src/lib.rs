@@ -1,11 +1,13 @@
 //! Files for raysplit: image writers (PNG 8/16-bit, `.npy`), volume readers, JSON scenes.
 
 pub mod certify;
+pub mod dicom;
 pub mod formats;
 pub mod image;
 pub mod nifti;
 pub mod npy;
 pub mod nrrd;
+pub mod orient;
 pub mod samples;
 pub mod scene;
 pub mod tiff;

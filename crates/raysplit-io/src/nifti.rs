@@ -3,12 +3,13 @@
 //!
 //! - Data axis i → x, j → y, k → z: an array of shape (I, J, K) becomes a volume of numpy shape
 //!   (K, J, I). Only 3-D scalar data (`dim[0] = 3`, or higher with sizes 1) is accepted.
-//! - Spacing = |pixdim[1..3]| (spatial units as stored, usually mm).
 //! - `scl_slope`/`scl_inter` are applied only when the slope is set (≠ 0) and the pair is not
 //!   the identity (1, 0); scaled data is stored as float32 (float64 for float64 sources).
-//! - Orientation: the origin is the translation of the sform (when `sform_code` > 0), else of
-//!   the qform (`qform_code` > 0), else 0. The rotation/flip part of either is not applied
-//!   (no resampling): the volume is axis-aligned with the grid axes as stored.
+//! - Orientation: the index → RAS map is the sform (when `sform_code` > 0), else the qform
+//!   (`qform_code` > 0; quaternion, `qoffset`, pixdim and qfac), the order nibabel's
+//!   `get_best_affine` uses. Its permutation and flips are applied ([`crate::orient`]);
+//!   oblique maps are an error. With both codes 0 the file has no anatomical frame: spacing
+//!   |pixdim[1..3]|, origin 0.
 
 use std::fs::File;
 use std::io::{BufReader, Read};
@@ -16,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use raysplit::Volume;
 
+use crate::orient::{oriented, Affine, Orientation, Space};
 use crate::samples::{checked_count, read_samples, rescale, Scalar};
 use crate::{IoError, Result};
 
@@ -30,16 +32,14 @@ pub struct Header {
     pub dims: [usize; 3],
     /// Element type.
     pub ty: Scalar,
-    /// |pixdim[1..3]|.
-    pub spacing: [f64; 3],
     /// Byte offset of the data (in the .nii, or 0 in a separate .img).
     pub vox_offset: u64,
     /// Scale slope.
     pub slope: f64,
     /// Scale intercept.
     pub inter: f64,
-    /// Origin from sform/qform.
-    pub origin: [f64; 3],
+    /// Index → world map from the sform, the qform or pixdim.
+    pub affine: Affine,
     /// Single file (n+1 / n+2) or a .hdr/.img pair (ni1 / ni2).
     pub single_file: bool,
 }
@@ -120,7 +120,7 @@ pub fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
         return Err(IoError::format(path, "header", "truncated NIfTI-2 header"));
     }
     let r = Bytes { b, big };
-    let (magic, dim, ty, pixdim, vox_offset, slope, inter, qcode, scode, qoff, srow) = if version == 1 {
+    let (magic, dim, ty, pixdim, vox_offset, slope, inter, qcode, scode, quat, qoff, srow) = if version == 1 {
         let dim: Vec<i64> = (0..8).map(|i| i64::from(r.i16(40 + 2 * i))).collect();
         let pixdim: Vec<f64> = (0..8).map(|i| r.f32(76 + 4 * i)).collect();
         (
@@ -133,8 +133,9 @@ pub fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
             r.f32(116),
             i32::from(r.i16(252)),
             i32::from(r.i16(254)),
+            [r.f32(256), r.f32(260), r.f32(264)],
             [r.f32(268), r.f32(272), r.f32(276)],
-            [r.f32(280 + 12), r.f32(296 + 12), r.f32(312 + 12)],
+            [0, 1, 2].map(|row| [0, 1, 2, 3].map(|c| r.f32(280 + 16 * row + 4 * c))),
         )
     } else {
         let dim: Vec<i64> = (0..8).map(|i| r.i64(16 + 8 * i)).collect();
@@ -151,8 +152,9 @@ pub fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
             r.f64(184),
             r.i32(344),
             r.i32(348),
+            [r.f64(352), r.f64(360), r.f64(368)],
             [r.f64(376), r.f64(384), r.f64(392)],
-            [r.f64(400 + 24), r.f64(432 + 24), r.f64(464 + 24)],
+            [0, 1, 2].map(|row| [0, 1, 2, 3].map(|c| r.f64(400 + 32 * row + 8 * c))),
         )
     };
     let single_file = match (version, magic) {
@@ -185,17 +187,32 @@ pub fn parse_header(path: &Path, b: &[u8]) -> Result<Header> {
     if single_file && vox_offset < if version == 1 { 348 } else { 540 } {
         return Err(IoError::format(path, "vox_offset", format!("{vox_offset} lies inside the header")));
     }
-    let origin = if scode > 0 {
-        srow
+    let affine = if scode > 0 {
+        let axes = [0, 1, 2].map(|a| [srow[0][a], srow[1][a], srow[2][a]]);
+        Affine { axes, origin: [srow[0][3], srow[1][3], srow[2][3]], space: Space::Ras }
     } else if qcode > 0 {
-        qoff
+        Affine { axes: qform_axes(quat, &pixdim), origin: qoff, space: Space::Ras }
     } else {
-        [0.0; 3]
+        Affine::aligned(spacing, [0.0; 3], Space::Plain)
     };
-    if origin.iter().any(|x| !x.is_finite()) {
-        return Err(IoError::format(path, "sform/qform", "origin is not finite"));
+    if affine.axes.iter().flatten().chain(&affine.origin).any(|x| !x.is_finite()) {
+        return Err(IoError::format(path, if scode > 0 { "sform" } else { "qform" }, "not finite"));
     }
-    Ok(Header { version, big_endian: big, dims, ty, spacing, vox_offset, slope, inter, origin, single_file })
+    Ok(Header { version, big_endian: big, dims, ty, vox_offset, slope, inter, affine, single_file })
+}
+
+/// The qform's index axes: the rotation of quaternion (b, c, d) (a = √(1 − b² − c² − d²)) times
+/// pixdim[1..3], the third negated when qfac = pixdim[0] is −1 (NIfTI-1 header, method 2).
+fn qform_axes([b, c, d]: [f64; 3], pixdim: &[f64]) -> [[f64; 3]; 3] {
+    let a = (1.0 - (b * b + c * c + d * d)).max(0.0).sqrt();
+    let r = [
+        [a * a + b * b - c * c - d * d, 2.0 * (b * c - a * d), 2.0 * (b * d + a * c)],
+        [2.0 * (b * c + a * d), a * a + c * c - b * b - d * d, 2.0 * (c * d - a * b)],
+        [2.0 * (b * d - a * c), 2.0 * (c * d + a * b), a * a + d * d - c * c - b * b],
+    ];
+    let qfac = if pixdim[0] < 0.0 { -1.0 } else { 1.0 };
+    let scale = [pixdim[1].abs(), pixdim[2].abs(), pixdim[3].abs() * qfac];
+    [0, 1, 2].map(|col| [r[0][col] * scale[col], r[1][col] * scale[col], r[2][col] * scale[col]])
 }
 
 fn open(path: &Path) -> Result<Box<dyn Read>> {
@@ -216,6 +233,11 @@ fn read_exactly(path: &Path, r: &mut impl Read, buf: &mut [u8], what: &str) -> R
 
 /// Reads a NIfTI-1/2 volume (`.nii`, `.nii.gz`, `.hdr` with its `.img`).
 pub fn read(path: &Path) -> Result<Volume> {
+    read_oriented(path).map(|(v, _)| v)
+}
+
+/// Reads a NIfTI-1/2 volume and says how its orientation was applied.
+pub fn read_oriented(path: &Path) -> Result<(Volume, Orientation)> {
     let mut r = open(path)?;
     let mut head = vec![0u8; 348];
     read_exactly(path, &mut r, &mut head, "header")?;
@@ -245,8 +267,7 @@ pub fn read(path: &Path) -> Result<Volume> {
     } else {
         data
     };
-    Volume::new(data, h.dims, h.spacing, h.origin)
-        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
+    oriented(path, "sform/qform", data, h.dims, &h.affine)
 }
 
 /// The `.img` beside a `.hdr` (or `.hdr.gz` → `.img.gz`, falling back to uncompressed).

@@ -1,11 +1,11 @@
 //! NRRD (`.nrrd`, detached `.nhdr`): reader and writer, following the NRRD format spec
 //! (teem.sourceforge.net/nrrd/format.html). Supported: dimension 3; encodings raw, gzip,
-//! bzip2 and ascii; every scalar type name and alias; endianness; spacing from `space directions`
-//! (axis-aligned) or `spacings`; `space origin`; detached data (`data file`), `line skip`
-//! and `byte skip`. Comments (`#`) and `key:=value` pairs are skipped, unknown fields ignored.
-//! Orientation: spacing is the length of each axis' direction; a negative or permuted axis
-//! direction is not applied (no resampling) — the volume is placed axis-aligned at the
-//! origin. Oblique directions are an error.
+//! bzip2 and ascii; every scalar type name and alias; endianness; `space`, `space directions`
+//! and `space origin` (or `spacings` alone); detached data (`data file`), `line skip` and
+//! `byte skip`. Comments (`#`) and `key:=value` pairs are skipped, unknown fields ignored.
+//! Orientation ([`crate::orient`]): the directions' permutation and signs are applied, and
+//! anatomical spaces (`left-posterior-superior`, `left-anterior-superior`) become RAS; oblique
+//! directions are an error.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use raysplit::{Volume, VolumeData};
 
+use crate::orient::{oriented, Affine, Orientation, Space};
 use crate::samples::{checked_count, expect_end, read_samples, Scalar};
 use crate::{IoError, Result};
 
@@ -80,10 +81,8 @@ pub struct Header {
     pub encoding: String,
     /// Big-endian data.
     pub big_endian: bool,
-    /// Spacing per axis.
-    pub spacing: [f64; 3],
-    /// World origin.
-    pub origin: [f64; 3],
+    /// Index → world map (`space directions`, `space origin`, `space`).
+    pub affine: Affine,
     /// Detached data file, if any.
     pub data_file: Option<PathBuf>,
     /// Lines to skip in the data file.
@@ -158,41 +157,44 @@ pub fn parse_header(path: &Path, r: &mut impl BufRead) -> Result<Header> {
         Some("little") | None => false,
         Some(other) => return Err(IoError::format(path, "endian", format!("{other:?}: expected little or big"))),
     };
-    let mut spacing = [1.0; 3];
-    if let Some(d) = get("space directions") {
+    let space = match get("space").map(str::to_ascii_lowercase).as_deref() {
+        Some("right-anterior-superior" | "ras") => Space::Ras,
+        Some("left-anterior-superior" | "las") => Space::Las,
+        Some("left-posterior-superior" | "lps") => Space::Lps,
+        Some("scanner-xyz" | "3d-right-handed" | "3d-left-handed") | None => Space::Plain,
+        Some(other) => {
+            return Err(IoError::format(
+                path,
+                "space",
+                format!(
+                    "{other:?}: a 3-D volume needs right-anterior-superior, left-anterior-superior, \
+                     left-posterior-superior, scanner-xyz, 3D-right-handed or 3D-left-handed"
+                ),
+            ))
+        }
+    };
+    let origin = match get("space origin") {
+        Some(o) => vector(path, "space origin", o)?,
+        None => [0.0; 3],
+    };
+    let affine = if let Some(d) = get("space directions") {
         let dirs = directions(path, d)?;
-        if dirs.len() != 3 {
-            return Err(IoError::format(path, "space directions", format!("{} vectors for 3 axes", dirs.len())));
-        }
-        for (a, v) in dirs.iter().enumerate() {
-            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            let largest = v.iter().fold(0f64, |m, x| m.max(x.abs()));
-            if len == 0.0 || !len.is_finite() {
-                return Err(IoError::format(path, "space directions", format!("axis {a} has zero or invalid length")));
-            }
-            // Axis-aligned within rounding of the printed numbers.
-            if (len - largest) > 1e-6 * len {
-                return Err(IoError::format(
-                    path,
-                    "space directions",
-                    format!(
-                        "axis {a} direction {v:?} is oblique; only axis-aligned volumes are supported (resample first)"
-                    ),
-                ));
-            }
-            spacing[a] = len;
-        }
+        let axes: [[f64; 3]; 3] = dirs.try_into().map_err(|d: Vec<_>| {
+            IoError::format(path, "space directions", format!("{} vectors for 3 axes", d.len()))
+        })?;
+        Affine { axes, origin, space }
     } else if let Some(s) = get("spacings") {
         let v: Vec<f64> = s
             .split_whitespace()
             .map(|x| if x.eq_ignore_ascii_case("nan") { Ok(1.0) } else { x.parse() })
             .collect::<std::result::Result<_, _>>()
             .map_err(|_| IoError::format(path, "spacings", "spacings must be numbers"))?;
-        spacing = v.try_into().map_err(|_| IoError::format(path, "spacings", "expected 3 spacings"))?;
-    }
-    let origin = match get("space origin") {
-        Some(o) => vector(path, "space origin", o)?,
-        None => [0.0; 3],
+        let v: [f64; 3] = v.try_into().map_err(|_| IoError::format(path, "spacings", "expected 3 spacings"))?;
+        // A negative spacing is a reversed axis (NRRD format spec, "spacings").
+        let axes = [[v[0], 0.0, 0.0], [0.0, v[1], 0.0], [0.0, 0.0, v[2]]];
+        Affine { axes, origin, space }
+    } else {
+        Affine::aligned([1.0; 3], origin, space)
     };
     let data_file = get("data file").or_else(|| get("datafile")).map(|f| {
         let p = PathBuf::from(f);
@@ -215,7 +217,7 @@ pub fn parse_header(path: &Path, r: &mut impl BufRead) -> Result<Header> {
     if byte_skip < -1 {
         return Err(IoError::format(path, "byte skip", "must be ≥ −1"));
     }
-    Ok(Header { ty, sizes, encoding, big_endian, spacing, origin, data_file, line_skip, byte_skip })
+    Ok(Header { ty, sizes, encoding, big_endian, affine, data_file, line_skip, byte_skip })
 }
 
 fn read_ascii(path: &Path, r: &mut impl Read, ty: Scalar, n: usize) -> Result<VolumeData> {
@@ -274,6 +276,11 @@ fn read_data(path: &Path, h: &Header, mut r: Box<dyn BufRead + '_>) -> Result<Vo
 
 /// Reads a `.nrrd` or `.nhdr` file.
 pub fn read(path: &Path) -> Result<Volume> {
+    read_oriented(path).map(|(v, _)| v)
+}
+
+/// Reads a `.nrrd` or `.nhdr` file and says how its orientation was applied.
+pub fn read_oriented(path: &Path) -> Result<(Volume, Orientation)> {
     let f = File::open(path).map_err(|e| IoError::os(path, e))?;
     let mut r = BufReader::new(f);
     let h = parse_header(path, &mut r)?;
@@ -305,12 +312,11 @@ pub fn read(path: &Path) -> Result<Volume> {
             }
         }
     };
-    Volume::new(data, h.sizes, h.spacing, h.origin)
-        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
+    oriented(path, "space directions", data, h.sizes, &h.affine)
 }
 
 /// Writes a volume as an attached NRRD, gzip-compressed when `gzip`.
-pub fn write(path: &Path, vol: &Volume, gzip: bool) -> Result<()> {
+pub fn write(path: &Path, vol: &Volume, gzip: bool, anatomical: bool) -> Result<()> {
     let ty = match vol.dtype() {
         raysplit::DType::U8 => "uint8",
         raysplit::DType::U16 => "uint16",
@@ -321,8 +327,9 @@ pub fn write(path: &Path, vol: &Volume, gzip: bool) -> Result<()> {
     let [nx, ny, nz] = vol.dims();
     let s = vol.spacing();
     let o = vol.origin();
+    let space = if anatomical { "space: right-anterior-superior" } else { "space dimension: 3" };
     let header = format!(
-        "NRRD0004\n# written by raysplit\ntype: {ty}\ndimension: 3\nspace dimension: 3\nsizes: {nx} {ny} {nz}\n\
+        "NRRD0004\n# written by raysplit\ntype: {ty}\ndimension: 3\n{space}\nsizes: {nx} {ny} {nz}\n\
          space directions: ({},0,0) (0,{},0) (0,0,{})\nspace origin: ({},{},{})\nkinds: domain domain domain\n\
          endian: little\nencoding: {}\n\n",
         s[0],

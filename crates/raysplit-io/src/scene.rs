@@ -67,6 +67,10 @@ pub enum VolumeSpec {
         /// Replaces NaN voxels (missing data, else transparent).
         #[serde(skip_serializing_if = "Option::is_none")]
         nan_value: Option<f64>,
+        /// The DICOM series to read from a folder holding several (SeriesInstanceUID or
+        /// SeriesNumber).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        series: Option<String>,
     },
 }
 
@@ -289,9 +293,9 @@ impl Scene {
             VolumeSpec::MarschnerLobb { n, fm, alpha } => {
                 raysplit::marschner_lobb(*n, *fm, *alpha).map_err(core_err(Path::new("<scene volume>")))
             }
-            VolumeSpec::File { path, spacing, origin, nan_value } => {
+            VolumeSpec::File { path, spacing, origin, nan_value, series } => {
                 let p = self.base_dir.join(path);
-                let vol = load_volume(&p, *spacing, *origin)?;
+                let vol = load_volume_from(&p, series.as_deref(), *spacing, *origin)?;
                 match nan_value {
                     Some(v) => vol.with_nan_value(*v).map_err(core_err(&p)),
                     None => Ok(vol),
@@ -339,14 +343,18 @@ impl Scene {
                     ),
                 }),
             };
-        } else if !VOLUME_EXTENSIONS.iter().any(|e| name.ends_with(e)) {
+        } else if !VOLUME_EXTENSIONS.iter().any(|e| name.ends_with(e))
+            && !path.is_dir()
+            && !crate::dicom::is_dicom_file(path)
+        {
             if !path.exists() {
                 return Err(IoError::os(path, std::io::Error::from(std::io::ErrorKind::NotFound)));
             }
             return Err(IoError::Unsupported {
                 path: path.display().to_string(),
                 reason: format!(
-                    "neither a scene (.json with a \"volume\" key, or a .png raysplit saved) nor a volume file (endings: {})",
+                    "neither a scene (.json with a \"volume\" key, or a .png raysplit saved) nor a volume file \
+                     (endings: {}; a DICOM file or a folder holding a DICOM series)",
                     VOLUME_EXTENSIONS.join(" ")
                 ),
             });
@@ -354,11 +362,26 @@ impl Scene {
         Ok(Scene::for_volume(path))
     }
 
+    /// Chooses the DICOM series of the scene's volume folder (`--series`).
+    pub fn set_series(&mut self, want: &str) -> Result<()> {
+        match &mut self.volume {
+            VolumeSpec::File { series, .. } => {
+                *series = Some(want.to_string());
+                Ok(())
+            }
+            VolumeSpec::MarschnerLobb { .. } => Err(IoError::format(
+                Path::new("<scene volume>"),
+                "series",
+                "a DICOM series is chosen for a volume read from a folder; this scene's volume is built in",
+            )),
+        }
+    }
+
     /// A scene of the volume file `path`: default orbit camera, automatic TF, default options.
     pub fn for_volume(path: &Path) -> Self {
         let file = path.file_name().map_or_else(|| path.to_path_buf(), PathBuf::from);
         Scene {
-            volume: VolumeSpec::File { path: file, spacing: None, origin: None, nan_value: None },
+            volume: VolumeSpec::File { path: file, spacing: None, origin: None, nan_value: None, series: None },
             transfer_function: TfSpec::Auto { colormap: None, opacity_scale: 1.0 },
             camera: CameraSpec::default(),
             render: RenderSpec::default(),
@@ -474,10 +497,11 @@ impl Scene {
     /// The `volume` key as JSON, a file's path made absolute (so it loads from anywhere).
     pub fn volume_json(&self) -> Result<serde_json::Value> {
         let spec = match &self.volume {
-            VolumeSpec::File { path, spacing, origin, nan_value } => {
+            VolumeSpec::File { path, spacing, origin, nan_value, series } => {
                 let p = self.base_dir.join(path);
                 let p = std::fs::canonicalize(&p).unwrap_or(p);
-                VolumeSpec::File { path: p, spacing: *spacing, origin: *origin, nan_value: *nan_value }
+                let (spacing, origin, nan_value, series) = (*spacing, *origin, *nan_value, series.clone());
+                VolumeSpec::File { path: p, spacing, origin, nan_value, series }
             }
             v => v.clone(),
         };
@@ -630,19 +654,51 @@ pub fn emission(name: &str) -> raysplit::Result<Emission> {
 
 /// The volume formats `load_volume` reads, by file name ending.
 pub const VOLUME_EXTENSIONS: &[&str] =
-    &[".nrrd", ".nhdr", ".nii", ".nii.gz", ".hdr", ".npy", ".cvol", ".dat", ".json", ".raw", ".tif", ".tiff"];
+    &[".nrrd", ".nhdr", ".nii", ".nii.gz", ".hdr", ".npy", ".cvol", ".dat", ".json", ".raw", ".tif", ".tiff", ".dcm"];
 
 /// Loads a volume file by its name's ending: NRRD (`.nrrd`, `.nhdr`), NIfTI (`.nii`,
 /// `.nii.gz`, `.hdr`), `.npy`, `.cvol`, `.dat` (+ raw), raw + JSON sidecar (`.json`, or
-/// `.raw` with a `.json` beside it). `spacing` and `origin`, when given, replace the file's.
+/// `.raw` with a `.json` beside it), TIFF; a folder is a DICOM series, as is a file that is
+/// DICOM whatever its name. `spacing` and `origin`, when given, replace the file's.
 pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 3]>) -> Result<Volume> {
+    load_volume_from(path, None, spacing, origin)
+}
+
+/// [`load_volume`] with the DICOM series to read from a folder holding several.
+pub fn load_volume_from(
+    path: &Path,
+    series: Option<&str>,
+    spacing: Option<[f64; 3]>,
+    origin: Option<[f64; 3]>,
+) -> Result<Volume> {
+    let vol = load_volume_oriented(path, series)?.0;
+    if spacing.is_none() && origin.is_none() {
+        return Ok(vol);
+    }
+    let s = spacing.unwrap_or(vol.spacing());
+    let o = origin.unwrap_or(vol.origin());
+    let dims = vol.dims();
+    Volume::new(vol.into_data(), dims, s, o)
+        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
+}
+
+/// Loads a volume file as [`load_volume`] does and says how the header's orientation was
+/// applied (`None` for formats without orientation: npy, raw, cvol, dat, TIFF).
+pub fn load_volume_oriented(path: &Path, series: Option<&str>) -> Result<(Volume, Option<crate::orient::Orientation>)> {
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    let vol = if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
-        crate::nrrd::read(path)?
-    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") || name.ends_with(".hdr.gz")
-    {
-        crate::nifti::read(path)?
-    } else if name.ends_with(".npy") {
+    if path.is_dir() || name.ends_with(".dcm") || crate::dicom::is_dicom_file(path) {
+        return crate::dicom::read_oriented(path, series).map(|(v, o)| (v, Some(o)));
+    }
+    if series.is_some() {
+        return Err(IoError::format(path, "series", "a series is chosen among the DICOM series of a folder"));
+    }
+    if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        return crate::nrrd::read_oriented(path).map(|(v, o)| (v, Some(o)));
+    }
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") || name.ends_with(".hdr") || name.ends_with(".hdr.gz") {
+        return crate::nifti::read_oriented(path).map(|(v, o)| (v, Some(o)));
+    }
+    let vol = if name.ends_with(".npy") {
         crate::npy::read_volume(path, [1.0; 3], [0.0; 3])?
     } else if name.ends_with(".cvol") {
         crate::formats::read_cvol(path)?
@@ -658,21 +714,16 @@ pub fn load_volume(path: &Path, spacing: Option<[f64; 3]>, origin: Option<[f64; 
             reason: format!("unknown volume format; supported endings: {}", VOLUME_EXTENSIONS.join(" ")),
         });
     };
-    if spacing.is_none() && origin.is_none() {
-        return Ok(vol);
-    }
-    let s = spacing.unwrap_or(vol.spacing());
-    let o = origin.unwrap_or(vol.origin());
-    let dims = vol.dims();
-    Volume::new(vol.into_data(), dims, s, o)
-        .map_err(|error| IoError::Invalid { path: path.display().to_string(), error })
+    Ok((vol, None))
 }
 
-/// Saves a volume by extension: `.nrrd` (gzip), `.nhdr` is not written; `.npy`.
-pub fn save_volume(path: &Path, vol: &Volume) -> Result<()> {
+/// Saves a volume by extension: `.nrrd` (gzip), `.nhdr` is not written; `.npy`. An
+/// `anatomical` volume (read from a file with a patient frame, now RAS) is written as a NRRD in
+/// `right-anterior-superior` space so that other tools place it the same way.
+pub fn save_volume(path: &Path, vol: &Volume, anatomical: bool) -> Result<()> {
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     if name.ends_with(".nrrd") {
-        crate::nrrd::write(path, vol, true)
+        crate::nrrd::write(path, vol, true, anatomical)
     } else if name.ends_with(".npy") {
         crate::npy::write_volume(path, vol)
     } else {

@@ -63,10 +63,15 @@ fn real_ct_head_nrrd() {
     assert_eq!(v.dtype(), raysplit::DType::I16);
     assert_eq!(v.spacing(), [0.9570312, 0.9570312, 1.5]);
     assert_eq!(v.value_range(), (-1024.0, 2986.0));
-    // The committed crop (written by pynrrd) is the same data.
+    // LPS with identity directions: x and y reversed into RAS, the box moved to the negated far
+    // corner (DESIGN §2); the header's origin is (0, 0, 0).
+    let far = 255.0 * 0.9570312;
+    assert_eq!(v.origin(), [-far, -far, 0.0]);
+    // The committed crop (written by pynrrd; file x 96–159, y 80–143) is the same data: after
+    // both are reversed the crop starts at x 256 − 160 = 96, y 256 − 144 = 112.
     let crop = load_volume(&root().join("tests/fixtures/ct-head-crop.nrrd"), None, None).unwrap();
     for (i, j, k) in [(0, 0, 0), (10, 20, 5), (63, 63, 31), (31, 2, 17)] {
-        assert_eq!(crop.value(i, j, k), v.value(96 + i, 80 + j, 40 + k));
+        assert_eq!(crop.value(i, j, k), v.value(96 + i, 112 + j, 40 + k));
     }
 }
 
@@ -101,7 +106,8 @@ fn fixtures_match_independent_statistics() {
     );
     assert_eq!(vals.iter().sum::<f64>(), e["sum"].as_f64().unwrap());
     assert_eq!(ct.value_range(), (e["min"].as_f64().unwrap(), e["max"].as_f64().unwrap()));
-    assert_eq!(ct.value(10, 20, 5), e["value_xyz_10_20_5"].as_f64().unwrap());
+    // expected.json indexes the file (LPS, 64 × 64 voxels in x and y); our array is RAS.
+    assert_eq!(ct.value(63 - 10, 63 - 20, 5), e["value_xyz_10_20_5"].as_f64().unwrap());
     let mri = load_volume(&root().join("tests/fixtures/mri-colin27-crop.nii.gz"), None, None).unwrap();
     let e = &expected["mri-colin27-crop.nii.gz"];
     assert_eq!(values(&mri).iter().sum::<f64>(), e["sum"].as_f64().unwrap());
@@ -128,7 +134,7 @@ fn nrrd_and_npy_round_trip_every_dtype() {
         let v = sample_volume(dt);
         for name in [format!("rt-{dt}.nrrd"), format!("rt-{dt}.npy")] {
             let p = tmp(&name);
-            raysplit_io::scene::save_volume(&p, &v).unwrap();
+            raysplit_io::scene::save_volume(&p, &v, false).unwrap();
             let w = load_volume(&p, None, None).unwrap();
             assert_eq!(w.dtype(), v.dtype(), "{name}");
             assert_eq!(w.dims(), v.dims());
@@ -138,7 +144,7 @@ fn nrrd_and_npy_round_trip_every_dtype() {
             }
         }
         let raw = tmp(&format!("raw-{dt}.nrrd"));
-        raysplit_io::nrrd::write(&raw, &v, false).unwrap();
+        raysplit_io::nrrd::write(&raw, &v, false, false).unwrap();
         assert_eq!(values(&load_volume(&raw, None, None).unwrap()), values(&v));
     }
 }
@@ -195,12 +201,17 @@ fn nrrd_header_variants() {
         let p = tmp(&format!("var-{}.nrrd", name.replace(' ', "-")));
         std::fs::write(&p, nrrd_bytes(&h, &d)).unwrap();
         let v = load_volume(&p, None, None).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if name == "negative directions" {
+            // x and z run backwards: reversed, the origin moved to their far voxels.
+            assert_eq!((v.spacing(), v.origin()), ([2.0, 3.0, 4.0], [8.0, 20.0, 26.0]));
+            for (x, y, z) in [(0, 0, 0), (1, 0, 0), (0, 1, 1), (1, 1, 0)] {
+                assert_eq!(v.value(x, y, z), want[(1 - x) + 2 * y + 4 * (1 - z)], "{name} at {x} {y} {z}");
+            }
+            continue;
+        }
         assert_eq!(values(&v), want, "{name}");
         if name == "comments and unknown fields" {
             assert_eq!(v.spacing(), [2.0, 3.0, 4.0]);
-        }
-        if name == "negative directions" {
-            assert_eq!((v.spacing(), v.origin()), ([2.0, 3.0, 4.0], [10.0, 20.0, 30.0]));
         }
     }
     // Signed and wide types convert losslessly.
@@ -374,6 +385,10 @@ fn nifti2() {
     }
     h[168..176].copy_from_slice(&544i64.to_le_bytes());
     h[348..352].copy_from_slice(&2i32.to_le_bytes()); // sform_code
+                                                      // srow_x/y/z: the pixdim diagonal and the translation.
+    h[400..408].copy_from_slice(&0.25f64.to_le_bytes());
+    h[440..448].copy_from_slice(&0.5f64.to_le_bytes());
+    h[480..488].copy_from_slice(&0.75f64.to_le_bytes());
     h[424..432].copy_from_slice(&11f64.to_le_bytes());
     h[456..464].copy_from_slice(&12f64.to_le_bytes());
     h[488..496].copy_from_slice(&13f64.to_le_bytes());

@@ -236,20 +236,26 @@ impl PyVolume {
         }
     }
 
-    /// Loads a volume file (by extension: NRRD, NIfTI, ``.npy``, raw + JSON, cvol, dat).
-    /// Spacing and origin override the file's; ``nan_value`` replaces NaN voxels.
+    /// Loads a volume file (by extension: NRRD, NIfTI, ``.npy``, raw + JSON, cvol, dat, TIFF)
+    /// or a DICOM series (a folder, or one multi-frame file). Header orientations are applied:
+    /// the array's axes run along +x, +y, +z of RAS+ for anatomical data. ``series`` picks one
+    /// of several DICOM series in a folder (SeriesInstanceUID or SeriesNumber). Spacing and
+    /// origin override the file's; ``nan_value`` replaces NaN voxels.
     #[staticmethod]
-    #[pyo3(signature = (path, *, spacing=None, origin=None, nan_value=None))]
+    #[pyo3(signature = (path, *, series=None, spacing=None, origin=None, nan_value=None))]
     fn load(
         py: Python<'_>,
         path: std::path::PathBuf,
+        series: Option<String>,
         spacing: Option<&Bound<'_, PyAny>>,
         origin: Option<&Bound<'_, PyAny>>,
         nan_value: Option<f64>,
     ) -> PyResult<Self> {
         let spacing = spacing.map(|s| triple("volume.spacing", s)).transpose()?;
         let origin = origin.map(|s| triple("volume.origin", s)).transpose()?;
-        let vol = py.detach(|| raysplit_io::load_volume(&path, spacing, origin)).map_err(io_err)?;
+        let vol = py
+            .detach(|| raysplit_io::scene::load_volume_from(&path, series.as_deref(), spacing, origin))
+            .map_err(io_err)?;
         let vol = match nan_value {
             Some(v) => vol.with_nan_value(v).map_err(core_err)?,
             None => vol,
@@ -1105,19 +1111,24 @@ fn save_image(
 
 /// Loads a JSON scene file, or a volume file as a scene (default orbit camera, automatic
 /// TF), or the built-in default scene when ``path`` is None; returns
-/// ``(volume, tf, camera, options)`` where options is a dict of render keywords.
+/// ``(volume, tf, camera, options)`` where options is a dict of render keywords. A DICOM
+/// folder is a volume too; ``series`` picks one of several.
 #[pyfunction]
-#[pyo3(signature = (path=None, *, size=None))]
+#[pyo3(signature = (path=None, *, size=None, series=None))]
 fn load_scene<'py>(
     py: Python<'py>,
     path: Option<std::path::PathBuf>,
     size: Option<(i64, i64)>,
+    series: Option<&str>,
 ) -> PyResult<(PyVolume, PyTf, PyCamera, Bound<'py, PyDict>)> {
     let size = size.map(|(w, h)| Ok::<_, PyErr>((count("size width", w)?, count("size height", h)?))).transpose()?;
-    let scene = match &path {
+    let mut scene = match &path {
         Some(p) => raysplit_io::Scene::open(p).map_err(io_err)?,
         None => raysplit_io::Scene::default_scene(),
     };
+    if let Some(s) = series {
+        scene.set_series(s).map_err(io_err)?;
+    }
     let vol = py.detach(|| scene.volume()).map_err(io_err)?;
     let tf = py.detach(|| scene.transfer_function_for(&vol)).map_err(io_err)?;
     let cam = scene.camera(&vol, size).map_err(io_err)?;
@@ -1218,10 +1229,10 @@ impl PyViewer {
 
     /// A viewer of a scene file, a volume file (automatic TF) or a PNG raysplit saved (what
     /// ``raysplit view PATH`` shows; None: the built-in scene); ``tf`` (a TF JSON file) or
-    /// ``colormap`` replace the TF.
+    /// ``colormap`` replace the TF; ``series`` picks a DICOM series of a folder.
     #[staticmethod]
-    #[pyo3(signature = (path=None, *, tf=None, colormap=None, nan_value=None, backend="cpu", host="127.0.0.1", port=0,
-                        preview_pixels=65536))]
+    #[pyo3(signature = (path=None, *, tf=None, colormap=None, nan_value=None, series=None, backend="cpu",
+                        host="127.0.0.1", port=0, preview_pixels=65536))]
     #[allow(clippy::too_many_arguments)]
     fn open(
         py: Python<'_>,
@@ -1229,6 +1240,7 @@ impl PyViewer {
         tf: Option<std::path::PathBuf>,
         colormap: Option<&str>,
         nan_value: Option<f64>,
+        series: Option<&str>,
         backend: &str,
         host: &str,
         port: u16,
@@ -1238,6 +1250,9 @@ impl PyViewer {
             Some(p) => raysplit_io::Scene::open(p).map_err(io_err)?,
             None => raysplit_io::Scene::default_scene(),
         };
+        if let Some(s) = series {
+            scene.set_series(s).map_err(io_err)?;
+        }
         if let Some(p) = &tf {
             scene.transfer_function = raysplit_io::scene::TfSpec::load(p).map_err(io_err)?;
         }
