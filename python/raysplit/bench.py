@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import pathlib
 import sys
 import time
@@ -550,7 +551,12 @@ def markdown(report: dict) -> str:
 
 
 def default_ct() -> pathlib.Path | None:
-    """The CT head where a checkout has it: ``../shared/data`` beside the working directory."""
+    """The CT head: in ``RAYSPLIT_DATA``, else ``../shared/data`` beside the working directory
+    (or a folder above it)."""
+    env = os.environ.get("RAYSPLIT_DATA")
+    if env:
+        p = pathlib.Path(env) / "ct-head.nrrd"
+        return p if p.exists() else None
     for base in (pathlib.Path.cwd(), *pathlib.Path.cwd().parents):
         p = base.parent / "shared" / "data" / "ct-head.nrrd"
         if p.exists():
@@ -600,7 +606,7 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--no-vtk", action="store_true", help="skip the VTK peers")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    ap.add_argument("--ct", help="CT head volume (default: ../shared/data/ct-head.nrrd if present)")
+    ap.add_argument("--ct", help="CT head volume (default: ct-head.nrrd in RAYSPLIT_DATA or ../shared/data)")
     a = ap.parse_args(argv)
     level = "full" if a.full else "standard" if a.standard else "tiny" if a.tiny else "quick"
     run(a.out, level, use_vtk=not a.no_vtk, plots=not a.no_plots, ct=a.ct)

@@ -1,4 +1,5 @@
 import json
+import os
 import pathlib
 import subprocess
 import time
@@ -24,6 +25,28 @@ def constant_scene():
     vol = rs.Volume(np.full((2, 3, 4), 0.5, np.float32))
     tf = rs.TransferFunction(density=[0.0, 1.0], absorption=[0.8, 0.8], color=[[0.2, 0.4, 0.6]] * 2)
     return vol, tf
+
+
+@pytest.fixture(scope="session")
+def data_dir():
+    """The folder of the real scans: ``RAYSPLIT_DATA``, else ``shared/data`` beside the checkout."""
+    env = os.environ.get("RAYSPLIT_DATA")
+    return pathlib.Path(env) if env else pathlib.Path(__file__).resolve().parents[3] / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def scan(data_dir):
+    """``scan(name)``: the real scan's path; skips when it is absent, except in CI (``CI`` set),
+    which lays the scans out and where their absence is a failure."""
+
+    def find(name):
+        p = data_dir / name
+        if not p.exists():
+            assert not os.environ.get("CI"), f"{p} missing in CI (set RAYSPLIT_DATA)"
+            pytest.skip(f"{p} not present (set RAYSPLIT_DATA to the scans' folder)")
+        return p
+
+    return find
 
 
 @pytest.fixture(scope="session")

@@ -29,7 +29,6 @@ from pydicom.uid import (  # noqa: E402
 )
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-DATA = ROOT.parent / "shared" / "data"
 LPS_TO_RAS = np.diag([-1.0, -1.0, 1.0])
 
 
@@ -460,11 +459,11 @@ def test_one_scan_in_three_formats_renders_identically(tmp_path):
         np.testing.assert_allclose(pictures[n], pictures["v.nii"], atol=1e-5, err_msg=n)
 
 
-def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path):
+def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path, data_dir):
     # examples/ct_head.json with its volume written as an axial DICOM series (one file per
     # slice, LPS, HU through RescaleIntercept): the same image as from the NRRD.
     nrrd = pytest.importorskip("nrrd")
-    src = DATA / "ct-head.nrrd"
+    src = data_dir / "ct-head.nrrd"
     if not src.exists():
         src = ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd"
     data, header = nrrd.read(str(src))  # (x, y, z), LPS

@@ -1,7 +1,6 @@
 """Volume files: our readers against independent ones (pynrrd, nibabel) on the real scans."""
 
 import json
-import os
 import pathlib
 
 import numpy as np
@@ -10,19 +9,10 @@ import pytest
 import raysplit as rs
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-DATA = ROOT.parent / "shared" / "data"
 FIXTURES = ROOT / "tests" / "fixtures"
 
 
-def scan(name):
-    p = DATA / name
-    if not p.exists():
-        assert not os.environ.get("CI"), f"{p} missing in CI"
-        pytest.skip(f"{p} not present")
-    return p
-
-
-def test_ct_head_matches_pynrrd():
+def test_ct_head_matches_pynrrd(scan):
     nrrd = pytest.importorskip("nrrd")
     p = scan("ct-head.nrrd")
     vol = rs.Volume.load(p)
@@ -39,7 +29,7 @@ def test_ct_head_matches_pynrrd():
 
 
 @pytest.mark.parametrize("name", ["mri-colin27-1mm.nii.gz", "mri-colin27-0.5mm.nii.gz"])
-def test_mri_matches_nibabel(name):
+def test_mri_matches_nibabel(scan, name):
     nib = pytest.importorskip("nibabel")
     p = scan(name)
     vol = rs.Volume.load(p)

@@ -13,6 +13,7 @@ use raysplit::traversal::CellWalk;
 use raysplit::volume::{Grid, Voxel};
 use raysplit::{Camera, Method, Quadrature, RenderControl, RenderOptions, TransferFunction, Volume};
 use raysplit_gpu::{Gpu, GpuError};
+use raysplit_testing::{max_abs_f32, Rng};
 
 fn gpu() -> Option<Arc<Gpu>> {
     match Gpu::shared() {
@@ -22,18 +23,6 @@ fn gpu() -> Option<Arc<Gpu>> {
             eprintln!("skipping GPU test: {e}");
             None
         }
-    }
-}
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64)
     }
 }
 
@@ -75,10 +64,6 @@ fn camera(vol: &Volume, size: usize, yaw: f64) -> Camera {
     Camera::orbit(vol.bounds(), yaw, 20.0, None, 35.0, size, size).unwrap()
 }
 
-fn max_err(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| f64::from((x - y).abs())).fold(0.0, f64::max)
-}
-
 fn opts(method: Method, quadrature: Quadrature, tolerance: f64) -> RenderOptions {
     RenderOptions { method, quadrature, tolerance, ..RenderOptions::default() }
 }
@@ -89,7 +74,7 @@ fn check_split(name: &str, vol: &Volume, tf: &TransferFunction, cam: &Camera, q:
     let ctrl = RenderControl::default();
     let reference = raysplit::render(vol, tf, cam, &opts(Method::Reference, q, 1e-3), &ctrl).unwrap();
     let got = g.render(vol, tf, cam, &opts(Method::Split, q, eps), &ctrl).unwrap();
-    let err = max_err(&got.data, &reference.data);
+    let err = max_abs_f32(&got.data, &reference.data);
     let peak = reference.data.iter().fold(0f32, |m, &x| m.max(x));
     eprintln!("{name}: {q:?} ε={eps}: max error {err:.2e} (bound {bound:.1e}, image max {peak:.3})");
     assert!(peak > 0.05, "{name}: the scene should not be empty");
@@ -135,7 +120,7 @@ fn check_stepping(g: &Gpu, name: &str, vol: &Volume, tf: &TransferFunction, cam:
     let o = RenderOptions { method: Method::Stepping, step, ..RenderOptions::default() };
     let cpu = raysplit::render(vol, tf, cam, &o, &ctrl).unwrap();
     let got = g.render(vol, tf, cam, &o, &ctrl).unwrap();
-    let err = max_err(&got.data, &cpu.data);
+    let err = max_abs_f32(&got.data, &cpu.data);
     eprintln!("{name} {step}: GPU f32 vs CPU f64 max diff {err:.2e}");
     assert!(err < 2e-4, "{name}: stepping differs by {err:.3e}");
 }
@@ -593,29 +578,20 @@ fn long_rays_are_integrated_to_the_end() {
     assert!((rgba[0][3] - exact).abs() < 1e-4, "α {} vs {exact}", rgba[0][3]);
 }
 
-/// The real CT head (`../shared/data`, or `RAYSPLIT_DATA`) with the skin and bone TF of
+/// The real CT head (`RAYSPLIT_DATA`, default `../shared/data`) with the skin and bone TF of
 /// examples/ct_head.json: the paper's kind of scene at a small image size.
 #[test]
 fn full_ct_head_matches_the_reference() {
     let Some(g) = gpu() else { return };
-    let dir = std::env::var_os("RAYSPLIT_DATA").map_or_else(
-        || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
-        std::path::PathBuf::from,
-    );
-    let path = dir.join("ct-head.nrrd");
-    if !path.exists() {
-        // CI lays shared/ beside the checkout; there the scan must be found.
-        assert!(std::env::var_os("CI").is_none(), "{} missing in CI", path.display());
-        eprintln!("skipping: {} not present", path.display());
-        return;
-    }
+    let Some(path) = raysplit_testing::data_file("ct-head.nrrd") else { return };
     let vol = raysplit_io::scene::load_volume(&path, None, None).unwrap();
     // The TF of examples/ct_head.json, embedded so that a prebuilt test binary has it too.
     let scene = std::path::Path::new("examples/ct_head.json");
-    let tf = raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), scene, &dir)
-        .unwrap()
-        .transfer_function()
-        .unwrap();
+    let tf =
+        raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), scene, &raysplit_testing::data_dir())
+            .unwrap()
+            .transfer_function()
+            .unwrap();
     let cam = Camera::orbit(vol.bounds(), 120.0, 20.0, None, 35.0, 96, 54).unwrap();
     check_split("CT head", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 1.2e-3);
     check_split("CT head", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);
@@ -641,7 +617,7 @@ fn adaptive_quadrature_reaches_a_tight_tolerance() {
         raysplit::render(&vol, &tf, &cam, &opts(Method::Reference, Quadrature::Adaptive, 1e-3), &ctrl).unwrap();
     let err = |q| {
         let img = g.render(&vol, &tf, &cam, &opts(Method::Split, q, 1e-4), &ctrl).unwrap();
-        max_err(&img.data, &reference.data)
+        max_abs_f32(&img.data, &reference.data)
     };
     let (coarse, adaptive) = (err(Quadrature::Simpson(2)), err(Quadrature::Adaptive));
     eprintln!("ε = 1e-4: Simpson-2 max error {coarse:.2e}, adaptive {adaptive:.2e}");

@@ -44,15 +44,7 @@ fn err(path: &Path) -> String {
 }
 
 fn shared(name: &str) -> Option<PathBuf> {
-    let p = root().join("../shared/data").join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        // CI lays shared/ beside the checkout; there the scans must be found.
-        assert!(std::env::var_os("CI").is_none(), "{} missing in CI", p.display());
-        eprintln!("skipping: {} not present", p.display());
-        None
-    }
+    raysplit_testing::data_file(name)
 }
 
 #[test]

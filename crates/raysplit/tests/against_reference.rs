@@ -4,21 +4,8 @@
 
 mod common;
 
-use common::{random_rays, random_tf, random_volume, Rng};
+use common::{max_err, random_rays, random_tf, random_volume, Rng};
 use raysplit::{integrate_rays, Method, Precision, Quadrature, RenderControl, RenderOptions, TransferFunction};
-
-fn max_err(a: &[[f64; 4]], b: &[[f64; 4]]) -> (f64, usize) {
-    let mut worst = (0.0, 0);
-    for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        for c in 0..4 {
-            let e = (x[c] - y[c]).abs();
-            if e > worst.0 {
-                worst = (e, i);
-            }
-        }
-    }
-    worst
-}
 
 #[test]
 fn reference_agrees_with_f64_stepping_at_1e4_voxel() {

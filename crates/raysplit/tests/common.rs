@@ -1,66 +1,11 @@
-//! Shared helpers for the integration tests: a tiny deterministic RNG and scene builders.
-#![allow(dead_code)]
+//! Helpers for this crate's integration tests: the shared test support (RNG, random scenes,
+//! `max_err`) and an independent integrator to check the library against.
+#![allow(dead_code, unused_imports)]
 #![allow(clippy::unwrap_used)]
 
 use raysplit::{Method, Quadrature, RenderOptions, TransferFunction, Volume};
 
-/// SplitMix64: deterministic, dependency-free random numbers for reproducible tests.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [lo, hi).
-    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
-    }
-    pub fn index(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-}
-
-/// A random f64 volume of `n³` vertices with values in [0, 1] and random spacing.
-pub fn random_volume(rng: &mut Rng, n: usize) -> Volume {
-    let data: Vec<f64> = (0..n * n * n).map(|_| rng.uniform(0.0, 1.0)).collect();
-    let spacing = [rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5)];
-    Volume::new(data, [n, n, n], spacing, [rng.uniform(-1.0, 1.0), 0.0, rng.uniform(-1.0, 1.0)]).unwrap()
-}
-
-/// A random TF on [0, 1] with `k` points, random absorption up to `sigma_max` and colours.
-pub fn random_tf(rng: &mut Rng, k: usize, sigma_max: f64) -> TransferFunction {
-    let mut d: Vec<f64> = (0..k).map(|_| rng.uniform(-0.1, 1.1)).collect();
-    d.sort_by(f64::total_cmp);
-    d.dedup();
-    let a = d.iter().map(|_| rng.uniform(0.0, sigma_max)).collect();
-    let c = d.iter().map(|_| [rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0)]).collect();
-    TransferFunction::new(d, a, c).unwrap()
-}
-
-/// Random rays aimed through the volume's box: origins on a sphere around it, targets inside.
-pub fn random_rays(rng: &mut Rng, vol: &Volume, count: usize) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
-    let (lo, hi) = vol.bounds();
-    let c: [f64; 3] = std::array::from_fn(|a| (lo[a] + hi[a]) / 2.0);
-    let r = (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt();
-    let mut o = Vec::new();
-    let mut d = Vec::new();
-    for i in 0..count {
-        let target: [f64; 3] = std::array::from_fn(|a| rng.uniform(lo[a], hi[a]));
-        let origin: [f64; 3] = if i % 5 == 0 {
-            // Some rays start inside the box.
-            std::array::from_fn(|a| rng.uniform(lo[a], hi[a]))
-        } else {
-            std::array::from_fn(|a| c[a] + r * rng.uniform(-1.0, 1.0))
-        };
-        o.push(origin);
-        d.push(std::array::from_fn(|a| target[a] - origin[a] + 1e-3 * rng.uniform(-1.0, 1.0)));
-    }
-    (o, d)
-}
+pub use raysplit_testing::{max_err, random_rays, random_tf, random_volume, Rng};
 
 pub fn opts(method: Method) -> RenderOptions {
     RenderOptions { method, ..RenderOptions::default() }

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{independent, random_rays, Rng};
+use common::{independent, max_err, random_rays, Rng};
 use raysplit::{
     integrate_rays, render, Camera, Method, Quadrature, RenderControl, RenderOptions, TransferFunction, Volume,
 };
@@ -46,19 +46,6 @@ fn tf() -> TransferFunction {
         vec![[1.0, 0.3, 0.1], [0.2, 0.9, 0.3], [0.9, 0.9, 0.2], [0.1, 0.3, 1.0]],
     )
     .unwrap()
-}
-
-fn max_err(a: &[[f64; 4]], b: &[[f64; 4]]) -> (f64, usize) {
-    let mut worst = (0.0, 0);
-    for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        for c in 0..4 {
-            let e = (x[c] - y[c]).abs();
-            if e > worst.0 || e.is_nan() {
-                worst = (e, i);
-            }
-        }
-    }
-    worst
 }
 
 #[test]

@@ -12,8 +12,9 @@ fn run(vol: &Volume, tf: &TransferFunction, o: [f64; 3], d: [f64; 3], opts: &Ren
     integrate_rays(vol, tf, &[o], &[d], opts, &RenderControl::default()).unwrap()[0]
 }
 
+/// The largest per-channel difference (NaN counts as the worst).
 fn max_err(a: &[[f64; 4]], b: &[[f64; 4]]) -> f64 {
-    a.iter().zip(b).flat_map(|(x, y)| (0..4).map(move |c| (x[c] - y[c]).abs())).fold(0.0, f64::max)
+    common::max_err(a, b).0
 }
 
 fn opts(method: Method) -> RenderOptions {
