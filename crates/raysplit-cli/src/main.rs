@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 
 use raysplit::{RenderControl, RenderOptions};
-use raysplit_io::scene::{emission, quadrature, Scene, TfSpec};
+use raysplit_io::scene::{Scene, TfSpec};
 
 #[derive(Parser)]
 #[command(name = "raysplit", version, about = "Controlled-precision direct volume rendering by analytic ray splitting")]
@@ -121,56 +121,26 @@ fn parse_iso_colors(s: &str) -> Result<Vec<[f64; 4]>> {
 }
 
 impl MethodArgs {
-    fn apply(&self, mut o: RenderOptions) -> Result<RenderOptions> {
-        if let Some(m) = &self.method {
-            o.method = m.parse()?;
-        }
-        if let Some(s) = self.step {
-            o.step = s;
-        }
-        if let Some(t) = self.tolerance {
-            o.tolerance = t;
-        }
-        match (&self.quadrature, self.samples) {
-            (Some(q), n) => o.quadrature = quadrature(Some(q), n)?,
-            (None, Some(n)) => o.quadrature = raysplit::Quadrature::Simpson(n),
-            (None, None) => {}
-        }
-        if let Some(e) = &self.emission {
-            o.emission = emission(e)?;
-        }
-        if let Some(p) = &self.precision {
-            o.precision = p.parse()?;
-        }
-        if self.threads.is_some() {
-            o.threads = self.threads;
-        }
-        if let Some(n) = self.table_size {
-            o.table_size = n;
-        }
-        if let Some(v) = &self.isovalues {
-            o.isovalues.clone_from(v);
-            if o.iso_colors.is_empty() {
-                o.iso_colors = vec![[1.0, 1.0, 1.0, 0.5]];
-            }
-        }
-        if let Some(c) = &self.iso_colors {
-            o.iso_colors = parse_iso_colors(c)?;
-        }
-        if self.shading {
-            o.shading = Some(raysplit::Shading::default());
-        }
-        if self.si_stepping {
-            o.si_stepping = true;
-        }
-        if self.no_skip_empty {
-            o.skip_empty = false;
-        }
-        if self.no_simd {
-            o.simd = false;
-        }
-        o.validate()?;
-        Ok(o)
+    fn apply(&self, o: RenderOptions) -> Result<RenderOptions> {
+        let iso_colors = self.iso_colors.as_deref().map(parse_iso_colors).transpose()?;
+        let overrides = raysplit::Overrides {
+            method: self.method.clone(),
+            tolerance: self.tolerance,
+            step: self.step,
+            quadrature: self.quadrature.clone(),
+            samples: self.samples,
+            emission: self.emission.clone(),
+            precision: self.precision.clone(),
+            threads: self.threads,
+            table_size: self.table_size,
+            isovalues: self.isovalues.clone(),
+            iso_colors,
+            shading: self.shading.then(raysplit::Shading::default),
+            si_stepping: self.si_stepping.then_some(true),
+            skip_empty: self.no_skip_empty.then_some(false),
+            simd: self.no_simd.then_some(false),
+        };
+        Ok(overrides.apply(o)?)
     }
 }
 
@@ -291,15 +261,14 @@ fn view(args: &ViewArgs) -> Result<()> {
         }
         None => vol,
     };
-    let backend = match args.backend.as_str() {
-        "cpu" => raysplit_view::Backend::Cpu,
-        "gpu" => {
+    let backend = match args.backend.parse::<raysplit::Backend>().context("--backend")? {
+        raysplit::Backend::Cpu => raysplit_view::Backend::Cpu,
+        raysplit::Backend::Gpu => {
             let g = raysplit_gpu::Gpu::shared()?;
             eprintln!("GPU: {}", g.adapter_name());
             let gv = g.upload(&vol)?;
             raysplit_view::Backend::Gpu(g, std::sync::Arc::new(gv))
         }
-        other => bail!("--backend {other:?}: expected cpu or gpu"),
     };
     let viewer = raysplit_view::Viewer::new(vol, &scene, volume_json, backend)?;
     viewer.set_preview_pixels(args.preview_pixels);
@@ -409,15 +378,14 @@ fn render(args: &RenderArgs) -> Result<()> {
     let cam = scene.camera(&vol, args.size)?;
     let vol = scene.cropped(vol)?;
     let opts = args.method.apply(scene.options()?)?;
-    let gpu = match args.backend.as_str() {
-        "cpu" => None,
-        "gpu" => {
+    let gpu = match args.backend.parse::<raysplit::Backend>().context("--backend")? {
+        raysplit::Backend::Cpu => None,
+        raysplit::Backend::Gpu => {
             raysplit_gpu::check_options(&opts)?;
             let g = raysplit_gpu::Gpu::shared()?;
             eprintln!("GPU: {}", g.adapter_name());
             Some(g)
         }
-        other => bail!("--backend {other:?}: expected cpu or gpu"),
     };
     let certify = args.certify || scene.certify();
     if certify {

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use raysplit::{Camera, Emission, Method, Precision, Projection, Quadrature, RenderOptions, TransferFunction, Volume};
+use raysplit::{Camera, Projection, Quadrature, RenderOptions, TransferFunction, Volume};
 
 use crate::{IoError, Result};
 
@@ -460,38 +460,23 @@ impl Scene {
 
     /// The render options of the scene over the library defaults.
     pub fn options(&self) -> Result<RenderOptions> {
-        let e = core_err(Path::new("<scene render>"));
         let r = &self.render;
-        let mut o = RenderOptions::default();
-        if let Some(m) = &r.method {
-            o.method = m.parse::<Method>().map_err(&e)?;
-        }
-        if let Some(t) = r.tolerance {
-            o.tolerance = t;
-        }
-        if let Some(s) = r.step {
-            o.step = s;
-        }
-        o.quadrature = quadrature(r.quadrature.as_deref(), r.samples).map_err(&e)?;
-        if let Some(p) = &r.precision {
-            o.precision = p.parse::<Precision>().map_err(&e)?;
-        }
-        if let Some(em) = &r.emission {
-            o.emission = emission(em).map_err(&e)?;
-        }
-        if let Some(n) = r.table_size {
-            o.table_size = n;
-        }
-        if let Some(v) = &r.isovalues {
-            o.isovalues.clone_from(v);
-            o.iso_colors = r.iso_colors.clone().unwrap_or_else(|| vec![[1.0, 1.0, 1.0, 0.5]]);
-        }
-        if r.shading == Some(true) {
-            o.shading = Some(raysplit::Shading::default());
-        }
-        o.si_stepping = r.si_stepping.unwrap_or(false);
-        o.validate().map_err(e)?;
-        Ok(o)
+        let overrides = raysplit::Overrides {
+            method: r.method.clone(),
+            tolerance: r.tolerance,
+            step: r.step,
+            quadrature: r.quadrature.clone(),
+            samples: r.samples,
+            emission: r.emission.clone(),
+            precision: r.precision.clone(),
+            table_size: r.table_size,
+            isovalues: r.isovalues.clone(),
+            iso_colors: r.isovalues.as_ref().and(r.iso_colors.clone()),
+            shading: (r.shading == Some(true)).then(raysplit::Shading::default),
+            si_stepping: r.si_stepping,
+            ..raysplit::Overrides::default()
+        };
+        overrides.apply(RenderOptions::default()).map_err(core_err(Path::new("<scene render>")))
     }
 
     /// The `volume` key as JSON, a file's path made absolute (so it loads from anywhere).
@@ -601,8 +586,8 @@ pub fn render_json(o: &RenderOptions, background: [f64; 3]) -> serde_json::Value
         "method": o.method.name(),
         "tolerance": o.tolerance,
         "step": o.step,
-        "precision": if o.precision == Precision::F32 { "f32" } else { "f64" },
-        "emission": if o.emission == Emission::Direct { "direct" } else { "by_parts" },
+        "precision": o.precision.name(),
+        "emission": o.emission.name(),
         "background": background,
         "table_size": o.table_size,
         "shading": o.shading.is_some(),
@@ -610,46 +595,15 @@ pub fn render_json(o: &RenderOptions, background: [f64; 3]) -> serde_json::Value
         "transparent": false,
         "certify": false,
     });
-    match o.quadrature {
-        Quadrature::Adaptive => render["quadrature"] = json!("adaptive"),
-        Quadrature::Simpson(n) => {
-            render["quadrature"] = json!("simpson");
-            render["samples"] = json!(n);
-        }
+    render["quadrature"] = json!(o.quadrature.name());
+    if let Quadrature::Simpson(n) = o.quadrature {
+        render["samples"] = json!(n);
     }
     if !o.isovalues.is_empty() {
         render["isovalues"] = json!(o.isovalues);
         render["iso_colors"] = json!(o.iso_colors);
     }
     render
-}
-
-/// The quadrature for a name (`adaptive` default, `simpson`) and optional sample count.
-pub fn quadrature(name: Option<&str>, samples: Option<usize>) -> raysplit::Result<Quadrature> {
-    match name {
-        None | Some("adaptive") => Ok(if name.is_none() && samples.is_some() {
-            Quadrature::Simpson(samples.unwrap_or(10))
-        } else {
-            Quadrature::Adaptive
-        }),
-        Some("simpson") => Ok(Quadrature::Simpson(samples.unwrap_or(10))),
-        Some(other) => Err(raysplit::Error::InvalidArgument {
-            field: "quadrature".into(),
-            reason: format!("{other:?}: expected adaptive or simpson"),
-        }),
-    }
-}
-
-/// The emission form for a name.
-pub fn emission(name: &str) -> raysplit::Result<Emission> {
-    match name {
-        "by_parts" => Ok(Emission::ByParts),
-        "direct" => Ok(Emission::Direct),
-        other => Err(raysplit::Error::InvalidArgument {
-            field: "emission".into(),
-            reason: format!("{other:?}: expected by_parts or direct"),
-        }),
-    }
 }
 
 /// The volume formats `load_volume` reads, by file name ending.
@@ -746,7 +700,7 @@ mod tests {
         let c = s.camera(&v, None).unwrap();
         assert_eq!((c.width(), c.height()), (512, 512));
         assert_eq!(s.transfer_function().unwrap().density().len(), 9);
-        assert_eq!(s.options().unwrap().method, Method::Split);
+        assert_eq!(s.options().unwrap().method, raysplit::Method::Split);
     }
 
     #[test]

@@ -11,9 +11,7 @@ use pyo3::exceptions::{PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueEr
 use pyo3::prelude::*;
 use pyo3::types::{IntoPyDict, PyDict};
 
-use raysplit::{
-    Error, Method, Precision, Projection, Quadrature, RenderControl, RenderOptions, VolumeData, VoxelBuffer,
-};
+use raysplit::{Error, Projection, Quadrature, RenderControl, RenderOptions, VolumeData, VoxelBuffer};
 use raysplit_gpu::{Gpu, GpuError};
 use raysplit_io::IoError;
 
@@ -786,43 +784,40 @@ fn options(
 ) -> PyResult<(RenderOptions, bool)> {
     let samples = samples.map(|n| count("samples", n)).transpose()?;
     let threads = threads.map(|n| count("threads", n)).transpose()?;
-    let gpu = match backend {
-        "cpu" => false,
-        "gpu" => true,
-        other => return Err(value_err("backend", format!("{other:?}: expected 'cpu' or 'gpu'"))),
-    };
-    let quadrature = match (quadrature, samples) {
-        (Some(q), n) => raysplit_io::scene::quadrature(Some(q), n).map_err(core_err)?,
-        (None, Some(n)) => Quadrature::Simpson(n),
-        (None, None) => Quadrature::Adaptive,
-    };
-    let o = RenderOptions {
-        method: method.parse::<Method>().map_err(core_err)?,
-        tolerance,
-        step,
-        quadrature,
-        emission: raysplit_io::scene::emission(emission).map_err(core_err)?,
-        precision: precision.parse::<Precision>().map_err(core_err)?,
-        threads,
-        table_size: modes.table_size,
-        isovalues: modes.isovalues.unwrap_or_default(),
-        iso_colors: modes
-            .iso_colors
-            .unwrap_or_else(|| vec![vec![1.0, 1.0, 1.0, 0.5]])
-            .into_iter()
-            .enumerate()
-            .map(|(i, c)| {
-                c.try_into().map_err(|c: Vec<f64>| {
-                    value_err("iso_colors", format!("colour {i} has {} values, expected RGBA (4)", c.len()))
+    let gpu = backend.parse::<raysplit::Backend>().map_err(core_err)? == raysplit::Backend::Gpu;
+    let iso_colors = modes
+        .iso_colors
+        .map(|colors| {
+            colors
+                .into_iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    c.try_into().map_err(|c: Vec<f64>| {
+                        value_err("iso_colors", format!("colour {i} has {} values, expected RGBA (4)", c.len()))
+                    })
                 })
-            })
-            .collect::<PyResult<_>>()?,
+                .collect::<PyResult<Vec<[f64; 4]>>>()
+        })
+        .transpose()?;
+    let o = raysplit::Overrides {
+        method: Some(method.to_string()),
+        tolerance: Some(tolerance),
+        step: Some(step),
+        quadrature: quadrature.map(str::to_string),
+        samples,
+        emission: Some(emission.to_string()),
+        precision: Some(precision.to_string()),
+        threads,
+        table_size: Some(modes.table_size),
+        isovalues: modes.isovalues,
+        iso_colors,
         shading: modes.shading,
-        si_stepping: modes.si_stepping,
-        skip_empty: modes.skip_empty,
-        simd: modes.simd,
-    };
-    o.validate().map_err(core_err)?;
+        si_stepping: Some(modes.si_stepping),
+        skip_empty: Some(modes.skip_empty),
+        simd: Some(modes.simd),
+    }
+    .apply(RenderOptions::default())
+    .map_err(core_err)?;
     if gpu {
         raysplit_gpu::check_options(&o).map_err(gpu_err)?;
     }
@@ -1138,15 +1133,12 @@ fn load_scene<'py>(
     d.set_item("method", o.method.name())?;
     d.set_item("tolerance", o.tolerance)?;
     d.set_item("step", o.step)?;
-    match o.quadrature {
-        Quadrature::Adaptive => d.set_item("quadrature", "adaptive")?,
-        Quadrature::Simpson(n) => {
-            d.set_item("quadrature", "simpson")?;
-            d.set_item("samples", n)?;
-        }
+    d.set_item("quadrature", o.quadrature.name())?;
+    if let Quadrature::Simpson(n) = o.quadrature {
+        d.set_item("samples", n)?;
     }
-    d.set_item("precision", if o.precision == Precision::F32 { "f32" } else { "f64" })?;
-    d.set_item("emission", if o.emission == raysplit::Emission::Direct { "direct" } else { "by_parts" })?;
+    d.set_item("precision", o.precision.name())?;
+    d.set_item("emission", o.emission.name())?;
     Ok((PyVolume::from_core(py, vol)?, PyTf { inner: tf }, PyCamera { inner: cam }, d))
 }
 
@@ -1270,14 +1262,13 @@ impl PyViewer {
             }
             None => vol,
         };
-        let backend = match backend {
-            "cpu" => raysplit_view::Backend::Cpu,
-            "gpu" => {
+        let backend = match backend.parse::<raysplit::Backend>().map_err(core_err)? {
+            raysplit::Backend::Cpu => raysplit_view::Backend::Cpu,
+            raysplit::Backend::Gpu => {
                 let g = Gpu::shared().map_err(gpu_err)?;
                 let gv = py.detach(|| g.upload(&vol)).map_err(gpu_err)?;
                 raysplit_view::Backend::Gpu(g, std::sync::Arc::new(gv))
             }
-            other => return Err(value_err("backend", format!("{other:?}: expected 'cpu' or 'gpu'"))),
         };
         let viewer = py.detach(|| raysplit_view::Viewer::new(vol, &scene, volume_json, backend)).map_err(view_err)?;
         viewer.set_preview_pixels(count("preview_pixels", preview_pixels)?);

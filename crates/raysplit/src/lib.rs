@@ -13,6 +13,7 @@ pub mod colormap;
 pub mod error;
 pub mod integrate;
 pub mod modes;
+pub mod options;
 pub mod poly;
 pub mod real;
 pub mod render;
@@ -26,6 +27,7 @@ pub use colormap::Colormap;
 pub use error::{Error, Result};
 pub use integrate::{Emission, Quadrature};
 pub use modes::Shading;
+pub use options::{Backend, Overrides};
 pub use real::Real;
 pub use render::{
     grid_ray, integrate_rays, render, Image, Method, Precision, RenderControl, RenderOptions, REFERENCE_TOLERANCE,
