@@ -30,6 +30,29 @@ def test_cli_and_python_give_the_same_image(tmp_path, raysplit_cli):
     assert img[..., 3].max() > 0.1
 
 
+@pytest.mark.parametrize(
+    "render",
+    [
+        {"shading": True},
+        {"method": "isosurfaces", "isovalues": [0.3, 0.6], "iso_colors": [[1, 0.5, 0.2, 0.4], [0.2, 0.5, 1, 0.8]]},
+        {"method": "preintegrated", "table_size": 64, "step": 0.5},
+        {"method": "scale_invariant", "si_stepping": True, "step": 0.5},
+    ],
+)
+def test_load_scene_carries_every_render_option(tmp_path, raysplit_cli, render):
+    # Python's render(**options) of a scene gives the CLI's image of it: the options dict holds
+    # shading, isosurfaces, table size and si_stepping too, not only method and ε.
+    scene = json.loads((ROOT / "examples" / "marschner_lobb.json").read_text())
+    scene["volume"]["n"] = 24
+    scene["render"] = render
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "cli.npy"
+    subprocess.run([raysplit_cli, "render", path, "--size", "24x20", "-q", "-o", out], check=True)
+    vol, tf, cam, opts = rs.load_scene(path, size=(24, 20))
+    np.testing.assert_array_equal(np.load(out), rs.render(vol, tf, cam, **opts))
+
+
 def test_scene_file_round_trip():
     vol, _tf, cam, opts = rs.load_scene(ROOT / "examples" / "marschner_lobb.json", size=(8, 8))
     assert vol.shape == (128, 128, 128) and cam.width == 8 and opts["method"] == "split"

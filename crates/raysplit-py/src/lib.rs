@@ -1106,7 +1106,8 @@ fn save_image(
 
 /// Loads a JSON scene file, or a volume file as a scene (default orbit camera, automatic
 /// TF), or the built-in default scene when ``path`` is None; returns
-/// ``(volume, tf, camera, options)`` where options is a dict of render keywords. A DICOM
+/// ``(volume, tf, camera, options)`` where options is a dict of ``render`` keywords (every
+/// option the scene sets: method, tolerance, quadrature, shading, isovalues, …). A DICOM
 /// folder is a volume too; ``series`` picks one of several.
 #[pyfunction]
 #[pyo3(signature = (path=None, *, size=None, series=None))]
@@ -1139,6 +1140,20 @@ fn load_scene<'py>(
     }
     d.set_item("precision", o.precision.name())?;
     d.set_item("emission", o.emission.name())?;
+    d.set_item("table_size", o.table_size)?;
+    d.set_item("si_stepping", o.si_stepping)?;
+    if let Some(sh) = o.shading {
+        let s = PyDict::new(py);
+        s.set_item("ambient", sh.ambient)?;
+        s.set_item("diffuse", sh.diffuse)?;
+        s.set_item("specular", sh.specular)?;
+        s.set_item("shininess", sh.shininess)?;
+        d.set_item("shading", s)?;
+    }
+    if !o.isovalues.is_empty() {
+        d.set_item("isovalues", o.isovalues.clone())?;
+        d.set_item("iso_colors", o.iso_colors.iter().map(|c| c.to_vec()).collect::<Vec<_>>())?;
+    }
     Ok((PyVolume::from_core(py, vol)?, PyTf { inner: tf }, PyCamera { inner: cam }, d))
 }
 
