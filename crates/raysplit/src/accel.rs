@@ -3,9 +3,9 @@
 //! empty when σ = 0 on its whole value range; the trilinear interpolant stays inside that
 //! range, so such a block neither absorbs nor emits and skipping it changes nothing.
 
+use crate::grid::{Grid, Voxel};
 use crate::real::{fmax, fmin, Real};
 use crate::tf::TfTable;
-use crate::volume::{Grid, Voxel};
 
 /// Cells per block edge. 8³ cells keeps the grid small (1/512 of the cells) while blocks stay
 /// fine enough to hug surfaces.
@@ -269,6 +269,67 @@ fn shifted_word(src: &[u64], w: usize, shift: isize) -> u64 {
         lo
     } else {
         (lo >> r) | (hi << (64 - r))
+    }
+}
+
+/// What a volume keeps of its cell masks between renders: the last mask built, and the work
+/// renders without one have done (ski rental, see [`crate::Volume`]'s `cell_mask`).
+#[derive(Default)]
+pub(crate) struct MaskCache(std::sync::Mutex<MaskState>);
+
+#[derive(Default)]
+struct MaskState {
+    /// The last mask built, with the key of the emptiness test it holds.
+    kept: Option<(Vec<u64>, std::sync::Arc<CellMask>)>,
+    /// For a test without a mask: how many empty cells its renders have tested by their
+    /// corners so far, the work a mask would have saved.
+    owed: Option<(Vec<u64>, u64)>,
+}
+
+impl MaskCache {
+    /// The kept mask when `key` matches; else, when building pays (`pays`, or earlier renders
+    /// of a volume of `cells` cells owe half as many corner tests), built by `build` and kept.
+    pub(crate) fn get_or_build(
+        &self,
+        cells: u64,
+        key: Vec<u64>,
+        pays: bool,
+        build: impl FnOnce() -> CellMask,
+    ) -> Option<std::sync::Arc<CellMask>> {
+        let mut pays = pays;
+        if let Ok(cache) = self.0.lock() {
+            if let Some((k, m)) = cache.kept.as_ref() {
+                if *k == key {
+                    return Some(std::sync::Arc::clone(m));
+                }
+            }
+            pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && n.saturating_mul(2) >= cells);
+        }
+        if !pays {
+            return None;
+        }
+        let m = std::sync::Arc::new(build());
+        if let Ok(mut cache) = self.0.lock() {
+            cache.kept = Some((key, std::sync::Arc::clone(&m)));
+            cache.owed = None;
+        }
+        Some(m)
+    }
+
+    /// Adds `n` empty cells tested by their corners to what renders with test `key` owe.
+    pub(crate) fn owe(&self, key: Vec<u64>, n: u64) {
+        if let Ok(mut cache) = self.0.lock() {
+            match cache.owed.as_mut() {
+                Some((k, total)) if *k == key => *total = total.saturating_add(n),
+                _ => cache.owed = Some((key, n)),
+            }
+        }
+    }
+
+    /// Whether a mask is kept.
+    #[cfg(test)]
+    pub(crate) fn holds_one(&self) -> bool {
+        self.0.lock().is_ok_and(|c| c.kept.is_some())
     }
 }
 

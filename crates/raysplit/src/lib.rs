@@ -11,6 +11,7 @@ mod auto_tf;
 pub mod camera;
 pub mod colormap;
 pub mod error;
+pub mod grid;
 pub mod integrate;
 pub mod modes;
 pub mod options;
@@ -25,6 +26,7 @@ pub mod volume;
 pub use camera::{Camera, Projection};
 pub use colormap::Colormap;
 pub use error::{Error, Result};
+pub use grid::DType;
 pub use integrate::{Emission, Quadrature};
 pub use modes::Shading;
 pub use options::{Backend, Overrides};
@@ -33,7 +35,7 @@ pub use render::{
     grid_ray, integrate_rays, render, Image, Method, Precision, RenderControl, RenderOptions, REFERENCE_TOLERANCE,
 };
 pub use tf::TransferFunction;
-pub use volume::{marschner_lobb, marschner_lobb_value, DType, Volume, VolumeData, VoxelBuffer};
+pub use volume::{marschner_lobb, marschner_lobb_value, Volume, VolumeData, VoxelBuffer};
 
 /// Checks this processor against the instruction set the build was compiled for (x86-64-v2 on
 /// x86-64, set in `.cargo/config.toml`): an error naming what is missing, where running on would

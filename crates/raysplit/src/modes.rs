@@ -4,6 +4,7 @@
 use std::sync::{Arc, Mutex};
 
 use crate::accel::EmptySpace;
+use crate::grid::{Grid, Voxel};
 use crate::integrate::{
     cells, for_each_crossing, midpoints, segment, split_cell, split_cell_in, Composite, Emission, Quadrature, Ray,
     RayParams, Rgba, RootBudget, SegmentSigma,
@@ -11,7 +12,6 @@ use crate::integrate::{
 use crate::poly::{eval3, monotone_pieces};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
-use crate::volume::{Grid, Voxel};
 
 // ---------------------------------------------------------------------------------------------
 // Shading
@@ -510,7 +510,7 @@ pub fn stepping_shaded<T: Real, S: Voxel>(
         let x = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
         let (cell, f) = grid.locate(x);
         let corners = grid.corners::<T>(cell);
-        let v = crate::volume::trilinear(&corners, f);
+        let v = crate::grid::trilinear(&corners, f);
         let (sigma, c) = tf.eval(v);
         if sigma == T::zero() {
             continue;

@@ -70,7 +70,7 @@ impl Real for f64 {
         self
     }
     /// Inline instead of libm's `expm1`, which took a tenth of a narrow-peak render (one per
-    /// segment): a Taylor polynomial up to τ ≤ ln 2 / 2, `1 − e^{−τ}` above by [`thick_opacity`]
+    /// segment): a Taylor polynomial up to τ ≤ ln 2 / 2, `1 − e^{−τ}` above by `thick_opacity`
     /// (where `α > 0.29`, so the subtraction loses nothing). Within 2 ulp of `expm1` (test
     /// `opacity_is_expm1`).
     #[inline(always)]
@@ -82,7 +82,7 @@ impl Real for f64 {
 /// The f64 opacity's series `P(τ) = Σ_{j=0}^{12} (−τ)^j / (j + 2)!`, `α = τ (1 − τ P(τ))`: the
 /// first term left out of α, τ^15/15!, is below 3·10⁻¹⁹ of α for τ ≤ ln 2 / 2 (2⁻⁵³ ≈
 /// 1.1·10⁻¹⁶). Estrin's scheme keeps the dependency chain short. The vector back end
-/// (`vector.rs`) evaluates the same operations.
+/// (`vector/`) evaluates the same operations.
 pub(crate) const SERIES64: [f64; 13] = [
     1.0 / 2.0,
     -1.0 / 6.0,

@@ -7,13 +7,14 @@ use rayon::prelude::*;
 use crate::accel::{CellMask, EmptySpace};
 use crate::camera::{norm, Camera};
 use crate::error::{invalid, Error, Result};
+use crate::grid::{Grid, Voxel};
 use crate::integrate::{integrate_ray, unmasked_empty_cells, Emission, Quadrature, Ray, RayParams};
 use crate::modes::{self, IsoTable, PreintTable, ShadeParams};
 use crate::real::Real;
 use crate::tf::{TfTable, TransferFunction};
 use crate::traversal::box_interval;
 use crate::vector::{VectorSplit, GROUP};
-use crate::volume::{Grid, Volume, VolumeData, Voxel};
+use crate::volume::{Volume, VolumeData};
 
 /// The integration methods of DESIGN §5 implemented here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -387,15 +388,45 @@ impl Rays for ListRays<'_> {
     }
 }
 
+/// The integrator of one render, chosen once from its options (a closed enum: pbrt-v4's tagged
+/// dispatch), holding what it needs beyond the TF and the ray parameters.
+#[derive(Clone, Copy)]
+enum Integrator<'a, T> {
+    /// `split`, `reference` and unshaded `stepping`: [`integrate_ray`].
+    Plain,
+    SplitShaded(&'a ShadeParams<T>),
+    SteppingShaded(&'a ShadeParams<T>),
+    Preintegrated(&'a PreintTable),
+    ScaleInvariant,
+    ScaleInvariantStepping,
+    Isosurfaces(&'a IsoTable<T>, Option<&'a ShadeParams<T>>),
+}
+
+impl<'a, T: Real> Integrator<'a, T> {
+    fn choose(
+        method: Method,
+        si_stepping: bool,
+        shading: Option<&'a ShadeParams<T>>,
+        preint: Option<&'a PreintTable>,
+        iso: Option<&'a IsoTable<T>>,
+    ) -> Self {
+        match (method, shading, preint, iso) {
+            (Method::Isosurfaces, sh, _, Some(iso)) => Integrator::Isosurfaces(iso, sh),
+            (Method::Preintegrated, _, Some(table), _) => Integrator::Preintegrated(table),
+            (Method::ScaleInvariant, ..) if si_stepping => Integrator::ScaleInvariantStepping,
+            (Method::ScaleInvariant, ..) => Integrator::ScaleInvariant,
+            (Method::Stepping, Some(sh), ..) => Integrator::SteppingShaded(sh),
+            (Method::Split, Some(sh), ..) => Integrator::SplitShaded(sh),
+            _ => Integrator::Plain,
+        }
+    }
+}
+
 /// Everything one ray needs besides its geometry.
 struct RayCtx<'a, T> {
-    method: Method,
-    si_stepping: bool,
+    integrator: Integrator<'a, T>,
     tf: &'a TfTable<T>,
     params: RayParams<T>,
-    preint: Option<&'a PreintTable>,
-    iso: Option<&'a IsoTable<T>>,
-    shading: Option<&'a ShadeParams<T>>,
     value_span: T,
     empty: Option<EmptySpace<'a>>,
 }
@@ -407,14 +438,14 @@ fn trace<T: Real, S: Voxel>(ctx: &RayCtx<'_, T>, grid: &Grid<'_, S>, o: [T; 3], 
         return [T::zero(); 4];
     };
     let (tf, p, r) = (ctx.tf, &ctx.params, &ray);
-    match (ctx.method, ctx.shading, ctx.preint, ctx.iso) {
-        (Method::Isosurfaces, sh, _, Some(iso)) => modes::isosurfaces(grid, iso, p, sh, ctx.empty, r),
-        (Method::Preintegrated, _, Some(table), _) => modes::preintegrated(grid, tf, p, table, r),
-        (Method::ScaleInvariant, ..) if ctx.si_stepping => modes::scale_invariant_stepping(grid, tf, p, r),
-        (Method::ScaleInvariant, ..) => modes::scale_invariant(grid, tf, p, ctx.value_span, ctx.empty, r),
-        (Method::Stepping, Some(sh), ..) => modes::stepping_shaded(grid, tf, p, sh, r),
-        (Method::Split, Some(sh), ..) => modes::split_shaded(grid, tf, p, sh, ctx.empty, r),
-        _ => integrate_ray(grid, tf, p, ctx.empty, o, d),
+    match ctx.integrator {
+        Integrator::Isosurfaces(iso, sh) => modes::isosurfaces(grid, iso, p, sh, ctx.empty, r),
+        Integrator::Preintegrated(table) => modes::preintegrated(grid, tf, p, table, r),
+        Integrator::ScaleInvariantStepping => modes::scale_invariant_stepping(grid, tf, p, r),
+        Integrator::ScaleInvariant => modes::scale_invariant(grid, tf, p, ctx.value_span, ctx.empty, r),
+        Integrator::SteppingShaded(sh) => modes::stepping_shaded(grid, tf, p, sh, r),
+        Integrator::SplitShaded(sh) => modes::split_shaded(grid, tf, p, sh, ctx.empty, r),
+        Integrator::Plain => integrate_ray(grid, tf, p, ctx.empty, o, d),
     }
 }
 
@@ -568,22 +599,14 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     });
     let empty =
         masks.as_ref().map(|(b, c, _)| EmptySpace { bdims: vol.macro_grid().bdims, empty: b, cells: c.as_deref() });
-    let ctx = RayCtx {
-        method: opts.method,
-        si_stepping: opts.si_stepping,
-        tf: &table,
-        params,
-        preint: preint.as_deref(),
-        iso: iso.as_ref(),
-        shading: shading.as_ref(),
-        value_span: T::c(vmax - vmin),
-        empty,
-    };
+    let integrator =
+        Integrator::choose(opts.method, opts.si_stepping, shading.as_ref(), preint.as_deref(), iso.as_ref());
+    let ctx = RayCtx { integrator, tf: &table, params, value_span: T::c(vmax - vmin), empty };
     let origin = vol.origin();
     let dims = vol.dims();
     let spacing = vol.spacing();
     let total = rays.count();
-    // The vector front end (vector.rs) where it applies; it integrates in f64, so only when
+    // The vector front end (`vector/`) where it applies; it integrates in f64, so only when
     // that is the working precision (the table and parameters are then already f64's).
     let vector = if opts.simd && opts.method == Method::Split && shading.is_none() && crate::vector::available() {
         let tf64 = (&table as &dyn std::any::Any).downcast_ref::<TfTable<f64>>();

@@ -3,76 +3,9 @@
 use rayon::prelude::*;
 use std::sync::Arc;
 
+use crate::accel::{MacroGrid, MaskCache};
 use crate::error::{invalid, Result};
-use crate::real::Real;
-
-/// The element types a volume can be stored in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DType {
-    /// Unsigned 8-bit integers.
-    U8,
-    /// Unsigned 16-bit integers.
-    U16,
-    /// Signed 16-bit integers.
-    I16,
-    /// 32-bit floats.
-    F32,
-    /// 64-bit floats.
-    F64,
-}
-
-impl DType {
-    /// numpy's name for the dtype.
-    pub fn name(self) -> &'static str {
-        match self {
-            DType::U8 => "uint8",
-            DType::U16 => "uint16",
-            DType::I16 => "int16",
-            DType::F32 => "float32",
-            DType::F64 => "float64",
-        }
-    }
-    /// Bytes per element.
-    pub fn size(self) -> usize {
-        match self {
-            DType::U8 => 1,
-            DType::U16 | DType::I16 => 2,
-            DType::F32 => 4,
-            DType::F64 => 8,
-        }
-    }
-}
-
-/// A voxel element type.
-pub trait Voxel: Copy + Send + Sync + 'static {
-    /// The matching [`DType`].
-    const DTYPE: DType;
-    /// The value in data units.
-    fn to_f64(self) -> f64;
-    /// The value in the working precision.
-    fn to_real<T: Real>(self) -> T;
-}
-
-macro_rules! voxel {
-    ($t:ty, $d:ident) => {
-        impl Voxel for $t {
-            const DTYPE: DType = DType::$d;
-            #[inline(always)]
-            fn to_f64(self) -> f64 {
-                f64::from(self)
-            }
-            #[inline(always)]
-            fn to_real<T: Real>(self) -> T {
-                T::c(f64::from(self))
-            }
-        }
-    };
-}
-voxel!(u8, U8);
-voxel!(u16, U16);
-voxel!(i16, I16);
-voxel!(f32, F32);
-voxel!(f64, F64);
+pub use crate::grid::{trilinear, DType, Grid, Voxel};
 
 /// A contiguous buffer of voxels, x fastest. Implemented for `Vec<T>`; other owners
 /// (a numpy array, a memory map) implement it to lend their memory without a copy.
@@ -152,81 +85,6 @@ impl VolumeData {
     }
 }
 
-/// A borrowed, typed view of a volume's voxels for the integrators.
-#[derive(Clone, Copy)]
-pub struct Grid<'a, S> {
-    /// Voxels, x fastest.
-    pub data: &'a [S],
-    /// Vertices per axis `[nx, ny, nz]`.
-    pub dims: [usize; 3],
-    /// Whether some voxels are NaN: then cells with a NaN corner are skipped as empty.
-    pub nan: bool,
-}
-
-impl<S: Voxel> Grid<'_, S> {
-    /// The 8 corner values of cell `(i, j, k)`, ordered `c[x + 2y + 4z]`.
-    #[inline(always)]
-    pub fn corners<T: Real>(&self, cell: [usize; 3]) -> [T; 8] {
-        let [nx, ny, _] = self.dims;
-        let base = cell[0] + nx * (cell[1] + ny * cell[2]);
-        let (sy, sz) = (nx, nx * ny);
-        let d = self.data;
-        [
-            d[base].to_real(),
-            d[base + 1].to_real(),
-            d[base + sy].to_real(),
-            d[base + sy + 1].to_real(),
-            d[base + sz].to_real(),
-            d[base + sz + 1].to_real(),
-            d[base + sz + sy].to_real(),
-            d[base + sz + sy + 1].to_real(),
-        ]
-    }
-
-    /// The cell holding a grid-space point (clamped to the box) and the local coordinates.
-    #[inline(always)]
-    pub fn locate<T: Real>(&self, p: [T; 3]) -> ([usize; 3], [T; 3]) {
-        let mut cell = [0usize; 3];
-        let mut f = [T::zero(); 3];
-        for a in 0..3 {
-            let hi = self.dims[a] - 2;
-            let x = p[a].max(T::zero());
-            let i = x.floor().to_usize().unwrap_or(0).min(hi);
-            cell[a] = i;
-            f[a] = (x - T::c(i as f64)).max(T::zero()).min(T::one());
-        }
-        (cell, f)
-    }
-
-    /// Trilinear value at a grid-space point inside the box (clamped to it).
-    #[inline(always)]
-    pub fn sample<T: Real>(&self, p: [T; 3]) -> T {
-        let (cell, f) = self.locate(p);
-        trilinear(&self.corners::<T>(cell), f)
-    }
-}
-
-/// Trilinear interpolation of 8 corners `c[x + 2y + 4z]` at local coordinates `f ∈ [0,1]³`.
-#[inline(always)]
-pub fn trilinear<T: Real>(c: &[T; 8], f: [T; 3]) -> T {
-    let lerp = |a: T, b: T, t: T| a + (b - a) * t;
-    let x00 = lerp(c[0], c[1], f[0]);
-    let x10 = lerp(c[2], c[3], f[0]);
-    let x01 = lerp(c[4], c[5], f[0]);
-    let x11 = lerp(c[6], c[7], f[0]);
-    lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
-}
-
-/// What a volume keeps of its cell masks between renders.
-#[derive(Default)]
-struct MaskCache {
-    /// The last mask built, with the key of the emptiness test it holds.
-    kept: Option<(Vec<u64>, Arc<crate::accel::CellMask>)>,
-    /// For a test without a mask: how many empty cells its renders have tested by their
-    /// corners so far, the work a mask would have saved.
-    owed: Option<(Vec<u64>, u64)>,
-}
-
 /// A scalar volume: values at grid vertices, placed in the world by spacing and origin.
 #[derive(Clone)]
 pub struct Volume {
@@ -237,9 +95,9 @@ pub struct Volume {
     range: (f64, f64),
     /// Voxels that are NaN (missing data: the cells they touch are transparent).
     nan_count: usize,
-    macro_grid: Arc<std::sync::OnceLock<crate::accel::MacroGrid>>,
+    macro_grid: Arc<std::sync::OnceLock<MacroGrid>>,
     /// The last cell mask built, and the work renders without one have done.
-    cell_mask: Arc<std::sync::Mutex<MaskCache>>,
+    cell_mask: Arc<MaskCache>,
 }
 
 impl std::fmt::Debug for Volume {
@@ -374,9 +232,8 @@ impl Volume {
         &self.data
     }
     /// The min/max grid of macro-cells, built on first use and kept with the volume.
-    pub fn macro_grid(&self) -> &crate::accel::MacroGrid {
+    pub fn macro_grid(&self) -> &MacroGrid {
         self.macro_grid.get_or_init(|| {
-            use crate::accel::MacroGrid;
             let (dims, nan) = (self.dims, self.nan_count > 0);
             match &self.data {
                 VolumeData::U8(b) => MacroGrid::build(&Grid { data: b.voxels(), dims, nan }),
@@ -404,41 +261,19 @@ impl Volume {
         build: impl FnOnce() -> crate::accel::CellMask,
     ) -> Option<Arc<crate::accel::CellMask>> {
         let cells: u64 = self.dims.iter().map(|&n| n as u64 - 1).product();
-        let mut pays = pays;
-        if let Ok(cache) = self.cell_mask.lock() {
-            if let Some((k, m)) = cache.kept.as_ref() {
-                if *k == key {
-                    return Some(Arc::clone(m));
-                }
-            }
-            pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && n.saturating_mul(2) >= cells);
-        }
-        if !pays {
-            return None;
-        }
-        let m = Arc::new(build());
-        if let Ok(mut cache) = self.cell_mask.lock() {
-            cache.kept = Some((key, Arc::clone(&m)));
-            cache.owed = None;
-        }
-        Some(m)
+        self.cell_mask.get_or_build(cells, key, pays, build)
     }
 
     /// Records that a render with the emptiness test `key` and no cell mask tested `n` empty
     /// cells by their corners (see [`Volume::cell_mask`]).
     pub(crate) fn owe_cell_mask(&self, key: Vec<u64>, n: u64) {
-        if let Ok(mut cache) = self.cell_mask.lock() {
-            match cache.owed.as_mut() {
-                Some((k, total)) if *k == key => *total = total.saturating_add(n),
-                _ => cache.owed = Some((key, n)),
-            }
-        }
+        self.cell_mask.owe(key, n);
     }
 
     /// Whether the volume keeps a cell mask (for tests of when one is built).
     #[cfg(test)]
     pub(crate) fn has_cell_mask(&self) -> bool {
-        self.cell_mask.lock().is_ok_and(|c| c.kept.is_some())
+        self.cell_mask.holds_one()
     }
 
     /// Takes the storage out (e.g. to hand its memory to another owner).

@@ -7,10 +7,12 @@ use raysplit::{Method, Quadrature, RenderOptions, TransferFunction, Volume};
 
 pub use raysplit_testing::{max_err, random_rays, random_tf, random_volume, Rng};
 
+/// Default options with `method`.
 pub fn opts(method: Method) -> RenderOptions {
     RenderOptions { method, ..RenderOptions::default() }
 }
 
+/// Default options with Simpson-`n` quadrature.
 pub fn simpson(n: usize) -> RenderOptions {
     RenderOptions { quadrature: Quadrature::Simpson(n), ..RenderOptions::default() }
 }
