@@ -33,16 +33,6 @@ from ._raysplit import (
 )
 from .viewer import Viewer, view
 
-
-def __getattr__(name):
-    # ``rs.bench`` is imported on first use: it is a harness, not part of rendering.
-    if name == "bench":
-        import importlib
-
-        return importlib.import_module(".bench", __name__)
-    raise AttributeError(f"module 'raysplit' has no attribute {name!r}")
-
-
 METHODS = ("split", "stepping", "reference", "preintegrated", "scale_invariant", "isosurfaces")
 """The integration methods available in this build."""
 
@@ -57,7 +47,6 @@ __all__ = [
     "TransferFunction",
     "Viewer",
     "Volume",
-    "bench",
     "gpu_info",
     "integrate_rays",
     "load_scene",

@@ -1,18 +1,29 @@
 """The evaluation harness keeps working (tiny size; timings are never asserted)."""
 
+import importlib.util
 import json
 import pathlib
 
 import pytest
 
-import raysplit as rs
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+FIXTURE = ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd"
 
-FIXTURE = pathlib.Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "ct-head-crop.nrrd"
+
+def load_harness():
+    """bench/harness.py of this checkout (the harness is not part of the installed package)."""
+    spec = importlib.util.spec_from_file_location("harness", ROOT / "bench" / "harness.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+harness = load_harness()
 
 
 def test_tiny_harness_writes_a_complete_report(tmp_path):
     pytest.importorskip("matplotlib")
-    report = rs.bench.run(tmp_path, "tiny", ct=FIXTURE, quiet=True)
+    report = harness.run(tmp_path, "tiny", ct=FIXTURE, quiet=True)
     for f in ("report.json", "report.md", "rec_curves.png", "time_vs_step.png", "error_images.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     saved = json.loads((tmp_path / "report.json").read_text())
@@ -34,7 +45,7 @@ def test_tiny_harness_writes_a_complete_report(tmp_path):
 
 def test_vtk_mapping_on_a_constant_volume():
     pytest.importorskip("vtk")
-    check = rs.bench.vtk_constant_check()
+    check = harness.vtk_constant_check()
     want = check["closed_form"]
     for key in ("raysplit", "fixed_point", "gpu"):
         got = check[key]
@@ -43,5 +54,5 @@ def test_vtk_mapping_on_a_constant_volume():
 
 
 def test_every_level_configures_every_section():
-    keys = {level: set(rs.bench.configs(level, None)) for level in ("tiny", "quick", "standard", "full")}
+    keys = {level: set(harness.configs(level, None)) for level in ("tiny", "quick", "standard", "full")}
     assert keys["tiny"] == keys["quick"] == keys["standard"] == keys["full"], keys

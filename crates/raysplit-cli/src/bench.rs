@@ -13,12 +13,12 @@ use raysplit::{Camera, Method, Quadrature, RenderControl, RenderOptions, Transfe
 pub struct BenchArgs {
     /// Smaller scene (64³ → 128²): seconds instead of a minute.
     #[arg(long)]
-    quick: bool,
-    /// Run the evaluation harness of the Python package (`python -m raysplit.bench`), which
-    /// writes report.json, report.md and PNG plots into --out: Marschner–Lobb with REC curves,
-    /// the CT head Table 1 with converged stepping, VTK peers. Needs `pip install .`.
+    pub(crate) quick: bool,
+    /// Run the evaluation harness (`python bench/harness.py` of the checkout), which writes
+    /// report.json, report.md and PNG plots into --out: Marschner–Lobb with REC curves, the CT
+    /// head Table 1 with converged stepping, VTK peers. Needs the Python package installed.
     #[arg(long)]
-    report: bool,
+    pub(crate) report: bool,
     /// Harness size with --report: tiny | quick | standard | full.
     #[arg(long, default_value = "quick")]
     level: String,
@@ -45,14 +45,14 @@ pub struct BenchArgs {
     precision: String,
     /// Write report.json and report.md (gpu-bench.json/.md with --gpu) into this directory.
     #[arg(long)]
-    out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     /// The GPU backend beside the CPU: Marschner–Lobb 128³ → 512² and, with --ct, the CT head
     /// → 1920×1080; errors against the CPU reference (smaller scenes with --quick).
     #[arg(long)]
-    gpu: bool,
+    pub(crate) gpu: bool,
     /// CT head volume for --gpu (e.g. ../shared/data/ct-head.nrrd).
     #[arg(long)]
-    ct: Option<PathBuf>,
+    pub(crate) ct: Option<PathBuf>,
 }
 
 /// Peak TF of the benchmark: three peaks at 0.25, 0.5, 0.75. Height 2/width keeps each
@@ -94,9 +94,16 @@ fn report(args: &BenchArgs) -> Result<()> {
     if !["tiny", "quick", "standard", "full"].contains(&args.level.as_str()) {
         anyhow::bail!("--level {:?}: expected tiny, quick, standard or full", args.level);
     }
+    // The harness lives in the source tree, not in the package: this checkout's, or
+    // `bench/harness.py` below the working directory.
+    let built = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/harness.py");
+    let harness = [built, PathBuf::from("bench/harness.py")].into_iter().find(|p| p.exists()).ok_or_else(|| {
+        anyhow::anyhow!("bench/harness.py not found: run `raysplit bench --report` from a raysplit checkout")
+    })?;
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
     let status = std::process::Command::new(&python)
-        .args(["-m", "raysplit.bench", &format!("--{}", args.level), "--out"])
+        .arg(&harness)
+        .args([&format!("--{}", args.level), "--out"])
         .arg(out)
         .status()
         .with_context(|| format!("starting {python} (set PYTHON to the interpreter that has raysplit installed)"))?;
@@ -109,9 +116,6 @@ fn report(args: &BenchArgs) -> Result<()> {
 pub fn run(args: &BenchArgs) -> Result<()> {
     if args.report {
         return report(args);
-    }
-    if args.gpu {
-        return crate::bench_gpu::run(args.quick, args.ct.as_deref(), args.out.as_ref());
     }
     let n = args.n.unwrap_or(if args.quick { 64 } else { 128 });
     let size = args.size.unwrap_or(if args.quick { 128 } else { 512 });

@@ -188,6 +188,10 @@ struct RenderArgs {
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
+    /// Also print one JSON line on stdout: the render's seconds, size, rays per second, backend
+    /// and options (the scene's `render` form), for scripts and benchmarks.
+    #[arg(long)]
+    timing_json: bool,
 }
 
 #[derive(clap::Args)]
@@ -415,7 +419,39 @@ fn render(args: &RenderArgs) -> Result<()> {
         rays / secs / 1e6,
         args.output.display()
     );
+    if args.timing_json {
+        let backend = if gpu.is_some() { raysplit::Backend::Gpu } else { raysplit::Backend::Cpu };
+        timing_line(secs, img.width, img.height, backend, &opts, scene.background(), serde_json::json!({}))?;
+    }
     Ok(())
+}
+
+/// The machine-readable line `--timing-json` prints: one JSON object on stdout.
+fn timing_line(
+    secs: f64,
+    width: usize,
+    height: usize,
+    backend: raysplit::Backend,
+    opts: &RenderOptions,
+    background: [f64; 3],
+    extra: serde_json::Value,
+) -> Result<()> {
+    let mut render = raysplit_io::scene::render_json(opts, background);
+    if extra.get("certified_bits").is_some() {
+        render["certify"] = true.into();
+    }
+    let mut line = serde_json::json!({
+        "seconds": secs,
+        "width": width,
+        "height": height,
+        "rays_per_second": (width * height) as f64 / secs,
+        "backend": backend.to_string(),
+        "render": render,
+    });
+    if let (Some(line), serde_json::Value::Object(extra)) = (line.as_object_mut(), extra) {
+        line.extend(extra);
+    }
+    print_out(&format!("{line}\n"))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -475,6 +511,12 @@ fn render_certified(
         c.undecided,
         args.output.display()
     );
+    if args.timing_json {
+        let extra = serde_json::json!({
+            "certified_bits": bits, "refined": c.refined, "rounds": c.rounds, "undecided": c.undecided,
+        });
+        timing_line(secs, c.width, c.height, raysplit::Backend::Cpu, opts, scene.background(), extra)?;
+    }
     Ok(())
 }
 
@@ -582,6 +624,8 @@ fn main() {
     let r = match &cli.command {
         Command::Render(a) => render(a),
         Command::View(a) => view(a),
+        // `bench --gpu` has its own module, which uses bench's scenes (one direction only).
+        Command::Bench(a) if a.gpu && !a.report => bench_gpu::run(a.quick, a.ct.as_deref(), a.out.as_ref()),
         Command::Bench(a) => bench::run(a),
         Command::Info { file, series } => info(file, series.as_deref()),
         Command::Convert { input, series, output, nan_value } => convert(input, series.as_deref(), output, *nan_value),

@@ -393,3 +393,25 @@ fn info_counts_missing_voxels_and_nan_value_fills_them() {
     let vol = raysplit_io::load_volume(&converted, None, None).unwrap();
     assert_eq!((vol.nan_count(), vol.value(1, 1, 1)), (0, -2.0));
 }
+
+#[test]
+fn timing_json_is_one_parsable_line_describing_the_render() {
+    let out = bin()
+        .args(["render", "--size", "24x16", "--method", "stepping", "--step", "0.5", "-q", "--timing-json", "-o"])
+        .arg(tmp("timing.npy"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!((v["width"].as_u64(), v["height"].as_u64()), (Some(24), Some(16)));
+    let secs = v["seconds"].as_f64().unwrap();
+    assert!(secs > 0.0 && secs < 60.0, "{secs}");
+    assert!((v["rays_per_second"].as_f64().unwrap() - 384.0 / secs).abs() < 1e-6 * 384.0 / secs);
+    assert_eq!(v["backend"], "cpu");
+    assert_eq!((v["render"]["method"].as_str(), v["render"]["step"].as_f64()), (Some("stepping"), Some(0.5)));
+    // Without the flag stdout stays empty (the human line goes to stderr).
+    let out = bin().args(["render", "--size", "8x8", "-q", "-o"]).arg(tmp("quiet.npy")).output().unwrap();
+    assert!(out.status.success() && out.stdout.is_empty());
+}

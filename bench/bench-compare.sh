@@ -3,7 +3,7 @@
 # rendered by both, interleaved, RUNS times (default 5), and the fastest time of each is kept
 # (this machine is noisy; the minimum is the most repeatable statistic). Prints a markdown table.
 #
-#   scripts/bench-compare.sh OLD_BINARY NEW_BINARY [THREADS]
+#   bench/bench-compare.sh OLD_BINARY NEW_BINARY [THREADS]
 #
 # Build the old binary from an earlier commit with e.g.
 #   git worktree add /tmp/old REV && cargo build --release -p raysplit-cli --manifest-path /tmp/old/Cargo.toml
@@ -29,10 +29,14 @@ scenes=(
 )
 
 seconds() { # binary scene args...
-  local bin=$1 scene=$2
+  local bin=$1 scene=$2 line
   shift 2
-  "$bin" render "$scene" --threads "$threads" -q -o "${TMPDIR:-/tmp}/bench-compare.npy" "$@" 2>&1 |
-    sed -n 's/.* in \([0-9.]*\) s .*/\1/p'
+  if line=$("$bin" render "$scene" --threads "$threads" -q --timing-json -o "${TMPDIR:-/tmp}/bench-compare.npy" "$@" 2>/dev/null); then
+    python3 -c 'import json, sys; print(json.loads(sys.stdin.read())["seconds"])' <<<"$line"
+  else # a binary from before --timing-json: read the human line
+    "$bin" render "$scene" --threads "$threads" -q -o "${TMPDIR:-/tmp}/bench-compare.npy" "$@" 2>&1 |
+      sed -n 's/.* in \([0-9.]*\) s .*/\1/p'
+  fi
 }
 
 unit=threads

@@ -2,7 +2,7 @@
 performance target that compares with VTK (Marschner–Lobb 128³ → 512², peaks of width 0.002,
 VTK at one voxel). A timing harness, not a test; needs the ``vtk`` package.
 
-    python scripts/vtk-compare.py [RUNS]
+    python bench/vtk-compare.py [RUNS]
 
 Each run renders once with each, both on all cores; the fastest of RUNS is reported (this
 machine is noisy). The split render reuses the volume's cell mask after the first render, as the
@@ -12,9 +12,10 @@ harness's does; the VTK render is its pipeline's second (the first, untimed, bui
 import sys
 import time
 
+from harness import peaks_tf, vtk_available, vtk_render
+
 import raysplit as rs
 from raysplit import metrics
-from raysplit.bench import peaks_tf, vtk_available, vtk_render
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 """Certified 8-bit output against a plain ε = 1e-3 render (a harness, not a test): each scene
 rendered both ways by the CLI, interleaved, RUNS times (default 5); the fastest of each kept.
 
-    scripts/certify-bench.py [RAYSPLIT_BINARY] > docs/bench/certified.md
+    bench/certify-bench.py [RAYSPLIT_BINARY] > docs/bench/certified.md
 
 The CT row needs the scan in ../shared/data beside the checkout.
 """

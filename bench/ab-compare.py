@@ -3,7 +3,7 @@ timing harness for tuning, not a test. Both builds render the same scene alterna
 phase of a noisy machine falls on both; each one's fastest time is reported, with the ratio and
 whether their images are identical.
 
-    python scripts/ab-compare.py OLD.so NEW.so [SCENE] [RUNS] [THREADS]
+    python bench/ab-compare.py OLD.so NEW.so [SCENE] [RUNS] [THREADS]
 
 OLD.so and NEW.so are copies of ``raysplit/_raysplit.abi3.so`` from two installs (copy the file
 out of site-packages after each ``pip install --force-reinstall --no-deps .``). SCENE is
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-# As raysplit.bench.COLORS (not imported: that would load the installed extension too).
+# As bench/harness.py's COLORS (not imported: that would load the installed extension too).
 COLORS = [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]]
 
 

@@ -2,14 +2,15 @@
 animation, an interactive session): what the cell mask kept on the volume, and when it is
 built, is worth to such a session. A timing harness, not a test.
 
-    python scripts/orbit-renders.py N VIEWS    # Marschner–Lobb N³ → 512², peaks of width 0.002
+    python bench/orbit-renders.py N VIEWS    # Marschner–Lobb N³ → 512², peaks of width 0.002
 """
 
 import sys
 import time
 
+from harness import peaks_tf
+
 import raysplit as rs
-from raysplit.bench import peaks_tf
 
 
 def main() -> None:

@@ -6,7 +6,7 @@
 - previews per second while dragging (frames shown during a 3 s drag);
 - last input → exact: the drag ends, until the exact frame of the last state.
 
-    scripts/viewer-latency.py [RAYSPLIT_BINARY] > docs/bench/viewer.md
+    bench/viewer-latency.py [RAYSPLIT_BINARY] > docs/bench/viewer.md
 
 The CT row needs the scan in ../shared/data beside the checkout.
 """

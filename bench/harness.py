@@ -1,6 +1,6 @@
 """Evaluation harness: the paper's figures as a command, and peers measured side by side.
 
-``python -m raysplit.bench [--quick | --tiny] --out DIR`` writes ``DIR/report.json`` (every
+``python bench/harness.py [--quick | --tiny] --out DIR`` writes ``DIR/report.json`` (every
 number), ``DIR/report.md`` (tables) and PNG plots (matplotlib). Timings are reported, never
 asserted; errors are per premultiplied channel against ``method="reference"``.
 
@@ -28,15 +28,15 @@ import time
 import numpy as np
 
 import raysplit as rs
-
-from . import metrics
+from raysplit import metrics
 
 COLORS = [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]]
-# The skin + bone TF of examples/ct_head.json (HU; σ per mm).
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+# The CT head's TF is the example scene's (skin + bone; HU, σ per mm): one definition.
 CT_TF = {
-    "density": [-600, -400, -300, -200, 250, 600, 1200, 2500],
-    "absorption": [0, 0, 0.5, 0, 0, 0.03, 0.12, 0.3],
-    "color": [[0.95, 0.62, 0.5]] * 5 + [[1.0, 0.93, 0.8], [1.0, 0.97, 0.92], [1.0, 1.0, 1.0]],
+    k: v
+    for k, v in json.loads((ROOT / "examples" / "ct_head.json").read_text())["transfer_function"].items()
+    if k in ("density", "absorption", "color")
 }
 
 
@@ -597,7 +597,7 @@ def run(out, level: str = "quick", use_vtk: bool = True, plots: bool = True, qui
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m raysplit.bench", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python bench/harness.py", description=__doc__.split("\n")[0])
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true", help="a few minutes on 2 cores (default)")
     g.add_argument("--standard", action="store_true", help="the documented run: paper sizes, two widths (~5 min)")
