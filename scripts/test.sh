@@ -7,5 +7,8 @@ cd "$(dirname "$0")/.."
 # through the installed package by pytest below.
 cargo test --workspace --exclude raysplit-py --locked
 if [ -d python/tests ]; then
-  python -m pytest -q python/tests
+  # The Python tests need only the installed package (and the CLI binary built above): run them
+  # with no Rust toolchain on PATH, as a user of the wheel has it.
+  no_cargo=$(printf '%s' "$PATH" | tr ':' '\n' | while read -r d; do [ -x "$d/cargo" ] || printf '%s:' "$d"; done)
+  PATH="${no_cargo%:}" python -m pytest -q python/tests
 fi

@@ -6,6 +6,7 @@ import inspect
 import json
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -225,3 +226,13 @@ def test_gpu_probe_keeps_driver_chatter_out_of_the_terminal():
     if r.stdout.startswith("no GPU") and os.environ.get("RAYSPLIT_REQUIRE_GPU"):
         pytest.fail(r.stdout)
     assert "XDG_RUNTIME_DIR" not in r.stderr and r.stderr.strip() == "", r.stderr
+
+
+def test_ci_runs_the_python_tests_on_the_installed_package_without_rust():
+    """CI installs the wheel and runs these tests with no cargo on PATH (scripts/test.sh): the
+    package must work as a user without a Rust toolchain has it."""
+    if not os.environ.get("CI"):
+        pytest.skip("checked in CI, where the wheel is installed")
+    assert shutil.which("cargo") is None, "cargo is on PATH during the Python tests"
+    assert "site-packages" in pathlib.Path(rs.__file__).parts, rs.__file__
+    assert shutil.which("raysplit"), "the wheel's console script is missing"
