@@ -9,7 +9,7 @@ OLD.so and NEW.so are copies of ``raysplit/_raysplit.abi3.so`` from two installs
 out of site-packages after each ``pip install --force-reinstall --no-deps .``). SCENE is
 ``narrow`` (Marschner–Lobb 128³ → 512², peaks of width 0.002; the default), ``wide`` (width
 0.05), ``far`` (narrow, the camera 50 bounding radii away: few rays meet the volume, so it
-times the rays' setup), ``ct`` (``examples/ct_head.json`` at 960×540) or ``mri`` (``examples/mri_colin27.json``
+times the rays' setup), ``ct`` (``bench/scenes/ct_head.json`` at 960×540) or ``mri`` (``bench/scenes/mri_colin27.json``
 at 512², the 1 mm Colin27); the scans must lie beside the checkout, as the scene files name them; split adaptive ε = 1e-3 throughout. RUNS defaults to 15, THREADS to 1.
 """
 
@@ -39,7 +39,7 @@ def load(path: str):
 def scene(m, name: str):
     if name in ("ct", "mri"):
         path, size = {"ct": ("ct_head.json", (960, 540)), "mri": ("mri_colin27.json", (512, 512))}[name]
-        vol, tf, cam, _ = m.load_scene(str(ROOT / "examples" / path), size=size)
+        vol, tf, cam, _ = m.load_scene(str(ROOT / "bench" / "scenes" / path), size=size)
         return vol, tf, cam
     width = {"narrow": 0.002, "wide": 0.05, "far": 0.002}[name]
     vol = m.marschner_lobb(128)

@@ -7,8 +7,8 @@
 #
 # Build the old binary from an earlier commit with e.g.
 #   git worktree add /tmp/old REV && cargo build --release -p raysplit-cli --manifest-path /tmp/old/Cargo.toml
-# The CT and MRI rows need the scans beside the checkout (as examples/ct_head.json and
-# examples/mri_colin27.json name them); a row whose scan is missing reads "(failed)".
+# The CT and MRI rows need the scans beside the checkout (as bench/scenes/ct_head.json and
+# bench/scenes/mri_colin27.json name them); a row whose scan is missing reads "(failed)".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 old=$1
@@ -18,14 +18,14 @@ runs=${RUNS:-5}
 
 # name | scene | extra arguments
 scenes=(
-  "Marschner–Lobb 128³ → 512², peaks 0.002, split adaptive 1e-3|examples/marschner_lobb_narrow.json|"
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split adaptive 1e-3|bench/scenes/marschner_lobb_narrow.json|"
   "Marschner–Lobb 128³ → 512², peaks 0.05, split adaptive 1e-3|examples/marschner_lobb.json|"
-  "Marschner–Lobb 128³ → 512², peaks 0.002, split f32|examples/marschner_lobb_narrow.json|--precision f32"
-  "CT head → 960×540, split adaptive 1e-3|examples/ct_head.json|--size 960x540"
-  "CT head → 512², split adaptive 1e-3|examples/ct_head.json|--size 512x512"
-  "Colin27 MRI 1 mm → 512², split adaptive 1e-3|examples/mri_colin27.json|--size 512x512"
-  "Marschner–Lobb 128³ → 512², peaks 0.002, split shaded|examples/marschner_lobb_narrow.json|--shading"
-  "CT head → 512², split shaded|examples/ct_head.json|--size 512x512 --shading"
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split f32|bench/scenes/marschner_lobb_narrow.json|--precision f32"
+  "CT head → 960×540, split adaptive 1e-3|bench/scenes/ct_head.json|--size 960x540"
+  "CT head → 512², split adaptive 1e-3|bench/scenes/ct_head.json|--size 512x512"
+  "Colin27 MRI 1 mm → 512², split adaptive 1e-3|bench/scenes/mri_colin27.json|--size 512x512"
+  "Marschner–Lobb 128³ → 512², peaks 0.002, split shaded|bench/scenes/marschner_lobb_narrow.json|--shading"
+  "CT head → 512², split shaded|bench/scenes/ct_head.json|--size 512x512 --shading"
 )
 
 seconds() { # binary scene args...

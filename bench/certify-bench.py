@@ -17,7 +17,7 @@ import tempfile
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENES = [
     ("Marschner–Lobb 128³ → 512² (default scene)", []),
-    ("CT head → 1920×1080", [str(ROOT / "examples" / "ct_head.json"), "--size", "1920x1080"]),
+    ("CT head → 1920×1080", [str(ROOT / "bench" / "scenes" / "ct_head.json"), "--size", "1920x1080"]),
 ]
 
 

@@ -35,7 +35,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # The CT head's TF is the example scene's (skin + bone; HU, σ per mm): one definition.
 CT_TF = {
     k: v
-    for k, v in json.loads((ROOT / "examples" / "ct_head.json").read_text())["transfer_function"].items()
+    for k, v in json.loads((ROOT / "bench" / "scenes" / "ct_head.json").read_text())["transfer_function"].items()
     if k in ("density", "absorption", "color")
 }
 

@@ -142,7 +142,7 @@ def main():
     binary = sys.argv[1] if len(sys.argv) > 1 else str(ROOT / "target" / "release" / "raysplit")
     default = json.loads((ROOT / "examples" / "marschner_lobb.json").read_text())
     rows = [measure(binary, "Marschner–Lobb 128³ (default scene)", default)]
-    ct = json.loads((ROOT / "examples" / "ct_head.json").read_text())
+    ct = json.loads((ROOT / "bench" / "scenes" / "ct_head.json").read_text())
     ct_path = (ROOT / "examples" / ct["volume"]["path"]).resolve()
     if ct_path.exists():
         ct["volume"]["path"] = str(ct_path)

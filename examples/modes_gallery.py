@@ -50,7 +50,7 @@ iso = {
 }
 gallery("ml", vol, tf, cam, iso, si)
 
-ct_scene = ROOT / "examples" / "ct_head.json"
+ct_scene = ROOT / "bench" / "scenes" / "ct_head.json"
 if (ROOT.parent / "shared" / "data" / "ct-head.nrrd").exists():
     vol, tf, cam, _ = rs.load_scene(ct_scene, size=(SIZE, SIZE))
     si = rs.TransferFunction(

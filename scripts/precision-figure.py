@@ -2,7 +2,7 @@
 with their error images against the f64 reference. Writes docs/images/precision.png (or OUT)
 and prints the measured times and errors. A figure harness, not a test.
 
-    python scripts/precision-figure.py [SCENE.json] [OUT.png]   # default: examples/marschner_lobb_narrow.json
+    python scripts/precision-figure.py [SCENE.json] [OUT.png]   # default: bench/scenes/marschner_lobb_narrow.json
 
 The stepping step is the one (from a ladder of halvings) whose render time is closest to
 split's; every time is the best of three renders in one run, side by side.
@@ -33,7 +33,7 @@ def best_of(f, n=3):
 
 
 def main() -> None:
-    scene = pathlib.Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "examples" / "marschner_lobb_narrow.json"
+    scene = pathlib.Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "bench" / "scenes" / "marschner_lobb_narrow.json"
     out = pathlib.Path(sys.argv[2]) if len(sys.argv) > 2 else ROOT / "docs" / "images" / "precision.png"
     vol, tf, cam, opts = rs.load_scene(scene, size=(384, 384))
     ref = rs.render(vol, tf, cam, method="reference")

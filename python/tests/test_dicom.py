@@ -460,7 +460,7 @@ def test_one_scan_in_three_formats_renders_identically(tmp_path):
 
 
 def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path, data_dir):
-    # examples/ct_head.json with its volume written as an axial DICOM series (one file per
+    # bench/scenes/ct_head.json with its volume written as an axial DICOM series (one file per
     # slice, LPS, HU through RescaleIntercept): the same image as from the NRRD.
     nrrd = pytest.importorskip("nrrd")
     src = data_dir / "ct-head.nrrd"
@@ -477,7 +477,7 @@ def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path, data_dir):
     template.RescaleSlope, template.RescaleIntercept = 1, -1024
     stored = (data.transpose(2, 1, 0).astype(np.int32) + 1024).astype(np.int16)  # (k, row, col)
     write_series(tmp_path / "ct", template, stored, step=d[2, 2])
-    scene = json.loads((ROOT / "examples" / "ct_head.json").read_text())
+    scene = json.loads((ROOT / "bench" / "scenes" / "ct_head.json").read_text())
     scene["camera"].update(width=96, height=96)
     pictures = []
     for path in (src, tmp_path / "ct"):

@@ -192,8 +192,8 @@ def test_example_scenes_follow_the_schema_and_load():
     jsonschema = pytest.importorskip("jsonschema")
     schema = json.loads((ROOT / "docs" / "scene.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
-    scenes = sorted((ROOT / "examples").glob("*.json"))
-    assert len(scenes) >= 4
+    scenes = sorted((ROOT / "examples").glob("*.json")) + sorted((ROOT / "bench" / "scenes").glob("*.json"))
+    assert len(scenes) >= 6
     for p in scenes:
         jsonschema.validate(json.loads(p.read_text()), schema)
         if "shared/data" in p.read_text() and not (ROOT.parent / "shared" / "data").exists():

@@ -13,11 +13,11 @@ use raysplit_gpu::Gpu;
 
 use crate::bench::errors;
 
-/// The skin + bone TF of examples/ct_head.json (HU; σ per mm), from that file (embedded: the
+/// The skin + bone TF of bench/scenes/ct_head.json (HU; σ per mm), from that file (embedded: the
 /// bench runs where the checkout is not).
 fn ct_tf() -> Result<TransferFunction> {
-    let p = Path::new("examples/ct_head.json");
-    Ok(raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), p, Path::new("."))?
+    let p = Path::new("bench/scenes/ct_head.json");
+    Ok(raysplit_io::Scene::parse(include_str!("../../../bench/scenes/ct_head.json"), p, Path::new("."))?
         .transfer_function()?)
 }
 

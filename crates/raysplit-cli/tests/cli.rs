@@ -231,7 +231,7 @@ fn info_and_convert() {
 #[test]
 fn real_scan_scenes_render() {
     for scene in ["ct_head.json", "mri_colin27.json"] {
-        let path = root().join("examples").join(scene);
+        let path = root().join("bench/scenes").join(scene);
         if !root().join("../shared/data").exists() {
             assert!(std::env::var_os("CI").is_none(), "shared data missing in CI");
             return;

@@ -579,16 +579,16 @@ fn long_rays_are_integrated_to_the_end() {
 }
 
 /// The real CT head (`RAYSPLIT_DATA`, default `../shared/data`) with the skin and bone TF of
-/// examples/ct_head.json: the paper's kind of scene at a small image size.
+/// bench/scenes/ct_head.json: the paper's kind of scene at a small image size.
 #[test]
 fn full_ct_head_matches_the_reference() {
     let Some(g) = gpu() else { return };
     let Some(path) = raysplit_testing::data_file("ct-head.nrrd") else { return };
     let vol = raysplit_io::scene::load_volume(&path, None, None).unwrap();
-    // The TF of examples/ct_head.json, embedded so that a prebuilt test binary has it too.
-    let scene = std::path::Path::new("examples/ct_head.json");
+    // The TF of bench/scenes/ct_head.json, embedded so that a prebuilt test binary has it too.
+    let scene = std::path::Path::new("bench/scenes/ct_head.json");
     let tf =
-        raysplit_io::Scene::parse(include_str!("../../../examples/ct_head.json"), scene, &raysplit_testing::data_dir())
+        raysplit_io::Scene::parse(include_str!("../../../bench/scenes/ct_head.json"), scene, &raysplit_testing::data_dir())
             .unwrap()
             .transfer_function()
             .unwrap();
