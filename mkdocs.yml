@@ -44,6 +44,7 @@ nav:
       - Scene format: scene-format.md
       - Viewer: viewer.md
       - GPU: gpu.md
+      - Bricked rendering on Dask: distributed.md
   - Gallery: gallery.md
   - Python API: api.md
   - Internals: internals.md
@@ -56,4 +57,5 @@ nav:
       - Viewer latency: bench/viewer.md
       - GPU on lavapipe: bench/gpu-lavapipe/gpu-bench.md
       - Restructuring check: bench/structure.md
+      - Bricked rendering: bench/bricked.md
       - Evaluation report: eval/report.md

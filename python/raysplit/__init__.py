@@ -16,6 +16,8 @@ over a background and encode sRGB.
 
 from __future__ import annotations
 
+import copyreg
+
 from . import metrics
 from ._raysplit import (
     REFERENCE_TOLERANCE,
@@ -32,6 +34,22 @@ from ._raysplit import (
     to_srgb8,
 )
 from .viewer import Viewer, view
+
+
+# Cameras and transfer functions pickle (for worker processes: multiprocessing, Dask) by their
+# constructors' arguments.
+def _camera(eye, target, up, fov_y, view_height, width, height):
+    if view_height is None:
+        return Camera(eye=eye, target=target, up=up, fov_y=fov_y, width=width, height=height)
+    return Camera.orthographic(eye=eye, target=target, up=up, view_height=view_height, width=width, height=height)
+
+
+def _transfer_function(density, absorption, color, opacity_scale):
+    return TransferFunction(density=density, absorption=absorption, color=color, opacity_scale=opacity_scale)
+
+
+copyreg.pickle(Camera, lambda c: (_camera, (c.eye, c.target, c.up, c.fov_y, c.view_height, c.width, c.height)))
+copyreg.pickle(TransferFunction, lambda t: (_transfer_function, (t.density, t.absorption, t.color, t.opacity_scale)))
 
 METHODS = ("split", "stepping", "reference", "preintegrated", "scale_invariant", "isosurfaces")
 """The integration methods available in this build."""

@@ -415,3 +415,16 @@ fn timing_json_is_one_parsable_line_describing_the_render() {
     let out = bin().args(["render", "--size", "8x8", "-q", "-o"]).arg(tmp("quiet.npy")).output().unwrap();
     assert!(out.status.success() && out.stdout.is_empty());
 }
+
+#[test]
+fn zarr_stores_name_the_tool_that_reads_them() {
+    let store = tmp("store.zarr");
+    std::fs::create_dir_all(&store).unwrap();
+    std::fs::write(store.join("zarr.json"), r#"{"zarr_format": 3, "node_type": "array"}"#).unwrap();
+    let s = store.to_str().unwrap();
+    for args in [vec!["info", s], vec!["render", s, "-o", "x.png"], vec!["view", s, "--no-browser"]] {
+        fails_with(&args, "raysplit-dask");
+    }
+    let (input, out) = (root().join("tests/fixtures/ct-head-crop.nrrd"), tmp("out.zarr"));
+    fails_with(&["convert", input.to_str().unwrap(), out.to_str().unwrap()], "raysplit-dask");
+}

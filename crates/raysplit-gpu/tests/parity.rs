@@ -587,11 +587,14 @@ fn full_ct_head_matches_the_reference() {
     let vol = raysplit_io::scene::load_volume(&path, None, None).unwrap();
     // The TF of bench/scenes/ct_head.json, embedded so that a prebuilt test binary has it too.
     let scene = std::path::Path::new("bench/scenes/ct_head.json");
-    let tf =
-        raysplit_io::Scene::parse(include_str!("../../../bench/scenes/ct_head.json"), scene, &raysplit_testing::data_dir())
-            .unwrap()
-            .transfer_function()
-            .unwrap();
+    let tf = raysplit_io::Scene::parse(
+        include_str!("../../../bench/scenes/ct_head.json"),
+        scene,
+        &raysplit_testing::data_dir(),
+    )
+    .unwrap()
+    .transfer_function()
+    .unwrap();
     let cam = Camera::orbit(vol.bounds(), 120.0, 20.0, None, 35.0, 96, 54).unwrap();
     check_split("CT head", &vol, &tf, &cam, Quadrature::Simpson(10), 1e-3, 1.2e-3);
     check_split("CT head", &vol, &tf, &cam, Quadrature::Adaptive, 1e-3, 1.2e-3);

@@ -39,7 +39,7 @@ pub struct Scene {
     tag = "type",
     rename_all = "snake_case",
     deny_unknown_fields,
-    expecting = r#"a volume object with "type": "marschner_lobb" or "file""#
+    expecting = r#"a volume object with "type": "marschner_lobb", "file" or "zarr""#
 )]
 pub enum VolumeSpec {
     /// The synthetic Marschner–Lobb volume.
@@ -71,6 +71,24 @@ pub enum VolumeSpec {
         /// SeriesNumber).
         #[serde(skip_serializing_if = "Option::is_none")]
         series: Option<String>,
+    },
+    /// A Zarr array or OME-Zarr image, rendered brick by brick by `raysplit.distributed`
+    /// (`raysplit-dask render`); this process does not read it whole.
+    Zarr {
+        /// Path of the store, relative to the scene file.
+        path: PathBuf,
+        /// OME-Zarr pyramid level.
+        #[serde(default)]
+        level: usize,
+        /// Voxel spacing (x, y, z), overriding the store's metadata.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        spacing: Option<[f64; 3]>,
+        /// World position of vertex 0, overriding the store's metadata.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        origin: Option<[f64; 3]>,
+        /// Replaces NaN voxels (missing data, else transparent).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        nan_value: Option<f64>,
     },
 }
 
@@ -301,6 +319,11 @@ impl Scene {
                     None => Ok(vol),
                 }
             }
+            VolumeSpec::Zarr { path, .. } => Err(IoError::format(
+                &self.base_dir.join(path),
+                "volume",
+                "a Zarr store is rendered brick by brick: `raysplit-dask render SCENE` (pip install \"raysplit[distributed]\")",
+            )),
         }
     }
 
@@ -369,10 +392,10 @@ impl Scene {
                 *series = Some(want.to_string());
                 Ok(())
             }
-            VolumeSpec::MarschnerLobb { .. } => Err(IoError::format(
+            VolumeSpec::MarschnerLobb { .. } | VolumeSpec::Zarr { .. } => Err(IoError::format(
                 Path::new("<scene volume>"),
                 "series",
-                "a DICOM series is chosen for a volume read from a folder; this scene's volume is built in",
+                "a DICOM series is chosen for a volume read from a folder; this scene's volume is not one",
             )),
         }
     }
@@ -487,6 +510,11 @@ impl Scene {
                 let p = std::fs::canonicalize(&p).unwrap_or(p);
                 let (spacing, origin, nan_value, series) = (*spacing, *origin, *nan_value, series.clone());
                 VolumeSpec::File { path: p, spacing, origin, nan_value, series }
+            }
+            VolumeSpec::Zarr { path, level, spacing, origin, nan_value } => {
+                let p = self.base_dir.join(path);
+                let p = std::fs::canonicalize(&p).unwrap_or(p);
+                VolumeSpec::Zarr { path: p, level: *level, spacing: *spacing, origin: *origin, nan_value: *nan_value }
             }
             v => v.clone(),
         };
@@ -640,6 +668,9 @@ pub fn load_volume_from(
 /// applied (`None` for formats without orientation: npy, raw, cvol, dat, TIFF).
 pub fn load_volume_oriented(path: &Path, series: Option<&str>) -> Result<(Volume, Option<crate::orient::Orientation>)> {
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if is_zarr(path) {
+        return Err(IoError::Unsupported { path: path.display().to_string(), reason: ZARR_TOOL.into() });
+    }
     if path.is_dir() || name.ends_with(".dcm") || crate::dicom::is_dicom_file(path) {
         return crate::dicom::read_oriented(path, series).map(|(v, o)| (v, Some(o)));
     }
@@ -671,11 +702,27 @@ pub fn load_volume_oriented(path: &Path, series: Option<&str>) -> Result<(Volume
     Ok((vol, None))
 }
 
+/// What reads and writes Zarr stores: the Python package's bricked renderer.
+const ZARR_TOOL: &str = "a Zarr store: `raysplit-dask info|render|convert` reads and writes it brick by brick \
+                         (pip install \"raysplit[distributed]\")";
+
+/// Whether `path` is (or, not existing yet, is named as) a Zarr store.
+fn is_zarr(path: &Path) -> bool {
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    name.ends_with(".zarr")
+        || path.join("zarr.json").is_file()
+        || path.join(".zarray").is_file()
+        || path.join(".zgroup").is_file()
+}
+
 /// Saves a volume by extension: `.nrrd` (gzip), `.nhdr` is not written; `.npy`. An
 /// `anatomical` volume (read from a file with a patient frame, now RAS) is written as a NRRD in
 /// `right-anterior-superior` space so that other tools place it the same way.
 pub fn save_volume(path: &Path, vol: &Volume, anatomical: bool) -> Result<()> {
     let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if is_zarr(path) {
+        return Err(IoError::Unsupported { path: path.display().to_string(), reason: ZARR_TOOL.into() });
+    }
     if name.ends_with(".nrrd") {
         crate::nrrd::write(path, vol, true, anatomical)
     } else if name.ends_with(".npy") {

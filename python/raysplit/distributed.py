@@ -1,0 +1,888 @@
+"""Bricked rendering: the image of a volume too large for one process, rendered brick by brick
+(on a Dask cluster or in this process) and composited into what :func:`raysplit.render` would
+give for the whole volume, within the same ε.
+
+Why it is exact. The bricks partition the volume's *cells*; each brick holds the vertices of its
+cells (one shared vertex layer with each neighbour, the ghost layer trilinear interpolation
+needs), so inside every cell the values, and so the split points, are the whole volume's. The
+emission–absorption integral along a ray splits at brick faces into front-to-back pieces, and
+premultiplied RGBA composites them exactly: ``C = C_front + (1 − A_front) C_back``.
+
+Visibility order. Along a ray from the eye every coordinate moves monotonically, so the number
+of brick slabs between a brick and the eye's slab, summed over the three axes, grows by one at
+each brick face the ray crosses (for an orthographic camera: ``Σ sign(d_a) · i_a``). Sorting the
+bricks by it gives one front-to-back order valid for every pixel, so bricks composite one by
+one into a single image.
+
+Error budget. A ray crosses at most ``K = 1 + Σ_a (n_a − 1)`` of the ``n_x × n_y × n_z`` bricks
+(each crossing passes one of the ``n_a − 1`` inner planes of some axis). Each brick is
+integrated to ``ε / K``: its emission, its opacity and, through the opacity, its dimming of
+everything behind it are within ``ε / K``, weighted in the composite by the transmittance in
+front of it (≤ 1), so the composite is within ``ε`` of the exact integral.
+
+Rays lying in a face shared by two bricks belong to the brick on the face's far side (the one
+the whole volume's cell walk uses: ``floor`` of the coordinate), so no ray is counted twice.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import pathlib
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _raysplit as rs
+
+# What dask.distributed raises when the scheduler or the client's connection is gone.
+_CLUSTER_GONE = {
+    "CancelledError",
+    "FutureCancelledError",
+    "CommClosedError",
+    "ClosedClientError",
+    "TimeoutError",
+    "KilledWorker",
+}
+
+# Methods whose integral splits exactly at brick faces (stepping restarts its samples at each
+# brick's entry, so its bricked image would be another sampling, not the same image).
+BRICKABLE = ("split", "reference")
+
+
+@dataclass(frozen=True)
+class Brick:
+    """One brick: cells ``[lo, hi)`` per axis in (x, y, z) order, so vertices ``lo..hi``."""
+
+    index: tuple[int, int, int]
+    lo: tuple[int, int, int]
+    hi: tuple[int, int, int]
+
+    def vertex_slices(self) -> tuple[slice, slice, slice]:
+        """The numpy (z, y, x) slices of the brick's vertices, ghost layer included."""
+        return tuple(slice(self.lo[a], self.hi[a] + 1) for a in (2, 1, 0))
+
+
+def _cuts(cells: int, size: int) -> list[int]:
+    return [*range(0, cells, size), cells]
+
+
+def plan_bricks(shape, brick) -> tuple[list[Brick], tuple[int, int, int]]:
+    """Bricks of ``brick = (bz, by, bx)`` cells (the last per axis may be smaller) over a volume
+    of numpy ``shape = (nz, ny, nx)`` vertices; returns the bricks and their count per axis (x, y, z)."""
+    if len(shape) != 3 or min(shape) < 2:
+        raise ValueError(f"shape {tuple(shape)}: a volume needs at least 2 vertices per axis")
+    try:
+        bz, by, bx = (int(b) for b in brick)
+    except (TypeError, ValueError):
+        raise ValueError(f"brick {brick!r}: expected three whole numbers (nz, ny, nx) of cells") from None
+    if min(bz, by, bx) < 1:
+        raise ValueError(f"brick {brick!r}: every side needs at least one cell")
+    cells = (shape[2] - 1, shape[1] - 1, shape[0] - 1)
+    cuts = [_cuts(c, b) for c, b in zip(cells, (bx, by, bz))]
+    bricks = [
+        Brick((i, j, k), (cuts[0][i], cuts[1][j], cuts[2][k]), (cuts[0][i + 1], cuts[1][j + 1], cuts[2][k + 1]))
+        for k in range(len(cuts[2]) - 1)
+        for j in range(len(cuts[1]) - 1)
+        for i in range(len(cuts[0]) - 1)
+    ]
+    return bricks, tuple(len(c) - 1 for c in cuts)
+
+
+def max_bricks_per_ray(counts) -> int:
+    """The most bricks one straight ray can cross: ``1 + Σ (n_a − 1)``."""
+    return 1 + sum(n - 1 for n in counts)
+
+
+def visibility_order(bricks, counts, cuts_world, camera) -> list[Brick]:
+    """``bricks`` front to back for every ray of ``camera``; ``cuts_world[a]`` are the world
+    coordinates of the slab boundaries along axis ``a``."""
+    if camera.view_height is not None:  # orthographic: parallel rays
+        d = np.asarray(camera.target, float) - np.asarray(camera.eye, float)
+        sign = np.sign(d)
+        return sorted(bricks, key=lambda b: sum(sign[a] * b.index[a] for a in range(3)))
+    eye = np.asarray(camera.eye, float)
+    # The eye's slab per axis: −1 below the first boundary, n above the last.
+    slab = [int(np.searchsorted(cuts_world[a][1:-1], eye[a], side="right")) for a in range(3)]
+    for a in range(3):
+        if eye[a] < cuts_world[a][0]:
+            slab[a] = -1
+        elif eye[a] > cuts_world[a][-1]:
+            slab[a] = counts[a]
+    return sorted(bricks, key=lambda b: sum(abs(b.index[a] - slab[a]) for a in range(3)))
+
+
+def composite_over(acc: np.ndarray, piece) -> None:
+    """``acc ← acc over piece``: front-to-back premultiplied compositing, in place, of a brick's
+    ``(y0, x0, rgba)`` into its footprint."""
+    y0, x0, rgba = piece
+    view = acc[y0 : y0 + rgba.shape[0], x0 : x0 + rgba.shape[1]]
+    view += (1.0 - view[..., 3:4]) * rgba
+
+
+def footprint(camera, lo, hi, margin=2):
+    """The pixel rectangle ``(y0, y1, x0, x1)`` (half-open) holding every pixel whose ray can meet
+    the world box ``[lo, hi]``: its corners projected through the camera's own pixel rays (a
+    box straddling the eye's plane gets the whole frame), widened by ``margin`` pixels for
+    rounding. Rays outside it miss the box, so they are not traced at all."""
+    w, h = camera.width, camera.height
+    full = (0, h, 0, w)
+    if w < 2 or h < 2:
+        return full
+    (o00, d00), (o10, d10), (o01, d01) = camera.ray(0, 0), camera.ray(w - 1, 0), camera.ray(0, h - 1)
+    o00, d00, o10, d10, o01, d01 = (np.asarray(v, float) for v in (o00, d00, o10, d10, o01, d01))
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], float)
+    if camera.view_height is not None:  # parallel rays: origins move across the image plane
+        fwd = d00 / np.linalg.norm(d00)
+        ax, ay = (o10 - o00) / (w - 1), (o01 - o00) / (h - 1)
+        rel = corners - o00
+    else:  # pinhole: directions scaled to unit depth move across the plane at depth 1
+        fwd = (np.asarray(camera.target, float) - o00) / np.linalg.norm(np.asarray(camera.target, float) - o00)
+        p00, p10, p01 = (d / np.dot(d, fwd) for d in (d00, d10, d01))
+        ax, ay = (p10 - p00) / (w - 1), (p01 - p00) / (h - 1)
+        depth = (corners - o00) @ fwd
+        if depth.min() <= 1e-9 * max(1.0, np.abs(depth).max()):
+            return full
+        rel = (corners - o00) / depth[:, None] - p00
+    xs = rel @ ax / np.dot(ax, ax)
+    ys = rel @ ay / np.dot(ay, ay)
+    x0, x1 = math.floor(xs.min()) - margin, math.ceil(xs.max()) + margin + 1
+    y0, y1 = math.floor(ys.min()) - margin, math.ceil(ys.max()) + margin + 1
+    return (max(0, y0), min(h, max(0, y1)), max(0, x0), min(w, max(0, x1)))
+
+
+def render_brick(block, brick: Brick, dims, spacing, origin, tf, camera, tolerance, options):
+    """The premultiplied RGBA float64 of every pixel's ray inside ``brick``, whose vertices
+    ``block`` holds (numpy (z, y, x)); ``dims`` the whole volume's vertices (x, y, z). Returns
+    ``(y0, x0, rgba)``: the brick's screen footprint (:func:`footprint`) and its pixels."""
+    spacing = np.asarray(spacing, float)
+    origin = np.asarray(origin, float)
+    lo = origin + np.asarray(brick.lo, float) * spacing
+    hi = origin + np.asarray(brick.hi, float) * spacing
+    y0, y1, x0, x1 = footprint(camera, lo, hi)
+    out = np.zeros((max(0, y1 - y0), max(0, x1 - x0), 4))
+    if out.size == 0:
+        return y0, x0, out
+    vol = rs.Volume(np.ascontiguousarray(block), spacing=tuple(spacing), origin=tuple(lo), **options.pop("volume", {}))
+    o, d = _camera_rays(camera)
+    o = o[y0:y1, x0:x1].reshape(-1, 3)
+    d = d[y0:y1, x0:x1].reshape(-1, 3)
+    keep = np.ones(len(o), bool)
+    # A ray lying in a face this brick shares with the next brick belongs to that next brick.
+    for a in range(3):
+        if brick.hi[a] < dims[a] - 1:
+            keep &= ~((d[:, a] == 0) & (o[:, a] == hi[a]))
+    # Rays in 16×16 tiles, as `render` orders an image's: the core takes a list in runs of 256,
+    # and neighbouring rays meet the same cells while their corners are in cache (1.4× faster
+    # than rows on a 513³ volume).
+    tiles = _tile_order(y1 - y0, x1 - x0)
+    sel = tiles[keep[tiles]]
+    flat = out.reshape(-1, 4)
+    if len(sel):
+        flat[sel] = rs.integrate_rays(vol, tf, o[sel], d[sel], tolerance=tolerance, **options)
+    return y0, x0, out
+
+
+_RAYS: dict = {}
+
+
+def _camera_rays(camera):
+    """``camera.rays()``, kept for the last camera: a process renders many bricks of one frame."""
+    key = (
+        tuple(camera.eye),
+        tuple(camera.target),
+        tuple(camera.up),
+        camera.fov_y,
+        camera.view_height,
+        camera.width,
+        camera.height,
+    )
+    if key not in _RAYS:
+        _RAYS.clear()
+        _RAYS[key] = camera.rays()
+    return _RAYS[key]
+
+
+def _tile_order(h, w, t=16):
+    """The pixel indices of an ``h × w`` image, 16×16 tile after tile, row-major inside each."""
+    idx = np.full((-(-h // t) * t, -(-w // t) * t), -1)
+    idx[:h, :w] = np.arange(h * w).reshape(h, w)
+    order = idx.reshape(idx.shape[0] // t, t, idx.shape[1] // t, t).transpose(0, 2, 1, 3).ravel()
+    return order[order >= 0]
+
+
+def _open_source(source, level):
+    """A sliceable (z, y, x) array and its metadata spacing/origin (or None) for ``source``."""
+    if isinstance(source, (str, os.PathLike)):
+        import zarr
+
+        path = pathlib.Path(source)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such Zarr store")
+        try:
+            node = zarr.open(str(path), mode="r")
+        except Exception as e:
+            raise ValueError(f"{path}: not a readable Zarr store ({e})") from None
+        if isinstance(node, zarr.Group):
+            return _ome_level(node, level, path)
+        if level:
+            raise ValueError(f"{path}: level {level}: a plain Zarr array has only level 0")
+        return node, None, None
+    return source, None, None
+
+
+def _missing_chunks(arr, slices) -> list[str]:
+    """The keys of the chunks of Zarr array ``arr`` under ``slices`` that the store lacks (Zarr
+    reads them as the fill value, which would render as data that is not there)."""
+    meta = getattr(arr, "metadata", None)
+    if meta is None or not hasattr(meta, "encode_chunk_key"):
+        return []
+    from zarr.core.sync import sync
+
+    store, prefix = arr.store_path.store, arr.store_path.path
+    ranges = [range(sl.start // c, (sl.stop - 1) // c + 1) for sl, c in zip(slices, arr.chunks)]
+    missing = []
+    for coords in itertools.product(*ranges):
+        key = meta.encode_chunk_key(coords)
+        if not sync(store.exists(f"{prefix}/{key}" if prefix else key)):
+            missing.append(key)
+    return missing
+
+
+def read_block(arr, b: Brick, where: str = "source", missing_chunks: str = "error") -> np.ndarray:
+    """Brick ``b``'s vertices from ``arr`` (numpy, memmap, Zarr or dask), as a numpy array. A
+    chunk the store lacks is an error naming it (``missing_chunks="fill"``: read the fill value,
+    for stores that leave out empty chunks on purpose); a chunk that does not decode is an error
+    naming the brick."""
+    slices = b.vertex_slices()
+    if missing_chunks != "fill":
+        lost = _missing_chunks(arr, slices)
+        if lost:
+            more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
+            raise OSError(
+                f"{where}: chunk {', '.join(lost[:3])}{more} missing (brick {b.index}, vertices "
+                f"x {b.lo[0]}..{b.hi[0]}, y {b.lo[1]}..{b.hi[1]}, z {b.lo[2]}..{b.hi[2]}); "
+                'pass missing_chunks="fill" if the store leaves out empty chunks'
+            )
+    try:
+        block = arr[slices]
+        return np.asarray(block.compute() if hasattr(block, "compute") else block)
+    except Exception as e:
+        raise OSError(
+            f"{where}: reading brick {b.index} (vertices x {b.lo[0]}..{b.hi[0]}, y {b.lo[1]}..{b.hi[1]}, z {b.lo[2]}..{b.hi[2]}): {e}"
+        ) from e
+
+
+def _ome_level(group, level, path):
+    """The array of pyramid ``level`` of an OME-Zarr image and its scale/translation (x, y, z)."""
+    attrs = dict(group.attrs)
+    ms = attrs.get("multiscales") or attrs.get("ome", {}).get("multiscales")
+    if not ms:
+        raise ValueError(f"{path}: a Zarr group without OME 'multiscales' metadata; name the array inside it")
+    datasets = ms[0]["datasets"]
+    if not 0 <= level < len(datasets):
+        raise ValueError(f"{path}: level {level}: the image has levels 0..{len(datasets) - 1}")
+    ds = datasets[level]
+    scale = translation = None
+    for t in ds.get("coordinateTransformations", []):
+        if t.get("type") == "scale":
+            scale = t["scale"][-3:][::-1]
+        elif t.get("type") == "translation":
+            translation = t["translation"][-3:][::-1]
+    arr = group[ds["path"]]
+    if arr.ndim != 3:
+        raise ValueError(
+            f"{path}: level {level} has {arr.ndim} dimensions; bricked rendering reads 3-D (z, y, x) images"
+        )
+    return arr, scale, translation
+
+
+def render(
+    source,
+    tf,
+    camera,
+    *,
+    client=None,
+    brick=None,
+    level=0,
+    spacing=None,
+    origin=None,
+    nan_value=None,
+    tolerance=1e-3,
+    method="split",
+    missing_chunks="error",
+    progress=None,
+    **options,
+) -> np.ndarray:
+    """Renders ``source`` brick by brick and returns what :func:`raysplit.render` returns for the
+    whole volume (float32 (height, width, 4) premultiplied), within ``tolerance`` of the exact
+    integral.
+
+    ``source``: a numpy array or memmap (z, y, x), a Zarr array, the path of a Zarr array or of an
+    OME-Zarr image (``level`` picks the pyramid level; spacing and origin come from its scale and
+    translation), or a dask array. ``brick``: (nz, ny, nx) cells per brick; None takes the
+    store's chunks (a numpy array: 128³). ``client``: a ``dask.distributed.Client`` (any
+    cluster): each brick is a task that reads only its own vertices from the store; None renders
+    the bricks in this process, one after the other, each on every core. ``missing_chunks``:
+    "error" (default) or "fill" (see :func:`read_block`). ``progress``: a callable
+    ``(done, total)`` called as bricks are composited. Other keywords are those of
+    :func:`raysplit.render` (``method`` "split" or "reference").
+    """
+    if method not in BRICKABLE:
+        raise ValueError(
+            f"method {method!r}: bricked rendering integrates {' or '.join(BRICKABLE)} (exact at brick faces)"
+        )
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, (int, float))
+        or not (math.isfinite(tolerance) and tolerance > 0)
+    ):
+        raise ValueError(f"tolerance {tolerance!r}: expected a number > 0")
+    if options.get("backend", "cpu") != "cpu":
+        raise ValueError("bricked rendering runs on the CPU backend")
+    if missing_chunks not in ("error", "fill"):
+        raise ValueError(f"missing_chunks {missing_chunks!r}: expected 'error' or 'fill'")
+    arr, meta_spacing, meta_origin = _open_source(source, level)
+    shape = tuple(int(n) for n in getattr(arr, "shape", ()))
+    if len(shape) != 3:
+        raise ValueError(f"source has shape {shape}: expected a 3-D (z, y, x) volume")
+    spacing = _triple("spacing", spacing if spacing is not None else meta_spacing or (1.0, 1.0, 1.0), positive=True)
+    origin = _triple("origin", origin if origin is not None else meta_origin or (0.0, 0.0, 0.0))
+    if brick is None:
+        brick = default_brick(arr)
+    bricks, counts = plan_bricks(shape, brick)
+    dims = (shape[2], shape[1], shape[0])
+    cuts = [sorted({b.lo[a] for b in bricks} | {b.hi[a] for b in bricks}) for a in range(3)]
+    cuts_world = [[origin[a] + c * spacing[a] for c in cuts[a]] for a in range(3)]
+    order = visibility_order(bricks, counts, cuts_world, camera)
+    eps_brick = tolerance / max_bricks_per_ray(counts)
+    opts = dict(options, method=method)
+    if nan_value is not None:
+        opts["volume"] = {"nan_value": nan_value}
+    where = str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
+    acc = np.zeros((camera.height, camera.width, 4))
+    total = len(order)
+
+    if isinstance(source, (str, os.PathLike)) or _is_dask(arr):
+        return _render_graph(
+            source,
+            arr,
+            level,
+            brick,
+            bricks,
+            order,
+            dims,
+            spacing,
+            origin,
+            tf,
+            camera,
+            eps_brick,
+            opts,
+            where,
+            missing_chunks,
+            client,
+            progress,
+            acc,
+        )
+    if client is None:
+        for done, b in enumerate(order, 1):
+            block = read_block(arr, b, where, missing_chunks)
+            composite_over(acc, render_brick(block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts)))
+            if progress:
+                progress(done, total)
+        return acc.astype(np.float32)
+
+    from dask.base import tokenize
+
+    token = tokenize(
+        where, shape, brick, spacing, origin, tolerance, sorted(opts.items(), key=str), camera.eye, camera.target
+    )
+    futures = []
+    try:
+        for b in order:
+            key = f"raysplit-brick-{b.index[0]}-{b.index[1]}-{b.index[2]}-{token}"
+            if isinstance(source, (str, os.PathLike)):
+                args = (str(source), level, b, dims, spacing, origin, tf, camera, eps_brick, opts, missing_chunks)
+                futures.append(client.submit(_task_from_store, *args, key=key))
+            else:
+                block = read_block(arr, b, where, missing_chunks)
+                args = (block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts))
+                futures.append(client.submit(render_brick, *args, key=key))
+        for done, fut in enumerate(futures, 1):  # in visibility order, each as soon as it is ready
+            composite_over(acc, fut.result())
+            fut.release()
+            if progress:
+                progress(done, total)
+    except Exception as e:
+        if type(e).__name__ in _CLUSTER_GONE:
+            raise RuntimeError(
+                f"the Dask cluster could not finish the render ({type(e).__name__}: {e}); no image was made"
+            ) from e
+        raise
+    finally:
+        for fut in futures:
+            fut.release()
+    return acc.astype(np.float32)
+
+
+def _is_dask(arr) -> bool:
+    return type(arr).__module__.startswith("dask.")
+
+
+def _read_chunk(path, level, idx):
+    """A task: chunk ``idx`` of the store's array (Zarr reads a chunk whole)."""
+    arr, _, _ = _open_source(path, level)
+    sl = tuple(slice(i * c, min((i + 1) * c, n)) for i, c, n in zip(idx, arr.chunks, arr.shape))
+    try:
+        return np.asarray(arr[sl])
+    except Exception as e:
+        key = arr.metadata.encode_chunk_key(idx) if hasattr(arr.metadata, "encode_chunk_key") else str(idx)
+        raise OSError(f"{path}: chunk {key} does not decode ({type(e).__name__}: {e})") from e
+
+
+def _store_keys(arr) -> set[str] | None:
+    """Every key below a Zarr array's path in its store (None where the store cannot list)."""
+    from zarr.core.sync import sync
+
+    store, prefix = arr.store_path.store, arr.store_path.path
+
+    async def collect():
+        return {k async for k in store.list_prefix(f"{prefix}/" if prefix else "")}
+
+    try:
+        keys = sync(collect())
+    except Exception:
+        return None
+    return {k[len(prefix) + 1 :] if prefix else k for k in keys}
+
+
+def _check_chunks(arr, where):
+    """Every chunk of a Zarr array is in its store, or an error names the first missing ones."""
+    meta = getattr(arr, "metadata", None)
+    keys = _store_keys(arr) if meta is not None and hasattr(meta, "encode_chunk_key") else None
+    if keys is None:
+        return
+    counts = [-(-n // c) for n, c in zip(arr.shape, arr.chunks)]
+    lost = [meta.encode_chunk_key(idx) for idx in np.ndindex(*counts) if meta.encode_chunk_key(idx) not in keys]
+    if lost:
+        more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
+        raise OSError(
+            f"{where}: chunk {', '.join(lost[:3])}{more} missing; "
+            'pass missing_chunks="fill" if the store leaves out empty chunks'
+        )
+
+
+def _render_graph(
+    source,
+    arr,
+    level,
+    brick,
+    bricks,
+    order,
+    dims,
+    spacing,
+    origin,
+    tf,
+    camera,
+    eps,
+    opts,
+    where,
+    missing_chunks,
+    client,
+    progress,
+    acc,
+):
+    """Stores and dask arrays: one dask graph in which each chunk is read once, and each brick
+    gets its ghost layer as thin slices of its neighbours' chunks (``dask.array.overlap``),
+    instead of every brick decoding up to eight whole chunks for one vertex layer."""
+    import dask
+    import dask.array as da
+
+    if _is_dask(arr):
+        x = arr
+    else:
+        if missing_chunks != "fill":
+            _check_chunks(arr, where)
+        counts = [-(-n // c) for n, c in zip(arr.shape, arr.chunks)]
+        blocks = np.empty(counts, dtype=object)
+        for idx in np.ndindex(*counts):
+            shape = tuple(min(c, n - i * c) for i, c, n in zip(idx, arr.chunks, arr.shape))
+            read = dask.delayed(_read_chunk, pure=True)(
+                str(source), level, idx, dask_key_name=("raysplit-chunk", where, level, *idx)
+            )
+            blocks[idx] = da.from_delayed(read, shape=shape, dtype=arr.dtype)
+        x = da.block(blocks.tolist())
+    if tuple(c[0] for c in x.chunks) != tuple(brick) or any(len(set(c[:-1])) > 1 for c in x.chunks):
+        x = x.rechunk(tuple(brick))
+    ghost = da.overlap.overlap(x, depth={0: (0, 1), 1: (0, 1), 2: (0, 1)}, boundary="none")
+    pieces = ghost.to_delayed()
+    by_index = {b.index: b for b in bricks}
+    token = dask.base.tokenize(
+        where,
+        level,
+        brick,
+        spacing,
+        origin,
+        eps,
+        sorted(opts.items(), key=str),
+        camera.eye,
+        camera.target,
+        camera.width,
+        camera.height,
+    )
+    tasks = []
+    for b in order:
+        i, j, k = b.index
+        blk = pieces[k, j, i]
+        name = f"raysplit-brick-{i}-{j}-{k}-{token}"
+        tasks.append(
+            dask.delayed(render_brick, pure=True)(
+                blk, by_index[b.index], dims, spacing, origin, tf, camera, eps, dict(opts), dask_key_name=name
+            )
+        )
+    total = len(tasks)
+    if client is None:
+        from dask.callbacks import Callback
+
+        done = [0]
+
+        class Bricks(Callback):
+            def _posttask(self, key, result, dsk, state, worker_id):
+                if isinstance(key, str) and key.startswith("raysplit-brick-"):
+                    done[0] += 1
+                    if progress:
+                        progress(done[0], total)
+
+        with Bricks():
+            results = dask.compute(*tasks, scheduler="synchronous")
+        for piece in results:
+            composite_over(acc, piece)
+        return acc.astype(np.float32)
+    futures = []
+    try:
+        futures = client.compute(tasks)
+        for n, fut in enumerate(futures, 1):  # in visibility order, each as soon as it is ready
+            composite_over(acc, fut.result())
+            fut.release()
+            if progress:
+                progress(n, total)
+    except Exception as e:
+        if type(e).__name__ in _CLUSTER_GONE:
+            raise RuntimeError(
+                f"the Dask cluster could not finish the render ({type(e).__name__}: {e}); no image was made"
+            ) from e
+        raise
+    finally:
+        for fut in futures:
+            fut.release()
+    return acc.astype(np.float32)
+
+
+def _triple(field, v, positive=False):
+    try:
+        t = tuple(float(x) for x in v)
+    except (TypeError, ValueError):
+        t = ()
+    if len(t) != 3 or not all(math.isfinite(x) and (x > 0 or not positive) for x in t):
+        raise ValueError(f"{field} {v!r}: expected three finite numbers{' > 0' if positive else ''} (x, y, z)")
+    return t
+
+
+def default_brick(arr) -> tuple[int, int, int]:
+    """The store's chunks as bricks (as many cells as a chunk has vertices); 128³ without chunks."""
+    chunks = getattr(arr, "chunks", None)
+    if chunks and all(isinstance(c, int) for c in chunks):
+        sizes = chunks
+    elif chunks:  # dask: per axis, the tuple of its chunk sizes
+        sizes = [c[0] for c in chunks]
+    else:
+        return (128, 128, 128)
+    return tuple(max(1, int(c)) for c in sizes)
+
+
+def _task_from_store(path, level, b, dims, spacing, origin, tf, camera, eps, opts, missing_chunks):
+    """A worker's task: read one brick's vertices from the store and render it."""
+    arr, _, _ = _open_source(path, level)
+    block = read_block(arr, b, path, missing_chunks)
+    return render_brick(block, b, dims, spacing, origin, tf, camera, eps, dict(opts))
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenes, stores and the command line
+
+
+def _store_geometry(arr, meta_spacing, meta_origin, spec):
+    shape = tuple(int(n) for n in arr.shape)
+    spacing = _triple("spacing", spec.get("spacing") or meta_spacing or (1.0, 1.0, 1.0), positive=True)
+    origin = _triple("origin", spec.get("origin") or meta_origin or (0.0, 0.0, 0.0))
+    return shape, spacing, origin
+
+
+def _proxy(arr, shape, spacing, origin, side=64):
+    """A small volume spanning the same box (so a fitted camera frames the same view) whose
+    values are a strided sample of the store's (what the automatic TF's histogram reads)."""
+    step = [max(1, -(-(n - 1) // (side - 1))) for n in shape]
+    sample = np.asarray(arr[:: step[0], :: step[1], :: step[2]], dtype=np.float64)
+    nz, ny, nx = sample.shape
+    span = [(shape[2] - 1) * spacing[0], (shape[1] - 1) * spacing[1], (shape[0] - 1) * spacing[2]]
+    sp = [span[0] / max(nx - 1, 1), span[1] / max(ny - 1, 1), span[2] / max(nz - 1, 1)]
+    return sample, sp
+
+
+def load_scene(path, *, size=None):
+    """A scene whose volume may be a Zarr store: returns ``(source, tf, camera, options, info)``
+    where ``source`` is the store's path (or an in-memory volume's array), ``options`` the
+    ``render`` keywords and ``info`` a dict of ``level``, ``spacing``, ``origin``, ``nan_value``,
+    ``background``. A scene with an ``"auto"`` TF takes it from a strided sample of the store."""
+    import json
+    import tempfile
+
+    path = pathlib.Path(path)
+    try:
+        scene = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable JSON scene ({e})") from None
+    spec = scene.get("volume") if isinstance(scene, dict) else None
+    if not isinstance(spec, dict) or spec.get("type") != "zarr":
+        vol, tf, cam, opts = rs.load_scene(path, size=size)
+        info = {
+            "level": 0,
+            "spacing": vol.spacing,
+            "origin": vol.origin,
+            "nan_value": None,
+            "background": _background(scene),
+        }
+        return vol.data, tf, cam, opts, info
+    unknown = set(spec) - {"type", "path", "level", "spacing", "origin", "nan_value"}
+    if unknown:
+        raise ValueError(f"{path}: volume: unknown key {sorted(unknown)[0]!r} for a Zarr volume")
+    store = (path.parent / spec.get("path", "")).resolve()
+    level = spec.get("level", 0)
+    if isinstance(level, bool) or not isinstance(level, int) or level < 0:
+        raise ValueError(f"{path}: volume.level {level!r}: expected a whole number ≥ 0")
+    arr, meta_spacing, meta_origin = _open_source(store, level)
+    shape, spacing, origin = _store_geometry(arr, meta_spacing, meta_origin, spec)
+    sample, sp = _proxy(arr, shape, spacing, origin)
+    proxy_scene = dict(scene)
+    with tempfile.TemporaryDirectory() as tmp:
+        np.save(pathlib.Path(tmp) / "proxy.npy", sample)
+        proxy_scene["volume"] = {
+            "type": "file",
+            "path": str(pathlib.Path(tmp) / "proxy.npy"),
+            "spacing": sp,
+            "origin": list(origin),
+        }
+        if spec.get("nan_value") is not None:
+            proxy_scene["volume"]["nan_value"] = spec["nan_value"]
+        (pathlib.Path(tmp) / "scene.json").write_text(json.dumps(proxy_scene))
+        _vol, tf, cam, opts = rs.load_scene(pathlib.Path(tmp) / "scene.json", size=size)
+    info = {
+        "level": level,
+        "spacing": spacing,
+        "origin": origin,
+        "nan_value": spec.get("nan_value"),
+        "background": _background(scene),
+    }
+    return str(store), tf, cam, opts, info
+
+
+def _background(scene):
+    bg = (scene.get("render") or {}).get("background") if isinstance(scene, dict) else None
+    return tuple(bg) if bg else (0.0, 0.0, 0.0)
+
+
+def value_range(source, level=0, brick=None) -> tuple[float, float, int]:
+    """The value range over the voxels that are not NaN, and how many are NaN, read brick by
+    brick (so no more than one brick is in memory)."""
+    arr, _, _ = _open_source(source, level)
+    lo, hi, nan = math.inf, -math.inf, 0
+    bricks, _ = plan_bricks(arr.shape, brick or default_brick(arr))
+    for b in bricks:
+        block = read_block(arr, b, str(source), "error")
+        finite = block[~np.isnan(block)] if block.dtype.kind == "f" else block
+        nan += block.size - finite.size
+        if finite.size:
+            lo, hi = min(lo, float(finite.min())), max(hi, float(finite.max()))
+    return lo, hi, nan
+
+
+def convert(volume, out, *, chunks=128, levels=1, series=None):
+    """Writes ``volume`` (a :class:`raysplit.Volume`, or the path of any file or DICOM folder
+    :meth:`raysplit.Volume.load` reads) as an OME-Zarr image at ``out``: ``levels`` pyramid
+    levels, each taking every second vertex of the one before (vertex-centred, so the first
+    vertex stays in place), ``chunks`` vertices per chunk side, every chunk written (so a
+    missing one is an error, not a hole). Returns the number of levels written."""
+    import zarr
+
+    if isinstance(chunks, bool) or not isinstance(chunks, int) or chunks < 2:
+        raise ValueError(f"chunks {chunks!r}: expected a whole number ≥ 2")
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 1:
+        raise ValueError(f"levels {levels!r}: expected a whole number ≥ 1")
+    if isinstance(volume, rs.Volume):
+        vol = volume
+    else:
+        vol = rs.Volume.load(str(volume), series=series) if series else rs.Volume.load(str(volume))
+    data = vol.data
+    root = zarr.open_group(str(out), mode="w")
+    datasets = []
+    sx, sy, sz = vol.spacing
+    ox, oy, oz = vol.origin
+    for lv in range(levels):
+        if min(data.shape) < 2:
+            break
+        a = root.create_array(
+            str(lv),
+            shape=data.shape,
+            chunks=(min(chunks, data.shape[0]), min(chunks, data.shape[1]), min(chunks, data.shape[2])),
+            dtype=data.dtype,
+            config={"write_empty_chunks": True},
+        )
+        a[:] = data
+        f = 2**lv
+        datasets.append(
+            {
+                "path": str(lv),
+                "coordinateTransformations": [
+                    {"type": "scale", "scale": [sz * f, sy * f, sx * f]},
+                    {"type": "translation", "translation": [oz, oy, ox]},
+                ],
+            }
+        )
+        data = data[::2, ::2, ::2]
+    axes = [{"name": n, "type": "space"} for n in ("z", "y", "x")]
+    root.attrs["ome"] = {
+        "version": "0.5",
+        "multiscales": [{"axes": axes, "datasets": datasets, "name": pathlib.Path(str(volume)).name}],
+    }
+    return len(datasets)
+
+
+class _Bar:
+    def __init__(self, enabled):
+        self.enabled, self.start = enabled, __import__("time").perf_counter()
+
+    def __call__(self, done, total):
+        if self.enabled:
+            el = __import__("time").perf_counter() - self.start
+            end = "\n" if done == total else ""
+            print(
+                f"\rbricks {done}/{total} ({100 * done // total} %) {el:6.1f} s", end=end, file=sys.stderr, flush=True
+            )
+
+
+def main(argv=None) -> int:
+    """``raysplit-dask``: render a scene whose volume is a Zarr store on a Dask cluster, convert
+    a volume file to OME-Zarr, or describe a store."""
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="raysplit-dask",
+        description="Bricked rendering on Dask: render a scene whose volume is a Zarr store, convert a volume file "
+        "to OME-Zarr, or describe a store.",
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render a scene (its volume a Zarr store or any file) brick by brick")
+    r.add_argument("scene")
+    r.add_argument("-o", "--output", default="raysplit.png", help=".png (8-bit sRGB) or .npy (float32)")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    g.add_argument("--workers", type=int, help="start a local cluster of N worker processes")
+    r.add_argument("--brick", help="cells per brick, nz,ny,nx or one number (default: the store's chunks)")
+    r.add_argument("--size", help="image size WxH, overriding the scene's")
+    r.add_argument("--tolerance", type=float, help="the error bound ε, overriding the scene's")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress")
+    c = sub.add_parser("convert", help="write a volume file as an OME-Zarr image")
+    c.add_argument("input")
+    c.add_argument("output")
+    c.add_argument("--chunks", type=int, default=128, help="vertices per chunk side (default 128)")
+    c.add_argument("--levels", type=int, default=1, help="pyramid levels (default 1)")
+    c.add_argument("--series", help="the DICOM series of a folder holding several")
+    i = sub.add_parser("info", help="shape, chunks, levels, spacing and value range of a Zarr store")
+    i.add_argument("store")
+    i.add_argument("--level", type=int, default=0)
+    a = ap.parse_args(argv)
+    try:
+        if a.command == "render":
+            return _cli_render(a)
+        if a.command == "convert":
+            n = convert(a.input, a.output, chunks=a.chunks, levels=a.levels, series=a.series)
+            print(f"{a.input} → {a.output} ({n} level{'s' if n > 1 else ''})", file=sys.stderr)
+            return 0
+        arr, sp, org = _open_source(a.store, a.level)
+        lo, hi, nan = value_range(a.store, a.level)
+        print(f"shape (z, y, x): {tuple(arr.shape)}\ndtype: {arr.dtype}\nchunks: {tuple(arr.chunks)}")
+        print(f"spacing (x, y, z): {sp or '(none: 1, 1, 1)'}\norigin (x, y, z): {org or '(none: 0, 0, 0)'}")
+        print(f"value range: {lo:g} .. {hi:g}" + (f" ({nan} NaN voxels)" if nan else ""))
+        return 0
+    except (OSError, ValueError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def _cli_render(a) -> int:
+    size = None
+    if a.size:
+        try:
+            w, h = (int(x) for x in a.size.lower().split("x"))
+        except ValueError:
+            raise ValueError(f"--size {a.size!r}: expected WxH, e.g. 512x512") from None
+        size = (w, h)
+    brick = None
+    if a.brick:
+        try:
+            parts = [int(x) for x in a.brick.split(",")]
+        except ValueError:
+            raise ValueError(f"--brick {a.brick!r}: expected nz,ny,nx or one number") from None
+        brick = tuple(parts * 3 if len(parts) == 1 else parts)
+    source, tf, cam, opts, info = load_scene(a.scene, size=size)
+    if a.tolerance is not None:
+        opts["tolerance"] = a.tolerance
+    kw = {
+        k: v
+        for k, v in opts.items()
+        if k in ("tolerance", "method", "quadrature", "samples", "precision", "emission", "shading", "threads")
+    }
+    client = cluster = None
+    try:
+        if a.scheduler or a.workers:
+            from dask.distributed import Client, LocalCluster
+
+            if a.scheduler:
+                client = Client(a.scheduler, timeout="30s")
+            else:
+                if a.workers < 1:
+                    raise ValueError(f"--workers {a.workers}: expected at least 1")
+                cluster = LocalCluster(
+                    n_workers=a.workers,
+                    threads_per_worker=max(1, (os.cpu_count() or 1) // a.workers),
+                    host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0",
+                )
+                client = Client(cluster)
+        img = render(
+            source,
+            tf,
+            cam,
+            client=client,
+            brick=brick,
+            level=info["level"],
+            spacing=info["spacing"],
+            origin=info["origin"],
+            nan_value=info["nan_value"],
+            progress=_Bar(not a.quiet),
+            **kw,
+        )
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    rs.save_image(a.output, img, background=info["background"])
+    print(f"{a.scene} → {a.output} ({cam.width}×{cam.height})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
