@@ -59,6 +59,8 @@ class Brick:
     index: tuple[int, int, int]
     lo: tuple[int, int, int]
     hi: tuple[int, int, int]
+    #: The next brick's ``hi`` per axis (its own ``hi`` where it is the last).
+    next_hi: tuple[int, int, int] = (0, 0, 0)
 
     def vertex_slices(self) -> tuple[slice, slice, slice]:
         """The numpy (z, y, x) slices of the brick's vertices, ghost layer included."""
@@ -82,8 +84,17 @@ def plan_bricks(shape, brick) -> tuple[list[Brick], tuple[int, int, int]]:
         raise ValueError(f"brick {brick!r}: every side needs at least one cell")
     cells = (shape[2] - 1, shape[1] - 1, shape[0] - 1)
     cuts = [_cuts(c, b) for c, b in zip(cells, (bx, by, bz))]
+
+    def nxt(c, i):
+        return c[min(i + 2, len(c) - 1)]
+
     bricks = [
-        Brick((i, j, k), (cuts[0][i], cuts[1][j], cuts[2][k]), (cuts[0][i + 1], cuts[1][j + 1], cuts[2][k + 1]))
+        Brick(
+            (i, j, k),
+            (cuts[0][i], cuts[1][j], cuts[2][k]),
+            (cuts[0][i + 1], cuts[1][j + 1], cuts[2][k + 1]),
+            (nxt(cuts[0], i), nxt(cuts[1], j), nxt(cuts[2], k)),
+        )
         for k in range(len(cuts[2]) - 1)
         for j in range(len(cuts[1]) - 1)
         for i in range(len(cuts[0]) - 1)
@@ -170,10 +181,16 @@ def render_brick(block, brick: Brick, dims, spacing, origin, tf, camera, toleran
     o = o[y0:y1, x0:x1].reshape(-1, 3)
     d = d[y0:y1, x0:x1].reshape(-1, 3)
     keep = np.ones(len(o), bool)
-    # A ray lying in a face this brick shares with the next brick belongs to that next brick.
+    # A ray lying in a face this brick shares with the next brick belongs to that next brick:
+    # every ray the next brick's box takes (its low face closed, and a ray within rounding of it
+    # put on it, as the core's `face_snap` does: the same f64 operations here) is dropped here.
+    eps64 = np.finfo(np.float64).eps
     for a in range(3):
         if brick.hi[a] < dims[a] - 1:
-            keep &= ~((d[:, a] == 0) & (o[:, a] == hi[a]))
+            x = o[:, a]
+            g = (x - hi[a]) / spacing[a]
+            tol = 16.0 * eps64 * ((np.abs(x) + abs(hi[a])) / spacing[a] + (brick.next_hi[a] - brick.hi[a]))
+            keep &= ~((d[:, a] == 0) & ((g >= 0) | (np.abs(g) <= tol)))
     # Rays in 16×16 tiles, as `render` orders an image's: the core takes a list in runs of 256,
     # and neighbouring rays meet the same cells while their corners are in cache (1.4× faster
     # than rows on a 513³ volume).

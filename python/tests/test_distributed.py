@@ -62,7 +62,7 @@ def test_rays_in_a_shared_face_are_counted_once():
     # face x = 4 the two brick columns share: such a ray lies in both closed boxes.
     data = np.random.default_rng(1).random((9, 9, 9))
     vol = rs.Volume(data)
-    tf = rs.TransferFunction(density=[0, 1], absorption=[2, 2], color=[[1, 0.5, 0.2]] * 2)
+    tf = rs.TransferFunction(density=[0, 1], absorption=[0.2, 0.2], color=[[1, 0.5, 0.2]] * 2)
     cam = rs.Camera.orthographic(
         eye=(4.5, -10, 4.5), target=(4.5, 0, 4.5), up=(0, 0, 1), view_height=8, width=8, height=8
     )
@@ -70,6 +70,14 @@ def test_rays_in_a_shared_face_are_counted_once():
     ref = rs.render(vol, tf, cam, method="reference")
     img = dist.render(data, tf, cam, brick=(4, 4, 4), tolerance=1e-6)
     assert np.abs(img - ref).max() <= 1e-6 + 1e-7
+    # Rays a few ulps beside the shared face, which both bricks' boxes take as on their face.
+    for shift in (-3e-15, 3e-15, -1e-13):
+        cam = rs.Camera.orthographic(
+            eye=(4.5 + shift, -10, 4.5), target=(4.5 + shift, 0, 4.5), up=(0, 0, 1), view_height=8, width=8, height=8
+        )
+        ref = rs.render(vol, tf, cam, method="reference")
+        img = dist.render(data, tf, cam, brick=(4, 4, 4), tolerance=1e-6)
+        assert np.abs(img - ref).max() <= 1e-6 + 1e-7, shift
 
 
 @pytest.mark.parametrize("kind", ["perspective", "orthographic", "inside"])
