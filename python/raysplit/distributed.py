@@ -705,6 +705,74 @@ def load_scene(path, *, size=None):
     return str(store), tf, cam, opts, info
 
 
+def bounds_volume(source, *, level=0, spacing=None, origin=None):
+    """A two-vertex volume spanning the box of ``source`` (a store, array or dask array), for
+    what needs only the box: ``rs.Camera.orbit(distributed.bounds_volume(store), ...)``."""
+    arr, meta_spacing, meta_origin = _open_source(source, level)
+    shape = tuple(int(n) for n in arr.shape)
+    if len(shape) != 3:
+        raise ValueError(f"source has shape {shape}: expected a 3-D (z, y, x) volume")
+    sp = _triple("spacing", spacing if spacing is not None else meta_spacing or (1.0, 1.0, 1.0), positive=True)
+    org = _triple("origin", origin if origin is not None else meta_origin or (0.0, 0.0, 0.0))
+    extent = ((shape[2] - 1) * sp[0], (shape[1] - 1) * sp[1], (shape[0] - 1) * sp[2])
+    return rs.Volume(np.zeros((2, 2, 2), np.uint8), spacing=extent, origin=org)
+
+
+def render_frames(
+    source,
+    frames,
+    out,
+    *,
+    pattern="frame_{:04d}.png",
+    mp4=None,
+    fps=24,
+    background=(0.0, 0.0, 0.0),
+    progress=None,
+    **options,
+) -> list[pathlib.Path]:
+    """Renders a batch of frames — an orbit, a TF sweep, a time series — each as
+    :func:`render` does, and writes them as PNGs into the folder ``out`` (``pattern`` names
+    them). ``frames``: an iterable of ``(tf, camera)`` pairs, or of ``(source, tf, camera)``
+    triples for a time series. ``mp4``: also write this video (needs the ``imageio`` and
+    ``imageio-ffmpeg`` packages; an error naming them otherwise). ``progress``: a callable
+    ``(done, total)`` per frame. Other keywords go to :func:`render` (``client``, ``brick``,
+    ``tolerance``, …). Returns the PNG paths."""
+    frames = list(frames)
+    if not frames:
+        raise ValueError("frames: expected at least one (tf, camera) pair")
+    writer = None
+    if mp4 is not None:
+        try:
+            import imageio.v2 as imageio
+        except ImportError:
+            raise ImportError(f"{mp4}: writing MP4 needs the imageio and imageio-ffmpeg packages") from None
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    try:
+        for i, frame in enumerate(frames):
+            if len(frame) == 2:
+                (tf, cam), src = frame, source
+            elif len(frame) == 3:
+                src, tf, cam = frame
+            else:
+                raise ValueError(f"frame {i}: expected (tf, camera) or (source, tf, camera)")
+            img = render(src, tf, cam, **options)
+            path = out / pattern.format(i)
+            rs.save_image(str(path), img, background=background)
+            paths.append(path)
+            if mp4 is not None:
+                if writer is None:
+                    writer = imageio.get_writer(str(mp4), fps=fps)
+                writer.append_data(rs.to_srgb8(img, background=background))
+            if progress:
+                progress(i + 1, len(frames))
+    finally:
+        if writer is not None:
+            writer.close()
+    return paths
+
+
 def _background(scene):
     bg = (scene.get("render") or {}).get("background") if isinstance(scene, dict) else None
     return tuple(bg) if bg else (0.0, 0.0, 0.0)

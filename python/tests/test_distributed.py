@@ -409,3 +409,22 @@ def test_a_store_three_times_the_workers_memory_renders(tmp_path):
     ref = rs.render(whole, tf, cam, method="reference")
     assert ref[..., 3].max() > 0.5
     assert np.abs(img - ref).max() <= 1e-3 + 1e-7
+
+
+def test_render_frames_writes_an_orbit_as_a_png_sequence(ml, store, tmp_path):
+    vol, tf = ml
+    box = dist.bounds_volume(store)
+    assert box.bounds == vol.bounds
+    cams = [rs.Camera.orbit(box, yaw=yaw, pitch=20, width=24, height=24) for yaw in (0, 120, 240)]
+    seen = []
+    paths = dist.render_frames(
+        store, [(tf, c) for c in cams], tmp_path / "orbit", progress=lambda d, t: seen.append((d, t))
+    )
+    assert [p.name for p in paths] == ["frame_0000.png", "frame_0001.png", "frame_0002.png"]
+    assert seen == [(1, 3), (2, 3), (3, 3)]
+    for p, cam in zip(paths, cams):
+        expected = tmp_path / "expected.png"
+        rs.save_image(str(expected), dist.render(store, tf, cam))
+        assert p.read_bytes() == expected.read_bytes()
+    with pytest.raises(ValueError, match="at least one"):
+        dist.render_frames(store, [], tmp_path / "none")
