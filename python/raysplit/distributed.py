@@ -250,22 +250,48 @@ def _open_source(source, level):
     return source, None, None
 
 
-def _missing_chunks(arr, slices) -> list[str]:
-    """The keys of the chunks of Zarr array ``arr`` under ``slices`` that the store lacks (Zarr
-    reads them as the fill value, which would render as data that is not there)."""
+def _missing_chunks(arr, slices=None) -> list[str]:
+    """The keys of the chunks of Zarr array ``arr`` (under ``slices``, else all) that its store
+    lacks: Zarr reads them as the fill value, which would render as data that is not there."""
     meta = getattr(arr, "metadata", None)
     if meta is None or not hasattr(meta, "encode_chunk_key"):
         return []
     from zarr.core.sync import sync
 
     store, prefix = arr.store_path.store, arr.store_path.path
+    if slices is None:
+        slices = tuple(slice(0, n) for n in arr.shape)
     ranges = [range(sl.start // c, (sl.stop - 1) // c + 1) for sl, c in zip(slices, arr.chunks)]
-    missing = []
+
+    async def listed():
+        return {k async for k in store.list_prefix(f"{prefix}/" if prefix else "")}
+
+    try:
+        keys = {k[len(prefix) + 1 :] if prefix else k for k in sync(listed())}
+    except Exception:  # a store that cannot list: ask for each key
+        keys = None
+    lost = []
     for coords in itertools.product(*ranges):
         key = meta.encode_chunk_key(coords)
-        if not sync(store.exists(f"{prefix}/{key}" if prefix else key)):
-            missing.append(key)
-    return missing
+        if (key not in keys) if keys is not None else not sync(store.exists(f"{prefix}/{key}" if prefix else key)):
+            lost.append(key)
+    return lost
+
+
+def _check_chunks(arr, where, slices=None, brick=None):
+    """Raises an error naming the first chunks the store lacks (and the brick that needs them)."""
+    lost = _missing_chunks(arr, slices)
+    if lost:
+        more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
+        at = f" (brick {brick.index}, vertices {_extent(brick)})" if brick is not None else ""
+        raise OSError(
+            f"{where}: chunk {', '.join(lost[:3])}{more} missing{at}; "
+            'pass missing_chunks="fill" if the store leaves out empty chunks'
+        )
+
+
+def _extent(b: Brick) -> str:
+    return f"x {b.lo[0]}..{b.hi[0]}, y {b.lo[1]}..{b.hi[1]}, z {b.lo[2]}..{b.hi[2]}"
 
 
 def read_block(arr, b: Brick, where: str = "source", missing_chunks: str = "error") -> np.ndarray:
@@ -275,21 +301,12 @@ def read_block(arr, b: Brick, where: str = "source", missing_chunks: str = "erro
     naming the brick."""
     slices = b.vertex_slices()
     if missing_chunks != "fill":
-        lost = _missing_chunks(arr, slices)
-        if lost:
-            more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
-            raise OSError(
-                f"{where}: chunk {', '.join(lost[:3])}{more} missing (brick {b.index}, vertices "
-                f"x {b.lo[0]}..{b.hi[0]}, y {b.lo[1]}..{b.hi[1]}, z {b.lo[2]}..{b.hi[2]}); "
-                'pass missing_chunks="fill" if the store leaves out empty chunks'
-            )
+        _check_chunks(arr, where, slices, b)
     try:
         block = arr[slices]
         return np.asarray(block.compute() if hasattr(block, "compute") else block)
     except Exception as e:
-        raise OSError(
-            f"{where}: reading brick {b.index} (vertices x {b.lo[0]}..{b.hi[0]}, y {b.lo[1]}..{b.hi[1]}, z {b.lo[2]}..{b.hi[2]}): {e}"
-        ) from e
+        raise OSError(f"{where}: reading brick {b.index} (vertices {_extent(b)}): {e}") from e
 
 
 def _ome_level(group, level, path):
@@ -362,11 +379,7 @@ def render(
     if missing_chunks not in ("error", "fill"):
         raise ValueError(f"missing_chunks {missing_chunks!r}: expected 'error' or 'fill'")
     arr, meta_spacing, meta_origin = _open_source(source, level)
-    shape = tuple(int(n) for n in getattr(arr, "shape", ()))
-    if len(shape) != 3:
-        raise ValueError(f"source has shape {shape}: expected a 3-D (z, y, x) volume")
-    spacing = _triple("spacing", spacing if spacing is not None else meta_spacing or (1.0, 1.0, 1.0), positive=True)
-    origin = _triple("origin", origin if origin is not None else meta_origin or (0.0, 0.0, 0.0))
+    shape, spacing, origin = _geometry(arr, meta_spacing, meta_origin, spacing, origin)
     if brick is None:
         brick = default_brick(arr)
     bricks, counts = plan_bricks(shape, brick)
@@ -380,7 +393,6 @@ def render(
         opts["volume"] = {"nan_value": nan_value}
     where = str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
     acc = np.zeros((camera.height, camera.width, 4))
-    total = len(order)
 
     if isinstance(source, (str, os.PathLike)) or _is_dask(arr):
         return _render_graph(
@@ -408,18 +420,15 @@ def render(
             block = read_block(arr, b, where, missing_chunks)
             composite_over(acc, render_brick(block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts)))
             if progress:
-                progress(done, total)
+                progress(done, len(order))
         return acc.astype(np.float32)
 
-    from dask.base import tokenize
+    token = _render_token(where, level, brick, spacing, origin, eps_brick, opts, tf, camera)
 
-    token = tokenize(
-        where, shape, brick, spacing, origin, tolerance, sorted(opts.items(), key=str), camera.eye, camera.target
-    )
-    futures = []
-    try:
+    def submit():
+        futures = []
         for b in order:
-            key = f"raysplit-brick-{b.index[0]}-{b.index[1]}-{b.index[2]}-{token}"
+            key = _brick_key(b, token)
             if isinstance(source, (str, os.PathLike)):
                 args = (str(source), level, b, dims, spacing, origin, tf, camera, eps_brick, opts, missing_chunks)
                 futures.append(client.submit(_task_from_store, *args, key=key))
@@ -427,11 +436,39 @@ def render(
                 block = read_block(arr, b, where, missing_chunks)
                 args = (block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts))
                 futures.append(client.submit(render_brick, *args, key=key))
-        for done, fut in enumerate(futures, 1):  # in visibility order, each as soon as it is ready
+        return futures
+
+    _gather(submit, acc, progress)
+    return acc.astype(np.float32)
+
+
+def _render_token(where, level, brick, spacing, origin, eps, opts, tf, camera) -> str:
+    """What makes one render's brick tasks its own: two renders that differ in anything (the
+    TF, the camera, the budget) never share a task key on the cluster."""
+    from dask.base import tokenize
+
+    cam = (camera.eye, camera.target, camera.up, camera.fov_y, camera.view_height, camera.width, camera.height)
+    tf_key = (tf.density, tf.absorption, tf.color, tf.opacity_scale)
+    return tokenize(where, level, brick, spacing, origin, eps, sorted(opts.items(), key=str), tf_key, cam)
+
+
+def _brick_key(b: Brick, token: str) -> str:
+    # The prefix is what progress callbacks (and the tests' worker plugin) look for.
+    return f"raysplit-brick-{b.index[0]}-{b.index[1]}-{b.index[2]}-{token}"
+
+
+def _gather(submit, acc, progress):
+    """Submits the brick tasks (``submit()`` returns their futures in visibility order) and
+    composites each result into ``acc`` as soon as it and all before it are in; a cluster that
+    goes away on the way is an error, and no image is returned."""
+    futures = []
+    try:
+        futures = submit()
+        for done, fut in enumerate(futures, 1):
             composite_over(acc, fut.result())
             fut.release()
             if progress:
-                progress(done, total)
+                progress(done, len(futures))
     except Exception as e:
         if type(e).__name__ in _CLUSTER_GONE:
             raise RuntimeError(
@@ -441,7 +478,6 @@ def render(
     finally:
         for fut in futures:
             fut.release()
-    return acc.astype(np.float32)
 
 
 def _is_dask(arr) -> bool:
@@ -457,38 +493,6 @@ def _read_chunk(path, level, idx):
     except Exception as e:
         key = arr.metadata.encode_chunk_key(idx) if hasattr(arr.metadata, "encode_chunk_key") else str(idx)
         raise OSError(f"{path}: chunk {key} does not decode ({type(e).__name__}: {e})") from e
-
-
-def _store_keys(arr) -> set[str] | None:
-    """Every key below a Zarr array's path in its store (None where the store cannot list)."""
-    from zarr.core.sync import sync
-
-    store, prefix = arr.store_path.store, arr.store_path.path
-
-    async def collect():
-        return {k async for k in store.list_prefix(f"{prefix}/" if prefix else "")}
-
-    try:
-        keys = sync(collect())
-    except Exception:
-        return None
-    return {k[len(prefix) + 1 :] if prefix else k for k in keys}
-
-
-def _check_chunks(arr, where):
-    """Every chunk of a Zarr array is in its store, or an error names the first missing ones."""
-    meta = getattr(arr, "metadata", None)
-    keys = _store_keys(arr) if meta is not None and hasattr(meta, "encode_chunk_key") else None
-    if keys is None:
-        return
-    counts = [-(-n // c) for n, c in zip(arr.shape, arr.chunks)]
-    lost = [meta.encode_chunk_key(idx) for idx in np.ndindex(*counts) if meta.encode_chunk_key(idx) not in keys]
-    if lost:
-        more = f" and {len(lost) - 3} more" if len(lost) > 3 else ""
-        raise OSError(
-            f"{where}: chunk {', '.join(lost[:3])}{more} missing; "
-            'pass missing_chunks="fill" if the store leaves out empty chunks'
-        )
 
 
 def _render_graph(
@@ -536,27 +540,22 @@ def _render_graph(
     ghost = da.overlap.overlap(x, depth={0: (0, 1), 1: (0, 1), 2: (0, 1)}, boundary="none")
     pieces = ghost.to_delayed()
     by_index = {b.index: b for b in bricks}
-    token = dask.base.tokenize(
-        where,
-        level,
-        brick,
-        spacing,
-        origin,
-        eps,
-        sorted(opts.items(), key=str),
-        camera.eye,
-        camera.target,
-        camera.width,
-        camera.height,
-    )
+    token = _render_token(where, level, brick, spacing, origin, eps, opts, tf, camera)
     tasks = []
     for b in order:
         i, j, k = b.index
-        blk = pieces[k, j, i]
-        name = f"raysplit-brick-{i}-{j}-{k}-{token}"
         tasks.append(
             dask.delayed(render_brick, pure=True)(
-                blk, by_index[b.index], dims, spacing, origin, tf, camera, eps, dict(opts), dask_key_name=name
+                pieces[k, j, i],
+                by_index[b.index],
+                dims,
+                spacing,
+                origin,
+                tf,
+                camera,
+                eps,
+                dict(opts),
+                dask_key_name=_brick_key(b, token),
             )
         )
     total = len(tasks)
@@ -577,24 +576,19 @@ def _render_graph(
         for piece in results:
             composite_over(acc, piece)
         return acc.astype(np.float32)
-    futures = []
-    try:
-        futures = client.compute(tasks)
-        for n, fut in enumerate(futures, 1):  # in visibility order, each as soon as it is ready
-            composite_over(acc, fut.result())
-            fut.release()
-            if progress:
-                progress(n, total)
-    except Exception as e:
-        if type(e).__name__ in _CLUSTER_GONE:
-            raise RuntimeError(
-                f"the Dask cluster could not finish the render ({type(e).__name__}: {e}); no image was made"
-            ) from e
-        raise
-    finally:
-        for fut in futures:
-            fut.release()
+    _gather(lambda: client.compute(tasks), acc, progress)
     return acc.astype(np.float32)
+
+
+def _geometry(arr, meta_spacing, meta_origin, spacing=None, origin=None):
+    """The volume's numpy shape and its spacing and origin (x, y, z): the caller's, else the
+    store's metadata, else 1 and 0."""
+    shape = tuple(int(n) for n in getattr(arr, "shape", ()))
+    if len(shape) != 3:
+        raise ValueError(f"source has shape {shape}: expected a 3-D (z, y, x) volume")
+    spacing = _triple("spacing", spacing if spacing is not None else meta_spacing or (1.0, 1.0, 1.0), positive=True)
+    origin = _triple("origin", origin if origin is not None else meta_origin or (0.0, 0.0, 0.0))
+    return shape, spacing, origin
 
 
 def _triple(field, v, positive=False):
@@ -628,13 +622,6 @@ def _task_from_store(path, level, b, dims, spacing, origin, tf, camera, eps, opt
 
 # ---------------------------------------------------------------------------------------------
 # Scenes, stores and the command line
-
-
-def _store_geometry(arr, meta_spacing, meta_origin, spec):
-    shape = tuple(int(n) for n in arr.shape)
-    spacing = _triple("spacing", spec.get("spacing") or meta_spacing or (1.0, 1.0, 1.0), positive=True)
-    origin = _triple("origin", spec.get("origin") or meta_origin or (0.0, 0.0, 0.0))
-    return shape, spacing, origin
 
 
 def _proxy(arr, shape, spacing, origin, side=64):
@@ -680,7 +667,7 @@ def load_scene(path, *, size=None):
     if isinstance(level, bool) or not isinstance(level, int) or level < 0:
         raise ValueError(f"{path}: volume.level {level!r}: expected a whole number ≥ 0")
     arr, meta_spacing, meta_origin = _open_source(store, level)
-    shape, spacing, origin = _store_geometry(arr, meta_spacing, meta_origin, spec)
+    shape, spacing, origin = _geometry(arr, meta_spacing, meta_origin, spec.get("spacing"), spec.get("origin"))
     sample, sp = _proxy(arr, shape, spacing, origin)
     proxy_scene = dict(scene)
     with tempfile.TemporaryDirectory() as tmp:
@@ -709,11 +696,7 @@ def bounds_volume(source, *, level=0, spacing=None, origin=None):
     """A two-vertex volume spanning the box of ``source`` (a store, array or dask array), for
     what needs only the box: ``rs.Camera.orbit(distributed.bounds_volume(store), ...)``."""
     arr, meta_spacing, meta_origin = _open_source(source, level)
-    shape = tuple(int(n) for n in arr.shape)
-    if len(shape) != 3:
-        raise ValueError(f"source has shape {shape}: expected a 3-D (z, y, x) volume")
-    sp = _triple("spacing", spacing if spacing is not None else meta_spacing or (1.0, 1.0, 1.0), positive=True)
-    org = _triple("origin", origin if origin is not None else meta_origin or (0.0, 0.0, 0.0))
+    shape, sp, org = _geometry(arr, meta_spacing, meta_origin, spacing, origin)
     extent = ((shape[2] - 1) * sp[0], (shape[1] - 1) * sp[1], (shape[0] - 1) * sp[2])
     return rs.Volume(np.zeros((2, 2, 2), np.uint8), spacing=extent, origin=org)
 

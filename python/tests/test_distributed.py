@@ -263,6 +263,18 @@ def test_a_dask_cluster_renders_the_in_process_image(ml, store, client):
     assert np.array_equal(arr, here)
 
 
+def test_concurrent_renders_of_different_tfs_keep_their_own_tasks(ml, store, client):
+    from concurrent.futures import ThreadPoolExecutor
+
+    vol, tf = ml
+    other = rs.TransferFunction.peaks([0.4], 0.05, 50.0, [[0.2, 0.9, 0.4]])
+    cam = cameras(vol)["perspective"]
+    with ThreadPoolExecutor(2) as pool:
+        a, b = pool.map(lambda t: dist.render(store, t, cam, client=client), (tf, other))
+    assert np.array_equal(a, dist.render(store, tf, cam)) and np.array_equal(b, dist.render(store, other, cam))
+    assert not np.array_equal(a, b)
+
+
 class KillOnce(distributed.WorkerPlugin):
     """A worker plugin that kills its worker's process the moment a brick task starts
     executing there, once per cluster (a marker file says it happened)."""
