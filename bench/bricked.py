@@ -110,7 +110,7 @@ def main():
         hi = lambda br: np.asarray(vol.origin) + np.asarray(br.hi) * vol.spacing  # noqa: E731
         fps = [dist.footprint(cam, lo(br), hi(br)) for br in bricks]
         bytes_back[b] = sum((y1 - y0) * (x1 - x0) * 32 for y0, y1, x0, x1 in fps)
-        t, img = best(lambda b=b: dist.render(stores[b], tf, cam, **geo))
+        t, img = best(lambda b=b: dist.render(stores[b], tf, cam, brick=(b, b, b), **geo))
         rows.append(
             (
                 f"bricks {b}³, this process",
@@ -136,7 +136,7 @@ def main():
             for b in (256, 128):
                 sampler = MemorySampler()
                 with sampler.sample(f"{b}"):
-                    t, img = best(lambda b=b, c=c: dist.render(stores[b], tf, cam, client=c, **geo))
+                    t, img = best(lambda b=b, c=c: dist.render(stores[b], tf, cam, client=c, brick=(b, b, b), **geo))
                 peak = max(v for _, v in sampler.samples[f"{b}"]) / 1e6 / workers
                 peaks[(workers, b)] = (idle, peak)
                 rows.append(
@@ -166,7 +166,7 @@ def main():
     px = sum(p[2].shape[0] * p[2].shape[1] for p in pieces)
     # Many small bricks: the per-brick cost the model charges.
     bricks32, counts32 = dist.plan_bricks(vol.data.shape, (32, 32, 32))
-    t32, img32 = best(lambda: dist.render(stores[32], tf, cam, **geo), runs=1)
+    t32, img32 = best(lambda: dist.render(stores[32], tf, cam, brick=(32, 32, 32), **geo), runs=1)
 
     print("# Bricked rendering on a local Dask cluster\n")
     print(

@@ -236,10 +236,11 @@ def _open_source(source, level):
         import zarr
 
         path = pathlib.Path(source)
-        if not path.exists():
+        url = "://" in str(source)  # a remote store (fsspec: s3://, gs://, https://, …)
+        if not url and not path.exists():
             raise FileNotFoundError(f"{path}: no such Zarr store")
         try:
-            node = zarr.open(str(path), mode="r")
+            node = zarr.open(str(source) if url else str(path), mode="r")
         except Exception as e:
             raise ValueError(f"{path}: not a readable Zarr store ({e})") from None
         if isinstance(node, zarr.Group):
@@ -356,8 +357,8 @@ def render(
 
     ``source``: a numpy array or memmap (z, y, x), a Zarr array, the path of a Zarr array or of an
     OME-Zarr image (``level`` picks the pyramid level; spacing and origin come from its scale and
-    translation), or a dask array. ``brick``: (nz, ny, nx) cells per brick; None takes the
-    store's chunks (a numpy array: 128³). ``client``: a ``dask.distributed.Client`` (any
+    translation), or a dask array. ``brick``: (nz, ny, nx) voxels per brick; None aligns them
+    to the store's chunks, about 256³ (:func:`default_brick`). ``client``: a ``dask.distributed.Client`` (any
     cluster): each brick is a task that reads only its own vertices from the store; None renders
     the bricks in this process, one after the other, each on every core. ``missing_chunks``:
     "error" (default) or "fill" (see :func:`read_block`). ``progress``: a callable
@@ -602,15 +603,17 @@ def _triple(field, v, positive=False):
 
 
 def default_brick(arr) -> tuple[int, int, int]:
-    """The store's chunks as bricks (as many cells as a chunk has vertices); 128³ without chunks."""
+    """Bricks aligned to the store's chunks, about 256 voxels a side (the whole multiple of the
+    chunk nearest 256); 256³ for arrays without chunks. A brick of n voxels owns n vertex layers
+    and the n cells that start at them (its ghost layer is the next brick's first)."""
     chunks = getattr(arr, "chunks", None)
     if chunks and all(isinstance(c, int) for c in chunks):
         sizes = chunks
     elif chunks:  # dask: per axis, the tuple of its chunk sizes
         sizes = [c[0] for c in chunks]
     else:
-        return (128, 128, 128)
-    return tuple(max(1, int(c)) for c in sizes)
+        return (256, 256, 256)
+    return tuple(int(c) * max(1, round(256 / int(c))) for c in sizes)
 
 
 def _task_from_store(path, level, b, dims, spacing, origin, tf, camera, eps, opts, missing_chunks):
@@ -636,13 +639,23 @@ def _proxy(arr, shape, spacing, origin, side=64):
 
 
 def load_scene(path, *, size=None):
-    """A scene whose volume may be a Zarr store: returns ``(source, tf, camera, options, info)``
-    where ``source`` is the store's path (or an in-memory volume's array), ``options`` the
-    ``render`` keywords and ``info`` a dict of ``level``, ``spacing``, ``origin``, ``nan_value``,
-    ``background``. A scene with an ``"auto"`` TF takes it from a strided sample of the store."""
+    """A scene (a JSON file, or its object as a dict, whose relative paths then start at the
+    working directory) whose volume may be a Zarr store: returns ``(source, tf, camera,
+    options, info)`` where ``source`` is the store's path (or an in-memory volume's array),
+    ``options`` the ``render`` keywords and ``info`` a dict of ``level``, ``spacing``,
+    ``origin``, ``nan_value``, ``background``. A scene with an ``"auto"`` TF takes it from a
+    strided sample of the store."""
     import json
     import tempfile
 
+    if isinstance(path, dict):
+        with tempfile.TemporaryDirectory() as tmp:
+            scene = json.loads(json.dumps(path))
+            spec = scene.get("volume")
+            if isinstance(spec, dict) and isinstance(spec.get("path"), str):
+                spec["path"] = str(pathlib.Path(spec["path"]).resolve())
+            (pathlib.Path(tmp) / "scene.json").write_text(json.dumps(scene))
+            return load_scene(pathlib.Path(tmp) / "scene.json", size=size)
     path = pathlib.Path(path)
     try:
         scene = json.loads(path.read_text(encoding="utf-8"))
@@ -702,28 +715,28 @@ def bounds_volume(source, *, level=0, spacing=None, origin=None):
 
 
 def render_frames(
-    source,
-    frames,
-    out,
+    scenes,
     *,
+    client=None,
+    out,
     pattern="frame_{:04d}.png",
     mp4=None,
     fps=24,
-    background=(0.0, 0.0, 0.0),
+    size=None,
     progress=None,
     **options,
 ) -> list[pathlib.Path]:
-    """Renders a batch of frames — an orbit, a TF sweep, a time series — each as
-    :func:`render` does, and writes them as PNGs into the folder ``out`` (``pattern`` names
-    them). ``frames``: an iterable of ``(tf, camera)`` pairs, or of ``(source, tf, camera)``
-    triples for a time series. ``mp4``: also write this video (needs the ``imageio`` and
-    ``imageio-ffmpeg`` packages; an error naming them otherwise). ``progress``: a callable
-    ``(done, total)`` per frame. Other keywords go to :func:`render` (``client``, ``brick``,
-    ``tolerance``, …). Returns the PNG paths."""
-    frames = list(frames)
-    if not frames:
-        raise ValueError("frames: expected at least one (tf, camera) pair")
-    writer = None
+    """Renders a list of scenes — an orbit, a TF sweep, a time series — each as :func:`render`
+    does, to ``out/frame_0000.png`` … (``pattern`` names them). A scene is a scene file, its
+    JSON object as a dict (its volume may be ``{"type": "zarr", …}``), or a ``(source, tf,
+    camera)`` triple. ``mp4``: also write this video (needs the ``imageio`` and
+    ``imageio-ffmpeg`` packages; an error naming them otherwise). ``size``: (width, height) for
+    scenes from files or dicts. ``progress``: a callable ``(done, total)`` per frame. Other
+    keywords go to :func:`render` (``brick``, ``tolerance``, …) and override a scene's.
+    Returns the PNG paths."""
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("scenes: expected at least one scene")
     if mp4 is not None:
         try:
             import imageio.v2 as imageio
@@ -731,16 +744,21 @@ def render_frames(
             raise ImportError(f"{mp4}: writing MP4 needs the imageio and imageio-ffmpeg packages") from None
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
+    paths, writer = [], None
     try:
-        for i, frame in enumerate(frames):
-            if len(frame) == 2:
-                (tf, cam), src = frame, source
-            elif len(frame) == 3:
-                src, tf, cam = frame
+        for i, scene in enumerate(scenes):
+            if isinstance(scene, tuple):
+                if len(scene) != 3:
+                    raise ValueError(f"scene {i}: expected a scene file, a scene dict or (source, tf, camera)")
+                (source, tf, cam), kw, background = scene, {}, (0.0, 0.0, 0.0)
             else:
-                raise ValueError(f"frame {i}: expected (tf, camera) or (source, tf, camera)")
-            img = render(src, tf, cam, **options)
+                source, tf, cam, opts, info = load_scene(scene, size=size)
+                kw = {k: v for k, v in opts.items() if k in _SCENE_KEYWORDS}
+                kw.update(
+                    level=info["level"], spacing=info["spacing"], origin=info["origin"], nan_value=info["nan_value"]
+                )
+                background = info["background"]
+            img = render(source, tf, cam, client=client, **{**kw, **options})
             path = out / pattern.format(i)
             rs.save_image(str(path), img, background=background)
             paths.append(path)
@@ -749,11 +767,15 @@ def render_frames(
                     writer = imageio.get_writer(str(mp4), fps=fps)
                 writer.append_data(rs.to_srgb8(img, background=background))
             if progress:
-                progress(i + 1, len(frames))
+                progress(i + 1, len(scenes))
     finally:
         if writer is not None:
             writer.close()
     return paths
+
+
+# The render keywords of a scene that bricked rendering takes.
+_SCENE_KEYWORDS = ("tolerance", "method", "quadrature", "samples", "precision", "emission", "shading", "threads")
 
 
 def _background(scene):
@@ -857,7 +879,7 @@ def main(argv=None) -> int:
     g = r.add_mutually_exclusive_group()
     g.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
     g.add_argument("--workers", type=int, help="start a local cluster of N worker processes")
-    r.add_argument("--brick", help="cells per brick, nz,ny,nx or one number (default: the store's chunks)")
+    r.add_argument("--brick", help="voxels per brick, nz,ny,nx or one number (default: whole chunks, about 256 a side)")
     r.add_argument("--size", help="image size WxH, overriding the scene's")
     r.add_argument("--tolerance", type=float, help="the error bound ε, overriding the scene's")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress")
@@ -907,11 +929,7 @@ def _cli_render(a) -> int:
     source, tf, cam, opts, info = load_scene(a.scene, size=size)
     if a.tolerance is not None:
         opts["tolerance"] = a.tolerance
-    kw = {
-        k: v
-        for k, v in opts.items()
-        if k in ("tolerance", "method", "quadrature", "samples", "precision", "emission", "shading", "threads")
-    }
+    kw = {k: v for k, v in opts.items() if k in _SCENE_KEYWORDS}
     client = cluster = None
     try:
         if a.scheduler or a.workers:

@@ -15,6 +15,11 @@ import raysplit as rs
 from raysplit import distributed as dist
 
 COLORS = [[0.9, 0.25, 0.1], [0.2, 0.8, 0.3], [0.15, 0.35, 0.95]]
+B16 = (16, 16, 16)  # the test store's chunks: 27 bricks over the 41³ volume
+
+
+def geo(vol):
+    return {"spacing": vol.spacing, "origin": vol.origin}
 
 
 @pytest.fixture(scope="module")
@@ -208,14 +213,18 @@ def test_a_store_renders_like_the_array_it_holds(ml, store):
     vol, tf = ml
     cam = cameras(vol)["perspective"]
     mem = dist.render(vol.data, tf, cam, brick=(16, 16, 16), spacing=vol.spacing, origin=vol.origin)
-    from_store = dist.render(store, tf, cam)  # spacing, origin and bricks from the store
+    from_store = dist.render(store, tf, cam, brick=B16)  # spacing and origin from the store
+    # Without ``brick``: whole chunks, about 256 voxels a side.
+    assert dist.default_brick(zarr.open_array(str(store / "0"), mode="r")) == (256, 256, 256)
+    assert dist.default_brick(np.zeros((3, 3, 3))) == (256, 256, 256)
+    assert np.array_equal(dist.render(store, tf, cam), dist.render(vol.data, tf, cam, brick=(256,) * 3, **geo(vol)))
     assert np.array_equal(mem, from_store)
-    level1 = dist.render(store, tf, cam, level=1)
+    level1 = dist.render(store, tf, cam, brick=B16, level=1)
     coarse = rs.Volume(vol.data[::2, ::2, ::2], spacing=tuple(2 * s for s in vol.spacing), origin=vol.origin)
     ref = rs.render(coarse, tf, cam, method="reference")
     assert np.abs(level1 - ref).max() <= 1e-3 + 1e-7
     with pytest.raises(ValueError, match=r"levels 0\.\.1"):
-        dist.render(store, tf, cam, level=2)
+        dist.render(store, tf, cam, brick=B16, level=2)
 
 
 def test_a_missing_or_corrupt_chunk_is_an_error_naming_it(ml, store, tmp_path):
@@ -227,13 +236,13 @@ def test_a_missing_or_corrupt_chunk_is_an_error_naming_it(ml, store, tmp_path):
     shutil.copytree(store, broken)
     (broken / "0" / "c" / "1" / "1" / "1").unlink()
     with pytest.raises(OSError, match=r"broken.zarr: chunk c/1/1/1 missing"):
-        dist.render(broken, tf, cam)
+        dist.render(broken, tf, cam, brick=B16)
     # A store that leaves out empty chunks on purpose reads them as its fill value.
-    img = dist.render(broken, tf, cam, missing_chunks="fill")
+    img = dist.render(broken, tf, cam, brick=B16, missing_chunks="fill")
     assert img.shape == (40, 40, 4)
     (broken / "0" / "c" / "0" / "0" / "0").write_bytes(b"not a chunk")
     with pytest.raises(OSError, match=r"broken.zarr: chunk c/0/0/0 does not decode"):
-        dist.render(broken, tf, cam, missing_chunks="fill")
+        dist.render(broken, tf, cam, brick=B16, missing_chunks="fill")
 
 
 distributed = pytest.importorskip("distributed")
@@ -256,8 +265,8 @@ def client():
 def test_a_dask_cluster_renders_the_in_process_image(ml, store, client):
     vol, tf = ml
     for name, cam in cameras(vol).items():
-        here = dist.render(store, tf, cam)
-        there = dist.render(store, tf, cam, client=client)
+        here = dist.render(store, tf, cam, brick=B16)
+        there = dist.render(store, tf, cam, brick=B16, client=client)
         assert np.array_equal(here, there), name
     arr = dist.render(vol.data, tf, cam, client=client, brick=(16, 16, 16), spacing=vol.spacing, origin=vol.origin)
     assert np.array_equal(arr, here)
@@ -270,8 +279,10 @@ def test_concurrent_renders_of_different_tfs_keep_their_own_tasks(ml, store, cli
     other = rs.TransferFunction.peaks([0.4], 0.05, 50.0, [[0.2, 0.9, 0.4]])
     cam = cameras(vol)["perspective"]
     with ThreadPoolExecutor(2) as pool:
-        a, b = pool.map(lambda t: dist.render(store, t, cam, client=client), (tf, other))
-    assert np.array_equal(a, dist.render(store, tf, cam)) and np.array_equal(b, dist.render(store, other, cam))
+        a, b = pool.map(lambda t: dist.render(store, t, cam, brick=B16, client=client), (tf, other))
+    assert np.array_equal(a, dist.render(store, tf, cam, brick=B16)) and np.array_equal(
+        b, dist.render(store, other, cam, brick=B16)
+    )
     assert not np.array_equal(a, b)
 
 
@@ -297,14 +308,14 @@ def test_a_worker_killed_mid_render_costs_only_its_bricks(ml, store, tmp_path):
 
     vol, tf = ml
     cam = cameras(vol)["orthographic"]
-    expected = dist.render(store, tf, cam)
+    expected = dist.render(store, tf, cam, brick=B16)
     marker = tmp_path / "killed"
     with LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
     ) as cluster:
         with Client(cluster) as c:
             c.register_plugin(KillOnce(marker))
-            img = dist.render(store, tf, cam, client=c)
+            img = dist.render(store, tf, cam, brick=B16, client=c)
     assert marker.exists(), "no worker was killed"
     assert np.array_equal(img, expected)
 
@@ -321,7 +332,7 @@ def test_a_cluster_that_goes_away_is_a_clear_error(ml, store):
     c.close()
     cluster.close()
     with pytest.raises(RuntimeError, match="Dask cluster"):
-        dist.render(store, tf, cam, client=c)
+        dist.render(store, tf, cam, brick=B16, client=c)
 
 
 def test_the_command_line_renders_a_zarr_scene_on_a_local_cluster(ml, store, tmp_path):
@@ -342,7 +353,19 @@ def test_the_command_line_renders_a_zarr_scene_on_a_local_cluster(ml, store, tmp
     path.write_text(json.dumps(scene))
     out = tmp_path / "img.npy"
     r = subprocess.run(
-        [sys.executable, "-m", "raysplit.distributed", "render", str(path), "-o", str(out), "--workers", "2"],
+        [
+            sys.executable,
+            "-m",
+            "raysplit.distributed",
+            "render",
+            str(path),
+            "-o",
+            str(out),
+            "--workers",
+            "2",
+            "--brick",
+            "16",
+        ],
         check=False,
         capture_output=True,
         text=True,
@@ -427,16 +450,36 @@ def test_render_frames_writes_an_orbit_as_a_png_sequence(ml, store, tmp_path):
     vol, tf = ml
     box = dist.bounds_volume(store)
     assert box.bounds == vol.bounds
-    cams = [rs.Camera.orbit(box, yaw=yaw, pitch=20, width=24, height=24) for yaw in (0, 120, 240)]
+    cams = [rs.Camera.orbit(box, yaw=yaw, pitch=20, width=24, height=24) for yaw in (0, 120)]
+    scene = {
+        "volume": {"type": "zarr", "path": str(store)},
+        "transfer_function": {
+            "type": "peaks",
+            "centers": [0.5],
+            "width": 0.05,
+            "absorption": [40.0],
+            "colors": [[1, 1, 1]],
+        },
+        "camera": {"type": "orbit", "yaw": 240, "pitch": 20, "width": 24, "height": 24},
+    }
     seen = []
     paths = dist.render_frames(
-        store, [(tf, c) for c in cams], tmp_path / "orbit", progress=lambda d, t: seen.append((d, t))
+        [(store, tf, c) for c in cams] + [scene],
+        out=tmp_path / "orbit",
+        brick=B16,
+        progress=lambda d, t: seen.append((d, t)),
     )
     assert [p.name for p in paths] == ["frame_0000.png", "frame_0001.png", "frame_0002.png"]
     assert seen == [(1, 3), (2, 3), (3, 3)]
+    expected = tmp_path / "expected.png"
     for p, cam in zip(paths, cams):
-        expected = tmp_path / "expected.png"
-        rs.save_image(str(expected), dist.render(store, tf, cam))
+        rs.save_image(str(expected), dist.render(store, tf, cam, brick=B16))
         assert p.read_bytes() == expected.read_bytes()
+    # The scene dict: its TF and fitted camera, as a scene file of it renders in one process.
+    peaks = rs.TransferFunction.peaks([0.5], 0.05, 40.0, [[1, 1, 1]])
+    cam = rs.Camera.orbit(vol, yaw=240, pitch=20, width=24, height=24)
+    img = np.asarray(dist.render(vol.data, peaks, cam, brick=B16, **geo(vol)))
+    rs.save_image(str(expected), img)
+    assert paths[2].read_bytes() == expected.read_bytes()
     with pytest.raises(ValueError, match="at least one"):
-        dist.render_frames(store, [], tmp_path / "none")
+        dist.render_frames([], out=tmp_path / "none")
