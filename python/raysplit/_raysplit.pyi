@@ -177,6 +177,26 @@ def integrate_rays(
     skip_empty: bool = ...,
     simd: bool = ...,
 ) -> npt.NDArray[np.float64]: ...
+def integrate_brick(
+    brick: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    *,
+    offset: tuple[int, int, int],
+    shape: tuple[int, int, int],
+    origin: Sequence[float] | None = ...,
+    spacing: Sequence[float] | None = ...,
+    pixels: npt.ArrayLike | None = ...,
+    state: npt.ArrayLike | None = ...,
+    method: str = ...,
+    tolerance: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    skip_empty: bool = ...,
+) -> npt.NDArray[np.float64]: ...
 def render_certified(
     volume: Volume,
     tf: TransferFunction,

@@ -121,6 +121,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_certified, m)?)?;
     m.add_function(wrap_pyfunction!(render::integrate_rays, m)?)?;
+    m.add_function(wrap_pyfunction!(render::integrate_brick, m)?)?;
     m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(render::to_srgb8, m)?)?;
     m.add_function(wrap_pyfunction!(render::save_image, m)?)?;

@@ -427,3 +427,122 @@ pub(crate) fn load_scene<'py>(
     }
     Ok((PyVolume::from_core(py, vol)?, PyTf { inner: tf }, PyCamera { inner: cam }, d))
 }
+
+/// Continues the rays of ``camera``'s ``pixels`` through one brick of a larger volume.
+///
+/// ``brick``: a :class:`Volume` of the brick's vertices (its cells and the vertex layer it
+/// shares with the next brick along each axis; the whole volume's spacing). ``offset``: the
+/// whole volume's index (z, y, x) of the brick's first vertex; ``shape``: the whole volume's
+/// vertices (nz, ny, nx); ``origin``, ``spacing``: the whole volume's (x, y, z). ``pixels``:
+/// pixel indices ``y·width + x`` (default all). ``state``: float64 (N, 6) rows
+/// (r, g, b, a, transmittance, crossings) that the bricks in front left (default: nothing
+/// integrated yet, ``(0, 0, 0, 0, 1, 0)``). Returns the new states; rays that miss the brick
+/// keep theirs. Bricks taken front to back along every ray leave ``state[:, :4]`` equal to what
+/// :func:`render` gives for the whole volume (``simd=False``; in f32 after rounding), bit for
+/// bit, early termination included. ``method``: "split" (default) or "reference", unshaded;
+/// the other keywords as in :func:`render`.
+///
+/// >>> import numpy as np, raysplit as rs
+/// >>> data = np.random.default_rng(1).random((17, 17, 17))
+/// >>> vol = rs.Volume(data)
+/// >>> tf = rs.TransferFunction.peaks([0.5], 0.05, 40.0, [0.9, 0.5, 0.2])
+/// >>> cam = rs.Camera.orbit(vol, width=8, height=8)
+/// >>> st = None
+/// >>> for z0, z1 in [(8, 16), (0, 8)] if cam.eye[2] > 8 else [(0, 8), (8, 16)]:
+/// ...     part = rs.Volume(data[z0:z1 + 1])
+/// ...     st = rs.integrate_brick(part, tf, cam, offset=(z0, 0, 0), shape=data.shape, state=st)
+/// >>> whole = rs.render(vol, tf, cam, simd=False)
+/// >>> bool((st[:, :4].astype(np.float32).reshape(8, 8, 4) == whole).all())
+/// True
+#[pyfunction]
+#[pyo3(signature = (brick, tf, camera, *, offset, shape, origin=None, spacing=None, pixels=None, state=None,
+                    method="split", tolerance=1e-3, quadrature=None, samples=None, precision="f64",
+                    emission="by_parts", threads=None, skip_empty=true))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn integrate_brick<'py>(
+    py: Python<'py>,
+    brick: &PyVolume,
+    tf: &PyTf,
+    camera: &PyCamera,
+    offset: (usize, usize, usize),
+    shape: (usize, usize, usize),
+    origin: Option<&Bound<'_, PyAny>>,
+    spacing: Option<&Bound<'_, PyAny>>,
+    pixels: Option<&Bound<'_, PyAny>>,
+    state: Option<&Bound<'_, PyAny>>,
+    method: &str,
+    tolerance: f64,
+    quadrature: Option<&str>,
+    samples: Option<i64>,
+    precision: &str,
+    emission: &str,
+    threads: Option<i64>,
+    skip_empty: bool,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let modes = ModeArgs { table_size: 512, skip_empty, ..ModeArgs::default() };
+    let (opts, _) = options(method, tolerance, 0.1, quadrature, samples, precision, emission, threads, "cpu", modes)?;
+    let cam = &camera.inner;
+    let n_px = cam.width() * cam.height();
+    let np = py.import("numpy")?;
+    let pixels: Vec<usize> = match pixels {
+        None => (0..n_px).collect(),
+        Some(p) => {
+            // Aligned too: arrays that came over the network can sit misaligned in a buffer.
+            let kw = PyDict::new(py);
+            kw.set_item("dtype", "int64")?;
+            kw.set_item("requirements", "CA")?;
+            let arr = np
+                .call_method("require", (p,), Some(&kw))
+                .map_err(|_| value_err("pixels", "expected a 1-D array of pixel indices"))?;
+            let arr = arr.cast::<PyArray1<i64>>().map_err(|_| value_err("pixels", "expected a 1-D array"))?;
+            let ro = arr.readonly();
+            let s = ro.as_slice().map_err(|e| PyValueError::new_err(e.to_string()))?;
+            s.iter()
+                .enumerate()
+                .map(|(i, &x)| {
+                    usize::try_from(x).map_err(|_| value_err("pixels", format!("entry {i} is {x}: must be ≥ 0")))
+                })
+                .collect::<PyResult<_>>()?
+        }
+    };
+    let mut states = match state {
+        None => vec![raysplit::brick::RayState::default(); pixels.len()],
+        Some(s) if s.is_none() => vec![raysplit::brick::RayState::default(); pixels.len()],
+        Some(s) => {
+            let kw = PyDict::new(py);
+            kw.set_item("dtype", "float64")?;
+            kw.set_item("requirements", "CA")?;
+            let arr = np
+                .call_method("require", (s,), Some(&kw))
+                .map_err(|_| value_err("state", "expected an (N, 6) array of numbers"))?;
+            let arr = arr.cast::<PyArray2<f64>>().map_err(|_| value_err("state", "expected an (N, 6) array"))?;
+            let ro = arr.readonly();
+            if ro.shape()[1] != 6 || ro.shape()[0] != pixels.len() {
+                return Err(value_err(
+                    "state",
+                    format!("expected shape ({}, 6) (one row per pixel), got {:?}", pixels.len(), ro.shape()),
+                ));
+            }
+            let s = ro.as_slice().map_err(|e| PyValueError::new_err(e.to_string()))?;
+            s.chunks_exact(6)
+                .map(|r| raysplit::brick::RayState { rgb: [r[0], r[1], r[2]], a: r[3], trans: r[4], crossings: r[5] })
+                .collect()
+        }
+    };
+    let origin = origin.map(|o| triple("origin", o)).transpose()?.unwrap_or([0.0; 3]);
+    let spacing = spacing.map(|s| triple("spacing", s)).transpose()?.unwrap_or([1.0; 3]);
+    let place = raysplit::brick::BrickPlace {
+        offset: [offset.2, offset.1, offset.0],
+        dims: [shape.2, shape.1, shape.0],
+        origin,
+        spacing,
+    };
+    let (vol, tf) = (&brick.inner, &tf.inner);
+    interruptible(py, |ctrl| {
+        raysplit::brick::integrate_brick(vol, &place, tf, cam, &pixels, &mut states, &opts, ctrl).map_err(core_err)
+    })?;
+    let n = states.len();
+    let flat: Vec<f64> =
+        states.iter().flat_map(|s| [s.rgb[0], s.rgb[1], s.rgb[2], s.a, s.trans, s.crossings]).collect();
+    PyArray1::from_vec(py, flat).reshape([n, 6])
+}

@@ -8,6 +8,7 @@
 
 pub mod accel;
 mod auto_tf;
+pub mod brick;
 pub mod camera;
 pub mod colormap;
 pub mod error;

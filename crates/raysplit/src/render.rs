@@ -302,7 +302,7 @@ impl Image {
 /// Runs `f` in the global thread pool, or in a pool of `threads` threads. Pools are kept for
 /// later renders (those of the last two sizes asked for): starting one per render cost its
 /// threads' start and their scratch buffers' first use every time.
-fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
+pub(crate) fn with_pool<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
     use std::sync::{Arc, Mutex};
     const KEPT_POOLS: usize = 2;
     static POOLS: Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());

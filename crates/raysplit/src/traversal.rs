@@ -75,6 +75,10 @@ pub struct CellWalk<T> {
     pub(crate) lin: isize,
     /// Change of `lin` per step on each axis (`step · stride`).
     pub(crate) dlin: [isize; 3],
+    /// The whole volume's index of cell 0 (a brick's offset, [`CellWalk::into_brick`]; else
+    /// 0): plane and cell positions are `index + base`, so a brick's walk computes every
+    /// crossing time and cell-local point with the whole volume's numbers.
+    pub(crate) base: [isize; 3],
 }
 
 /// `1 / d` per component, 0 where `d` is ±0 (the components a walk does not divide by).
@@ -107,6 +111,7 @@ impl<T: Real> CellWalk<T> {
             done: false,
             lin: 0,
             dlin: [0; 3],
+            base: [0; 3],
         };
         for a in 0..3 {
             let last = dims[a] as isize - 2;
@@ -289,7 +294,7 @@ impl<T: Real> CellWalk<T> {
     /// Crossing time of the far plane of cell `c` along axis `a` (in the walk direction).
     #[inline(always)]
     fn plane_time(&self, a: usize, c: isize) -> T {
-        let plane = if self.step[a] > 0 { c + 1 } else { c };
+        let plane = if self.step[a] > 0 { c + 1 } else { c } + self.base[a];
         (T::c(plane as f64) - self.o[a]) * self.inv[a]
     }
 }
@@ -327,6 +332,80 @@ impl<T: Real> CellWalk<T> {
     fn last_segment(&mut self, cell: [usize; 3]) -> CellSegment<T> {
         self.done = true;
         CellSegment { cell, t0: self.t_cur, t1: fmax(self.t_exit, self.t_cur) }
+    }
+
+    /// The part of this walk (over the whole volume's cells, not yet started) inside the
+    /// brick of cells `lo..=hi`: the walk moved to where it enters the brick, with the state
+    /// walking there would have left (each axis passes the crossings at or before the entry,
+    /// the same formula, the same tie rule), then counting cells from `lo` and ending at the
+    /// brick's far faces, at the times the whole walk crosses them. So the brick's segments are
+    /// the whole walk's segments in the brick, bit for bit. `None` when the ray does not pass
+    /// through a cell of the brick (a ray in a face shared with the next brick passes through
+    /// that brick's cells: the whole walk's `floor`).
+    pub fn into_brick(mut self, lo: [usize; 3], hi: [usize; 3]) -> Option<Self> {
+        if self.done {
+            return None;
+        }
+        let (lo, hi) = (lo.map(|x| x as isize), hi.map(|x| x as isize));
+        let ends_here = self.t_next.iter().all(|t| t.is_infinite());
+        // Each axis into the brick's range; the entry is the latest of those crossings.
+        let mut t_in = self.t_cur;
+        for a in 0..3 {
+            if self.cell[a] < lo[a] && self.step[a] <= 0 || self.cell[a] > hi[a] && self.step[a] >= 0 {
+                return None;
+            }
+            while self.cell[a] < lo[a] || self.cell[a] > hi[a] {
+                let t = self.t_next[a];
+                if t >= self.t_exit {
+                    return None;
+                }
+                t_in = t_in.max(t);
+                self.cell[a] += self.step[a];
+                self.t_next[a] = self.plane_time(a, self.cell[a]);
+            }
+        }
+        // Crossings at or before the entry happen with it (or before it) in the whole walk.
+        for a in 0..3 {
+            while self.step[a] != 0 && self.t_next[a] <= t_in {
+                let c = self.cell[a] + self.step[a];
+                if c < lo[a] || c > hi[a] {
+                    return None;
+                }
+                self.cell[a] = c;
+                self.t_next[a] = self.plane_time(a, c);
+            }
+        }
+        if t_in >= self.t_exit && t_in > self.t_cur {
+            return None;
+        }
+        if !ends_here {
+            for a in 0..3 {
+                if self.step[a] != 0 {
+                    let far = if self.step[a] > 0 { hi[a] } else { lo[a] };
+                    self.t_exit = self.t_exit.min(self.plane_time(a, far));
+                }
+            }
+        }
+        self.t_cur = t_in;
+        for a in 0..3 {
+            self.base[a] += lo[a];
+            self.cell[a] -= lo[a];
+            self.last[a] = hi[a] - lo[a];
+            self.out[a] = match self.step[a] {
+                1 => self.last[a] + 1,
+                -1 => -1,
+                _ => isize::MIN,
+            };
+        }
+        self.lin = 0;
+        self.dlin = [0; 3];
+        Some(self)
+    }
+
+    /// The whole volume's index of this walk's cell 0 ([`CellWalk::into_brick`]).
+    #[inline(always)]
+    pub fn base(&self) -> [isize; 3] {
+        self.base
     }
 }
 

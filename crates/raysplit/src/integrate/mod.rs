@@ -212,11 +212,25 @@ pub fn cells<'a, T: Real, S: Voxel>(
     ray: &Ray<T>,
     skip: impl Fn(T, T) -> bool + 'a,
 ) -> impl Iterator<Item = CellPiece<T>> + 'a {
-    let zero = T::zero();
     let Ray { o, d, t_enter, t_exit, .. } = *ray;
+    cells_along(grid, empty, CellWalk::new(o, d, grid.dims, t_enter, t_exit), d, skip)
+}
+
+/// [`cells`] along a given walk of direction `d` (a brick's: [`CellWalk::into_brick`]; its
+/// cell-local points use the whole volume's cell positions, `cell + base`).
+#[inline]
+pub fn cells_along<'a, T: Real, S: Voxel>(
+    grid: &'a Grid<'a, S>,
+    empty: Option<EmptySpace<'a>>,
+    walk: CellWalk<T>,
+    d: [T; 3],
+    skip: impl Fn(T, T) -> bool + 'a,
+) -> impl Iterator<Item = CellPiece<T>> + 'a {
+    let zero = T::zero();
+    let (o, base) = (walk.o, walk.base());
     // A cell mask holds the corner-range test's outcome for every cell already.
     let masked = empty.is_some_and(|e| e.cells.is_some());
-    SkippingWalk::new(CellWalk::new(o, d, grid.dims, t_enter, t_exit), empty).filter_map(move |seg| {
+    SkippingWalk::new(walk, empty).filter_map(move |seg| {
         let len = seg.t1 - seg.t0;
         if len <= zero {
             return None;
@@ -237,8 +251,9 @@ pub fn cells<'a, T: Real, S: Voxel>(
                 return None;
             }
         }
-        let local: [T; 3] =
-            std::array::from_fn(|a| (o[a] + seg.t0 * d[a] - T::c(seg.cell[a] as f64)).max(zero).min(T::one()));
+        let local: [T; 3] = std::array::from_fn(|a| {
+            (o[a] + seg.t0 * d[a] - T::c((seg.cell[a] as isize + base[a]) as f64)).max(zero).min(T::one())
+        });
         let cubic = cell_cubic(&corners, local, d);
         let (lo, hi) = cubic_range(&cubic, len);
         if skip(lo, hi) {
@@ -336,6 +351,57 @@ impl<'a, T: Real> SplitRay<'a, T> {
     #[inline]
     pub(crate) fn rgba(&self) -> Rgba<T> {
         self.acc.rgba()
+    }
+
+    /// A ray `total` long inside the whole box continued from `state`, what
+    /// [`SplitRay::state`] left after the cells in front (the bricks before this one).
+    #[inline]
+    pub(crate) fn resume(tf: &'a TfTable<T>, p: &RayParams<T>, total: T, state: &RayState) -> Self {
+        let mut ray = SplitRay::new(tf, p, total);
+        ray.acc = Composite { rgb: state.rgb.map(T::c), a: T::c(state.a), trans: T::c(state.trans) };
+        ray.budget.n = T::c(state.crossings);
+        ray.done = ray.acc.trans < p.ert;
+        ray
+    }
+
+    /// What a later piece of the ray continues from ([`SplitRay::resume`]).
+    #[inline]
+    pub(crate) fn state(&self) -> RayState {
+        let c = &self.acc;
+        RayState {
+            rgb: c.rgb.map(Real::to_f64),
+            a: Real::to_f64(c.a),
+            trans: Real::to_f64(c.trans),
+            crossings: Real::to_f64(self.budget.n),
+        }
+    }
+}
+
+/// A split ray's state between two stretches of it (bricks), in f64 (f32 values convert
+/// both ways exactly): the composite so far and the crossings counted by the root budget.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayState {
+    /// Premultiplied colour so far.
+    pub rgb: [f64; 3],
+    /// Opacity so far.
+    pub a: f64,
+    /// Transmittance in front of what comes next.
+    pub trans: f64,
+    /// Transfer-function points crossed so far (the root budget's count).
+    pub crossings: f64,
+}
+
+impl Default for RayState {
+    /// Nothing integrated yet.
+    fn default() -> Self {
+        RayState { rgb: [0.0; 3], a: 0.0, trans: 1.0, crossings: 0.0 }
+    }
+}
+
+impl RayState {
+    /// Premultiplied RGBA so far.
+    pub fn rgba(&self) -> [f64; 4] {
+        [self.rgb[0], self.rgb[1], self.rgb[2], self.a]
     }
 }
 
