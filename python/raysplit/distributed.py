@@ -1,24 +1,25 @@
 """Bricked rendering: the image of a volume too large for one process, rendered brick by brick
-(on a Dask cluster or in this process) and composited into what :func:`raysplit.render` would
-give for the whole volume, within the same ε.
+(on a Dask cluster or in this process) and equal to what :func:`raysplit.render` gives for the
+whole volume.
 
 Why it is exact. The bricks partition the volume's *cells*; each brick holds the vertices of its
 cells (one shared vertex layer with each neighbour, the ghost layer trilinear interpolation
-needs), so inside every cell the values, and so the split points, are the whole volume's. The
-emission–absorption integral along a ray splits at brick faces into front-to-back pieces, and
-premultiplied RGBA composites them exactly: ``C = C_front + (1 − A_front) C_back``.
+needs), so inside every cell the values, and so the split points, are the whole volume's.
 
 Visibility order. Along a ray from the eye every coordinate moves monotonically, so the number
 of brick slabs between a brick and the eye's slab, summed over the three axes, grows by one at
 each brick face the ray crosses (for an orthographic camera: ``Σ sign(d_a) · i_a``). Sorting the
-bricks by it gives one front-to-back order valid for every pixel, so bricks composite one by
-one into a single image.
+bricks by it gives one front-to-back order valid for every pixel; bricks with the same value
+(a *wave*) never share a ray.
 
-Error budget. A ray crosses at most ``K = 1 + Σ_a (n_a − 1)`` of the ``n_x × n_y × n_z`` bricks
-(each crossing passes one of the ``n_a − 1`` inner planes of some axis). Each brick is
-integrated to ``ε / K``: its emission, its opacity and, through the opacity, its dimming of
-everything behind it are within ``ε / K``, weighted in the composite by the transmittance in
-front of it (≤ 1), so the composite is within ``ε`` of the exact integral.
+Two schedules. ``"waves"`` (the default) integrates the bricks wave after wave, each ray
+continuing in the next brick from the state the last one left (:func:`raysplit.integrate_brick`:
+the whole volume's ray set-up, cell walk and error budget), so the image is the whole volume's
+bit for bit, whatever the bricks, and rays that terminate early are not traced further: a brick
+none of whose rays is still alive is not even read. ``"independent"`` integrates every brick at
+once, each to ``ε / K`` where ``K = 1 + Σ_a (n_a − 1)`` is the most bricks one ray crosses, and
+composites the pieces front to back (``C = C_front + (1 − A_front) C_back``): all bricks in
+parallel, within ``ε`` of the exact integral but not bit-identical across brick layouts.
 
 Rays lying in a face shared by two bricks belong to the brick on the face's far side (the one
 the whole volume's cell walk uses: ``floor`` of the coordinate), so no ray is counted twice.
@@ -107,13 +108,12 @@ def max_bricks_per_ray(counts) -> int:
     return 1 + sum(n - 1 for n in counts)
 
 
-def visibility_order(bricks, counts, cuts_world, camera) -> list[Brick]:
-    """``bricks`` front to back for every ray of ``camera``; ``cuts_world[a]`` are the world
-    coordinates of the slab boundaries along axis ``a``."""
+def _visibility_key(counts, cuts_world, camera):
+    """The brick → wave number function of the module docstring's visibility order."""
     if camera.view_height is not None:  # orthographic: parallel rays
         d = np.asarray(camera.target, float) - np.asarray(camera.eye, float)
         sign = np.sign(d)
-        return sorted(bricks, key=lambda b: sum(sign[a] * b.index[a] for a in range(3)))
+        return lambda b: int(sum(sign[a] * b.index[a] for a in range(3)))
     eye = np.asarray(camera.eye, float)
     # The eye's slab per axis: −1 below the first boundary, n above the last.
     slab = [int(np.searchsorted(cuts_world[a][1:-1], eye[a], side="right")) for a in range(3)]
@@ -122,7 +122,20 @@ def visibility_order(bricks, counts, cuts_world, camera) -> list[Brick]:
             slab[a] = -1
         elif eye[a] > cuts_world[a][-1]:
             slab[a] = counts[a]
-    return sorted(bricks, key=lambda b: sum(abs(b.index[a] - slab[a]) for a in range(3)))
+    return lambda b: sum(abs(b.index[a] - slab[a]) for a in range(3))
+
+
+def visibility_order(bricks, counts, cuts_world, camera) -> list[Brick]:
+    """``bricks`` front to back for every ray of ``camera``; ``cuts_world[a]`` are the world
+    coordinates of the slab boundaries along axis ``a``."""
+    return sorted(bricks, key=_visibility_key(counts, cuts_world, camera))
+
+
+def visibility_waves(bricks, counts, cuts_world, camera) -> list[list[Brick]]:
+    """:func:`visibility_order` cut into waves: the bricks of one wave share no ray, and every
+    brick a ray meets before one of a wave lies in an earlier wave."""
+    key = _visibility_key(counts, cuts_world, camera)
+    return [list(g) for _, g in itertools.groupby(sorted(bricks, key=key), key=key)]
 
 
 def composite_over(acc: np.ndarray, piece) -> None:
@@ -230,6 +243,306 @@ def _tile_order(h, w, t=16):
     return order[order >= 0]
 
 
+# ---------------------------------------------------------------------------------------------
+# The "waves" schedule: each ray's state carried from brick to brick
+
+#: Keywords of :func:`raysplit.render` a brick takes besides ``method`` and ``tolerance``
+#: (``simd`` is accepted and changes nothing: a brick walks its rays one at a time, the
+#: renderer's scalar path, whose image it reproduces).
+BRICK_OPTIONS = ("quadrature", "samples", "precision", "emission", "threads", "skip_empty", "simd")
+
+SCHEDULES = ("waves", "independent")
+
+
+def _initial_state(n: int) -> np.ndarray:
+    """``n`` rays with nothing integrated yet (rows r, g, b, a, transmittance, crossings)."""
+    st = np.zeros((n, 6))
+    st[:, 4] = 1.0
+    return st
+
+
+def _ert(method, tolerance) -> float:
+    """The transmittance below which the core has terminated a ray (half the budget, as
+    ``RayParams::ert``), a hair lower so that a ray on the edge in f32 is left to the core."""
+    tol = rs.REFERENCE_TOLERANCE if method == "reference" else tolerance
+    return 0.5 * tol * (1.0 - 1e-6)
+
+
+def brick_pixels(camera, b: Brick, spacing, origin) -> np.ndarray:
+    """The pixels (``y·width + x``) whose rays can meet brick ``b`` (its :func:`footprint`),
+    16×16 tile after tile: neighbouring rays meet the same cells while their corners are in
+    cache (1.4× faster than rows on a 513³ volume)."""
+    spacing, origin = np.asarray(spacing, float), np.asarray(origin, float)
+    y0, y1, x0, x1 = footprint(camera, origin + np.asarray(b.lo) * spacing, origin + np.asarray(b.hi) * spacing)
+    if y1 <= y0 or x1 <= x0:
+        return np.empty(0, np.int64)
+    ys, xs = np.divmod(_tile_order(y1 - y0, x1 - x0), x1 - x0)
+    return ((ys + y0) * camera.width + xs + x0).astype(np.int64)
+
+
+def _cut(state, pix, ert):
+    """The rays of ``pix`` still alive in ``state``, and their states."""
+    keep = pix[state[pix, 4] >= ert]
+    return keep, state[keep]
+
+
+def _cut_task(state, camera, b, spacing, origin, ert):
+    return _cut(state, brick_pixels(camera, b, spacing, origin), ert)
+
+
+def integrate_block(block, b: Brick, shape, spacing, origin, tf, camera, cut, tolerance, opts):
+    """Continues the rays ``cut = (pixels, states)`` through brick ``b``, whose vertices (ghost
+    layer included, numpy (z, y, x)) ``block`` holds, in the volume of numpy ``shape``;
+    returns the rays it changed as ``(pixels, states)``."""
+    pix, st = cut
+    if not len(pix):
+        return pix, st
+    opts = dict(opts)
+    opts.pop("simd", None)
+    # C order and aligned (arrays that came over the network can sit misaligned in a buffer).
+    vol = rs.Volume(np.require(block, requirements="CA"), spacing=tuple(spacing), **opts.pop("volume", {}))
+    new = rs.integrate_brick(
+        vol,
+        tf,
+        camera,
+        offset=(b.lo[2], b.lo[1], b.lo[0]),
+        shape=tuple(shape),
+        origin=tuple(origin),
+        spacing=tuple(spacing),
+        pixels=pix,
+        state=st,
+        tolerance=tolerance,
+        **opts,
+    )
+    changed = (new != st).any(axis=1)
+    return pix[changed], new[changed]
+
+
+def _merge(state, *pieces):
+    """``state`` with the rays a wave's bricks changed (no ray is in two of them)."""
+    out = state.copy()
+    for pix, st in pieces:
+        out[pix] = st
+    return out
+
+
+def _image(state, camera) -> np.ndarray:
+    return state[:, :4].astype(np.float32).reshape(camera.height, camera.width, 4)
+
+
+def _own_slices(b: Brick, dims):
+    """The numpy (z, y, x) slices of the vertices brick ``b`` owns: ``lo..hi − 1`` per axis,
+    and the volume's last vertex where the brick is the last along that axis."""
+    return tuple(slice(b.lo[a], b.hi[a] + (b.hi[a] == dims[a] - 1)) for a in (2, 1, 0))
+
+
+def _read_own(arr, b: Brick, dims, where):
+    slices = _own_slices(b, dims)
+    try:
+        return np.asarray(arr[slices])
+    except Exception as e:
+        raise _read_error(arr, slices, b, where, e) from e
+
+
+def _read_error(arr, slices, b: Brick, where, e) -> OSError:
+    """The error for a brick that did not read: naming the chunk that does not decode (each of
+    the brick's chunks read alone to find it) where the source is a chunked store."""
+    meta = getattr(arr, "metadata", None)
+    if _is_zarr(arr) and hasattr(meta, "encode_chunk_key"):
+        ranges = [range(sl.start // c, (sl.stop - 1) // c + 1) for sl, c in zip(slices, arr.chunks)]
+        for idx in itertools.product(*ranges):
+            one = tuple(slice(i * c, min((i + 1) * c, n)) for i, c, n in zip(idx, arr.chunks, arr.shape))
+            try:
+                arr[one]
+            except Exception as ce:
+                key = meta.encode_chunk_key(idx)
+                return OSError(
+                    f"{where}: chunk {key} does not decode ({type(ce).__name__}: {ce}); brick {b.index} "
+                    f"(vertices {_extent(b)}) needs it"
+                )
+    return OSError(f"{where}: reading brick {b.index} (vertices {_extent(b)}): {e}")
+
+
+def low_planes(arr, b: Brick, dims, where="source"):
+    """Brick ``b``'s first vertex layer along x, y and z over the vertices it owns (numpy
+    (z, y), (z, x), (y, x)): the ghost layers of the bricks in front of it on each axis. Read
+    once per brick, they spare every brick decoding its up to seven neighbours' chunks."""
+    own = _read_own(arr, b, dims, where)
+    return own[:, :, 0].copy(), own[:, 0, :].copy(), own[0].copy()
+
+
+def _ghost_sources(b: Brick, dims):
+    """The index offsets (x, y, z) of the bricks whose low planes brick ``b``'s ghost layer
+    comes from: one per non-empty combination of the axes along which it is not the last."""
+    g = [int(b.hi[a] < dims[a] - 1) for a in range(3)]
+    return [off for off in itertools.product(*[(0, 1) if g[a] else (0,) for a in range(3)]) if any(off)]
+
+
+def assemble_block(own, b: Brick, dims, planes) -> np.ndarray:
+    """Brick ``b``'s vertices from those it owns and, for each offset of :func:`_ghost_sources`,
+    the :func:`low_planes` of the brick there."""
+    g = [int(b.hi[a] < dims[a] - 1) for a in range(3)]
+    if not any(g):
+        return own
+    nz, ny, nx = own.shape
+    block = np.empty((nz + g[2], ny + g[1], nx + g[0]), own.dtype)
+    block[:nz, :ny, :nx] = own
+    if g[0]:
+        block[:nz, :ny, nx] = planes[(1, 0, 0)][0]
+    if g[1]:
+        block[:nz, ny, :nx] = planes[(0, 1, 0)][1]
+    if g[2]:
+        block[nz, :ny, :nx] = planes[(0, 0, 1)][2]
+    if g[0] and g[1]:
+        block[:nz, ny, nx] = planes[(1, 1, 0)][0][:, 0]
+    if g[0] and g[2]:
+        block[nz, :ny, nx] = planes[(1, 0, 1)][0][0, :]
+    if g[1] and g[2]:
+        block[nz, ny, :nx] = planes[(0, 1, 1)][1][0, :]
+    if all(g):
+        block[nz, ny, nx] = planes[(1, 1, 1)][0][0, 0]
+    return block
+
+
+def _planes_from_store(path, level, b, dims):
+    """A worker's task: :func:`low_planes` of brick ``b`` of the store."""
+    arr, _, _ = _open_source(path, level)
+    return low_planes(arr, b, dims, path)
+
+
+def _wave_task_from_store(path, level, b, shape, spacing, origin, tf, camera, cut, tolerance, opts, offsets, *planes):
+    """A worker's task: brick ``b``'s rays continued (:func:`integrate_block`), its vertices
+    read from the store and the neighbours' low planes only once a ray is still alive in it."""
+    if not len(cut[0]):
+        return cut
+    arr, _, _ = _open_source(path, level)
+    dims = (shape[2], shape[1], shape[0])
+    block = assemble_block(_read_own(arr, b, dims, path), b, dims, dict(zip(offsets, planes)))
+    return integrate_block(block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
+
+
+def _is_zarr(arr) -> bool:
+    return type(arr).__module__.startswith("zarr")
+
+
+def _render_waves(
+    source,
+    arr,
+    level,
+    brick,
+    bricks,
+    waves,
+    shape,
+    spacing,
+    origin,
+    tf,
+    camera,
+    tolerance,
+    opts,
+    where,
+    missing_chunks,
+    client,
+    progress,
+):
+    """The ``"waves"`` schedule, in this process (``client`` None) or as one task graph on the
+    cluster: wave after wave, each brick continuing the rays the waves before left."""
+    dims = (shape[2], shape[1], shape[0])
+    ert = _ert(opts["method"], tolerance)
+    zarr_source = _is_zarr(arr)
+    if zarr_source and missing_chunks != "fill":
+        _check_chunks(arr, where)  # once: the store listed once, not per brick
+    total = len(bricks)
+
+    def neighbours(b):
+        offs = _ghost_sources(b, dims)
+        return offs, [tuple(b.index[a] + o[a] for a in range(3)) for o in offs]
+
+    if client is None:
+        state = _initial_state(camera.width * camera.height)
+        planes = {}
+        if zarr_source:
+            planes = {b.index: low_planes(arr, b, dims, where) for b in bricks if any(b.index)}
+        done = 0
+        for wave in waves:
+            for b in wave:
+                cut = _cut(state, brick_pixels(camera, b, spacing, origin), ert)
+                if len(cut[0]):
+                    if zarr_source:
+                        offs, idx = neighbours(b)
+                        own = _read_own(arr, b, dims, where)
+                        block = assemble_block(own, b, dims, {o: planes[i] for o, i in zip(offs, idx)})
+                        del own
+                    else:
+                        block = read_block(arr, b, where, missing_chunks)
+                    pix, st = integrate_block(block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
+                    del block
+                    state[pix] = st
+                done += 1
+                if progress:
+                    progress(done, total)
+        return _image(state, camera)
+
+    from dask.base import tokenize
+
+    token = _render_token(where, level, brick, spacing, origin, tolerance, opts, tf, camera) + "-waves"
+    store = isinstance(source, (str, os.PathLike))
+    futures, brick_futures = [], []
+    try:
+        state = client.submit(_initial_state, camera.width * camera.height, key=f"raysplit-state-0-{token}")
+        futures.append(state)
+        planes = {}
+        if store:
+            ptoken = tokenize(where, level, tuple(brick))
+            for b in bricks:
+                if any(b.index):
+                    i, j, k = b.index
+                    key = f"raysplit-planes-{i}-{j}-{k}-{ptoken}"
+                    planes[b.index] = client.submit(_planes_from_store, str(source), level, b, dims, key=key)
+            futures.extend(planes.values())
+        for w, wave in enumerate(waves, 1):
+            outs = []
+            for b in wave:
+                i, j, k = b.index
+                cut = client.submit(
+                    _cut_task, state, camera, b, spacing, origin, ert, key=f"raysplit-cut-{i}-{j}-{k}-{token}"
+                )
+                key = _brick_key(b, token)
+                if store:
+                    offs, idx = neighbours(b)
+                    args = (str(source), level, b, shape, spacing, origin, tf, camera, cut, tolerance, opts, offs)
+                    f = client.submit(_wave_task_from_store, *args, *[planes[x] for x in idx], key=key)
+                else:
+                    if _is_dask(arr):
+                        block = client.compute(arr[b.vertex_slices()])
+                        futures.append(block)
+                    else:
+                        block = read_block(arr, b, where, missing_chunks)
+                    args = (block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
+                    f = client.submit(integrate_block, *args, key=key)
+                futures += [cut, f]
+                brick_futures.append(f)
+                outs.append(f)
+            state = client.submit(_merge, state, *outs, key=f"raysplit-state-{w}-{token}")
+            futures.append(state)
+        from distributed import as_completed
+
+        for done, f in enumerate(as_completed(brick_futures), 1):
+            if f.status == "error":
+                f.result()
+            if progress:
+                progress(done, total)
+        return _image(state.result(), camera)
+    except Exception as e:
+        if type(e).__name__ in _CLUSTER_GONE:
+            raise RuntimeError(
+                f"the Dask cluster could not finish the render ({type(e).__name__}: {e}); no image was made"
+            ) from e
+        raise
+    finally:
+        for f in futures:
+            f.release()
+
+
 def _open_source(source, level):
     """A sliceable (z, y, x) array and its metadata spacing/origin (or None) for ``source``."""
     if isinstance(source, (str, os.PathLike)):
@@ -307,7 +620,7 @@ def read_block(arr, b: Brick, where: str = "source", missing_chunks: str = "erro
         block = arr[slices]
         return np.asarray(block.compute() if hasattr(block, "compute") else block)
     except Exception as e:
-        raise OSError(f"{where}: reading brick {b.index} (vertices {_extent(b)}): {e}") from e
+        raise _read_error(arr, slices, b, where, e) from e
 
 
 def _ome_level(group, level, path):
@@ -349,6 +662,7 @@ def render(
     method="split",
     missing_chunks="error",
     progress=None,
+    schedule="waves",
     **options,
 ) -> np.ndarray:
     """Renders ``source`` brick by brick and returns what :func:`raysplit.render` returns for the
@@ -362,8 +676,10 @@ def render(
     cluster): each brick is a task that reads only its own vertices from the store; None renders
     the bricks in this process, one after the other, each on every core. ``missing_chunks``:
     "error" (default) or "fill" (see :func:`read_block`). ``progress``: a callable
-    ``(done, total)`` called as bricks are composited. Other keywords are those of
-    :func:`raysplit.render` (``method`` "split" or "reference").
+    ``(done, total)`` called as bricks are done. ``schedule``: "waves" (default: the image is
+    :func:`raysplit.render`'s bit for bit, ``simd=False``, and rays that terminate stop) or
+    "independent" (every brick at once to ``ε / K``, composited; within ``ε``). Other
+    keywords are those of :func:`raysplit.render` (``method`` "split" or "reference").
     """
     if method not in BRICKABLE:
         raise ValueError(
@@ -379,6 +695,15 @@ def render(
         raise ValueError("bricked rendering runs on the CPU backend")
     if missing_chunks not in ("error", "fill"):
         raise ValueError(f"missing_chunks {missing_chunks!r}: expected 'error' or 'fill'")
+    if schedule not in SCHEDULES:
+        raise ValueError(f"schedule {schedule!r}: expected one of {', '.join(SCHEDULES)}")
+    unknown = sorted(set(options) - set(BRICK_OPTIONS) - {"backend"})
+    if unknown:
+        raise ValueError(
+            f"{', '.join(unknown)}: bricked rendering integrates the unshaded {' or '.join(BRICKABLE)} integral "
+            f"and takes {', '.join(BRICK_OPTIONS)}"
+        )
+    options.pop("backend", None)
     arr, meta_spacing, meta_origin = _open_source(source, level)
     shape, spacing, origin = _geometry(arr, meta_spacing, meta_origin, spacing, origin)
     if brick is None:
@@ -393,6 +718,10 @@ def render(
     if nan_value is not None:
         opts["volume"] = {"nan_value": nan_value}
     where = str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
+    if schedule == "waves":
+        waves = visibility_waves(bricks, counts, cuts_world, camera)
+        args = (shape, spacing, origin, tf, camera, tolerance, opts, where, missing_chunks, client, progress)
+        return _render_waves(source, arr, level, brick, bricks, waves, *args)
     acc = np.zeros((camera.height, camera.width, 4))
 
     if isinstance(source, (str, os.PathLike)) or _is_dask(arr):

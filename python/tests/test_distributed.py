@@ -42,16 +42,83 @@ def cameras(vol):
 
 @pytest.mark.parametrize("camera", ["perspective", "orthographic", "inside"])
 @pytest.mark.parametrize("brick", [(16, 16, 16), (7, 13, 40), (1, 40, 40), (40, 1, 3), (3, 5, 9)])
-def test_bricks_composite_within_eps_of_the_reference(ml, camera, brick):
+def test_bricks_are_within_eps_of_the_reference_and_waves_are_the_whole_image(ml, camera, brick):
     vol, tf = ml
     cam = cameras(vol)[camera]
     ref = rs.render(vol, tf, cam, method="reference")
     assert ref[..., 3].max() > 0.5  # the scene is not empty
     for eps in (1e-3, 1e-6):
-        img = dist.render(vol.data, tf, cam, brick=brick, spacing=vol.spacing, origin=vol.origin, tolerance=eps)
-        assert img.dtype == np.float32 and img.shape == ref.shape
-        # The f32 image adds its rounding (half an ulp of values ≤ 1).
-        assert np.abs(img.astype(np.float64) - ref).max() <= eps + 1e-7, (camera, brick, eps)
+        whole = rs.render(vol, tf, cam, tolerance=eps, simd=False)
+        for schedule in dist.SCHEDULES:
+            img = dist.render(
+                vol.data, tf, cam, brick=brick, spacing=vol.spacing, origin=vol.origin, tolerance=eps, schedule=schedule
+            )
+            assert img.dtype == np.float32 and img.shape == ref.shape
+            # The f32 image adds its rounding (half an ulp of values ≤ 1).
+            assert np.abs(img.astype(np.float64) - ref).max() <= eps + 1e-7, (camera, brick, eps, schedule)
+            if schedule == "waves":
+                # Each ray continues from brick to brick: the whole volume's image, bit for bit.
+                assert np.array_equal(img, whole), (camera, brick, eps, np.abs(img - whole).max())
+
+
+@pytest.mark.parametrize("kw", [dict(precision="f32"), dict(method="reference"), dict(quadrature="simpson", samples=6)])
+def test_waves_reproduce_every_precision_and_method(ml, kw):
+    vol, tf = ml
+    for cam in cameras(vol).values():
+        whole = rs.render(vol, tf, cam, simd=False, **kw)
+        img = dist.render(vol.data, tf, cam, brick=(9, 14, 11), spacing=vol.spacing, origin=vol.origin, **kw)
+        assert np.array_equal(img, whole), kw
+
+
+class Counted:
+    """A (z, y, x) source that records which vertex boxes were read from it."""
+
+    def __init__(self, data):
+        self.data, self.shape, self.dtype, self.reads = data, data.shape, data.dtype, []
+
+    def __getitem__(self, sl):
+        self.reads.append(tuple((s.start, s.stop) for s in sl))
+        return self.data[sl]
+
+
+def test_rays_that_terminate_are_not_traced_further_and_hidden_bricks_not_read():
+    # An opaque slab in front (z < 8, seen from above: the eye looks down −z), noise behind it.
+    # Every ray stops in the first brick layer; the bricks behind are never read, and the image
+    # is still the whole volume's.
+    data = np.random.default_rng(4).random((33, 17, 17))
+    data[25:] = 1.0
+    tf = rs.TransferFunction(density=[0, 0.99, 1], absorption=[0.5, 0.5, 500], color=[[1, 0.5, 0.2]] * 3)
+    cam = rs.Camera.orthographic(eye=(8, 8, 60), target=(8, 8, 0), up=(0, 1, 0), view_height=16, width=24, height=24)
+    whole = rs.render(rs.Volume(data), tf, cam, simd=False)
+    assert whole[..., 3].min() > 1 - 1e-3
+    src = Counted(data)
+    img = dist.render(src, tf, cam, brick=(8, 16, 16))
+    assert np.array_equal(img, whole)
+    read_z = sorted({r[0] for r in src.reads})
+    assert read_z == [(24, 33)], read_z  # only the front brick of four
+    # The independent schedule reads and integrates every brick.
+    src = Counted(data)
+    dist.render(src, tf, cam, brick=(8, 16, 16), schedule="independent")
+    assert len(src.reads) == 4
+
+
+def test_integrate_brick_names_bad_input():
+    data = np.random.default_rng(5).random((9, 9, 9))
+    tf = rs.TransferFunction(density=[0, 1], absorption=[1, 1], color=[[1, 1, 1]] * 2)
+    cam = rs.Camera.orbit(rs.Volume(data), width=4, height=4)
+    part = rs.Volume(data[:5])
+    cases = [
+        (dict(offset=(5, 0, 0), shape=(9, 9, 9)), "offset"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), pixels=[0, 16]), "pixels"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), pixels=[-1]), "pixels"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), state=np.zeros((16, 5))), "state"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), state=np.full((16, 6), np.nan)), "state"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), spacing=(2, 1, 1)), "spacing"),
+        (dict(offset=(0, 0, 0), shape=(9, 9, 9), method="stepping"), "method"),
+    ]
+    for kw, needle in cases:
+        with pytest.raises(ValueError, match=needle):
+            rs.integrate_brick(part, tf, cam, **kw)
 
 
 def test_one_brick_is_the_whole_volume_render(ml):
@@ -262,14 +329,25 @@ def client():
             yield c
 
 
-def test_a_dask_cluster_renders_the_in_process_image(ml, store, client):
+@pytest.mark.parametrize("schedule", dist.SCHEDULES)
+def test_a_dask_cluster_renders_the_in_process_image(ml, store, client, schedule):
     vol, tf = ml
     for name, cam in cameras(vol).items():
-        here = dist.render(store, tf, cam, brick=B16)
-        there = dist.render(store, tf, cam, brick=B16, client=client)
+        here = dist.render(store, tf, cam, brick=B16, schedule=schedule)
+        there = dist.render(store, tf, cam, brick=B16, client=client, schedule=schedule)
         assert np.array_equal(here, there), name
-    arr = dist.render(vol.data, tf, cam, client=client, brick=(16, 16, 16), spacing=vol.spacing, origin=vol.origin)
+        if schedule == "waves":
+            assert np.array_equal(there, rs.render(vol, tf, cam, simd=False)), name
+    arr = dist.render(
+        vol.data, tf, cam, client=client, brick=B16, spacing=vol.spacing, origin=vol.origin, schedule=schedule
+    )
     assert np.array_equal(arr, here)
+    # A dask array, bricks across its chunks.
+    import dask.array as da
+
+    x = da.from_array(vol.data, chunks=(10, 20, 41))
+    arr = dist.render(x, tf, cam, client=client, brick=(7, 9, 11), spacing=vol.spacing, origin=vol.origin)
+    assert np.array_equal(arr, rs.render(vol, tf, cam, simd=False))
 
 
 def test_concurrent_renders_of_different_tfs_keep_their_own_tasks(ml, store, client):
