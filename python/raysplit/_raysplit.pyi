@@ -77,6 +77,15 @@ class TransferFunction:
     @staticmethod
     def auto(volume: Volume, colormap: str = ..., *, opacity_scale: float = ...) -> TransferFunction: ...
     @staticmethod
+    def auto_from_histogram(
+        counts: Sequence[int],
+        range: tuple[float, float],
+        bounds: tuple[Sequence[float], Sequence[float]],
+        colormap: str = ...,
+        *,
+        opacity_scale: float = ...,
+    ) -> TransferFunction: ...
+    @staticmethod
     def from_colormap(
         name: str,
         *,

@@ -27,6 +27,7 @@ the whole volume's cell walk uses: ``floor`` of the coordinate), so no ray is co
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -746,11 +747,13 @@ def render(
             acc,
         )
     if client is None:
+        pieces = []
         for done, b in enumerate(order, 1):
             block = read_block(arr, b, where, missing_chunks)
-            composite_over(acc, render_brick(block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts)))
+            pieces.append(render_brick(block, b, dims, spacing, origin, tf, camera, eps_brick, dict(opts)))
             if progress:
                 progress(done, len(order))
+        composite_over(acc, _composite_tree(pieces))
         return acc.astype(np.float32)
 
     token = _render_token(where, level, brick, spacing, origin, eps_brick, opts, tf, camera)
@@ -768,7 +771,7 @@ def render(
                 futures.append(client.submit(render_brick, *args, key=key))
         return futures
 
-    _gather(submit, acc, progress)
+    _gather(submit, acc, progress, client)
     return acc.astype(np.float32)
 
 
@@ -787,18 +790,58 @@ def _brick_key(b: Brick, token: str) -> str:
     return f"raysplit-brick-{b.index[0]}-{b.index[1]}-{b.index[2]}-{token}"
 
 
-def _gather(submit, acc, progress):
+def _over_pair(front, back):
+    """``front over back`` of two bricks' ``(y0, x0, rgba)`` pieces, over the union of their
+    footprints: one node of the composite tree (premultiplied *over* is associative)."""
+    (fy, fx, f), (by, bx, b) = front, back
+    if not f.size:
+        return back
+    if not b.size:
+        return front
+    y0, x0 = min(fy, by), min(fx, bx)
+    y1, x1 = max(fy + f.shape[0], by + b.shape[0]), max(fx + f.shape[1], bx + b.shape[1])
+    out = np.zeros((y1 - y0, x1 - x0, 4))
+    out[fy - y0 : fy - y0 + f.shape[0], fx - x0 : fx - x0 + f.shape[1]] = f
+    composite_over(out, (by - y0, bx - x0, b))
+    return y0, x0, out
+
+
+def _composite_tree(pieces):
+    """The bricks' pieces (in visibility order) composited by the tree :func:`_gather` runs on
+    the cluster, here: the same pairs in the same order, so the same image bit for bit."""
+    level = list(pieces)
+    while len(level) > 1:
+        nxt = [_over_pair(a, b) for a, b in zip(level[::2], level[1::2])]
+        if len(level) % 2:
+            nxt.append(level[-1])
+        level = nxt
+    return level[0]
+
+
+def _gather(submit, acc, progress, client):
     """Submits the brick tasks (``submit()`` returns their futures in visibility order) and
-    composites each result into ``acc`` as soon as it and all before it are in; a cluster that
-    goes away on the way is an error, and no image is returned."""
+    composites them on the workers as a tree of depth ⌈log₂ n⌉ (neighbours in visibility order
+    pairwise, level by level), so the client receives one piece; a cluster that goes away on
+    the way is an error, and no image is returned."""
+    from distributed import as_completed
+
     futures = []
     try:
-        futures = submit()
-        for done, fut in enumerate(futures, 1):
-            composite_over(acc, fut.result())
-            fut.release()
+        leaves = submit()
+        futures = list(leaves)
+        level = list(leaves)
+        while len(level) > 1:
+            nxt = [client.submit(_over_pair, a, b) for a, b in zip(level[::2], level[1::2])]
+            if len(level) % 2:
+                nxt.append(level[-1])
+            futures += nxt
+            level = nxt
+        for done, fut in enumerate(as_completed(leaves), 1):
+            if fut.status == "error":
+                fut.result()
             if progress:
-                progress(done, len(futures))
+                progress(done, len(leaves))
+        composite_over(acc, level[0].result())
     except Exception as e:
         if type(e).__name__ in _CLUSTER_GONE:
             raise RuntimeError(
@@ -903,10 +946,9 @@ def _render_graph(
 
         with Bricks():
             results = dask.compute(*tasks, scheduler="synchronous")
-        for piece in results:
-            composite_over(acc, piece)
+        composite_over(acc, _composite_tree(results))
         return acc.astype(np.float32)
-    _gather(lambda: client.compute(tasks), acc, progress)
+    _gather(lambda: client.compute(tasks), acc, progress, client)
     return acc.astype(np.float32)
 
 
@@ -972,8 +1014,8 @@ def load_scene(path, *, size=None):
     working directory) whose volume may be a Zarr store: returns ``(source, tf, camera,
     options, info)`` where ``source`` is the store's path (or an in-memory volume's array),
     ``options`` the ``render`` keywords and ``info`` a dict of ``level``, ``spacing``,
-    ``origin``, ``nan_value``, ``background``. A scene with an ``"auto"`` TF takes it from a
-    strided sample of the store."""
+    ``origin``, ``nan_value``, ``background``. A scene with an ``"auto"`` TF takes it from the
+    store's histogram (:func:`histogram`), as the same volume in memory would."""
     import json
     import tempfile
 
@@ -1024,6 +1066,20 @@ def load_scene(path, *, size=None):
             proxy_scene["volume"]["nan_value"] = spec["nan_value"]
         (pathlib.Path(tmp) / "scene.json").write_text(json.dumps(proxy_scene))
         _vol, tf, cam, opts = rs.load_scene(pathlib.Path(tmp) / "scene.json", size=size)
+    tf_spec = scene.get("transfer_function")
+    if tf_spec is None or (isinstance(tf_spec, dict) and tf_spec.get("type") == "auto"):
+        # The whole store's histogram, counted brick by brick: the TF `raysplit.render` gives
+        # the same volume in memory.
+        counts, rng = histogram(str(store), level=level, nan_value=spec.get("nan_value"))
+        hi = tuple(origin[a] + (shape[2 - a] - 1) * spacing[a] for a in range(3))
+        spec_tf = tf_spec or {}
+        tf = rs.TransferFunction.auto_from_histogram(
+            counts.tolist(),
+            rng,
+            (tuple(origin), hi),
+            spec_tf.get("colormap") or "viridis",
+            opacity_scale=spec_tf.get("opacity_scale", 1.0),
+        )
     info = {
         "level": level,
         "spacing": spacing,
@@ -1112,19 +1168,77 @@ def _background(scene):
     return tuple(bg) if bg else (0.0, 0.0, 0.0)
 
 
-def value_range(source, level=0, brick=None) -> tuple[float, float, int]:
-    """The value range over the voxels that are not NaN, and how many are NaN, read brick by
-    brick (so no more than one brick is in memory)."""
+def _finite(block, nan_value=None):
+    """The values of ``block`` that are not missing (NaN, or equal to ``nan_value``), as float64."""
+    x = np.asarray(block, dtype=np.float64).ravel()
+    missing = np.isnan(x) if nan_value is None else np.isnan(x) | (x == nan_value)
+    return x[~missing] if missing.any() else x
+
+
+def _brick_range(block, nan_value=None):
+    x = _finite(block, nan_value)
+    return (float(x.min()), float(x.max()), block.size - x.size) if x.size else (math.inf, -math.inf, block.size)
+
+
+def _brick_counts(block, lo, hi, bins, nan_value=None):
+    # As the core's Volume::histogram bins: min(⌊(v − lo)·scale⌋, bins − 1) in f64.
+    scale = bins / (hi - lo) if hi > lo else 0.0
+    out = np.zeros(bins, np.int64)
+    for z in range(0, block.shape[0], 16):  # slabs: a float64 copy of a 16-layer slab at a time
+        idx = ((_finite(block[z : z + 16], nan_value) - lo) * scale).astype(np.int64)
+        out += np.bincount(np.minimum(idx, bins - 1), minlength=bins)
+    return out
+
+
+def _stats_task(path, level, b, dims, fn):
+    arr, _, _ = _open_source(path, level)
+    return fn(_read_own(arr, b, dims, path))
+
+
+def _map_bricks(source, level, brick, client, fn):
+    """``fn`` of every brick's own vertices (each voxel in exactly one brick), read brick by
+    brick; on the cluster, one task per brick for a store."""
     arr, _, _ = _open_source(source, level)
-    lo, hi, nan = math.inf, -math.inf, 0
+    where = str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__
+    if _is_zarr(arr):
+        _check_chunks(arr, where)
     bricks, _ = plan_bricks(arr.shape, brick or default_brick(arr))
+    dims = (arr.shape[2], arr.shape[1], arr.shape[0])
+    if client is not None and isinstance(source, (str, os.PathLike)):
+        return client.gather([client.submit(_stats_task, str(source), level, b, dims, fn, pure=False) for b in bricks])
+    out = []
     for b in bricks:
-        block = read_block(arr, b, str(source), "error")
-        finite = block[~np.isnan(block)] if block.dtype.kind == "f" else block
-        nan += block.size - finite.size
-        if finite.size:
-            lo, hi = min(lo, float(finite.min())), max(hi, float(finite.max()))
-    return lo, hi, nan
+        block = _read_own(arr, b, dims, where)
+        out.append(fn(block.compute() if hasattr(block, "compute") else block))
+    return out
+
+
+def value_range(source, level=0, brick=None, *, nan_value=None, client=None) -> tuple[float, float, int]:
+    """The value range over the voxels that are not NaN (nor ``nan_value``), and how many are,
+    read brick by brick (so no more than one brick is in memory)."""
+    parts = _map_bricks(source, level, brick, client, functools.partial(_brick_range, nan_value=nan_value))
+    return min(p[0] for p in parts), max(p[1] for p in parts), sum(p[2] for p in parts)
+
+
+def histogram(source, bins=1024, *, level=0, range=None, brick=None, nan_value=None, client=None):
+    """The histogram of the values of ``source`` (NaN and ``nan_value`` left out) in ``bins``
+    equal bins over ``range`` (default: the value range, :func:`value_range`), counted brick by
+    brick and summed: returns ``(counts, (lo, hi))``. Bins as :class:`raysplit.Volume` bins, so
+    with 1024 bins :meth:`raysplit.TransferFunction.auto_from_histogram` gives the automatic TF
+    of the whole volume."""
+    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
+        raise ValueError(f"bins {bins!r}: expected a whole number ≥ 1")
+    if range is None:
+        lo, hi, _ = value_range(source, level, brick, nan_value=nan_value, client=client)
+    else:
+        try:
+            lo, hi = (float(x) for x in range)
+        except (TypeError, ValueError):
+            raise ValueError(f"range {range!r}: expected two numbers (lo, hi)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise ValueError(f"range ({lo}, {hi}): the volume has no values (all missing), or lo > hi")
+    fn = functools.partial(_brick_counts, lo=lo, hi=hi, bins=bins, nan_value=nan_value)
+    return np.sum(_map_bricks(source, level, brick, client, fn), axis=0), (lo, hi)
 
 
 def convert(volume, out, *, chunks=128, levels=1, series=None):

@@ -488,7 +488,35 @@ def test_a_scene_with_the_automatic_tf_takes_it_from_the_store(ml, store, tmp_pa
     # The fitted camera frames the store's box as it frames the volume's.
     fitted = rs.Camera.orbit(vol, yaw=30, pitch=25, width=16, height=16)
     assert np.allclose(cam.eye, fitted.eye) and np.allclose(cam.target, fitted.target)
-    assert len(tf.density) >= 2 and info["spacing"] == vol.spacing
+    assert info["spacing"] == vol.spacing
+    # The store's histogram, counted brick by brick: the TF of the same volume in memory.
+    whole = rs.TransferFunction.auto(vol)
+    assert (tf.density, tf.absorption, tf.color) == (whole.density, whole.absorption, whole.color)
+
+
+def test_the_histogram_counts_each_voxel_once_as_the_volume_bins_them(tmp_path, client):
+    rng = np.random.default_rng(6)
+    data = rng.gamma(2.0, 100.0, size=(30, 41, 23)).astype(np.float32)
+    data[:5] = 0.0  # a background: the automatic TF's rule leaves its bin out
+    data[7, 3, 2] = np.nan
+    vol = rs.Volume(data, spacing=(0.5, 0.7, 1.1))
+    lo, hi = vol.value_range
+    idx = np.minimum(((data[~np.isnan(data)].astype(np.float64) - lo) * (1024 / (hi - lo))).astype(int), 1023)
+    expected = np.bincount(idx, minlength=1024)
+    path = tmp_path / "h.zarr"
+    dist.convert(vol, path, chunks=8)
+    for source, kw in ((data, {}), (str(path), {}), (str(path), {"client": client}), (data, {"brick": (1, 40, 7)})):
+        counts, (a, b) = dist.histogram(source, **kw)
+        assert (a, b) == (lo, hi) and np.array_equal(counts, expected), kw
+    tf = rs.TransferFunction.auto_from_histogram(counts.tolist(), (lo, hi), vol.bounds, "gray")
+    assert tf.density == rs.TransferFunction.auto(vol, "gray").density
+    # A sentinel for missing data is left out like NaN; a range of one's own, and bad input.
+    counts, _ = dist.histogram(data, nan_value=0.0, range=(0.0, 2000.0), bins=10)
+    assert counts.sum() == data.size - 1 - int((data == 0).sum())
+    with pytest.raises(ValueError, match="bins"):
+        dist.histogram(data, bins=0)
+    with pytest.raises(ValueError, match="range"):
+        dist.histogram(np.full((3, 3, 3), np.nan))
 
 
 def test_a_store_three_times_the_workers_memory_renders(tmp_path):

@@ -119,6 +119,34 @@ impl PyTf {
         Ok(PyTf { inner: tf })
     }
 
+    /// :meth:`auto` from what it reads of a volume, for one no process holds whole:
+    /// ``counts``, the histogram of its values in 1024 equal bins over ``range`` = (lo, hi),
+    /// the non-NaN value range (bin ``min(⌊(v − lo)·1024/(hi − lo)⌋, 1023)``, as the volume
+    /// counts it), and ``bounds``, its world box ((x0, y0, z0), (x1, y1, z1)). Counted part by
+    /// part, it gives the TF :meth:`auto` gives for the whole volume.
+    ///
+    /// >>> import numpy as np, raysplit as rs
+    /// >>> v = np.random.default_rng(0).random((8, 9, 10))
+    /// >>> vol = rs.Volume(v)
+    /// >>> lo, hi = vol.value_range
+    /// >>> counts = np.bincount(np.minimum(((v.ravel() - lo) * (1024 / (hi - lo))).astype(int), 1023), minlength=1024)
+    /// >>> rs.TransferFunction.auto_from_histogram(counts, (lo, hi), vol.bounds).density == rs.TransferFunction.auto(vol).density
+    /// True
+    #[staticmethod]
+    #[pyo3(signature = (counts, range, bounds, colormap="viridis", *, opacity_scale=1.0))]
+    fn auto_from_histogram(
+        counts: Vec<u64>,
+        range: (f64, f64),
+        bounds: ([f64; 3], [f64; 3]),
+        colormap: &str,
+        opacity_scale: f64,
+    ) -> PyResult<Self> {
+        let tf = raysplit::TransferFunction::auto_from_histogram(&counts, range, bounds, colormap)
+            .and_then(|t| t.with_opacity_scale(opacity_scale))
+            .map_err(core_err)?;
+        Ok(PyTf { inner: tf })
+    }
+
     /// A TF from a colormap sampled at ``samples`` points over ``range`` = (lo, hi) in data
     /// units, with absorption ramping linearly from ``absorption[0]`` at lo to
     /// ``absorption[1]`` at hi. The built-in maps (viridis, magma, inferno, plasma, cividis,

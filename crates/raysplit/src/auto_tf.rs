@@ -7,7 +7,7 @@ use crate::tf::TransferFunction;
 use crate::volume::Volume;
 
 /// Bins of the histogram the rule reads.
-const BINS: usize = 1024;
+pub const AUTO_BINS: usize = 1024;
 /// Control points of the ramp.
 const POINTS: usize = 9;
 
@@ -28,10 +28,31 @@ impl TransferFunction {
     /// render the CT head a quarter faster than 17), and 9 follow w² to σ_max/256. A volume
     /// whose values are all equal gets a ramp around that value.
     pub fn auto(vol: &Volume, colormap: &str) -> Result<TransferFunction> {
+        let range = vol.value_range();
+        let counts = if range.1 > range.0 { vol.histogram(AUTO_BINS) } else { Vec::new() };
+        TransferFunction::auto_from_histogram(&counts, range, vol.bounds(), colormap)
+    }
+
+    /// [`TransferFunction::auto`] from what it reads of a volume: the histogram `counts` of
+    /// its values (equal bins over `range`, as [`Volume::histogram`] counts them;
+    /// [`AUTO_BINS`] for the same TF), the value range, and the world box `bounds`. For
+    /// volumes no process holds whole, whose histogram is counted part by part.
+    pub fn auto_from_histogram(
+        counts: &[u64],
+        range: (f64, f64),
+        bounds: ([f64; 3], [f64; 3]),
+        colormap: &str,
+    ) -> Result<TransferFunction> {
         let cmap = Colormap::get(colormap)?;
-        let (vmin, vmax) = vol.value_range();
-        let (lo, hi) = if vmax > vmin { ramp_span(&vol.histogram(BINS), vmin, vmax) } else { (vmin - 0.5, vmax + 0.5) };
-        let (b0, b1) = vol.bounds();
+        let (vmin, vmax) = range;
+        if !(vmin.is_finite() && vmax.is_finite() && vmin <= vmax) {
+            return Err(invalid("range", format!("{range:?}: need finite lo ≤ hi")));
+        }
+        if vmax > vmin && counts.iter().all(|&c| c == 0) {
+            return Err(invalid("counts", "the histogram is empty"));
+        }
+        let (lo, hi) = if vmax > vmin { ramp_span(counts, vmin, vmax) } else { (vmin - 0.5, vmax + 0.5) };
+        let (b0, b1) = bounds;
         let diag = (0..3).map(|a| (b1[a] - b0[a]).powi(2)).sum::<f64>().sqrt();
         if !(diag.is_finite() && diag > 0.0) {
             return Err(invalid("volume", "the box has no size: no absorption scale"));
@@ -112,6 +133,18 @@ mod tests {
         let flat = vec![10u64; 100];
         let (lo, hi) = ramp_span(&flat, 0.0, 1.0);
         assert!((lo - 0.01).abs() < 1e-9 && (hi - 0.999).abs() < 1e-9, "{lo} {hi}");
+    }
+
+    #[test]
+    fn a_histogram_without_values_or_a_range_is_named() {
+        let b = ([0.0; 3], [1.0; 3]);
+        let e = |r: Result<TransferFunction>| r.map(|_| ()).unwrap_err().to_string();
+        assert!(e(TransferFunction::auto_from_histogram(&[0; 8], (0.0, 1.0), b, "gray")).contains("empty"));
+        assert!(e(TransferFunction::auto_from_histogram(&[1; 8], (f64::NAN, 1.0), b, "gray")).contains("range"));
+        assert!(e(TransferFunction::auto_from_histogram(&[1; 8], (2.0, 1.0), b, "gray")).contains("range"));
+        // One value: a ramp around it, whatever the counts.
+        let tf = TransferFunction::auto_from_histogram(&[], (3.0, 3.0), b, "gray").unwrap();
+        assert_eq!((tf.density()[0], tf.density()[8]), (2.5, 3.5));
     }
 
     #[test]

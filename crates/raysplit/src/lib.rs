@@ -8,6 +8,7 @@
 
 pub mod accel;
 mod auto_tf;
+pub use auto_tf::AUTO_BINS;
 pub mod brick;
 pub mod camera;
 pub mod colormap;
