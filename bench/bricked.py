@@ -54,7 +54,7 @@ class Counted:
         return self.data[sl]
 
 
-def wave_bytes(data, tf, cam, brick, geo):
+def wave_bytes(data, tf, cam, brick, geo, count_rays=False):
     """Bytes the waves schedule moves per frame: each brick's live rays in (pixel index and
     state, 56 B) and the rays it changed back (56 B), replaying the schedule's own steps."""
     shape = data.shape
@@ -63,10 +63,11 @@ def wave_bytes(data, tf, cam, brick, geo):
     cw = [[geo["origin"][a] + c * geo["spacing"][a] for c in cuts[a]] for a in range(3)]
     state = dist._initial_state(cam.width * cam.height)
     ert = dist._ert("split", 1e-3)
-    moved = 0
+    moved = rays = 0
     for wave in dist.visibility_waves(bricks, counts, cw, cam):
         for b in wave:
             cut = dist._cut(state, dist.brick_pixels(cam, b, geo["spacing"], geo["origin"]), ert)
+            rays += len(cut[0])
             moved += 56 * len(cut[0])
             if len(cut[0]):
                 pix, st = dist.integrate_block(
@@ -83,7 +84,16 @@ def wave_bytes(data, tf, cam, brick, geo):
                 )
                 moved += 56 * len(pix)
                 state[pix] = st
-    return moved
+    return rays if count_rays else moved
+
+
+def rays_handed(data, tf, cam, brick, geo, schedule):
+    """Rays the bricks are given per frame: waves, the live rays of each footprint (replayed);
+    independent, every footprint pixel."""
+    bricks, _ = dist.plan_bricks(data.shape, brick)
+    if schedule == "independent":
+        return sum(len(dist.brick_pixels(cam, b, geo["spacing"], geo["origin"])) for b in bricks)
+    return wave_bytes(data, tf, cam, brick, geo, count_rays=True)
 
 
 def main():
@@ -105,6 +115,18 @@ def main():
         rows.append((name, nb, t, float(np.abs(img - ref).max()), same, sent))
 
     row("whole volume in memory, one process (2 threads; the baseline)", "—", t_whole, whole)
+    # The overhead target, at 256³ bricks from memory: the three renders interleaved, five
+    # rounds, the fastest of each (this machine's noise moves single runs by 20 % and more).
+    rounds = {"whole": [], "waves": [], "independent": []}
+    for _ in range(5):
+        for name in rounds:
+            t0 = time.perf_counter()
+            if name == "whole":
+                rs.render(rs.Volume(vol.data, **geo), tf, cam, tolerance=1e-3, simd=False)
+            else:
+                dist.render(vol.data, tf, cam, brick=(256, 256, 256), schedule=name, **geo)
+            rounds[name].append(time.perf_counter() - t0)
+    overhead = {k: min(v) for k, v in rounds.items()}
     tmp = tempfile.mkdtemp()
     io_path = os.path.join(tmp, "whole.zarr")
     z = zarr.create_array(io_path, shape=vol.data.shape, chunks=(256, 256, 256), dtype="f4", compressors=None)
@@ -176,35 +198,76 @@ def main():
                 peaks[(workers, sched, b)] = (idle, peak)
                 w = f"{workers} worker{'s' if workers > 1 else ''} × {threads} thread{'s' if threads > 1 else ''}"
                 row(f"bricks {b}³ from the store, {w}, {sched}", layouts[b][1], t, img, sent[(sched, b)])
-    # The cost model T = T₀ + n_b·t_brick, fitted on the 256³ and 128³ runs from memory, then
-    # checked against a run it was not fitted on: 4096 bricks of 32³.
-    n256, n128, n32 = layouts[256][0], layouts[128][0], layouts[32][0]
-    fit = {}
-    for sched in dist.SCHEDULES if n128 > n256 else ():
-        t_brick = (t_mem[(sched, 128)] - t_mem[(sched, 256)]) / (n128 - n256)
-        t0 = t_mem[(sched, 256)] - n256 * t_brick
-        t32, img32 = best(lambda s=sched: dist.render(vol.data, tf, cam, brick=(32, 32, 32), schedule=s, **geo), runs=1)
-        fit[sched] = (
-            t0,
-            t_brick,
-            t0 + n32 * t_brick,
-            t32,
-            float(np.abs(img32 - ref).max()),
-            np.array_equal(img32, whole),
+    # The cost model T = T_whole + n_b·t_brick + R·t_ray, from components measured on their
+    # own (not fitted to bricked runs): t_ray, one ray set up for the whole volume and walked to
+    # a brick it misses; t_brick, a brick's fixed cost (its pixels, the live-ray cut, the Volume
+    # and its accelerators, one ray integrated), over 50 bricks of 32³. R: rays handed to bricks.
+    shape = vol.data.shape
+    b0 = dist.plan_bricks(shape, (32, 32, 32))[0][0]
+    part = rs.Volume(np.ascontiguousarray(vol.data[b0.vertex_slices()]), spacing=vol.spacing)
+    miss = np.setdiff1d(np.arange(512 * 512), dist.brick_pixels(cam, b0, vol.spacing, vol.origin))
+    kw = dict(offset=(0, 0, 0), shape=shape, origin=vol.origin, spacing=vol.spacing, pixels=miss)
+    t, _ = best(lambda: rs.integrate_brick(part, tf, cam, **kw), runs=3)
+    t_ray = t / len(miss)
+    some = dist.plan_bricks(shape, (32, 32, 32))[0][1000:1050]
+    st = dist._initial_state(512 * 512)
+
+    def fixed():
+        for b in some:
+            pix, states = dist._cut(st, dist.brick_pixels(cam, b, vol.spacing, vol.origin), 5e-4)
+            block = vol.data[b.vertex_slices()]
+            dist.integrate_block(
+                block, b, shape, vol.spacing, vol.origin, tf, cam, (pix[:1], states[:1]), 1e-3, {"method": "split"}
+            )
+
+    t, _ = best(fixed)
+    t_brick = t / len(some)
+    model = []
+    for b in (256, 128, 64, 32):
+        nb = layouts.get(b, (len(dist.plan_bricks(shape, (b, b, b))[0]),))[0]
+        rays = rays_handed(vol.data, tf, cam, (b, b, b), geo, "waves")
+        pred = t_whole + nb * t_brick + rays * t_ray
+        if (("waves", b)) in t_mem:
+            meas = t_mem[("waves", b)]
+        else:
+            meas, _ = best(lambda b=b: dist.render(vol.data, tf, cam, brick=(b, b, b), **geo), runs=1)
+        model.append((b, nb, rays, pred, meas))
+    # Compositing alone: the independent schedule's tree over every 128³ brick's footprint, and
+    # the waves schedule's merges of a frame's states (one per wave).
+    pieces = []
+    for br in dist.plan_bricks(vol.data.shape, (128, 128, 128))[0]:
+        y0, y1, x0, x1 = dist.footprint(
+            cam,
+            np.asarray(vol.origin) + np.asarray(br.lo) * vol.spacing,
+            np.asarray(vol.origin) + np.asarray(br.hi) * vol.spacing,
         )
+        pieces.append((y0, x0, np.full((y1 - y0, x1 - x0, 4), 0.01)))
+    t_tree, _ = best(lambda: dist._composite_tree(pieces))
+    px = sum(p[2].shape[0] * p[2].shape[1] for p in pieces)
+    st = dist._initial_state(512 * 512)
+    changed = (np.arange(0, 512 * 512, 3), np.ones((512 * 512 // 3 + 1, 6)))
+    t_merge, _ = best(lambda: dist._merge(st, changed))
     # Early ray termination across bricks: the CT head, whose bone stops most rays.
     here = os.path.dirname(os.path.abspath(__file__))
     ct = None
     try:
         cvol, ctf, ccam, _ = rs.load_scene(os.path.join(here, "scenes", "ct_head.json"), size=(512, 512))
         cgeo = dict(spacing=cvol.spacing, origin=cvol.origin)
-        t_ct, ct_whole = best(lambda: rs.render(rs.Volume(cvol.data, **cgeo), ctf, ccam, simd=False))
-        ct = {"whole": t_ct, "shape": cvol.data.shape}
-        for sched in dist.SCHEDULES:
-            src = Counted(cvol.data)
-            t, img = best(lambda s=sched, src=src: dist.render(src, ctf, ccam, brick=(32, 32, 32), schedule=s, **cgeo))
-            nb = len(dist.plan_bricks(cvol.data.shape, (32, 32, 32))[0])
-            ct[sched] = (t, src.reads // 2, nb, np.array_equal(img, ct_whole))
+        opaque = rs.TransferFunction(
+            density=ctf.density, absorption=ctf.absorption, color=ctf.color, opacity_scale=20 * ctf.opacity_scale
+        )
+        nb = len(dist.plan_bricks(cvol.data.shape, (64, 64, 64))[0])
+        ct = {"shape": cvol.data.shape, "rows": []}
+        for label, t_f in (("the scene's TF", ctf), ("its absorption × 20 (opaque bone)", opaque)):
+            t_ct, ct_whole = best(lambda t_f=t_f: rs.render(rs.Volume(cvol.data, **cgeo), t_f, ccam, simd=False))
+            for sched in dist.SCHEDULES:
+                src = Counted(cvol.data)
+                t, img = best(
+                    lambda s=sched, src=src, t_f=t_f: dist.render(
+                        src, t_f, ccam, brick=(64, 64, 64), schedule=s, **cgeo
+                    )
+                )
+                ct["rows"].append((label, sched, t_ct, t, src.reads // 2, nb, np.array_equal(img, ct_whole)))
     except (OSError, ValueError) as e:
         print(f"(CT head skipped: {e})", file=sys.stderr)
 
@@ -214,6 +277,12 @@ def main():
         f"({vol.data.nbytes / 1e9:.2f} GB) → 512², three peaks of width 0.002, split ε = 1e-3; fastest of 2 runs; "
         "stores of uncompressed chunks the brick's size. Max error against the f64 reference; "
         '"= whole": bit-identical to `rs.render` of the whole volume (`simd=False`).\n'
+    )
+    print(
+        f"Overhead at 256³ bricks from memory, the renders interleaved over five rounds (fastest of each): the whole "
+        f"volume {overhead['whole']:.2f} s, waves {overhead['waves']:.2f} s "
+        f"({overhead['waves'] / overhead['whole']:.2f}×), independent {overhead['independent']:.2f} s "
+        f"({overhead['independent'] / overhead['whole']:.2f}×).\n"
     )
     print("| run | bricks | time (s) | vs one process | max error | = whole | moved per frame |")
     print("|---|---|---|---|---|---|---|")
@@ -225,6 +294,11 @@ def main():
         "independent, each brick's footprint back (32 B a pixel).\n"
     )
     print(
+        f"Compositing: the independent schedule's tree over every 128³ brick's footprint ({len(pieces)} pieces, "
+        f"{px / 1e6:.2f} M pixels) {t_tree * 1e3:.0f} ms on one core; a waves merge (a 512² frame of states, a third "
+        f"of its rays changed) {t_merge * 1e3:.0f} ms.\n"
+    )
+    print(
         "Memory per worker (RSS sampled by the scheduler every 0.5 s during the two runs; idle: before them): "
         + "; ".join(
             f"{w} worker{'s' if w > 1 else ''}, {s}, {b}³: idle {i:.0f} MB, peak {p:.0f} MB"
@@ -233,24 +307,28 @@ def main():
         + f". A 256³ brick of f32 with its ghost layer is {257**3 * 4 / 1e6:.0f} MB; a 512² frame of ray states "
         f"{512 * 512 * 48 / 1e6:.0f} MB, of RGBA float64 {512 * 512 * 32 / 1e6:.0f} MB.\n"
     )
-    print("Cost model `T = T₀ + n_b·t_brick`, fitted on the 256³ and 128³ runs from memory, checked on 32³ bricks:\n")
-    print("| schedule | T₀ (s) | t_brick (ms) | predicted, 4096 bricks (s) | measured (s) | max error | = whole |")
-    print("|---|---|---|---|---|---|---|")
-    for sched, (t0, tb, pred, meas, err, same) in fit.items():
-        print(
-            f"| {sched} | {t0:.2f} | {tb * 1e3:.1f} | {pred:.1f} | {meas:.1f} | {err:.1e} | {'yes' if same else 'no'} |"
-        )
+    print(
+        f"Cost model, waves in this process: `T = T_whole + n_b·t_brick + R·t_ray` with components measured on their "
+        f"own: t_ray = {t_ray * 1e6:.2f} µs (a ray set up for the whole volume and walked to a brick it misses), "
+        f"t_brick = {t_brick * 1e3:.2f} ms (a 32³ brick's fixed cost: pixels, cut, Volume, accelerators, one ray), "
+        f"T_whole = {t_whole:.2f} s (the baseline). No bricked run is fitted:\n"
+    )
+    print("| bricks | n_b | R, rays handed (M) | predicted (s) | measured (s) | measured / predicted |")
+    print("|---|---|---|---|---|---|")
+    for b, nb, rays, pred, meas in model:
+        print(f"| {b}³ | {nb} | {rays / 1e6:.2f} | {pred:.2f} | {meas:.2f} | {meas / pred:.2f} |")
     print()
     if ct:
         print(
-            f"CT head {ct['shape'][::-1]} (x, y, z) → 512², its scene's TF and camera, 32³ bricks, this process; "
-            f"the whole volume {ct['whole']:.2f} s:\n"
+            f"CT head {ct['shape'][::-1]} (x, y, z) → 512², its scene's camera, 64³ bricks, this process (early ray "
+            "termination across bricks: a brick no live ray reaches is not read):\n"
         )
-        print("| schedule | time (s) | vs whole | bricks read | = whole |")
-        print("|---|---|---|---|---|")
-        for sched in dist.SCHEDULES:
-            t, reads, nb, same = ct[sched]
-            print(f"| {sched} | {t:.2f} | {t / ct['whole']:.2f}× | {reads} of {nb} | {'yes' if same else 'no'} |")
+        print("| TF | schedule | whole volume (s) | bricked (s) | vs whole | bricks read | = whole |")
+        print("|---|---|---|---|---|---|---|")
+        for label, sched, tw, t, reads, nb, same in ct["rows"]:
+            print(
+                f"| {label} | {sched} | {tw:.2f} | {t:.2f} | {t / tw:.2f}× | {reads} of {nb} | {'yes' if same else 'no'} |"
+            )
 
 
 if __name__ == "__main__":

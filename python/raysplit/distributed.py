@@ -27,6 +27,7 @@ the whole volume's cell walk uses: ``floor`` of the coordinate), so no ray is co
 
 from __future__ import annotations
 
+import collections
 import functools
 import itertools
 import math
@@ -364,11 +365,59 @@ def _read_error(arr, slices, b: Brick, where, e) -> OSError:
     return OSError(f"{where}: reading brick {b.index} (vertices {_extent(b)}): {e}")
 
 
+def _chunk_boxes(arr, slices):
+    """``slices`` (numpy (z, y, x)) cut at a Zarr array's chunk boundaries, one box per chunk
+    (the whole box for other arrays): reading box by box decodes one chunk at a time."""
+    chunks = getattr(arr, "chunks", None)
+    if not _is_zarr(arr) or not chunks:
+        return [tuple(slices)]
+    per_axis = []
+    for sl, c in zip(slices, chunks):
+        edges = [sl.start, *range((sl.start // c + 1) * c, sl.stop, c), sl.stop]
+        per_axis.append([slice(a, b) for a, b in zip(edges[:-1], edges[1:])])
+    return list(itertools.product(*per_axis))
+
+
+def _read_into(arr, out, slices, b: Brick, where):
+    """``arr[slices]`` into ``out`` (an array of that shape), chunk by chunk."""
+    try:
+        for box in _chunk_boxes(arr, slices):
+            out[tuple(slice(x.start - o.start, x.stop - o.start) for x, o in zip(box, slices))] = arr[box]
+    except Exception as e:
+        raise _read_error(arr, slices, b, where, e) from e
+
+
 def low_planes(arr, b: Brick, dims, where="source"):
     """Brick ``b``'s first vertex layer along x, y and z over the vertices it owns (numpy
     (z, y), (z, x), (y, x)): the ghost layers of the bricks in front of it on each axis. Read
-    once per brick, they spare every brick decoding its up to seven neighbours' chunks."""
-    own = _read_own(arr, b, dims, where)
+    once per brick (only its chunks that touch those faces, one at a time), they spare every
+    brick decoding its up to seven neighbours' chunks."""
+    sl = _own_slices(b, dims)
+    nz, ny, nx = (x.stop - x.start for x in sl)
+    dt = arr.dtype
+    px, py, pz = np.empty((nz, ny), dt), np.empty((nz, nx), dt), np.empty((ny, nx), dt)
+    try:
+        for box in _chunk_boxes(arr, sl):
+            z0, y0, x0 = (box[a].start - sl[a].start for a in range(3))
+            if z0 and y0 and x0:
+                continue
+            part = np.asarray(arr[box])
+            ez, ey, ex = part.shape
+            if x0 == 0:
+                px[z0 : z0 + ez, y0 : y0 + ey] = part[:, :, 0]
+            if y0 == 0:
+                py[z0 : z0 + ez, x0 : x0 + ex] = part[:, 0, :]
+            if z0 == 0:
+                pz[y0 : y0 + ey, x0 : x0 + ex] = part[0]
+    except Exception as e:
+        raise _read_error(arr, sl, b, where, e) from e
+    return px, py, pz
+
+
+def _own_planes(block, b: Brick, dims):
+    """:func:`low_planes` of a brick from its vertices already read."""
+    nz, ny, nx = (x.stop - x.start for x in _own_slices(b, dims))
+    own = block[:nz, :ny, :nx]
     return own[:, :, 0].copy(), own[:, 0, :].copy(), own[0].copy()
 
 
@@ -379,15 +428,15 @@ def _ghost_sources(b: Brick, dims):
     return [off for off in itertools.product(*[(0, 1) if g[a] else (0,) for a in range(3)]) if any(off)]
 
 
-def assemble_block(own, b: Brick, dims, planes) -> np.ndarray:
-    """Brick ``b``'s vertices from those it owns and, for each offset of :func:`_ghost_sources`,
-    the :func:`low_planes` of the brick there."""
+def assemble_block(arr, b: Brick, dims, planes, where="source") -> np.ndarray:
+    """Brick ``b``'s vertices: those it owns read from ``arr`` chunk by chunk into the block,
+    its ghost layer from ``planes``, for each offset of :func:`_ghost_sources` the
+    :func:`low_planes` of the brick there. At most the block and one chunk are in memory."""
     g = [int(b.hi[a] < dims[a] - 1) for a in range(3)]
-    if not any(g):
-        return own
-    nz, ny, nx = own.shape
-    block = np.empty((nz + g[2], ny + g[1], nx + g[0]), own.dtype)
-    block[:nz, :ny, :nx] = own
+    sl = _own_slices(b, dims)
+    nz, ny, nx = (x.stop - x.start for x in sl)
+    block = np.empty((nz + g[2], ny + g[1], nx + g[0]), arr.dtype)
+    _read_into(arr, block[:nz, :ny, :nx], sl, b, where)
     if g[0]:
         block[:nz, :ny, nx] = planes[(1, 0, 0)][0]
     if g[1]:
@@ -418,7 +467,7 @@ def _wave_task_from_store(path, level, b, shape, spacing, origin, tf, camera, cu
         return cut
     arr, _, _ = _open_source(path, level)
     dims = (shape[2], shape[1], shape[0])
-    block = assemble_block(_read_own(arr, b, dims, path), b, dims, dict(zip(offsets, planes)))
+    block = assemble_block(arr, b, dims, dict(zip(offsets, planes)), path)
     return integrate_block(block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
 
 
@@ -460,24 +509,35 @@ def _render_waves(
 
     if client is None:
         state = _initial_state(camera.width * camera.height)
-        planes = {}
-        if zarr_source:
-            planes = {b.index: low_planes(arr, b, dims, where) for b in bricks if any(b.index)}
+        by_index = {b.index: b for b in bricks}
+        # A brick's low planes are kept from when it is read (or first needed) until the last
+        # brick whose ghost layer they are has been done.
+        planes, need = {}, collections.Counter(i for b in bricks for i in neighbours(b)[1])
+
+        def planes_of(i):
+            if i not in planes:
+                planes[i] = low_planes(arr, by_index[i], dims, where)
+            return planes[i]
+
         done = 0
         for wave in waves:
             for b in wave:
                 cut = _cut(state, brick_pixels(camera, b, spacing, origin), ert)
+                offs, idx = neighbours(b)
                 if len(cut[0]):
                     if zarr_source:
-                        offs, idx = neighbours(b)
-                        own = _read_own(arr, b, dims, where)
-                        block = assemble_block(own, b, dims, {o: planes[i] for o, i in zip(offs, idx)})
-                        del own
+                        block = assemble_block(arr, b, dims, {o: planes_of(i) for o, i in zip(offs, idx)}, where)
+                        if need[b.index] and b.index not in planes:
+                            planes[b.index] = _own_planes(block, b, dims)
                     else:
                         block = read_block(arr, b, where, missing_chunks)
                     pix, st = integrate_block(block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
                     del block
                     state[pix] = st
+                for i in idx:
+                    need[i] -= 1
+                    if not need[i]:
+                        planes.pop(i, None)
                 done += 1
                 if progress:
                     progress(done, total)
@@ -487,10 +547,12 @@ def _render_waves(
 
     token = _render_token(where, level, brick, spacing, origin, tolerance, opts, tf, camera) + "-waves"
     store = isinstance(source, (str, os.PathLike))
-    futures, brick_futures = [], []
+    # The client holds only the brick tasks (for progress) and the last state: every other
+    # result (planes, cuts, earlier states, blocks) is released on the workers as soon as the
+    # tasks that need it are done.
+    brick_futures, state = [], None
     try:
         state = client.submit(_initial_state, camera.width * camera.height, key=f"raysplit-state-0-{token}")
-        futures.append(state)
         planes = {}
         if store:
             ptoken = tokenize(where, level, tuple(brick))
@@ -499,7 +561,6 @@ def _render_waves(
                     i, j, k = b.index
                     key = f"raysplit-planes-{i}-{j}-{k}-{ptoken}"
                     planes[b.index] = client.submit(_planes_from_store, str(source), level, b, dims, key=key)
-            futures.extend(planes.values())
         for w, wave in enumerate(waves, 1):
             outs = []
             for b in wave:
@@ -515,21 +576,20 @@ def _render_waves(
                 else:
                     if _is_dask(arr):
                         block = client.compute(arr[b.vertex_slices()])
-                        futures.append(block)
                     else:
                         block = read_block(arr, b, where, missing_chunks)
                     args = (block, b, shape, spacing, origin, tf, camera, cut, tolerance, opts)
                     f = client.submit(integrate_block, *args, key=key)
-                futures += [cut, f]
                 brick_futures.append(f)
                 outs.append(f)
             state = client.submit(_merge, state, *outs, key=f"raysplit-state-{w}-{token}")
-            futures.append(state)
+        planes.clear()
         from distributed import as_completed
 
         for done, f in enumerate(as_completed(brick_futures), 1):
             if f.status == "error":
                 f.result()
+            f.release()
             if progress:
                 progress(done, total)
         return _image(state.result(), camera)
@@ -540,8 +600,9 @@ def _render_waves(
             ) from e
         raise
     finally:
-        for f in futures:
-            f.release()
+        for f in [*brick_futures, state]:
+            if f is not None:
+                f.release()
 
 
 def _open_source(source, level):
@@ -1325,6 +1386,13 @@ def main(argv=None) -> int:
     r.add_argument("--brick", help="voxels per brick, nz,ny,nx or one number (default: whole chunks, about 256 a side)")
     r.add_argument("--size", help="image size WxH, overriding the scene's")
     r.add_argument("--tolerance", type=float, help="the error bound ε, overriding the scene's")
+    r.add_argument(
+        "--schedule",
+        choices=SCHEDULES,
+        default="waves",
+        help="waves (default: rays carried brick to brick, the whole volume's image bit for bit) or independent "
+        "(all bricks at once, each to ε/K, composited)",
+    )
     r.add_argument("-q", "--quiet", action="store_true", help="no progress")
     c = sub.add_parser("convert", help="write a volume file as an OME-Zarr image")
     c.add_argument("input")
@@ -1401,6 +1469,7 @@ def _cli_render(a) -> int:
             origin=info["origin"],
             nan_value=info["nan_value"],
             progress=_Bar(not a.quiet),
+            schedule=a.schedule,
             **kw,
         )
     finally:

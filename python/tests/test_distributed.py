@@ -342,6 +342,14 @@ def test_a_dask_cluster_renders_the_in_process_image(ml, store, client, schedule
         vol.data, tf, cam, client=client, brick=B16, spacing=vol.spacing, origin=vol.origin, schedule=schedule
     )
     assert np.array_equal(arr, here)
+    # Bricks across the store's chunks (each read chunk by chunk, ghost planes too).
+    whole = rs.render(vol, tf, cam, simd=False)
+    for brick in ((7, 20, 33), (32, 32, 32)):
+        img = dist.render(store, tf, cam, brick=brick, schedule=schedule, client=client)
+        if schedule == "waves":
+            assert np.array_equal(img, whole), brick
+        else:  # each within ε = 1e-3 of the exact integral
+            assert np.abs(img - whole).max() <= 2e-3, brick
     # A dask array, bricks across its chunks.
     import dask.array as da
 
@@ -589,3 +597,54 @@ def test_render_frames_writes_an_orbit_as_a_png_sequence(ml, store, tmp_path):
     assert paths[2].read_bytes() == expected.read_bytes()
     with pytest.raises(ValueError, match="at least one"):
         dist.render_frames([], out=tmp_path / "none")
+
+
+def test_render_frames_writes_an_mp4_of_the_frames(ml, store, tmp_path):
+    imageio = pytest.importorskip("imageio.v2")
+    pytest.importorskip("imageio_ffmpeg")
+    _vol, tf = ml
+    box = dist.bounds_volume(store)
+    cams = [rs.Camera.orbit(box, yaw=yaw, pitch=20, width=32, height=32) for yaw in (0, 15, 30, 45)]
+    video = tmp_path / "orbit.mp4"
+    paths = dist.render_frames([(store, tf, c) for c in cams], out=tmp_path / "f", brick=B16, mp4=video, fps=10)
+    frames = imageio.mimread(str(video))
+    assert len(frames) == len(paths) == 4
+    for frame, cam in zip(frames, cams):
+        exact = rs.to_srgb8(dist.render(store, tf, cam, brick=B16))[..., :3].astype(float)
+        assert frame.shape[:2] == (32, 32)
+        # H.264 is lossy: each frame is near its exact image, and far from another view's (the
+        # volume is symmetric under quarter turns: 0° and 45° differ most).
+        assert np.abs(frame[..., :3] - exact).mean() < 6
+    assert np.abs(frames[0][..., :3].astype(float) - frames[3][..., :3]).mean() > 6
+
+
+def test_a_store_served_over_http_renders_as_on_disk(ml, tmp_path):
+    # A remote store by URL (fsspec's HTTP file system), served from this machine: an OME-Zarr
+    # pyramid level, its chunk list probed key by key (HTTP cannot list), a missing chunk named.
+    pytest.importorskip("aiohttp")
+    import functools
+    import http.server
+    import shutil
+    import threading
+
+    vol, tf = ml
+    dist.convert(vol, tmp_path / "ml.zarr", chunks=16, levels=2)
+
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Quiet, directory=str(tmp_path)))
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{srv.server_address[1]}"
+        cam = cameras(vol)["perspective"]
+        for level in (0, 1):
+            here = dist.render(tmp_path / "ml.zarr", tf, cam, brick=B16, level=level)
+            assert np.array_equal(dist.render(f"{url}/ml.zarr", tf, cam, brick=B16, level=level), here), level
+        shutil.copytree(tmp_path / "ml.zarr", tmp_path / "holed.zarr")
+        (tmp_path / "holed.zarr" / "0" / "c" / "1" / "0" / "1").unlink()
+        with pytest.raises(OSError, match="chunk c/1/0/1 missing"):
+            dist.render(f"{url}/holed.zarr", tf, cam, brick=B16)
+    finally:
+        srv.shutdown()

@@ -348,32 +348,53 @@ impl<T: Real> CellWalk<T> {
         }
         let (lo, hi) = (lo.map(|x| x as isize), hi.map(|x| x as isize));
         let ends_here = self.t_next.iter().all(|t| t.is_infinite());
-        // Each axis into the brick's range; the entry is the latest of those crossings.
+        // The entry: the latest of the crossings into the brick's range, axis by axis.
         let mut t_in = self.t_cur;
         for a in 0..3 {
-            if self.cell[a] < lo[a] && self.step[a] <= 0 || self.cell[a] > hi[a] && self.step[a] >= 0 {
+            let (c, s) = (self.cell[a], self.step[a]);
+            if c < lo[a] && s <= 0 || c > hi[a] && s >= 0 {
                 return None;
             }
-            while self.cell[a] < lo[a] || self.cell[a] > hi[a] {
-                let t = self.t_next[a];
-                if t >= self.t_exit {
-                    return None;
-                }
-                t_in = t_in.max(t);
-                self.cell[a] += self.step[a];
-                self.t_next[a] = self.plane_time(a, self.cell[a]);
+            let entry = if c < lo[a] {
+                self.plane_time(a, lo[a] - 1)
+            } else if c > hi[a] {
+                self.plane_time(a, hi[a] + 1)
+            } else {
+                continue;
+            };
+            if entry >= self.t_exit {
+                return None;
             }
+            t_in = t_in.max(entry);
         }
-        // Crossings at or before the entry happen with it (or before it) in the whole walk.
+        // Each axis's cell there: the walk has passed every crossing at or before the entry,
+        // so it is the first cell from the current one whose far plane comes after it (far-plane
+        // times only grow along the walk): found from the entry point's position and corrected
+        // by those times, rather than stepped to, which would cost a ray in the n-th brick
+        // along it n bricks' worth of steps.
         for a in 0..3 {
-            while self.step[a] != 0 && self.t_next[a] <= t_in {
-                let c = self.cell[a] + self.step[a];
-                if c < lo[a] || c > hi[a] {
+            let s = self.step[a];
+            if s == 0 {
+                continue;
+            }
+            let c0 = self.cell[a];
+            let p = self.o[a] + t_in * T::c(1.0) / self.inv[a];
+            let est = if s > 0 { p.floor() } else { p.ceil() - T::one() }.to_isize().unwrap_or(c0);
+            let mut c = if s > 0 { est.clamp(c0, self.last[a]) } else { est.clamp(0, c0) };
+            while c != c0 && self.plane_time(a, c - s) > t_in {
+                c -= s;
+            }
+            while self.plane_time(a, c) <= t_in {
+                c += s;
+                if c == self.out[a] {
                     return None;
                 }
-                self.cell[a] = c;
-                self.t_next[a] = self.plane_time(a, c);
             }
+            if c < lo[a] || c > hi[a] {
+                return None;
+            }
+            self.cell[a] = c;
+            self.t_next[a] = self.plane_time(a, c);
         }
         if t_in >= self.t_exit && t_in > self.t_cur {
             return None;
