@@ -186,18 +186,26 @@ def main():
             Client(cl) as c,
         ):
             idle = sum(c.run(rss_mb).values()) / workers
-            for sched, b in (("waves", 256), ("waves", 128), ("independent", 256)):
+            # (schedule, brick, the store's chunks): the last, 256³ bricks of 128³ chunks (what
+            # `convert` writes by default), reads a brick a small chunk at a time.
+            for sched, b, ch in (
+                ("waves", 256, 256),
+                ("waves", 128, 128),
+                ("independent", 256, 256),
+                ("waves", 256, 128),
+            ):
                 sampler = MemorySampler()
                 with sampler.sample("run"):
                     t, img = best(
-                        lambda b=b, c=c, s=sched: dist.render(
-                            stores[b], tf, cam, client=c, brick=(b, b, b), schedule=s, **geo
+                        lambda b=b, c=c, s=sched, ch=ch: dist.render(
+                            stores[ch], tf, cam, client=c, brick=(b, b, b), schedule=s, **geo
                         )
                     )
                 peak = max(v for _, v in sampler.samples["run"]) / 1e6 / workers
-                peaks[(workers, sched, b)] = (idle, peak)
+                peaks[(workers, sched, b, ch)] = (idle, peak)
                 w = f"{workers} worker{'s' if workers > 1 else ''} × {threads} thread{'s' if threads > 1 else ''}"
-                row(f"bricks {b}³ from the store, {w}, {sched}", layouts[b][1], t, img, sent[(sched, b)])
+                what = f"bricks {b}³ from the store" + (f" of {ch}³ chunks" if ch != b else "")
+                row(f"{what}, {w}, {sched}", layouts[b][1], t, img, sent[(sched, b)])
     # The cost model T = T_whole + n_b·t_brick + R·t_ray, from components measured on their
     # own (not fitted to bricked runs): t_ray, one ray set up for the whole volume and walked to
     # a brick it misses; t_brick, a brick's fixed cost (its pixels, the live-ray cut, the Volume
@@ -275,7 +283,7 @@ def main():
     print(
         f"`python bench/bricked.py {n}` on {platform.machine()}, {os.cpu_count()} CPUs; Marschner–Lobb {n}³ f32 "
         f"({vol.data.nbytes / 1e9:.2f} GB) → 512², three peaks of width 0.002, split ε = 1e-3; fastest of 2 runs; "
-        "stores of uncompressed chunks the brick's size. Max error against the f64 reference; "
+        "stores of uncompressed chunks the brick's size unless a row names them. Max error against the f64 reference; "
         '"= whole": bit-identical to `rs.render` of the whole volume (`simd=False`).\n'
     )
     print(
@@ -301,8 +309,9 @@ def main():
     print(
         "Memory per worker (RSS sampled by the scheduler every 0.5 s during the two runs; idle: before them): "
         + "; ".join(
-            f"{w} worker{'s' if w > 1 else ''}, {s}, {b}³: idle {i:.0f} MB, peak {p:.0f} MB"
-            for (w, s, b), (i, p) in peaks.items()
+            f"{w} worker{'s' if w > 1 else ''}, {s}, {b}³{f' of {ch}³ chunks' if ch != b else ''}: "
+            f"idle {i:.0f} MB, peak {p:.0f} MB"
+            for (w, s, b, ch), (i, p) in peaks.items()
         )
         + f". A 256³ brick of f32 with its ghost layer is {257**3 * 4 / 1e6:.0f} MB; a 512² frame of ray states "
         f"{512 * 512 * 48 / 1e6:.0f} MB, of RGBA float64 {512 * 512 * 32 / 1e6:.0f} MB.\n"

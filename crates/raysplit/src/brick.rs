@@ -77,7 +77,7 @@ impl BrickPlace {
 /// whole volume by `place`, from their `states` (one per pixel, [`RayState::default`] before
 /// the first brick), which it updates. Rays that miss the brick keep their state. Bricks taken
 /// front to back along every ray (any order in which each brick comes after every brick in
-/// front of it) leave the states whose [`RayState::rgba`] is what [`crate::render`] gives for
+/// front of it) leave the states whose [`RayState::rgba`] is what [`crate::render()`] gives for
 /// the whole volume on its scalar path, bit for bit. Methods `split` and `reference`, unshaded.
 #[allow(clippy::too_many_arguments)]
 pub fn integrate_brick(

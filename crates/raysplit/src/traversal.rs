@@ -348,6 +348,9 @@ impl<T: Real> CellWalk<T> {
         }
         let (lo, hi) = (lo.map(|x| x as isize), hi.map(|x| x as isize));
         let ends_here = self.t_next.iter().all(|t| t.is_infinite());
+        if ends_here && (0..3).any(|a| self.cell[a] < lo[a] || self.cell[a] > hi[a]) {
+            return None;
+        }
         // The entry: the latest of the crossings into the brick's range, axis by axis.
         let mut t_in = self.t_cur;
         for a in 0..3 {
@@ -374,7 +377,9 @@ impl<T: Real> CellWalk<T> {
         // along it n bricks' worth of steps.
         for a in 0..3 {
             let s = self.step[a];
-            if s == 0 {
+            if s == 0 || ends_here {
+                // Not moving on this axis, or the walk ends in its current cell (a crossing
+                // out of the box at its entry): the cell stays.
                 continue;
             }
             let c0 = self.cell[a];
@@ -480,6 +485,56 @@ mod tests {
         let s = walk([4.0, 2.0, 3.0], [-1.0, 1.0, 0.0], [4, 4, 4]);
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].t0, s[0].t1);
+    }
+
+    #[test]
+    fn a_walk_moved_into_a_brick_yields_the_whole_walks_segments_there() {
+        // Rays from outside and inside, oblique and along axes, some lying in cell planes (in a
+        // face two bricks share), against bricks of one cell to the whole box: the brick's walk
+        // gives exactly the whole walk's segments in the brick's cells (zero-length ones aside,
+        // which no integrator sees).
+        let mut seed = 7u64;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let dims = [13, 9, 11];
+        let bricks = [([0, 0, 0], [11, 7, 9]), ([3, 2, 4], [6, 5, 4]), ([5, 0, 0], [5, 7, 9]), ([0, 4, 2], [11, 4, 7])];
+        let mut checked = 0;
+        for i in 0..3000 {
+            let mut o: [f64; 3] = std::array::from_fn(|a| -3.0 + rnd() * (dims[a] as f64 + 5.0));
+            let mut d: [f64; 3] = std::array::from_fn(|_| rnd() - 0.5);
+            if i % 3 == 0 {
+                let a = i / 3 % 3;
+                d[a] = 0.0;
+                o[a] = (rnd() * (dims[a] - 1) as f64).round();
+            }
+            if i % 7 == 0 {
+                d[(i / 7) % 3] = 0.0;
+            }
+            let Some((t0, t1)) = box_interval(o, d, dims) else { continue };
+            let nonzero = |s: &CellSegment<f64>| s.t1 > s.t0;
+            let whole: Vec<_> = CellWalk::new(o, d, dims, t0, t1).filter(nonzero).collect();
+            for &(lo, hi) in &bricks {
+                let inside = |s: &&CellSegment<f64>| (0..3).all(|a| s.cell[a] >= lo[a] && s.cell[a] <= hi[a]);
+                let want: Vec<_> = whole.iter().filter(inside).copied().collect();
+                let got: Vec<_> = match CellWalk::new(o, d, dims, t0, t1).into_brick(lo, hi) {
+                    Some(w) => {
+                        let b = w.base();
+                        w.filter(nonzero)
+                            .map(|s| CellSegment {
+                                cell: std::array::from_fn(|a| (s.cell[a] as isize + b[a]) as usize),
+                                ..s
+                            })
+                            .collect()
+                    }
+                    None => vec![],
+                };
+                assert_eq!(got, want, "ray {i}: o {o:?}, d {d:?}, brick {lo:?}–{hi:?}");
+                checked += usize::from(!want.is_empty());
+            }
+        }
+        assert!(checked > 2000, "{checked}");
     }
 
     #[test]
