@@ -97,6 +97,12 @@ def rays_handed(data, tf, cam, brick, geo, schedule):
 
 
 def main():
+    # The stores (about 2 GB) go with the run.
+    with tempfile.TemporaryDirectory(prefix="raysplit-bricked-") as tmp:
+        run(tmp)
+
+
+def run(tmp):
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 513
     from dask.distributed import Client, LocalCluster
     from distributed.diagnostics import MemorySampler
@@ -127,7 +133,6 @@ def main():
                 dist.render(vol.data, tf, cam, brick=(256, 256, 256), schedule=name, **geo)
             rounds[name].append(time.perf_counter() - t0)
     overhead = {k: min(v) for k, v in rounds.items()}
-    tmp = tempfile.mkdtemp()
     io_path = os.path.join(tmp, "whole.zarr")
     z = zarr.create_array(io_path, shape=vol.data.shape, chunks=(256, 256, 256), dtype="f4", compressors=None)
     z[:] = vol.data
@@ -217,7 +222,8 @@ def main():
     kw = dict(offset=(0, 0, 0), shape=shape, origin=vol.origin, spacing=vol.spacing, pixels=miss)
     t, _ = best(lambda: rs.integrate_brick(part, tf, cam, **kw), runs=3)
     t_ray = t / len(miss)
-    some = dist.plan_bricks(shape, (32, 32, 32))[0][1000:1050]
+    all32 = dist.plan_bricks(shape, (32, 32, 32))[0]
+    some = all32[min(1000, len(all32) // 2) :][:50]
     st = dist._initial_state(512 * 512)
 
     def fixed():

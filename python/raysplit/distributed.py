@@ -759,6 +759,13 @@ def render(
         raise ValueError(f"missing_chunks {missing_chunks!r}: expected 'error' or 'fill'")
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule {schedule!r}: expected one of {', '.join(SCHEDULES)}")
+    # What `rs.render` takes but a split brick never reads (other methods' settings, modes left
+    # off) is accepted, so one set of keywords serves both; what would change the image is not.
+    for k in ("step", "table_size"):
+        options.pop(k, None)
+    for k in ("shading", "si_stepping", "isovalues", "iso_colors"):
+        if k in options and not options[k]:
+            del options[k]
     unknown = sorted(set(options) - set(BRICK_OPTIONS) - {"backend"})
     if unknown:
         raise ValueError(

@@ -223,12 +223,18 @@ def test_bad_input_is_a_clear_error(ml):
         (dict(spacing=(1, -1, 1)), "spacing"),
         (dict(backend="gpu"), "CPU backend"),
         (dict(missing_chunks="skip"), "missing_chunks"),
+        (dict(shading=True), "shading: bricked rendering integrates the unshaded"),
+        (dict(schedule="eager"), "schedule"),
     ]
     for kw, needle in cases:
         with pytest.raises(ValueError, match=needle):
             dist.render(vol.data, tf, cam, **kw)
     with pytest.raises(ValueError, match="3-D"):
         dist.render(np.zeros((4, 4)), tf, cam)
+    # Keywords of rs.render that a split brick never reads are accepted, as rs.render accepts them.
+    same = dict(step=0.5, table_size=256, shading=False, isovalues=None, simd=True)
+    geo_ = dict(spacing=vol.spacing, origin=vol.origin, brick=(20, 20, 20))
+    assert np.array_equal(dist.render(vol.data, tf, cam, **geo_, **same), dist.render(vol.data, tf, cam, **geo_))
     with pytest.raises(FileNotFoundError, match="no such Zarr store"):
         dist.render("/no/such/store.zarr", tf, cam)
 

@@ -483,17 +483,10 @@ pub(crate) fn integrate_brick<'py>(
     let (opts, _) = options(method, tolerance, 0.1, quadrature, samples, precision, emission, threads, "cpu", modes)?;
     let cam = &camera.inner;
     let n_px = cam.width() * cam.height();
-    let np = py.import("numpy")?;
     let pixels: Vec<usize> = match pixels {
         None => (0..n_px).collect(),
         Some(p) => {
-            // Aligned too: arrays that came over the network can sit misaligned in a buffer.
-            let kw = PyDict::new(py);
-            kw.set_item("dtype", "int64")?;
-            kw.set_item("requirements", "CA")?;
-            let arr = np
-                .call_method("require", (p,), Some(&kw))
-                .map_err(|_| value_err("pixels", "expected a 1-D array of pixel indices"))?;
+            let arr = aligned(py, p, "int64", "pixels", "a 1-D array of pixel indices")?;
             let arr = arr.cast::<PyArray1<i64>>().map_err(|_| value_err("pixels", "expected a 1-D array"))?;
             let ro = arr.readonly();
             let s = ro.as_slice().map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -505,16 +498,10 @@ pub(crate) fn integrate_brick<'py>(
                 .collect::<PyResult<_>>()?
         }
     };
-    let mut states = match state {
+    let mut states = match state.filter(|s| !s.is_none()) {
         None => vec![raysplit::brick::RayState::default(); pixels.len()],
-        Some(s) if s.is_none() => vec![raysplit::brick::RayState::default(); pixels.len()],
         Some(s) => {
-            let kw = PyDict::new(py);
-            kw.set_item("dtype", "float64")?;
-            kw.set_item("requirements", "CA")?;
-            let arr = np
-                .call_method("require", (s,), Some(&kw))
-                .map_err(|_| value_err("state", "expected an (N, 6) array of numbers"))?;
+            let arr = aligned(py, s, "float64", "state", "an (N, 6) array of numbers")?;
             let arr = arr.cast::<PyArray2<f64>>().map_err(|_| value_err("state", "expected an (N, 6) array"))?;
             let ro = arr.readonly();
             if ro.shape()[1] != 6 || ro.shape()[0] != pixels.len() {
@@ -545,4 +532,21 @@ pub(crate) fn integrate_brick<'py>(
     let flat: Vec<f64> =
         states.iter().flat_map(|s| [s.rgb[0], s.rgb[1], s.rgb[2], s.a, s.trans, s.crossings]).collect();
     PyArray1::from_vec(py, flat).reshape([n, 6])
+}
+
+/// `v` as a C-contiguous, aligned numpy array of `dtype` (arrays that came over the network can
+/// sit misaligned in a buffer); an error naming `field` and `what` it expected otherwise.
+fn aligned<'py>(
+    py: Python<'py>,
+    v: &Bound<'py, PyAny>,
+    dtype: &str,
+    field: &str,
+    what: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let kw = PyDict::new(py);
+    kw.set_item("dtype", dtype)?;
+    kw.set_item("requirements", "CA")?;
+    py.import("numpy")?
+        .call_method("require", (v,), Some(&kw))
+        .map_err(|_| value_err(field, format!("expected {what}")))
 }

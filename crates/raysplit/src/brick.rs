@@ -15,14 +15,14 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
-use crate::accel::{CellMask, EmptySpace};
+use crate::accel::EmptySpace;
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
 pub use crate::integrate::RayState;
 use crate::integrate::{cells_along, unmasked_empty_cells, Ray, RayParams, SplitRay};
 use crate::real::Real;
-use crate::render::{grid_ray, with_pool, Method, Precision, RenderControl, RenderOptions};
+use crate::render::{grid_ray, tf_masks, with_pool, Method, Precision, RenderControl, RenderOptions};
 use crate::tf::{TfTable, TransferFunction};
 use crate::traversal::CellWalk;
 use crate::volume::{Volume, VolumeData};
@@ -153,18 +153,14 @@ fn run<T: Real, S: Voxel>(
     let hi: [usize; 3] = std::array::from_fn(|a| place.offset[a] + bd[a] - 2);
     // Empty-space skipping as the whole render's (exact: skipped cells add nothing), with the
     // brick's own blocks and cell mask.
-    let mg = brick.macro_grid();
-    let blocks = mg.empty_blocks(&table);
-    let key = table.empty_key();
     let cells_total: usize = bd.iter().map(|n| n - 1).product();
     let pays = pixels.len().saturating_mul(*bd.iter().max().unwrap_or(&2)) >= 4 * cells_total;
-    let mask = opts
-        .skip_empty
-        .then(|| {
-            brick.cell_mask(key.clone(), pays, || CellMask::build::<T, S>(&grid, &blocks, |a, b| table.empty_on(a, b)))
-        })
-        .flatten();
-    let empty = opts.skip_empty.then(|| EmptySpace { bdims: mg.bdims, empty: &blocks, cells: mask.as_deref() });
+    let masks = opts.skip_empty.then(|| tf_masks(brick, &grid, &table, pays));
+    let empty = masks.as_ref().map(|(blocks, mask, _)| EmptySpace {
+        bdims: brick.macro_grid().bdims,
+        empty: blocks,
+        cells: mask.as_deref(),
+    });
     let one = |px: usize, state: &mut RayState| {
         let w = cam.width();
         let (o_w, d_w) = cam.ray(px % w, px / w);
@@ -201,7 +197,7 @@ fn run<T: Real, S: Voxel>(
         }
         Ok(())
     });
-    if opts.skip_empty && mask.is_none() {
+    if let Some((_, None, key)) = masks {
         brick.owe_cell_mask(key, unmasked.into_inner());
     }
     result

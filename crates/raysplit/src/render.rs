@@ -544,6 +544,21 @@ pub fn check_rays(origins: &[[f64; 3]], directions: &[[f64; 3]]) -> Result<()> {
     Ok(())
 }
 
+/// The blocks of `vol` the TF leaves empty, its cell mask (kept by the volume, built here
+/// when `pays`; else `None`), and the mask's key (what a render without one owes it).
+pub(crate) fn tf_masks<T: Real, S: Voxel>(
+    vol: &Volume,
+    grid: &Grid<'_, S>,
+    table: &TfTable<T>,
+    pays: bool,
+) -> (Vec<bool>, Option<std::sync::Arc<CellMask>>, Vec<u64>) {
+    let blocks = vol.macro_grid().empty_blocks(table);
+    let key = table.empty_key();
+    let cells =
+        vol.cell_mask(key.clone(), pays, || CellMask::build::<T, S>(grid, &blocks, |lo, hi| table.empty_on(lo, hi)));
+    (blocks, cells, key)
+}
+
 /// Runs `T`/`S`-generic work over all rays in chunks; output per ray via `store`.
 fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
     vol: &Volume,
@@ -587,14 +602,7 @@ fn run_rays<T: Real, S: Voxel, O: Send + Copy + Default>(
                 });
                 (blocks, cells, key)
             }
-            None => {
-                let blocks = mg.empty_blocks(&table);
-                let key = table.empty_key();
-                let cells = vol.cell_mask(key.clone(), mask_pays, || {
-                    CellMask::build::<T, S>(&grid, &blocks, |lo, hi| table.empty_on(lo, hi))
-                });
-                (blocks, cells, key)
-            }
+            None => tf_masks(vol, &grid, &table, mask_pays),
         }
     });
     let empty =
