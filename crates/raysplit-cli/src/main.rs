@@ -307,6 +307,8 @@ fn view(args: &ViewArgs) -> Result<()> {
     })
     .with_context(|| format!("serving on {}:{}", args.host, args.port))?;
     viewer.close();
+    // Connection tasks still winding down are dropped, not waited for.
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
     Ok(())
 }
 
@@ -322,14 +324,25 @@ fn shutdown_signal() -> std::io::Result<impl std::future::Future<Output = ()> + 
                 _ = int.recv() => {}
                 _ = term.recv() => {}
             }
+            exit_soon();
         })
     }
     #[cfg(not(unix))]
     {
         Ok(async {
             let _ = tokio::signal::ctrl_c().await;
+            exit_soon();
         })
     }
+}
+
+/// After a stop signal the server cancels its renders and answers what is in flight within a
+/// second; should anything still hold the process after 1.5 s, it exits 0 then.
+fn exit_soon() {
+    let _ = std::thread::Builder::new().name("raysplit-view-exit".into()).spawn(|| {
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        std::process::exit(0);
+    });
 }
 
 fn open_in_browser(url: &str) {

@@ -309,7 +309,7 @@ impl Scene {
     pub fn volume(&self) -> Result<Volume> {
         match &self.volume {
             VolumeSpec::MarschnerLobb { n, fm, alpha } => {
-                raysplit::marschner_lobb(*n, *fm, *alpha).map_err(core_err(Path::new("<scene volume>")))
+                raysplit::marschner_lobb(*n, *fm, *alpha).map_err(core_err(Path::new("volume")))
             }
             VolumeSpec::File { path, spacing, origin, nan_value, series } => {
                 let p = self.base_dir.join(path);
@@ -393,7 +393,7 @@ impl Scene {
                 Ok(())
             }
             VolumeSpec::MarschnerLobb { .. } | VolumeSpec::Zarr { .. } => Err(IoError::format(
-                Path::new("<scene volume>"),
+                Path::new("volume"),
                 "series",
                 "a DICOM series is chosen for a volume read from a folder; this scene's volume is not one",
             )),
@@ -416,12 +416,12 @@ impl Scene {
 impl TfSpec {
     /// The TF this describes; `vol` is what an `auto` TF reads.
     pub fn build(&self, vol: Option<&Volume>) -> Result<TransferFunction> {
-        let e = core_err(Path::new("<scene transfer_function>"));
+        let e = core_err(Path::new("transfer_function"));
         let (tf, scale) = match self {
             TfSpec::Auto { colormap, opacity_scale } => {
                 let Some(vol) = vol else {
                     return Err(IoError::Invalid {
-                        path: "<scene transfer_function>".into(),
+                        path: "transfer_function".into(),
                         error: raysplit::Error::InvalidArgument {
                             field: "transfer_function".into(),
                             reason: "an \"auto\" transfer function needs its volume".into(),
@@ -464,7 +464,7 @@ impl TfSpec {
 impl Scene {
     /// Builds the camera for `vol`; `size` overrides the scene's image size.
     pub fn camera(&self, vol: &Volume, size: Option<(usize, usize)>) -> Result<Camera> {
-        let e = core_err(Path::new("<scene camera>"));
+        let e = core_err(Path::new("camera"));
         match &self.camera {
             CameraSpec::Orbit { yaw, pitch, distance, fov_y, width, height } => {
                 let (w, h) = size.unwrap_or((*width, *height));
@@ -499,7 +499,7 @@ impl Scene {
             si_stepping: r.si_stepping,
             ..raysplit::Overrides::default()
         };
-        overrides.apply(RenderOptions::default()).map_err(core_err(Path::new("<scene render>")))
+        overrides.apply(RenderOptions::default()).map_err(core_err(Path::new("render")))
     }
 
     /// The `volume` key as JSON, a file's path made absolute (so it loads from anywhere).
@@ -518,7 +518,7 @@ impl Scene {
             }
             v => v.clone(),
         };
-        serde_json::to_value(spec).map_err(|e| IoError::format(Path::new("<scene volume>"), "scene", e.to_string()))
+        serde_json::to_value(spec).map_err(|e| IoError::format(Path::new("volume"), "scene", e.to_string()))
     }
 
     /// The scene as JSON with every default filled in and every TF, camera and option in one
@@ -548,7 +548,7 @@ impl Scene {
     /// automatic or not, is built from the whole volume).
     pub fn cropped(&self, vol: Volume) -> Result<Volume> {
         match self.render.crop {
-            Some([lo, hi]) => vol.cropped(lo, hi).map_err(core_err(Path::new("<scene render>"))),
+            Some([lo, hi]) => vol.cropped(lo, hi).map_err(core_err(Path::new("render"))),
             None => Ok(vol),
         }
     }

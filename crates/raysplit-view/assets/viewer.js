@@ -463,7 +463,9 @@ for (const id of ["width", "height"]) {
   $(id).addEventListener("change", () => orbit && sendCamera());
 }
 
-$("save-png").href = api("/api/save.png");
+// Saves are limited to one at a time per client: this page names itself.
+const CLIENT = Array.from(crypto.getRandomValues(new Uint8Array(8)), (b) => b.toString(16).padStart(2, "0")).join("");
+$("save-png").href = api(`/api/save.png?client=${CLIENT}`);
 $("save-scene").href = api("/api/scene?download=1");
 $("load-scene").addEventListener("change", async (e) => {
   const file = e.target.files[0];
