@@ -143,7 +143,7 @@ def main():
     default = json.loads((ROOT / "examples" / "marschner_lobb.json").read_text())
     rows = [measure(binary, "Marschner–Lobb 128³ (default scene)", default)]
     ct = json.loads((ROOT / "bench" / "scenes" / "ct_head.json").read_text())
-    ct_path = (ROOT / "examples" / ct["volume"]["path"]).resolve()
+    ct_path = (ROOT / "bench" / "scenes" / ct["volume"]["path"]).resolve()
     if ct_path.exists():
         ct["volume"]["path"] = str(ct_path)
         ct["camera"]["width"], ct["camera"]["height"] = 1024, 768

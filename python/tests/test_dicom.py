@@ -464,7 +464,11 @@ def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path, data_dir):
     # slice, LPS, HU through RescaleIntercept): the same image as from the NRRD.
     nrrd = pytest.importorskip("nrrd")
     src = data_dir / "ct-head.nrrd"
-    if not src.exists():
+    # Without the scans (a fresh clone), the fixture's 64×64×32 crop stands in for the head;
+    # the bench scene's TF is made for the whole head's depth, so the crop's absorption is
+    # scaled to give it a comparable opacity.
+    crop = not src.exists()
+    if crop:
         src = ROOT / "tests" / "fixtures" / "ct-head-crop.nrrd"
     data, header = nrrd.read(str(src))  # (x, y, z), LPS
     assert header["space"] == "left-posterior-superior"
@@ -479,6 +483,8 @@ def test_ct_head_scene_from_a_dicom_series_equals_the_nrrd(tmp_path, data_dir):
     write_series(tmp_path / "ct", template, stored, step=d[2, 2])
     scene = json.loads((ROOT / "bench" / "scenes" / "ct_head.json").read_text())
     scene["camera"].update(width=96, height=96)
+    if crop:
+        scene["transfer_function"]["absorption"] = [8 * a for a in scene["transfer_function"]["absorption"]]
     pictures = []
     for path in (src, tmp_path / "ct"):
         scene["volume"]["path"] = str(path)
