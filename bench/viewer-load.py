@@ -289,7 +289,7 @@ def markdown(r: dict) -> str:
     rows = [
         ("clients polling frames", f"{r['clients']}"),
         ("load duration", f"{r['seconds']:.0f} s"),
-        ("state changes accepted (30/s)", f"{r['puts']}"),
+        ("state changes accepted (one in flight, at most 30/s)", f"{r['puts']}"),
         ("frames delivered to pollers", f"{r['frames']}"),
         (
             "ordinary requests (scene, histogram, page)",

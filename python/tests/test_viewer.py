@@ -214,11 +214,13 @@ def wait_exact(pg, after, timeout=120_000):
 
 def test_page_loads_drags_to_previews_and_rests_exact(page):
     pg, server = page
-    frame = wait_exact(pg, 0)
+    wait_exact(pg, 0)
     assert "exact: split ε 1e-3, 160×120" in pg.inner_text("#status")
     # Record every state the image shows from here on.
     pg.evaluate(
-        """() => { window.seen = []; new MutationObserver(() => window.seen.push(document.getElementById('view').dataset.state))
+        """() => { window.seen = []; window.lastFrame = performance.now();
+             new MutationObserver(() => { window.seen.push(document.getElementById('view').dataset.state);
+                                          window.lastFrame = performance.now(); })
              .observe(document.getElementById('view'), { attributes: true, attributeFilter: ['data-frame'] }); }"""
     )
     eye = server.scene()["camera"]["eye"]
@@ -230,7 +232,13 @@ def test_page_loads_drags_to_previews_and_rests_exact(page):
         pg.mouse.move(x + 8 * i, y + 2 * i)
         pg.wait_for_timeout(30)
     pg.mouse.up()
-    wait_exact(pg, frame)
+    # At rest: the page has sent its last camera (`sending`, `pending` are the page script's)
+    # and the image has shown the same exact frame for half a second.
+    pg.wait_for_function(
+        "() => !sending && !pending && document.getElementById('view').dataset.state === 'exact'"
+        " && performance.now() - window.lastFrame > 500",
+        timeout=120_000,
+    )
     seen = pg.evaluate("() => window.seen")
     assert "preview" in seen and seen[-1] == "exact", seen
     assert "preview:" not in pg.inner_text("#status")

@@ -127,8 +127,8 @@ struct Inner {
     saves: VecDeque<SaveJob>,
     /// The running save's client and cancel flag.
     running: Option<(Option<String>, Arc<AtomicBool>)>,
-    /// The exact frame in progress (cancelled by a newer state).
-    exact: Option<Arc<AtomicBool>>,
+    /// The exact frame in progress: its state's version and cancel flag.
+    exact: Option<(u64, Arc<AtomicBool>)>,
 }
 
 /// The scheduler's shared side: the lanes' mailboxes, the frames, the last exact image.
@@ -172,8 +172,12 @@ impl Scheduler {
     pub(crate) fn state_changed(&self, version: u64) {
         let mut g = lock(&self.inner);
         g.latest = g.latest.max(version);
-        if let Some(c) = &g.exact {
-            c.store(true, Ordering::SeqCst);
+        // Only a state newer than the frame's: the frame lane may have taken up this very
+        // state (swapped in just before this call) already.
+        if let Some((v, c)) = &g.exact {
+            if *v < version {
+                c.store(true, Ordering::SeqCst);
+            }
         }
         self.frame_wake.notify_all();
     }
@@ -221,7 +225,7 @@ impl Scheduler {
     pub(crate) fn close(&self) {
         self.closed.store(true, Ordering::SeqCst);
         let mut g = lock(&self.inner);
-        if let Some(c) = &g.exact {
+        if let Some((_, c)) = &g.exact {
             c.store(true, Ordering::SeqCst);
         }
         if let Some((_, c)) = &g.running {
@@ -278,7 +282,7 @@ fn frame_lane(v: &Viewer) {
             if g.latest > st.version {
                 exact_cancel.store(true, Ordering::SeqCst);
             }
-            g.exact = Some(Arc::clone(&exact_cancel));
+            g.exact = Some((st.version, Arc::clone(&exact_cancel)));
         }
         let most = v.preview_pixels.load(Ordering::SeqCst);
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
@@ -439,6 +443,20 @@ mod tests {
         assert_eq!(c.eye(), cam.eye());
         let small = cam.with_size(200, 100).unwrap_or_else(|e| panic!("{e}"));
         assert!(preview(&small, &opts, PREVIEW_PIXELS).is_none());
+    }
+
+    #[test]
+    fn only_a_newer_state_cancels_the_exact_frame() {
+        // The frame lane can take up a state between its swap and the swapper's call to
+        // `state_changed`: that call must not cancel the frame of the very state it announces
+        // (the frame would never come: nothing newer follows to restart it).
+        let s = Scheduler::new();
+        let flag = Arc::new(AtomicBool::new(false));
+        lock(&s.inner).exact = Some((5, Arc::clone(&flag)));
+        s.state_changed(5);
+        assert!(!flag.load(Ordering::SeqCst));
+        s.state_changed(6);
+        assert!(flag.load(Ordering::SeqCst));
     }
 
     #[test]
