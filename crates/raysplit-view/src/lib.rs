@@ -2,7 +2,7 @@
 //! a preview (fewer pixels, a looser ε) as soon as the state changes and the exact frame (the
 //! scene's own ε and size) once it has not changed since, and serves a page to drive it.
 //!
-//! One scheduler ([`scheduler`]) owns every render: the frame lane (a preview, then the exact
+//! One scheduler (`scheduler.rs`) owns every render: the frame lane (a preview, then the exact
 //! frame, of the newest state) and the save lane (Save PNG and `snapshot`, one at a time from
 //! a short queue). Every job is cancellable: a newer state cancels the exact frame and, past
 //! its patience, the preview; previews stop at a time budget; a client that hangs up cancels
