@@ -256,6 +256,22 @@ pub fn vector_front_end() -> bool {
     crate::vector::available()
 }
 
+pub use crate::vector::VectorPath;
+
+/// The path unshaded f64 `split` renders take on this processor with
+/// [`RenderOptions::simd`] on (the best instruction set it has that the lanes use; with it
+/// off, [`VectorPath::Scalar`]): what `raysplit info --cpu` and `rs.cpu_info()` name.
+pub fn vector_path() -> VectorPath {
+    crate::vector::path()
+}
+
+/// Lets renders take at most the path `best` from now on, in this process (for tests and
+/// measurements: the AVX2 path on a processor with AVX-512, or the scalar path throughout).
+#[doc(hidden)]
+pub fn limit_vector_path(best: VectorPath) {
+    crate::vector::limit(best)
+}
+
 /// Rays traced through the vector front end so far, by this process (for tests: that the
 /// path they compare was taken).
 #[doc(hidden)]

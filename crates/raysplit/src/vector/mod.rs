@@ -44,7 +44,7 @@ use crate::integrate::{RayParams, Rgba, SplitRay};
 use crate::tf::TfTable;
 use crate::traversal::CellWalk;
 use std::cell::RefCell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
@@ -53,16 +53,80 @@ pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
 /// round (`render::vector_back_end_counts`).
 pub(crate) static BACK_END: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 
-/// Whether this processor runs the vector front end.
-pub(crate) fn available() -> bool {
+/// The path an unshaded f64 `split` render takes on the CPU: eight rays per instruction on
+/// AVX-512 F+DQ or AVX2 (chosen at run time, the best the processor has), else one ray at a
+/// time. Every path gives the same image, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[non_exhaustive]
+pub enum VectorPath {
+    /// One ray at a time (`RenderOptions::simd` off, or no vector unit the lanes use).
+    Scalar,
+    /// Eight lanes in pairs of 256-bit registers.
+    Avx2,
+    /// Eight lanes in 512-bit registers.
+    Avx512,
+}
+
+impl VectorPath {
+    /// `"scalar"`, `"avx2"` or `"avx512"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            VectorPath::Scalar => "scalar",
+            VectorPath::Avx2 => "avx2",
+            VectorPath::Avx512 => "avx512",
+        }
+    }
+}
+
+impl std::fmt::Display for VectorPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+type Path = VectorPath;
+
+/// The best path [`path`] may return (`render::limit_vector_path`), as `VectorPath as u8`.
+static LIMIT: AtomicU8 = AtomicU8::new(u8::MAX);
+
+/// The best lane path this processor runs.
+fn detected() -> Path {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq")
+        x86::detect()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        Path::Scalar
     }
+}
+
+/// The path the vector front end takes here: the best this processor runs, at most the
+/// limit set.
+pub(crate) fn path() -> Path {
+    let best = detected();
+    match LIMIT.load(Ordering::Relaxed) {
+        l if l >= best as u8 => best,
+        l if l >= Path::Avx2 as u8 => Path::Avx2,
+        _ => Path::Scalar,
+    }
+}
+
+/// Sets the best path [`path`] may return (for tests and measurements: the AVX2 path on a
+/// processor with AVX-512).
+pub(crate) fn limit(best: Path) {
+    LIMIT.store(best as u8, Ordering::Relaxed);
+}
+
+/// Whether this processor runs the vector front end.
+pub(crate) fn available() -> bool {
+    path() != Path::Scalar
+}
+
+/// The lane paths this processor runs (for tests: each is compared with the scalar path).
+#[cfg(test)]
+fn paths() -> Vec<Path> {
+    [Path::Avx512, Path::Avx2].into_iter().filter(|&p| p <= detected()).collect()
 }
 
 /// The voxel types the vector path gathers.
@@ -332,6 +396,8 @@ pub(crate) struct VectorSplit<'a> {
     pub(crate) params: &'a RayParams<f64>,
     /// The TF's tables for the back end's lanes, when it runs there.
     tables: Option<TfLanes>,
+    /// The lanes' instruction set (never `Scalar`), chosen once per render.
+    path: Path,
 }
 
 /// Whether the back end runs in lanes (`x86::back_end`): emission by parts, and a TF whose
@@ -352,7 +418,7 @@ impl<'a> VectorSplit<'a> {
     /// RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
         // The intrinsics below rely on it (a cached feature test, once per group).
-        assert!(available(), "the vector path needs AVX-512 F and DQ");
+        assert!(self.path != Path::Scalar && self.path <= detected(), "no {} here", self.path);
         assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
@@ -373,9 +439,9 @@ impl<'a> VectorSplit<'a> {
                 *o = [0.0; 4];
             }
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+            // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::walk_rays(self.origin, self.spacing, self.dims, rays, tr);
+                x86::walk_rays(self.path, self.origin, self.spacing, self.dims, rays, tr);
             }
             let n = tr.slot.len();
             if n == 0 {
@@ -385,9 +451,9 @@ impl<'a> VectorSplit<'a> {
             let strides = self.mask.strides();
             s.lanes.clear();
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+            // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::start_lanes(&s.rays, self.dims, strides, &mut s.lanes);
+                x86::start_lanes(self.path, &s.rays, self.dims, strides, &mut s.lanes);
             }
             // One allocation per group (it borrows the TF, so it cannot live in the scratch); a
             // `GROUP`-long array on the stack instead measured 2–3 % slower.
@@ -425,12 +491,10 @@ impl<'a> VectorSplit<'a> {
                         *at += 1;
                     }
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: the processor has AVX-512 F and DQ (`front_end` asserted it).
+                    // SAFETY: the processor runs `self.path` (asserted above).
                     unsafe {
                         if let Some(tables) = &self.tables {
-                            x86::back_end::<{ x86::LANE_SETS }>(
-                                self, tables, &s.pieces, &s.order, &s.groups, &mut integ,
-                            );
+                            x86::back_end(self.path, self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
                         }
                     }
                 } else {
@@ -466,7 +530,7 @@ impl<'a> VectorSplit<'a> {
         params: &'a RayParams<f64>,
     ) -> Self {
         let tables = (cfg!(target_arch = "x86_64") && lanes_back_end(tf, params)).then(|| TfLanes::new(tf));
-        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables }
+        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path: path() }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
@@ -485,18 +549,24 @@ impl<'a> VectorSplit<'a> {
         round: i64,
     ) {
         assert!(round >= 1);
-        assert!(available(), "the vector front end needs AVX-512 F and DQ");
+        assert!(self.path != Path::Scalar && self.path <= detected(), "no {} here", self.path);
         let [nx, ny, nz] = self.dims;
         assert!(nx >= 2 && ny >= 2 && nz >= 2 && self.data.len() == nx * ny * nz);
         assert!(u32::try_from(rays.t0.len()).is_ok());
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+        // SAFETY: the processor runs `self.path` (asserted above).
         unsafe {
-            x86::front_end(self, rays, jobs, lanes, queue, pieces, resumed, round);
+            x86::front_end(self.path, self, rays, jobs, lanes, queue, pieces, resumed, round);
         }
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod back_end;
+#[cfg(target_arch = "x86_64")]
+mod front_end;
+#[cfg(target_arch = "x86_64")]
+mod lanes;
 #[cfg(target_arch = "x86_64")]
 mod x86;
 

@@ -19,8 +19,8 @@ fn sequence(seed: f64) -> impl FnMut() -> f64 {
 /// range off by its rounding margin would not show there).
 #[test]
 fn pieces_are_the_scalar_cells_bit_for_bit() {
-    if !available() {
-        eprintln!("no AVX-512 here: nothing to compare");
+    if paths().is_empty() {
+        eprintln!("no vector unit the lanes use here: nothing to compare");
         return;
     }
     let dims = [23, 17, 19];
@@ -40,23 +40,26 @@ fn pieces_are_the_scalar_cells_bit_for_bit() {
         let d = points.iter().map(|p| (p - shift) * scale).collect();
         TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5; 3]; 5]).unwrap()
     };
-    let total = compare(&Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
-        + compare(&Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
-        + compare(&Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
-        + compare(&Grid { data: &u16s[..], dims, nan: false }, &tf(65535.0, 0.0))
-        + compare(&Grid { data: &u8s[..], dims, nan: false }, &tf(255.0, 0.0));
-    assert!(total > 20_000, "only {total} pieces: the comparison is too thin");
+    for path in paths() {
+        let total = compare(path, &Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(path, &Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(path, &Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
+            + compare(path, &Grid { data: &u16s[..], dims, nan: false }, &tf(65535.0, 0.0))
+            + compare(path, &Grid { data: &u8s[..], dims, nan: false }, &tf(255.0, 0.0));
+        assert!(total > 20_000, "{path}: only {total} pieces: the comparison is too thin");
+    }
 }
 
-/// Pieces compared for one volume and TF; returns how many.
-fn compare<S: Voxel>(grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
+/// Pieces compared for one volume and TF on `path`; returns how many.
+fn compare<S: Voxel>(path: Path, grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
     let dims = grid.dims;
     let table = tf.table::<f64>();
     let blocks = MacroGrid::build(grid).empty_blocks(&table);
     let mask = CellMask::build::<f64, S>(grid, &blocks, |lo, hi| table.empty_on(lo, hi));
     let es = EmptySpace { bdims: MacroGrid::build(grid).bdims, empty: &blocks, cells: Some(&mask) };
     let params = crate::RenderOptions::default().params::<f64>(1.0);
-    let v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, [0.0; 3], [1.0; 3], &table, &params);
+    let mut v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, [0.0; 3], [1.0; 3], &table, &params);
+    v.path = path;
     let mut rays = TileRays::default();
     let mut next = sequence(0.271_831_f64);
     for i in 0..3000 {
@@ -98,7 +101,7 @@ fn compare<S: Voxel>(grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
             .filter(|p| p.0 as usize == r)
             .map(|(_, cubic, len, lo, hi)| (cubic, len, lo, hi).map_bits())
             .collect();
-        assert_eq!(got, want, "{:?} voxels, ray {r}", S::DTYPE);
+        assert_eq!(got, want, "{path}: {:?} voxels, ray {r}", S::DTYPE);
         total += want.len();
     }
     total
@@ -110,10 +113,16 @@ fn compare<S: Voxel>(grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
 /// grazing and missing.
 #[test]
 fn world_rays_clip_as_the_scalar_path() {
-    if !available() {
-        eprintln!("no AVX-512 here: nothing to compare");
+    if paths().is_empty() {
+        eprintln!("no vector unit the lanes use here: nothing to compare");
         return;
     }
+    for path in paths() {
+        world_rays_clip_on(path);
+    }
+}
+
+fn world_rays_clip_on(path: Path) {
     let mut next = sequence(0.377_014_f64);
     let (mut hit, mut missed) = (0, 0);
     for (dims, origin, spacing) in
@@ -154,8 +163,8 @@ fn world_rays_clip_as_the_scalar_path() {
         let mut tr = TileRays::default();
         for group in rays.chunks(GROUP) {
             tr.clear();
-            // SAFETY: AVX-512 F and DQ are present (checked above).
-            unsafe { x86::walk_rays(origin, spacing, dims, group, &mut tr) };
+            // SAFETY: the processor runs `path` (`paths`).
+            unsafe { x86::walk_rays(path, origin, spacing, dims, group, &mut tr) };
             let mut k = 0;
             for (i, &(o_w, d_w)) in group.iter().enumerate() {
                 let (o, d, dw) = crate::render::grid_ray(origin, spacing, dims, o_w, d_w);
@@ -171,7 +180,7 @@ fn world_rays_clip_as_the_scalar_path() {
                 let bits = |r: WalkRay| {
                     (r.0.map(f64::to_bits), r.1.map(f64::to_bits), r.2.map(f64::to_bits), r.3.to_bits(), r.4.to_bits())
                 };
-                assert_eq!(bits(got), bits(want), "ray {i}: {o_w:?} {d_w:?}");
+                assert_eq!(bits(got), bits(want), "{path}: ray {i}: {o_w:?} {d_w:?}");
                 k += 1;
                 hit += 1;
             }
@@ -187,10 +196,16 @@ fn world_rays_clip_as_the_scalar_path() {
 /// before their entry (`CellWalk::pass_entry` steps there; rare, so searched for).
 #[test]
 fn lanes_start_as_the_scalar_walk() {
-    if !available() {
-        eprintln!("no AVX-512 here: nothing to compare");
+    if paths().is_empty() {
+        eprintln!("no vector unit the lanes use here: nothing to compare");
         return;
     }
+    for path in paths() {
+        lanes_start_on(path);
+    }
+}
+
+fn lanes_start_on(path: Path) {
     let mut next = sequence(0.618_034_f64);
     // Whether `pass_entry` steps for this ray: the entry cell's first crossing lies before
     // the exit and at or before the entry.
@@ -252,8 +267,8 @@ fn lanes_start_as_the_scalar_walk() {
             rays.push((ray.o, ray.d, inv, ray.t_enter, ray.t_exit));
         }
         let mut got = Vec::new();
-        // SAFETY: AVX-512 F and DQ are present (checked above).
-        unsafe { x86::start_lanes(&rays, dims, strides, &mut got) };
+        // SAFETY: the processor runs `path` (`paths`).
+        unsafe { x86::start_lanes(path, &rays, dims, strides, &mut got) };
         assert_eq!(got.len(), rays.t0.len());
         for (i, g) in got.iter().enumerate() {
             let want = Lane::start(&rays, i, dims, strides);
@@ -272,7 +287,7 @@ fn lanes_start_as_the_scalar_walk() {
                     l.ray,
                 )
             };
-            assert_eq!(bits(g), bits(&want), "dims {dims:?}, ray {i}");
+            assert_eq!(bits(g), bits(&want), "{path}: dims {dims:?}, ray {i}");
             total += 1;
         }
     }

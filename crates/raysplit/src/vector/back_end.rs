@@ -1,7 +1,10 @@
-//! The back end in lanes: one ray per lane, its pieces' split points, segments, compositing
-//! and early termination, as `SplitRay::feed` does, operation for operation.
+//! The back end in lanes, written once over [`Lanes`]: one ray per lane, its pieces' split
+//! points, segments, compositing and early termination, as `SplitRay::feed` does, operation
+//! for operation. Instantiated per instruction set by the entry points in `x86/mod.rs`.
 
-use super::*;
+use super::lanes::{op, Lanes};
+use super::{Pieces, TfLanes, VectorSplit};
+use crate::integrate::SplitRay;
 
 /// Lane masks over `N` registers: bit `8·b + l` is lane `l` of register `b`.
 type M = u32;
@@ -12,123 +15,183 @@ fn part(m: M, b: usize) -> u8 {
     (m >> (8 * b)) as u8
 }
 
-/// `N` registers of f64 lanes worked as one vector of `8·N` lanes (the back end's sets of
-/// lanes, interleaved). Each operation is the intrinsic on each register, so a lane's
-/// arithmetic is that of one register's.
+/// `N` sets of eight f64 lanes worked as one vector of `8·N` lanes (the back end's sets of
+/// lanes, interleaved). Each operation is the lane type's on each set, so a lane's arithmetic
+/// is that of one set's.
 #[derive(Clone, Copy)]
-struct F<const N: usize>([__m512d; N]);
-/// `N` registers of i64 lanes (as [`F`]).
+struct F<S: Lanes, const N: usize>([S::F; N]);
+/// `N` sets of i64 lanes (as [`F`]).
 #[derive(Clone, Copy)]
-struct I<const N: usize>([__m512i; N]);
+struct I<S: Lanes, const N: usize>([S::I; N]);
 
-/// The operations [`F`] and [`I`] share, each the intrinsic on each register: the binary
-/// `ops`, `splat`, `cmp` (`self OP o` per lane), `select` (`a` in the lanes of `m`, `self`
-/// elsewhere), `keep` (`self` in the lanes of `m`, zero elsewhere), `load` and `store`.
-macro_rules! lanes {
-    ($t:ident, $e:ty, $zero:ident, $set1:ident, $cmp:ident, $mov:ident, $movz:ident, $load:ident,
-     $store:ident; $($name:ident => $intr:ident),*) => {
-        impl<const N: usize> $t<N> {
+/// The binary operations of [`F`] and [`I`], each the lane type's on each set.
+macro_rules! binary {
+    ($t:ident; $($name:ident => $op:ident),*) => {
+        impl<S: Lanes, const N: usize> $t<S, N> {
             $(
                 #[inline(always)]
                 unsafe fn $name(self, o: Self) -> Self {
                     let mut r = self;
                     for b in 0..N {
-                        r.0[b] = $intr(self.0[b], o.0[b]);
+                        r.0[b] = S::$op(self.0[b], o.0[b]);
                     }
                     r
                 }
             )*
-            #[inline(always)]
-            unsafe fn splat(x: $e) -> Self {
-                $t([$set1(x); N])
-            }
-            #[inline(always)]
-            unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
-                let mut m = 0;
-                for b in 0..N {
-                    m |= M::from($cmp::<OP>(self.0[b], o.0[b])) << (8 * b);
-                }
-                m
-            }
-            #[inline(always)]
-            unsafe fn select(self, m: M, a: Self) -> Self {
-                let mut r = self;
-                for b in 0..N {
-                    r.0[b] = $mov(self.0[b], part(m, b), a.0[b]);
-                }
-                r
-            }
-            #[inline(always)]
-            unsafe fn keep(self, m: M) -> Self {
-                let mut r = self;
-                for b in 0..N {
-                    r.0[b] = $movz(part(m, b), self.0[b]);
-                }
-                r
-            }
-            #[inline(always)]
-            unsafe fn load(p: &[$e; MAX_LANES]) -> Self {
-                let mut r = $t([$zero(); N]);
-                for b in 0..N {
-                    r.0[b] = $load(p.as_ptr().add(8 * b));
-                }
-                r
-            }
-            #[inline(always)]
-            unsafe fn store(self, p: &mut [$e; MAX_LANES]) {
-                for b in 0..N {
-                    $store(p.as_mut_ptr().add(8 * b), self.0[b]);
-                }
-            }
         }
     };
 }
 
-lanes!(F, f64, _mm512_setzero_pd, _mm512_set1_pd, _mm512_cmp_pd_mask, _mm512_mask_mov_pd,
-    _mm512_maskz_mov_pd, _mm512_loadu_pd, _mm512_storeu_pd;
-    add => _mm512_add_pd, sub => _mm512_sub_pd, mul => _mm512_mul_pd, div => _mm512_div_pd,
-    min => _mm512_min_pd, max => _mm512_max_pd);
-// `cmp` takes `_MM_CMPINT_*` here.
-lanes!(I, i64, _mm512_setzero_si512, _mm512_set1_epi64, _mm512_cmp_epi64_mask, _mm512_mask_mov_epi64,
-    _mm512_maskz_mov_epi64, _mm512_loadu_epi64, _mm512_storeu_epi64;
-    add => _mm512_add_epi64, sub => _mm512_sub_epi64, max => _mm512_max_epi64);
+binary!(F; add => add, sub => sub, mul => mul, div => div, min => min, max => max);
+binary!(I; add => add_i, sub => sub_i, max => max_i);
 
-impl<const N: usize> F<N> {
+impl<S: Lanes, const N: usize> F<S, N> {
     #[inline(always)]
-    unsafe fn abs(self) -> Self {
+    unsafe fn splat(x: f64) -> Self {
+        F([S::splat(x); N])
+    }
+    /// `self OP o` per lane.
+    #[inline(always)]
+    unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
+        let mut m = 0;
+        for b in 0..N {
+            m |= M::from(S::cmp::<OP>(self.0[b], o.0[b])) << (8 * b);
+        }
+        m
+    }
+    /// `a` in the lanes of `m`, `self` elsewhere.
+    #[inline(always)]
+    unsafe fn select(self, m: M, a: Self) -> Self {
         let mut r = self;
         for b in 0..N {
-            r.0[b] = _mm512_abs_pd(self.0[b]);
+            r.0[b] = S::select(self.0[b], part(m, b), a.0[b]);
+        }
+        r
+    }
+    /// `self` in the lanes of `m`, zero elsewhere.
+    #[inline(always)]
+    unsafe fn keep(self, m: M) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::keep(part(m, b), self.0[b]);
         }
         r
     }
     #[inline(always)]
+    unsafe fn abs(self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::abs(self.0[b]);
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn load(p: &[f64; MAX_LANES]) -> Self {
+        let mut r = Self::splat(0.0);
+        for b in 0..N {
+            r.0[b] = S::load(p.as_ptr().add(8 * b));
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: &mut [f64; MAX_LANES]) {
+        for b in 0..N {
+            S::store(p.as_mut_ptr().add(8 * b), self.0[b]);
+        }
+    }
+    #[inline(always)]
     unsafe fn store_masked(self, p: &mut [f64; MAX_LANES], m: M) {
         for b in 0..N {
-            _mm512_mask_storeu_pd(p.as_mut_ptr().add(8 * b), part(m, b), self.0[b]);
+            S::store_masked(p.as_mut_ptr().add(8 * b), part(m, b), self.0[b]);
+        }
+    }
+}
+
+impl<S: Lanes, const N: usize> I<S, N> {
+    #[inline(always)]
+    unsafe fn splat(x: i64) -> Self {
+        I([S::splat_i(x); N])
+    }
+    #[inline(always)]
+    unsafe fn gt(self, o: Self) -> M {
+        let mut m = 0;
+        for b in 0..N {
+            m |= M::from(S::gt_i(self.0[b], o.0[b])) << (8 * b);
+        }
+        m
+    }
+    #[inline(always)]
+    unsafe fn eq(self, o: Self) -> M {
+        let mut m = 0;
+        for b in 0..N {
+            m |= M::from(S::eq_i(self.0[b], o.0[b])) << (8 * b);
+        }
+        m
+    }
+    /// The lanes' bits of all `N` sets (a compare's complement).
+    const ALL: M = if N >= 4 { M::MAX } else { (1 << (8 * N)) - 1 };
+    #[inline(always)]
+    unsafe fn le(self, o: Self) -> M {
+        !self.gt(o) & Self::ALL
+    }
+    #[inline(always)]
+    unsafe fn lt(self, o: Self) -> M {
+        o.gt(self)
+    }
+    #[inline(always)]
+    unsafe fn ge(self, o: Self) -> M {
+        !o.gt(self) & Self::ALL
+    }
+    #[inline(always)]
+    unsafe fn select(self, m: M, a: Self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::select_i(self.0[b], part(m, b), a.0[b]);
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn keep(self, m: M) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::keep_i(part(m, b), self.0[b]);
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn load(p: &[i64; MAX_LANES]) -> Self {
+        let mut r = Self::splat(0);
+        for b in 0..N {
+            r.0[b] = S::load_i(p.as_ptr().add(8 * b));
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: &mut [i64; MAX_LANES]) {
+        for b in 0..N {
+            S::store_i(p.as_mut_ptr().add(8 * b), self.0[b]);
         }
     }
 }
 
 /// `table[i]` per lane (`i` taken modulo 16).
 #[inline(always)]
-unsafe fn perm<const N: usize>(table: &[f64; 16], i: I<N>) -> F<N> {
-    let (lo, hi) = (_mm512_loadu_pd(table.as_ptr()), _mm512_loadu_pd(table.as_ptr().add(8)));
-    let mut r = F([lo; N]);
+unsafe fn perm<S: Lanes, const N: usize>(table: &[f64; 16], i: I<S, N>) -> F<S, N> {
+    let mut r = F::<S, N>::splat(0.0);
     for b in 0..N {
-        r.0[b] = _mm512_permutex2var_pd(lo, i.0[b], hi);
+        r.0[b] = S::table16(table, i.0[b]);
     }
     r
 }
 
 /// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`.
 #[inline(always)]
-unsafe fn count<const N: usize>(d: &[f64], v: F<N>, le: bool) -> I<N> {
-    let one = I::<N>::splat(1);
-    let mut n = I::<N>::splat(0);
+unsafe fn count<S: Lanes, const N: usize>(d: &[f64], v: F<S, N>, le: bool) -> I<S, N> {
+    let one = I::<S, N>::splat(1);
+    let mut n = I::<S, N>::splat(0);
     for &x in d {
-        let x = F::<N>::splat(x);
-        let m = if le { x.cmp::<_CMP_LE_OQ>(v) } else { x.cmp::<_CMP_LT_OQ>(v) };
+        let x = F::<S, N>::splat(x);
+        let m = if le { x.cmp::<{ op::LE }>(v) } else { x.cmp::<{ op::LT }>(v) };
         n = n.select(m, n.add(one));
     }
     n
@@ -136,51 +199,58 @@ unsafe fn count<const N: usize>(d: &[f64], v: F<N>, le: bool) -> I<N> {
 
 /// `eval3` per lane.
 #[inline(always)]
-unsafe fn eval3v<const N: usize>(c: &[F<N>; 4], t: F<N>) -> F<N> {
+unsafe fn eval3v<S: Lanes, const N: usize>(c: &[F<S, N>; 4], t: F<S, N>) -> F<S, N> {
     c[3].mul(t).add(c[2]).mul(t).add(c[1]).mul(t).add(c[0])
 }
 
 /// `deriv3` per lane: `(3·c₃·t + 2·c₂)·t + c₁`.
 #[inline(always)]
-unsafe fn deriv3v<const N: usize>(c: &[F<N>; 4], t: F<N>) -> F<N> {
-    let (two, three) = (F::<N>::splat(2.0), F::<N>::splat(3.0));
+unsafe fn deriv3v<S: Lanes, const N: usize>(c: &[F<S, N>; 4], t: F<S, N>) -> F<S, N> {
+    let (two, three) = (F::<S, N>::splat(2.0), F::<S, N>::splat(3.0));
     three.mul(c[3]).mul(t).add(two.mul(c[2])).mul(t).add(c[1])
 }
 
 /// `RootStop::accepts` per lane.
 #[inline(always)]
-unsafe fn accepts<const N: usize>(a: F<N>, rho_max: F<N>, v2: F<N>, rho: F<N>, dx: F<N>, df: F<N>) -> M {
+unsafe fn accepts<S: Lanes, const N: usize>(
+    a: F<S, N>,
+    rho_max: F<S, N>,
+    v2: F<S, N>,
+    rho: F<S, N>,
+    dx: F<S, N>,
+    df: F<S, N>,
+) -> M {
     let adf = df.abs();
-    let c16 = F::<N>::splat(16.0).mul(v2);
-    let c4 = F::<N>::splat(4.0).mul(v2);
-    rho.mul(rho).cmp::<_CMP_LE_OQ>(a.mul(adf))
-        & rho.cmp::<_CMP_LE_OQ>(rho_max)
-        & c16.mul(rho).cmp::<_CMP_LE_OQ>(df.mul(df))
-        & c4.mul(dx.abs()).cmp::<_CMP_LE_OQ>(adf)
+    let c16 = F::<S, N>::splat(16.0).mul(v2);
+    let c4 = F::<S, N>::splat(4.0).mul(v2);
+    rho.mul(rho).cmp::<{ op::LE }>(a.mul(adf))
+        & rho.cmp::<{ op::LE }>(rho_max)
+        & c16.mul(rho).cmp::<{ op::LE }>(df.mul(df))
+        & c4.mul(dx.abs()).cmp::<{ op::LE }>(adf)
 }
 
 /// `monotone_root_within` per lane (lanes of `act`), operation for operation; the lanes
 /// of all `N` registers iterate together.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn root<const N: usize>(
-    c: &[F<N>; 4],
-    target: F<N>,
-    mut lo: F<N>,
-    mut hi: F<N>,
+unsafe fn root<S: Lanes, const N: usize>(
+    c: &[F<S, N>; 4],
+    target: F<S, N>,
+    mut lo: F<S, N>,
+    mut hi: F<S, N>,
     rising: M,
-    guess: F<N>,
-    stop: (F<N>, F<N>, F<N>),
+    guess: F<S, N>,
+    stop: (F<S, N>, F<S, N>, F<S, N>),
     act: M,
-) -> (F<N>, F<N>) {
+) -> (F<S, N>, F<S, N>) {
     let (a, rho_max, v2) = stop;
-    let zero = F::<N>::splat(0.0);
-    let half = F::<N>::splat(0.5);
-    let two = F::<N>::splat(2.0);
-    let three = F::<N>::splat(3.0);
-    let eps = F::<N>::splat(f64::EPSILON);
-    let eps2 = F::<N>::splat(f64::EPSILON * 2.0);
-    let inside = guess.cmp::<_CMP_GT_OQ>(lo) & guess.cmp::<_CMP_LT_OQ>(hi);
+    let zero = F::<S, N>::splat(0.0);
+    let half = F::<S, N>::splat(0.5);
+    let two = F::<S, N>::splat(2.0);
+    let three = F::<S, N>::splat(3.0);
+    let eps = F::<S, N>::splat(f64::EPSILON);
+    let eps2 = F::<S, N>::splat(f64::EPSILON * 2.0);
+    let inside = guess.cmp::<{ op::GT }>(lo) & guess.cmp::<{ op::LT }>(hi);
     let mut t = half.mul(lo.add(hi)).select(inside, guess);
     let mut dx_old = hi.sub(lo).abs();
     let mut dx = dx_old;
@@ -192,9 +262,9 @@ unsafe fn root<const N: usize>(
         iter += 1;
         let q = f.div(df);
         let tn = t.sub(q);
-        let newton = df.cmp::<_CMP_NEQ_UQ>(zero)
-            & tn.sub(lo).mul(tn.sub(hi)).cmp::<_CMP_LT_OQ>(zero)
-            & two.mul(f).abs().cmp::<_CMP_LE_OQ>(dx_old.mul(df).abs());
+        let newton = df.cmp::<{ op::NEQ }>(zero)
+            & tn.sub(lo).mul(tn.sub(hi)).cmp::<{ op::LT }>(zero)
+            & two.mul(f).abs().cmp::<{ op::LE }>(dx_old.mul(df).abs());
         dx_old = dx_old.select(run, dx);
         let nw = run & newton;
         let bi = run & !newton;
@@ -204,24 +274,24 @@ unsafe fn root<const N: usize>(
         dx = dx.select(nw, q);
         t = t.select(nw, tn);
         let res_scale = eps2.mul(t.abs().max(hi.sub(lo))).mul(df.abs());
-        let done1 = nw & (residual.cmp::<_CMP_LE_OQ>(res_scale) | accepts(a, rho_max, v2, residual, q, df));
+        let done1 = nw & (residual.cmp::<{ op::LE }>(res_scale) | accepts(a, rho_max, v2, residual, q, df));
         // Bisection.
         let hb = half.mul(hi.sub(lo));
         dx = dx.select(bi, hb);
         t = t.select(bi, lo.add(hb));
         run &= !done1;
         let span = hi.sub(lo);
-        let done2 = dx.abs().cmp::<_CMP_LE_OQ>(eps2.mul(t.abs().max(span))) | span.cmp::<_CMP_LE_OQ>(eps.mul(t.abs()));
+        let done2 = dx.abs().cmp::<{ op::LE }>(eps2.mul(t.abs().max(span))) | span.cmp::<{ op::LE }>(eps.mul(t.abs()));
         run &= !done2;
         f = f.select(run, eval3v(c, t).sub(target));
-        run &= !f.cmp::<_CMP_EQ_OQ>(zero);
+        run &= !f.cmp::<{ op::EQ }>(zero);
         df = df.select(run, deriv3v(c, t));
-        let neg = f.cmp::<_CMP_LT_OQ>(zero);
+        let neg = f.cmp::<{ op::LT }>(zero);
         // (f < 0) == rising: the root is above t.
         let up = !(neg ^ rising);
         lo = lo.select(run & up, t);
         hi = hi.select(run & !up, t);
-        let done4 = hi.sub(lo).cmp::<_CMP_LE_OQ>(eps.mul(lo.abs().add(hi.abs())));
+        let done4 = hi.sub(lo).cmp::<{ op::LE }>(eps.mul(lo.abs().add(hi.abs())));
         run &= !done4;
     }
     // t.max(lo).min(hi)
@@ -240,10 +310,6 @@ struct LaneAcc {
 /// The most lanes the back end takes (`M` holds their bits).
 const MAX_LANES: usize = 16;
 
-/// Sets of eight lanes the back end interleaves: two made the narrow-peak render 5–7 %
-/// faster than one (one thread); three or four were no faster than two.
-pub(in crate::vector) const LANE_SETS: usize = 2;
-
 /// The split's back end for `8·N` rays at a time (`N` ≤ 2 registers per value, their
 /// lanes iterating together so that one set's arithmetic fills the other's waits), each
 /// lane integrating its ray's pieces in ray order: `SplitRay::feed` operation for operation
@@ -254,12 +320,12 @@ pub(in crate::vector) const LANE_SETS: usize = 2;
 /// `order[start..end]` indices into `pieces`.
 ///
 /// # Safety
-/// The processor must have AVX-512 F and DQ. Memory: a lane gathers only while live, from
+/// The processor must have `S`'s features. Memory: a lane gathers only while live, from
 /// `order` at its position (below its group's end, within `order`) and from `pieces` at
 /// that entry (an index into `pieces`, as `trace` builds `order`); the TF's tables are read
-/// by permutes (indices modulo 16).
-#[target_feature(enable = "avx2,avx512f,avx512dq")]
-pub(in crate::vector) unsafe fn back_end<const N: usize>(
+/// by index modulo 16.
+#[inline(always)]
+pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
     v: &VectorSplit<'_>,
     tl: &TfLanes,
     pieces: &Pieces,
@@ -274,16 +340,16 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
     assert!(pieces.f.iter().all(|f| f.len() >= pieces.n) && pieces.ray.len() >= pieces.n);
     let budget = integ[first.0 as usize].budget;
     let budgeted = !budget.inv_cost.is_empty();
-    let share = F::<N>::splat(budget.share);
+    let share = F::<S, N>::splat(budget.share);
     let nd = tl.nd;
     let points = &tl.d[..nd];
-    let n_points = I::<N>::splat(nd as i64);
-    let zero = F::<N>::splat(0.0);
-    let zero_i = I::<N>::splat(0);
-    let one_i = I::<N>::splat(1);
-    let one = F::<N>::splat(1.0);
-    let (two, three, six) = (F::<N>::splat(2.0), F::<N>::splat(3.0), F::<N>::splat(6.0));
-    let ert = F::<N>::splat(v.params.ert);
+    let n_points = I::<S, N>::splat(nd as i64);
+    let zero = F::<S, N>::splat(0.0);
+    let zero_i = I::<S, N>::splat(0);
+    let one_i = I::<S, N>::splat(1);
+    let one = F::<S, N>::splat(1.0);
+    let (two, three, six) = (F::<S, N>::splat(2.0), F::<S, N>::splat(3.0), F::<S, N>::splat(6.0));
+    let ert = F::<S, N>::splat(v.params.ert);
     let mut counts = [0u64; 3];
     let mut st = LaneAcc::default();
     let mut ray = [0usize; MAX_LANES];
@@ -329,42 +395,37 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
     }
     while live != 0 {
         // Each live lane's next piece (`pos` is within `order` in live lanes).
-        let pos_v = I::<N>::load(&pos);
+        let pos_v = I::<S, N>::load(&pos);
         let mut pv = zero_i;
         for b in 0..N {
-            let at = _mm512_mask_i64gather_epi32::<4>(
-                _mm256_setzero_si256(),
-                part(live, b),
-                pos_v.0[b],
-                order.as_ptr().cast(),
-            );
-            pv.0[b] = _mm512_cvtepu32_epi64(at);
+            pv.0[b] = S::gather_masked_u32(part(live, b), order.as_ptr(), pos_v.0[b]);
         }
-        let field = |f: usize| {
-            let mut r = zero;
-            for b in 0..N {
-                r.0[b] =
-                    _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), part(live, b), pv.0[b], pieces.f[f].as_ptr());
-            }
-            r
-        };
-        let c = [field(0), field(1), field(2), field(3)];
-        let (len, plo, phi) = (field(4), field(5), field(6));
+        macro_rules! field {
+            ($f:expr) => {{
+                let mut r = zero;
+                for b in 0..N {
+                    r.0[b] = S::gather_masked(part(live, b), pieces.f[$f].as_ptr(), pv.0[b]);
+                }
+                r
+            }};
+        }
+        let c = [field!(0), field!(1), field!(2), field!(3)];
+        let (len, plo, phi) = (field!(4), field!(5), field!(6));
         let mut m = live;
         // Lanes whose ray terminated in the scalar `feed`.
         let mut ended: M = 0;
         // `split_cell_in`: one segment when no point lies inside the piece's range.
         let k_single = count(points, plo, true);
-        let single = count(points, phi, false).cmp::<_MM_CMPINT_LE>(k_single) & m;
+        let single = count(points, phi, false).le(k_single) & m;
         // `monotone_pieces`: a piece with an extremum inside goes to the scalar path.
         let b0 = c[1];
         let b1 = c[1].add(c[2].mul(len));
         let b2 = c[1].add(two.mul(c[2]).add(three.mul(c[3]).mul(len)).mul(len));
-        let margin = F::<N>::splat(8.0 * f64::EPSILON)
+        let margin = F::<S, N>::splat(8.0 * f64::EPSILON)
             .mul(c[1].abs().add(two.mul(c[2].abs()).add(three.mul(c[3].abs()).mul(len)).mul(len)));
         let bmin = b2.min(b1.min(b0));
         let bmax = b2.max(b1.max(b0));
-        let monotone = bmin.cmp::<_CMP_GT_OQ>(margin) | bmax.cmp::<_CMP_LT_OQ>(zero.sub(margin));
+        let monotone = bmin.cmp::<{ op::GT }>(margin) | bmax.cmp::<{ op::LT }>(zero.sub(margin));
         let scalar = m & !single & !monotone;
         if scalar != 0 {
             let mut f = [[0f64; MAX_LANES]; 7];
@@ -398,24 +459,24 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
         for ch in 0..3 {
             rgb[ch] = F::load(&st.rgb[ch]);
         }
-        let mut acc_a = F::<N>::load(&st.a);
-        let mut trans = F::<N>::load(&st.trans);
-        let mut n = F::<N>::load(&st.n);
+        let mut acc_a = F::<S, N>::load(&st.a);
+        let mut trans = F::<S, N>::load(&st.trans);
+        let mut n = F::<S, N>::load(&st.n);
         let bt = trans;
         let mut done: M = 0;
         // `split_cell`: the interval at the start, from the first non-zero derivative.
-        let nz1 = c[1].cmp::<_CMP_NEQ_UQ>(zero);
-        let nz2 = c[2].cmp::<_CMP_NEQ_UQ>(zero);
-        let neg = |x: F<N>| x.cmp::<_CMP_LT_OQ>(zero);
-        let falling = (nz1 & neg(c[1])) | (!nz1 & nz2 & neg(c[2])) | (!nz1 & !nz2 & neg(c[3]));
+        let nz1 = c[1].cmp::<{ op::NEQ }>(zero);
+        let nz2 = c[2].cmp::<{ op::NEQ }>(zero);
+        let neg = [c[1].cmp::<{ op::LT }>(zero), c[2].cmp::<{ op::LT }>(zero), c[3].cmp::<{ op::LT }>(zero)];
+        let falling = (nz1 & neg[0]) | (!nz1 & nz2 & neg[1]) | (!nz1 & !nz2 & neg[2]);
         let k_start = count(points, c[0], true).select(falling, count(points, c[0], false));
         let mut k = k_start.select(single, k_single);
         // `for_each_crossing` over the one monotone piece [0, len].
         let (sa, sb) = (zero, len);
         let va = eval3v(&c, sa);
         let vb = eval3v(&c, sb);
-        let rising = vb.cmp::<_CMP_GT_OQ>(va);
-        let fallp = vb.cmp::<_CMP_LT_OQ>(va);
+        let rising = vb.cmp::<{ op::GT }>(va);
+        let fallp = vb.cmp::<{ op::LT }>(va);
         let v_lo = vb.select(rising, va);
         let v_hi = va.select(rising, vb);
         let first = count(points, v_lo, true);
@@ -425,7 +486,7 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
         let mut i = endc.sub(one_i).select(rising, first);
         let d_i = perm(&tl.d, i);
         let secant = sa.add(sb.sub(sa).mul(d_i.sub(va).div(vb.sub(va))));
-        let has = nroots.cmp::<_MM_CMPINT_NLE>(zero_i);
+        let has = nroots.gt(zero_i);
         let mut guess = sa.select(has, secant);
         // |v″| is linear in s, so its bound over the cell is at one end.
         let v2 = two.mul(c[2]).abs().max(two.mul(c[2]).add(six.mul(c[3]).mul(len)).abs());
@@ -434,10 +495,10 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
         // emit(s0, s1, k) of the lanes `act`: the segment's opacity and emission, composited.
         macro_rules! emit {
             ($act:expr, $s0:expr, $s1:expr) => {{
-                let (act, s0, s1): (M, F<N>, F<N>) = ($act, $s0, $s1);
+                let (act, s0, s1): (M, F<S, N>, F<S, N>) = ($act, $s0, $s1);
                 let l = s1.sub(s0);
                 let smax = perm(&tl.smax, k);
-                let seg = act & l.cmp::<_CMP_NLE_UQ>(zero) & smax.cmp::<_CMP_NEQ_UQ>(zero);
+                let seg = act & l.cmp::<{ op::NLE }>(zero) & smax.cmp::<{ op::NEQ }>(zero);
                 if seg != 0 {
                     // shift3(cubic, s0)
                     let q0 = eval3v(&c, s0);
@@ -445,7 +506,7 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
                     let q1 = c3x3.mul(s0).add(two.mul(c[2])).mul(s0).add(c[1]);
                     let q2 = c3x3.mul(s0).add(c[2]);
                     let q3 = c[3];
-                    let constant = k.cmp::<_MM_CMPINT_EQ>(zero_i) | k.cmp::<_MM_CMPINT_EQ>(n_points);
+                    let constant = k.eq(zero_i) | k.eq(n_points);
                     let x0 = q0.sub(perm(&tl.d0, k)).keep(!constant);
                     let ss = perm(&tl.ss, k);
                     let sg0 = perm(&tl.s0, k).add(ss.mul(x0));
@@ -457,7 +518,7 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
                     let tau = p.max(zero);
                     let mut alpha = zero;
                     for b in 0..N {
-                        alpha.0[b] = opacity(tau.0[b], part(seg, b), &mut counts[2]);
+                        alpha.0[b] = opacity::<S>(tau.0[b], part(seg, b), &mut counts[2]);
                     }
                     let w = trans.mul(alpha);
                     for ch in 0..3 {
@@ -467,13 +528,13 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
                     }
                     acc_a = acc_a.select(seg, acc_a.add(w));
                     trans = trans.select(seg, trans.sub(w));
-                    done |= seg & !trans.cmp::<_CMP_GE_OQ>(ert);
+                    done |= seg & !trans.cmp::<{ op::GE }>(ert);
                 }
             }};
         }
         let mut j = zero_i;
         loop {
-            let act = m & !done & nroots.cmp::<_MM_CMPINT_NLE>(j);
+            let act = m & !done & nroots.gt(j);
             if act == 0 {
                 break;
             }
@@ -492,7 +553,7 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
             k = k.select(act, up);
             lo_t = lo_t.select(act, r);
             let nxt = i.sub(one_i).select(rising, i.add(one_i));
-            let in_range = nxt.cmp::<_MM_CMPINT_NLT>(zero_i) & nxt.cmp::<_MM_CMPINT_LT>(n_points);
+            let in_range = nxt.ge(zero_i) & nxt.lt(n_points);
             let d_next = perm(&tl.d, nxt);
             let g = r.add(d_next.sub(target).div(dv));
             guess = guess.select(act, sb.select(in_range, g));
@@ -509,7 +570,7 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
         // Lanes whose ray ended (terminated, or out of pieces this round) take the next.
         let pos_v = pos_v.add(one_i);
         pos_v.store(&mut pos);
-        let mut retire = live & (done | ended | pos_v.cmp::<_MM_CMPINT_EQ>(I::load(&end)));
+        let mut retire = live & (done | ended | pos_v.eq(I::load(&end)));
         while retire != 0 {
             let l = retire.trailing_zeros() as usize;
             retire &= retire - 1;
@@ -528,53 +589,54 @@ pub(in crate::vector) unsafe fn back_end<const N: usize>(
     }
 }
 
+/// The opacity series at `t` (as `Real::opacity` evaluates it).
+#[inline(always)]
+unsafe fn series<S: Lanes>(t: S::F) -> S::F {
+    use crate::real::SERIES64;
+    macro_rules! cv {
+        ($j:expr) => {
+            S::splat(SERIES64[$j])
+        };
+    }
+    macro_rules! lin {
+        ($a:expr) => {
+            S::add(cv!($a), S::mul(cv!($a + 1), t))
+        };
+    }
+    let t2 = S::mul(t, t);
+    let t4 = S::mul(t2, t2);
+    let t8 = S::mul(t4, t4);
+    let p03 = S::add(lin!(0), S::mul(lin!(2), t2));
+    let p47 = S::add(lin!(4), S::mul(lin!(6), t2));
+    let p8c = S::add(S::add(lin!(8), S::mul(lin!(10), t2)), S::mul(cv!(12), t4));
+    S::add(S::add(p03, S::mul(p47, t4)), S::mul(p8c, t8))
+}
+
 /// `Real::opacity` per lane (lanes of `m`), operation for operation: the series up to
 /// ln 2/2, `real::thick_opacity` above; the scalar function for negative or NaN depths
 /// (which segments do not have).
-#[inline]
-#[target_feature(enable = "avx2,avx512f,avx512dq")]
-unsafe fn opacity(t: __m512d, m: u8, thick: &mut u64) -> __m512d {
-    use crate::real::{LN2_HI, LN2_LO, SERIES64, THICK};
-    let series = |t: __m512d| {
-        let cv = |j: usize| _mm512_set1_pd(SERIES64[j]);
-        let lin = |a: usize| _mm512_add_pd(cv(a), _mm512_mul_pd(cv(a + 1), t));
-        let t2 = _mm512_mul_pd(t, t);
-        let t4 = _mm512_mul_pd(t2, t2);
-        let t8 = _mm512_mul_pd(t4, t4);
-        let p03 = _mm512_add_pd(lin(0), _mm512_mul_pd(lin(2), t2));
-        let p47 = _mm512_add_pd(lin(4), _mm512_mul_pd(lin(6), t2));
-        let p8c = _mm512_add_pd(_mm512_add_pd(lin(8), _mm512_mul_pd(lin(10), t2)), _mm512_mul_pd(cv(12), t4));
-        _mm512_add_pd(_mm512_add_pd(p03, _mm512_mul_pd(p47, t4)), _mm512_mul_pd(p8c, t8))
-    };
-    let one = _mm512_set1_pd(1.0);
-    let zero = _mm512_setzero_pd();
-    let poly = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(t, zero)
-        & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(t, _mm512_set1_pd(std::f64::consts::LN_2 / 2.0));
-    let thin = _mm512_mul_pd(t, _mm512_sub_pd(one, _mm512_mul_pd(t, series(t))));
-    let over = m & !poly & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t, zero);
+#[inline(always)]
+unsafe fn opacity<S: Lanes>(t: S::F, m: u8, thick: &mut u64) -> S::F {
+    use crate::real::{LN2_HI, LN2_LO, THICK};
+    let one = S::splat(1.0);
+    let zero = S::splat(0.0);
+    let poly = S::cmp::<{ op::GE }>(t, zero) & S::cmp::<{ op::LE }>(t, S::splat(std::f64::consts::LN_2 / 2.0));
+    let thin = S::mul(t, S::sub(one, S::mul(t, series::<S>(t))));
+    let over = m & !poly & S::cmp::<{ op::GT }>(t, zero);
     let mut alpha = thin;
     if over != 0 {
         *thick += u64::from(over.count_ones());
         // thick_opacity: e^{−τ} = 2^k·e^r, e^r − 1 = r·(1 + r·P(−r)), α = (1 − 2^k) − 2^k·(e^r − 1).
-        let x = _mm512_xor_pd(t, _mm512_set1_pd(-0.0));
-        let k = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(_mm512_mul_pd(
-            x,
-            _mm512_set1_pd(std::f64::consts::LOG2_E),
-        ));
-        let r = _mm512_sub_pd(
-            _mm512_sub_pd(x, _mm512_mul_pd(k, _mm512_set1_pd(LN2_HI))),
-            _mm512_mul_pd(k, _mm512_set1_pd(LN2_LO)),
-        );
-        let neg_r = _mm512_xor_pd(r, _mm512_set1_pd(-0.0));
-        let q = _mm512_mul_pd(r, _mm512_add_pd(one, _mm512_mul_pd(r, series(neg_r))));
-        let bits = _mm512_slli_epi64::<52>(_mm512_add_epi64(
-            _mm512_cvtpd_epi64(_mm512_min_pd(_mm512_max_pd(k, _mm512_set1_pd(-1022.0)), zero)),
-            _mm512_set1_epi64(1023),
-        ));
-        let s = _mm512_castsi512_pd(bits);
-        let a = _mm512_sub_pd(_mm512_sub_pd(one, s), _mm512_mul_pd(s, q));
-        let a = _mm512_mask_mov_pd(a, _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(t, _mm512_set1_pd(THICK)), one);
-        alpha = _mm512_mask_mov_pd(alpha, over, a);
+        let x = S::neg(t);
+        let k = S::round(S::mul(x, S::splat(std::f64::consts::LOG2_E)));
+        let r = S::sub(S::sub(x, S::mul(k, S::splat(LN2_HI))), S::mul(k, S::splat(LN2_LO)));
+        let neg_r = S::neg(r);
+        let q = S::mul(r, S::add(one, S::mul(r, series::<S>(neg_r))));
+        let exponent = S::to_i(S::min(S::max(k, S::splat(-1022.0)), zero));
+        let s = S::bits_f(S::shl_i(S::add_i(exponent, S::splat_i(1023)), 52));
+        let a = S::sub(S::sub(one, s), S::mul(s, q));
+        let a = S::select(a, S::cmp::<{ op::NLT }>(t, S::splat(THICK)), one);
+        alpha = S::select(alpha, over, a);
     }
     let rest = m & !poly & !over;
     if rest == 0 {
@@ -582,13 +644,13 @@ unsafe fn opacity(t: __m512d, m: u8, thick: &mut u64) -> __m512d {
     }
     let mut a = [0f64; 8];
     let mut tv = [0f64; 8];
-    _mm512_storeu_pd(a.as_mut_ptr(), alpha);
-    _mm512_storeu_pd(tv.as_mut_ptr(), t);
+    S::store(a.as_mut_ptr(), alpha);
+    S::store(tv.as_mut_ptr(), t);
     let mut r = rest;
     while r != 0 {
         let l = r.trailing_zeros() as usize;
         r &= r - 1;
         a[l] = crate::real::Real::opacity(tv[l]);
     }
-    _mm512_loadu_pd(a.as_ptr())
+    S::load(a.as_ptr())
 }
