@@ -158,7 +158,7 @@ pub struct Overrides {
     pub si_stepping: Option<bool>,
     /// Skip empty macro-cells (exact either way).
     pub skip_empty: Option<bool>,
-    /// The vector front end where the processor has AVX-512 (exact either way).
+    /// The vector front end where the processor has AVX-512 or AVX2 (exact either way).
     pub simd: Option<bool>,
 }
 

@@ -70,8 +70,9 @@ impl std::str::FromStr for Method {
 /// Working precision of the integration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Precision {
-    /// f32: the scalar path in single precision. Where the processor has AVX-512, `split` in
-    /// f64 takes the vector path instead and is the faster of the two (docs/performance/history.md, ninth round).
+    /// f32: the scalar path in single precision. Where the processor has AVX-512 (or AVX2),
+    /// `split` in f64 takes the vector path instead and is the faster of the two on AVX-512
+    /// (docs/performance/history.md, ninth round).
     F32,
     /// f64.
     F64,
@@ -121,7 +122,7 @@ pub struct RenderOptions {
     /// Skip empty macro-cells (exact; off only to measure what it saves).
     pub skip_empty: bool,
     /// The vector front end (eight rays per instruction) where it applies and the processor
-    /// has AVX-512: `split` unshaded in f64 with a cell mask.
+    /// has AVX-512 or AVX2 ([`vector_path`]): `split` unshaded in f64 with a cell mask.
     /// Exact: images are bit-identical either way; off only to measure what it saves.
     pub simd: bool,
 }

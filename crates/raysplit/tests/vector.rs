@@ -1,14 +1,14 @@
-//! The vector front end (AVX-512, `RenderOptions::simd`) against the scalar path: images and
-//! ray lists bit for bit identical. One test in its own binary, so that the count of rays the
-//! vector path traced is this test's alone: on a processor with AVX-512 it must have run (a
-//! comparison of the scalar path with itself would prove nothing); elsewhere both sides are the
-//! scalar path and the test says so.
+//! The vector front end (`RenderOptions::simd`) against the scalar path, on every lane path
+//! the processor runs (AVX-512, AVX2): images and ray lists bit for bit identical. One test in
+//! its own binary, so that the count of rays the vector path traced is this test's alone: on
+//! each lane path it must have run (a comparison of the scalar path with itself would prove
+//! nothing); elsewhere both sides are the scalar path and the test says so.
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
 use common::{random_rays, Rng};
-use raysplit::render::{vector_front_end, vector_rays_traced};
+use raysplit::render::{limit_vector_path, vector_front_end, vector_path, vector_rays_traced, VectorPath};
 use raysplit::{
     integrate_rays, marschner_lobb, Camera, Precision, Projection, RenderControl, RenderOptions, TransferFunction,
     Volume, VolumeData,
@@ -49,6 +49,27 @@ fn smooth_volume(rng: &mut Rng, dims: [usize; 3], spacing: [f64; 3]) -> Volume {
 
 #[test]
 fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
+    for path in paths() {
+        limit_vector_path(path);
+        assert_eq!(vector_path(), path);
+        eprintln!("the {path} path against the scalar one");
+        images_match();
+    }
+    limit_vector_path(VectorPath::Avx512);
+}
+
+/// The lane paths this processor runs, best first (the scalar path alone where it runs none):
+/// the comparison runs on each (`limit_vector_path`).
+fn paths() -> Vec<VectorPath> {
+    let best = vector_path();
+    if best == VectorPath::Scalar {
+        return vec![VectorPath::Scalar];
+    }
+    [VectorPath::Avx512, VectorPath::Avx2].into_iter().filter(|&p| p <= best).collect()
+}
+
+/// The comparison on the path [`vector_path`] names.
+fn images_match() {
     let mut traced = 0;
     let mut rng = Rng(11);
     let opts = RenderOptions::default();
@@ -185,6 +206,6 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
     if vector_front_end() {
         assert!(traced > 100_000, "the vector path traced only {traced} rays: the comparison is vacuous");
     } else {
-        eprintln!("no AVX-512 here: both sides were the scalar path");
+        eprintln!("no vector unit the lanes use here: both sides were the scalar path");
     }
 }

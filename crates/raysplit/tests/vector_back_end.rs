@@ -1,15 +1,15 @@
 //! The vector back end (each ray's pieces integrated in a SIMD lane, for TFs whose colour is
-//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit. One
-//! test in its own binary, so that the counts of what the back end did are this test's alone:
-//! on a processor with AVX-512 each of its paths (lanes, an extremum's piece passed to the
-//! scalar path, a thick segment's exponential) must have run; elsewhere both sides are the
-//! scalar path and the test says so.
+//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit, on
+//! every lane path the processor runs (AVX-512, AVX2). One test in its own binary, so that the
+//! counts of what the back end did are this test's alone: on each lane path each of its paths
+//! (lanes, an extremum's piece passed to the scalar path, a thick segment's exponential) must
+//! have run; elsewhere both sides are the scalar path and the test says so.
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
 use common::{random_rays, Rng};
-use raysplit::render::{vector_back_end_counts, vector_front_end};
+use raysplit::render::{limit_vector_path, vector_back_end_counts, vector_front_end, vector_path, VectorPath};
 use raysplit::{integrate_rays, marschner_lobb, Method, RenderControl, RenderOptions, TransferFunction, Volume};
 
 /// f32 voxels with smooth structure and a little noise (so cells hold extrema too).
@@ -50,6 +50,27 @@ fn constant_colour_tf(rng: &mut Rng, k: usize, sigma_max: f64) -> TransferFuncti
 
 #[test]
 fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
+    for path in paths() {
+        limit_vector_path(path);
+        assert_eq!(vector_path(), path);
+        eprintln!("the {path} path against the scalar one");
+        rays_match();
+    }
+    limit_vector_path(VectorPath::Avx512);
+}
+
+/// The lane paths this processor runs, best first (the scalar path alone where it runs none):
+/// the comparison runs on each (`limit_vector_path`).
+fn paths() -> Vec<VectorPath> {
+    let best = vector_path();
+    if best == VectorPath::Scalar {
+        return vec![VectorPath::Scalar];
+    }
+    [VectorPath::Avx512, VectorPath::Avx2].into_iter().filter(|&p| p <= best).collect()
+}
+
+/// The comparison on the path [`vector_path`] names.
+fn rays_match() {
     let mut rng = Rng(23);
     let ctrl = RenderControl::default();
     let colours = [[0.9, 0.3, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9]];
@@ -115,7 +136,7 @@ fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
         assert!(did[3] > 1000, "only {} rays taken up in a later round", did[3]);
     } else {
         assert_eq!(did, [0, 0, 0, 0]);
-        eprintln!("no AVX-512 here: both sides were the scalar path");
+        eprintln!("no vector unit the lanes use here: both sides were the scalar path");
     }
 
     // A TF whose colour varies where it absorbs keeps the scalar back end (after the vector
