@@ -118,27 +118,30 @@ pub(super) unsafe fn front_end<S: Lanes>(
         // step); a full queue is tested between stretches of steps.
         while active != 0 && q.n < QUEUE {
             // As `CellWalk::next`: the next crossing; at or past the exit the last segment.
+            // (The step's masks stay as the set holds them: `K`.)
+            let active_k = S::k_of(active);
             let tn = fmin::<S>(fmin::<S>(t_next[0], t_next[1]), t_next[2]);
-            let last = S::cmp::<{ op::GE }>(tn, t_exit) & active;
-            let moving = active & !last;
-            let mut hit = [0u8; 3];
+            let last = S::k_and(S::cmp_k::<{ op::GE }>(tn, t_exit), active_k);
+            let moving = S::k_andnot(active_k, last);
+            let mut hit = [moving; 3];
             let mut moved = cell;
-            let mut leave = 0u8;
+            let mut leave = S::k_of(0);
             for a in 0..3 {
-                hit[a] = S::cmp::<{ op::EQ }>(t_next[a], tn) & moving;
-                moved[a] = S::select_i(cell[a], hit[a], S::add_i(cell[a], step[a]));
-                leave |= hit[a] & S::gt_u(moved[a], last_cell[a]);
+                hit[a] = S::k_and(S::cmp_k::<{ op::EQ }>(t_next[a], tn), moving);
+                moved[a] = S::select_ik(cell[a], hit[a], S::add_i(cell[a], step[a]));
+                leave = S::k_or(leave, S::k_and(hit[a], S::gt_uk(moved[a], last_cell[a])));
             }
-            let ends = last | leave;
+            let ends = S::k_or(last, leave);
             // `last_segment`: the segment ends at max(t_exit, t_cur).
-            let t1 = S::select(tn, ends, fmax::<S>(t_exit, t_cur));
-            // The mask bit of each lane's cell (set: empty).
+            let t1 = S::select_k(tn, ends, fmax::<S>(t_exit, t_cur));
+            // The mask bit of each lane's cell (clear: not empty).
             let pos = S::min_i(S::max_i(lin, zero_i), max_pos);
-            let word = S::gather_masked_i(active, bits, S::shr_i(pos, 6));
-            let empty = S::test_i(S::shrv_i(word, S::and_i(pos, c63)), one_i);
+            let word = S::gather_masked_ik(active_k, bits, S::shr_i(pos, 6));
+            let filled = S::testn_k(S::shrv_i(word, S::and_i(pos, c63)), one_i);
             // `cells` drops zero-length pieces.
-            let long = S::cmp::<{ op::GT }>(S::sub(t1, t_cur), zd);
-            let take = active & !empty & long;
+            let long = S::cmp_k::<{ op::GT }>(S::sub(t1, t_cur), zd);
+            let take_k = S::k_and(S::k_and(active_k, filled), long);
+            let take = S::k_bits(take_k);
             if take != 0 {
                 let k = q.n;
                 // The taken lanes' indices, compressed once; each field is then permuted by
@@ -151,21 +154,22 @@ pub(super) unsafe fn front_end<S: Lanes>(
                 S::store_picked(q.t0.as_mut_ptr().add(k), idx, t_cur);
                 S::store_picked(q.t1.as_mut_ptr().add(k), idx, t1);
                 q.n = k + take.count_ones() as usize;
-                queued = S::select_i(queued, take, S::add_i(queued, one_i));
+                queued = S::select_ik(queued, take_k, S::add_i(queued, one_i));
             }
             // Lanes whose ray has had its round (and goes on) stop after this step.
-            let full = S::eq_i(queued, round) & active & !ends;
+            let full_k = S::k_andnot(S::k_and(S::eq_k(queued, round), active_k), ends);
             // `CellWalk::cross`: every axis whose crossing is the next moves.
             for a in 0..3 {
-                lin = S::select_i(lin, hit[a], S::add_i(lin, dlin[a]));
+                lin = S::select_ik(lin, hit[a], S::add_i(lin, dlin[a]));
                 // The next plane is `cell + 1` moving up (step 1), `cell` moving down.
                 let plane = S::to_f(S::add_i(moved[a], S::max_i(step[a], zero_i)));
                 let t = S::mul(S::sub(plane, o[a]), inv[a]);
-                t_next[a] = S::select(t_next[a], hit[a], t);
+                t_next[a] = S::select_k(t_next[a], hit[a], t);
             }
             cell = moved;
-            t_cur = S::select(t_cur, moving, tn);
-            let stop = ends | full;
+            t_cur = S::select_k(t_cur, moving, tn);
+            let full = S::k_bits(full_k);
+            let stop = S::k_bits(S::k_or(ends, full_k));
             if stop != 0 {
                 active &= !stop;
                 // Stopped rays keep their walk for the next round.

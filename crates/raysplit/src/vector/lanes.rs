@@ -33,6 +33,10 @@ pub(super) trait Lanes: Copy {
     type I: Copy;
     /// Lane indices compressed by a mask ([`Lanes::compress`]).
     type Pick: Copy;
+    /// A lane mask as the set holds it (AVX-512: a mask register; AVX2: a vector whose lanes'
+    /// sign bits are the mask), for the walk's step, whose masks go from compares to blends
+    /// without passing through the bits of a `u8`.
+    type K: Copy;
 
     // f64 lanes.
     unsafe fn splat(x: f64) -> Self::F;
@@ -67,6 +71,26 @@ pub(super) trait Lanes: Copy {
     /// `a` in the lanes of `m`, +0 elsewhere.
     unsafe fn keep(m: u8, a: Self::F) -> Self::F;
 
+    // Masks as the set holds them.
+    unsafe fn k_of(m: u8) -> Self::K;
+    unsafe fn k_bits(k: Self::K) -> u8;
+    unsafe fn k_and(a: Self::K, b: Self::K) -> Self::K;
+    unsafe fn k_or(a: Self::K, b: Self::K) -> Self::K;
+    /// `a & !b`.
+    unsafe fn k_andnot(a: Self::K, b: Self::K) -> Self::K;
+    /// As [`Lanes::cmp`].
+    unsafe fn cmp_k<const OP: i32>(a: Self::F, b: Self::F) -> Self::K;
+    unsafe fn eq_k(a: Self::I, b: Self::I) -> Self::K;
+    /// `a > b`, unsigned.
+    unsafe fn gt_uk(a: Self::I, b: Self::I) -> Self::K;
+    /// `a & b == 0`.
+    unsafe fn testn_k(a: Self::I, b: Self::I) -> Self::K;
+    /// As [`Lanes::select`].
+    unsafe fn select_k(a: Self::F, k: Self::K, b: Self::F) -> Self::F;
+    unsafe fn select_ik(a: Self::I, k: Self::K, b: Self::I) -> Self::I;
+    /// The i64 elements at `idx` in the lanes of `k`, zero elsewhere (their indices not read).
+    unsafe fn gather_masked_ik(k: Self::K, p: *const i64, idx: Self::I) -> Self::I;
+
     // i64 lanes.
     unsafe fn splat_i(x: i64) -> Self::I;
     unsafe fn load_i(p: *const i64) -> Self::I;
@@ -87,10 +111,6 @@ pub(super) trait Lanes: Copy {
     unsafe fn eq_i(a: Self::I, b: Self::I) -> u8;
     /// `a > b`, signed.
     unsafe fn gt_i(a: Self::I, b: Self::I) -> u8;
-    /// `a > b`, unsigned.
-    unsafe fn gt_u(a: Self::I, b: Self::I) -> u8;
-    /// `a & b != 0`.
-    unsafe fn test_i(a: Self::I, b: Self::I) -> u8;
     unsafe fn select_i(a: Self::I, m: u8, b: Self::I) -> Self::I;
     unsafe fn keep_i(m: u8, a: Self::I) -> Self::I;
 
@@ -110,7 +130,6 @@ pub(super) trait Lanes: Copy {
     unsafe fn gather(p: *const f64, idx: Self::I) -> Self::F;
     /// Zero in the lanes outside `m` (their indices not read).
     unsafe fn gather_masked(m: u8, p: *const f64, idx: Self::I) -> Self::F;
-    unsafe fn gather_masked_i(m: u8, p: *const i64, idx: Self::I) -> Self::I;
     /// u32 elements, zero-extended; zero outside `m`.
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: Self::I) -> Self::I;
     /// f32 elements, converted.

@@ -1,24 +1,25 @@
-//! The split for eight rays per instruction (AVX-512): the front end (the tile's rays clipped
-//! and their walks started, the walk over the cell mask, and each non-empty cell's cubic and
-//! range test) for a tile of rays at once, and, for TFs whose colour is constant where they
-//! absorb, the back end too.
+//! The split for eight rays per instruction (AVX-512 or AVX2): the front end (the tile's rays
+//! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
+//! cubic and range test) for a tile of rays at once, and, for TFs whose colour is constant
+//! where they absorb, the back end too.
 //!
-//! One ray's scalar walk is bound by its instructions and their branches (docs/performance/history.md),
-//! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
-//! eight, the mask bit of each lane's cell is gathered, and the cells it marks non-empty are
-//! queued (stream compaction) and tested eight at a time: corners gathered, the cubic formed
-//! and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE
-//! operations in the same order (no fused multiply–add), so the cells that pass and their
-//! cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the next ray
-//! of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's pieces come
-//! in ray order, other rays' between them): images are bit-identical to the scalar path.
+//! One ray's scalar walk is bound by its instructions and their branches
+//! (docs/performance/history.md), so this one runs eight walks in eight lanes: every step
+//! advances all eight, the mask bit of each lane's cell is gathered, and the cells it marks
+//! non-empty are queued (stream compaction) and tested eight at a time: corners gathered, the
+//! cubic formed and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same
+//! IEEE operations in the same order (no fused multiply–add), so the cells that pass and
+//! their cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the
+//! next ray of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's
+//! pieces come in ray order, other rays' between them): images are bit-identical to the
+//! scalar path.
 //!
-//! The back end in lanes (`x86::back_end`) takes each round's pieces grouped by ray, one ray
-//! per lane, sixteen lanes in two registers per value that iterate together (one set's
-//! arithmetic fills the other's waits: each lane's split points follow one another through
-//! divisions), and integrates each lane's pieces in order as `SplitRay::feed` does, operation
-//! for operation: the split points by Newton's safeguarded iteration under the root budget
-//! (each lane iterating until its own stop), the segments' optical depth and opacity
+//! The back end in lanes (`back_end`) takes each round's pieces grouped by ray, one ray per
+//! lane, sixteen lanes in two sets per value that iterate together (one set's arithmetic
+//! fills the other's waits: each lane's split points follow one another through divisions),
+//! and integrates each lane's pieces in order as `SplitRay::feed` does, operation for
+//! operation: the split points by Newton's safeguarded iteration under the root budget (each
+//! lane iterating until its own stop), the segments' optical depth and opacity
 //! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` (the colour is constant on
 //! the interval, so no quadrature), compositing and early termination. A piece with an
 //! extremum inside goes to the scalar `feed` (its lane's state passed over and back). A TF
@@ -30,9 +31,20 @@
 //! the scalar walk it does not leap over empty regions (eight lanes stepping every cell cost
 //! less than the leaps' bookkeeping would).
 //!
+//! Written once: `front_end` and `back_end` are generic over the lane type of `lanes` (eight
+//! f64 lanes, eight i64 lanes, masks as the bits of a `u8`), whose implementations are the
+//! instruction sets: `x86::avx512` (one 512-bit register per value, `__mmask8` masks) and
+//! `x86::avx2` (a pair of 256-bit registers per value; what AVX2 lacks, such as 64-bit
+//! min/max, products and conversions or the compress, is built exactly from what it has).
+//! `x86` instantiates the kernels per set inside functions that enable its features, and
+//! [`path`] chooses at run time: the best set the processor has ([`VectorPath`]), or the
+//! scalar path with `RenderOptions::simd` off. The scalar path stays the definition: the unit
+//! tests here and the test binaries `vector` and `vector_back_end` compare every lane path the
+//! processor runs with it, bit for bit.
+//!
 //! Taken only where it is exact: `split` without shading, f64 working precision, any voxel
-//! type, with a cell mask, on a processor with AVX-512 F and DQ (checked at run time);
-//! everything else takes the scalar path.
+//! type, with a cell mask, on a processor with AVX-512 F and DQ or with AVX2 (checked at run
+//! time); everything else takes the scalar path.
 
 // The only module with `unsafe`: intrinsics behind a run-time feature check, and gathers whose
 // indices are clamped into their slices first (see `front_end`).
@@ -400,7 +412,7 @@ pub(crate) struct VectorSplit<'a> {
     path: Path,
 }
 
-/// Whether the back end runs in lanes (`x86::back_end`): emission by parts, and a TF whose
+/// Whether the back end runs in lanes (`back_end`): emission by parts, and a TF whose
 /// colour is constant on every interval that absorbs (no segment needs quadrature), with few
 /// points (the lanes count them one by one, its tables fit two registers each), and no steps.
 fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {

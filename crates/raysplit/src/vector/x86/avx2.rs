@@ -17,22 +17,25 @@ type Q = [__m256i; 2];
 /// 2⁵² + 2⁵¹: `x + BIAS` holds an integer |x| < 2⁵¹ in its low mantissa bits.
 const BIAS: f64 = 6_755_399_441_055_744.0;
 
-/// The bits of `m` as lane masks (all ones in the lanes of `m`).
+/// The bits of `m` as lane masks: lane `l`'s sign bit is bit `l` of `m` (what blends, masked
+/// loads, stores and gathers read; the other bits are not a mask).
 #[inline(always)]
 unsafe fn lanes_of(m: u8) -> Q {
     let b = _mm256_set1_epi64x(i64::from(m));
-    let lo = _mm256_set_epi64x(8, 4, 2, 1);
-    let hi = _mm256_set_epi64x(128, 64, 32, 16);
-    [_mm256_cmpeq_epi64(_mm256_and_si256(b, lo), lo), _mm256_cmpeq_epi64(_mm256_and_si256(b, hi), hi)]
+    [_mm256_sllv_epi64(b, _mm256_set_epi64x(60, 61, 62, 63)), _mm256_sllv_epi64(b, _mm256_set_epi64x(56, 57, 58, 59))]
 }
 
-/// The bits of `m` as masks of 32-bit lanes (for the 32-bit gathers).
+/// As [`lanes_of`], for 32-bit lanes (the 32-bit gathers).
 #[inline(always)]
 unsafe fn lanes32_of(m: u8) -> [__m128i; 2] {
     let b = _mm_set1_epi32(i32::from(m));
-    let lo = _mm_set_epi32(8, 4, 2, 1);
-    let hi = _mm_set_epi32(128, 64, 32, 16);
-    [_mm_cmpeq_epi32(_mm_and_si128(b, lo), lo), _mm_cmpeq_epi32(_mm_and_si128(b, hi), hi)]
+    [_mm_sllv_epi32(b, _mm_set_epi32(28, 29, 30, 31)), _mm_sllv_epi32(b, _mm_set_epi32(24, 25, 26, 27))]
+}
+
+/// `b` in the lanes whose sign bit `k` has set, `a` elsewhere.
+#[inline(always)]
+unsafe fn blend_i(a: __m256i, b: __m256i, k: __m256i) -> __m256i {
+    _mm256_castpd_si256(_mm256_blendv_pd(_mm256_castsi256_pd(a), _mm256_castsi256_pd(b), _mm256_castsi256_pd(k)))
 }
 
 /// Lane masks of f64 lanes as bits.
@@ -107,6 +110,8 @@ impl Lanes for Avx2 {
     type I = Q;
     /// Each half's permute, and how many lanes the low half keeps.
     type Pick = (Q, usize);
+    /// Lane `l`'s sign bit is the mask's (compares set every bit, [`lanes_of`] the sign).
+    type K = Q;
 
     #[inline(always)]
     unsafe fn splat(x: f64) -> D {
@@ -196,8 +201,63 @@ impl Lanes for Avx2 {
     }
     #[inline(always)]
     unsafe fn keep(m: u8, a: D) -> D {
-        let k = lanes_of(m);
-        [_mm256_and_pd(a[0], _mm256_castsi256_pd(k[0])), _mm256_and_pd(a[1], _mm256_castsi256_pd(k[1]))]
+        let (k, z) = (lanes_of(m), _mm256_setzero_pd());
+        [_mm256_blendv_pd(z, a[0], _mm256_castsi256_pd(k[0])), _mm256_blendv_pd(z, a[1], _mm256_castsi256_pd(k[1]))]
+    }
+
+    #[inline(always)]
+    unsafe fn k_of(m: u8) -> Q {
+        lanes_of(m)
+    }
+    #[inline(always)]
+    unsafe fn k_bits(k: Q) -> u8 {
+        bits_of_i(k)
+    }
+    #[inline(always)]
+    unsafe fn k_and(a: Q, b: Q) -> Q {
+        both!(a, b, |a, b| _mm256_and_si256(a, b))
+    }
+    #[inline(always)]
+    unsafe fn k_or(a: Q, b: Q) -> Q {
+        both!(a, b, |a, b| _mm256_or_si256(a, b))
+    }
+    #[inline(always)]
+    unsafe fn k_andnot(a: Q, b: Q) -> Q {
+        both!(a, b, |a, b| _mm256_andnot_si256(b, a))
+    }
+    #[inline(always)]
+    unsafe fn cmp_k<const OP: i32>(a: D, b: D) -> Q {
+        both!(a, b, |a, b| _mm256_castpd_si256(_mm256_cmp_pd::<OP>(a, b)))
+    }
+    #[inline(always)]
+    unsafe fn eq_k(a: Q, b: Q) -> Q {
+        both!(a, b, |a, b| _mm256_cmpeq_epi64(a, b))
+    }
+    #[inline(always)]
+    unsafe fn gt_uk(a: Q, b: Q) -> Q {
+        let s = _mm256_set1_epi64x(i64::MIN);
+        both!(a, b, |a, b| _mm256_cmpgt_epi64(_mm256_xor_si256(a, s), _mm256_xor_si256(b, s)))
+    }
+    #[inline(always)]
+    unsafe fn testn_k(a: Q, b: Q) -> Q {
+        let z = _mm256_setzero_si256();
+        both!(a, b, |a, b| _mm256_cmpeq_epi64(_mm256_and_si256(a, b), z))
+    }
+    #[inline(always)]
+    unsafe fn select_k(a: D, k: Q, b: D) -> D {
+        [
+            _mm256_blendv_pd(a[0], b[0], _mm256_castsi256_pd(k[0])),
+            _mm256_blendv_pd(a[1], b[1], _mm256_castsi256_pd(k[1])),
+        ]
+    }
+    #[inline(always)]
+    unsafe fn select_ik(a: Q, k: Q, b: Q) -> Q {
+        [blend_i(a[0], b[0], k[0]), blend_i(a[1], b[1], k[1])]
+    }
+    #[inline(always)]
+    unsafe fn gather_masked_ik(k: Q, p: *const i64, idx: Q) -> Q {
+        let z = _mm256_setzero_si256();
+        [_mm256_mask_i64gather_epi64::<8>(z, p, idx[0], k[0]), _mm256_mask_i64gather_epi64::<8>(z, p, idx[1], k[1])]
     }
 
     #[inline(always)]
@@ -271,24 +331,14 @@ impl Lanes for Avx2 {
         bits_of_i(both!(a, b, |a, b| _mm256_cmpgt_epi64(a, b)))
     }
     #[inline(always)]
-    unsafe fn gt_u(a: Q, b: Q) -> u8 {
-        let s = _mm256_set1_epi64x(i64::MIN);
-        bits_of_i(both!(a, b, |a, b| _mm256_cmpgt_epi64(_mm256_xor_si256(a, s), _mm256_xor_si256(b, s))))
-    }
-    #[inline(always)]
-    unsafe fn test_i(a: Q, b: Q) -> u8 {
-        let z = _mm256_setzero_si256();
-        !bits_of_i(both!(a, b, |a, b| _mm256_cmpeq_epi64(_mm256_and_si256(a, b), z)))
-    }
-    #[inline(always)]
     unsafe fn select_i(a: Q, m: u8, b: Q) -> Q {
         let k = lanes_of(m);
-        [_mm256_blendv_epi8(a[0], b[0], k[0]), _mm256_blendv_epi8(a[1], b[1], k[1])]
+        [blend_i(a[0], b[0], k[0]), blend_i(a[1], b[1], k[1])]
     }
     #[inline(always)]
     unsafe fn keep_i(m: u8, a: Q) -> Q {
-        let k = lanes_of(m);
-        [_mm256_and_si256(a[0], k[0]), _mm256_and_si256(a[1], k[1])]
+        let (k, z) = (lanes_of(m), _mm256_setzero_si256());
+        [blend_i(z, a[0], k[0]), blend_i(z, a[1], k[1])]
     }
 
     #[inline(always)]
@@ -327,12 +377,6 @@ impl Lanes for Avx2 {
             _mm256_mask_i64gather_pd::<8>(z, p, idx[0], _mm256_castsi256_pd(k[0])),
             _mm256_mask_i64gather_pd::<8>(z, p, idx[1], _mm256_castsi256_pd(k[1])),
         ]
-    }
-    #[inline(always)]
-    unsafe fn gather_masked_i(m: u8, p: *const i64, idx: Q) -> Q {
-        let k = lanes_of(m);
-        let z = _mm256_setzero_si256();
-        [_mm256_mask_i64gather_epi64::<8>(z, p, idx[0], k[0]), _mm256_mask_i64gather_epi64::<8>(z, p, idx[1], k[1])]
     }
     #[inline(always)]
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: Q) -> Q {

@@ -11,6 +11,7 @@ impl Lanes for Avx512 {
     type F = __m512d;
     type I = __m512i;
     type Pick = __m512i;
+    type K = u8;
 
     #[inline(always)]
     unsafe fn splat(x: f64) -> __m512d {
@@ -94,6 +95,55 @@ impl Lanes for Avx512 {
     }
 
     #[inline(always)]
+    unsafe fn k_of(m: u8) -> u8 {
+        m
+    }
+    #[inline(always)]
+    unsafe fn k_bits(k: u8) -> u8 {
+        k
+    }
+    #[inline(always)]
+    unsafe fn k_and(a: u8, b: u8) -> u8 {
+        a & b
+    }
+    #[inline(always)]
+    unsafe fn k_or(a: u8, b: u8) -> u8 {
+        a | b
+    }
+    #[inline(always)]
+    unsafe fn k_andnot(a: u8, b: u8) -> u8 {
+        a & !b
+    }
+    #[inline(always)]
+    unsafe fn cmp_k<const OP: i32>(a: __m512d, b: __m512d) -> u8 {
+        _mm512_cmp_pd_mask::<OP>(a, b)
+    }
+    #[inline(always)]
+    unsafe fn eq_k(a: __m512i, b: __m512i) -> u8 {
+        _mm512_cmpeq_epi64_mask(a, b)
+    }
+    #[inline(always)]
+    unsafe fn gt_uk(a: __m512i, b: __m512i) -> u8 {
+        _mm512_cmpgt_epu64_mask(a, b)
+    }
+    #[inline(always)]
+    unsafe fn testn_k(a: __m512i, b: __m512i) -> u8 {
+        _mm512_testn_epi64_mask(a, b)
+    }
+    #[inline(always)]
+    unsafe fn select_k(a: __m512d, k: u8, b: __m512d) -> __m512d {
+        _mm512_mask_mov_pd(a, k, b)
+    }
+    #[inline(always)]
+    unsafe fn select_ik(a: __m512i, k: u8, b: __m512i) -> __m512i {
+        _mm512_mask_mov_epi64(a, k, b)
+    }
+    #[inline(always)]
+    unsafe fn gather_masked_ik(k: u8, p: *const i64, idx: __m512i) -> __m512i {
+        _mm512_mask_i64gather_epi64::<8>(_mm512_setzero_si512(), k, idx, p)
+    }
+
+    #[inline(always)]
     unsafe fn splat_i(x: i64) -> __m512i {
         _mm512_set1_epi64(x)
     }
@@ -154,14 +204,6 @@ impl Lanes for Avx512 {
         _mm512_cmpgt_epi64_mask(a, b)
     }
     #[inline(always)]
-    unsafe fn gt_u(a: __m512i, b: __m512i) -> u8 {
-        _mm512_cmpgt_epu64_mask(a, b)
-    }
-    #[inline(always)]
-    unsafe fn test_i(a: __m512i, b: __m512i) -> u8 {
-        _mm512_test_epi64_mask(a, b)
-    }
-    #[inline(always)]
     unsafe fn select_i(a: __m512i, m: u8, b: __m512i) -> __m512i {
         _mm512_mask_mov_epi64(a, m, b)
     }
@@ -195,10 +237,6 @@ impl Lanes for Avx512 {
     #[inline(always)]
     unsafe fn gather_masked(m: u8, p: *const f64, idx: __m512i) -> __m512d {
         _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), m, idx, p)
-    }
-    #[inline(always)]
-    unsafe fn gather_masked_i(m: u8, p: *const i64, idx: __m512i) -> __m512i {
-        _mm512_mask_i64gather_epi64::<8>(_mm512_setzero_si512(), m, idx, p)
     }
     #[inline(always)]
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: __m512i) -> __m512i {

@@ -101,7 +101,7 @@ macro_rules! entries {
 // Two sets of eight lanes in the back end made the narrow-peak render 5–7 % faster than one
 // on AVX-512 (one thread; three or four were no faster than two).
 entries!(on_avx512, avx512::Avx512, "avx2,avx512f,avx512dq", 2);
-entries!(on_avx2, avx2::Avx2, "avx2", 2);
+entries!(on_avx2, avx2::Avx2, "avx2", 1);
 
 /// Calls `$f` of the entry points of `$path` (not `Scalar`).
 macro_rules! dispatch {
