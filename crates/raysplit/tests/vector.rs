@@ -1,8 +1,8 @@
-//! The vector front end (`RenderOptions::simd`) against the scalar path, on every lane path
-//! the processor runs (AVX-512, AVX2): images and ray lists bit for bit identical. One test in
-//! its own binary, so that the count of rays the vector path traced is this test's alone: on
-//! each lane path it must have run (a comparison of the scalar path with itself would prove
-//! nothing); elsewhere both sides are the scalar path and the test says so.
+//! The vector front end (`RenderOptions::simd`) against the scalar path, on every lane path the
+//! processor runs (AVX-512, AVX2, NEON): images and ray lists bit for bit identical. One test in
+//! its own binary, so that the count of rays the vector path traced is this test's alone: on each
+//! lane path it must have run (a comparison of the scalar path with itself would prove nothing);
+//! elsewhere both sides are the scalar path and the test says so.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -62,8 +62,8 @@ fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
 /// the comparison runs on each (`limit_vector_path`).
 fn paths() -> Vec<VectorPath> {
     let best = vector_path();
-    if best == VectorPath::Scalar {
-        return vec![VectorPath::Scalar];
+    if best == VectorPath::Scalar || best == VectorPath::Neon {
+        return vec![best];
     }
     [VectorPath::Avx512, VectorPath::Avx2].into_iter().filter(|&p| p <= best).collect()
 }

@@ -1,9 +1,9 @@
 //! The vector back end (each ray's pieces integrated in a SIMD lane, for TFs whose colour is
-//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit, on
-//! every lane path the processor runs (AVX-512, AVX2). One test in its own binary, so that the
+//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit, on every
+//! lane path the processor runs (AVX-512, AVX2, NEON). One test in its own binary, so that the
 //! counts of what the back end did are this test's alone: on each lane path each of its paths
-//! (lanes, an extremum's piece passed to the scalar path, a thick segment's exponential) must
-//! have run; elsewhere both sides are the scalar path and the test says so.
+//! (lanes, an extremum's piece passed to the scalar path, a thick segment's exponential) must have
+//! run; elsewhere both sides are the scalar path and the test says so.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -63,8 +63,8 @@ fn vector_back_end_gives_the_scalar_paths_rays_bit_for_bit() {
 /// the comparison runs on each (`limit_vector_path`).
 fn paths() -> Vec<VectorPath> {
     let best = vector_path();
-    if best == VectorPath::Scalar {
-        return vec![VectorPath::Scalar];
+    if best == VectorPath::Scalar || best == VectorPath::Neon {
+        return vec![best];
     }
     [VectorPath::Avx512, VectorPath::Avx2].into_iter().filter(|&p| p <= best).collect()
 }

@@ -1,4 +1,4 @@
-//! The split for eight rays per instruction (AVX-512 or AVX2): the front end (the tile's rays
+//! The split for eight rays per instruction (AVX-512, AVX2 or NEON): the front end (the tile's rays
 //! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
 //! cubic and range test) for a tile of rays at once, and, for TFs whose colour is constant
 //! where they absorb, the back end too.
@@ -35,16 +35,18 @@
 //! f64 lanes, eight i64 lanes, masks as the bits of a `u8`), whose implementations are the
 //! instruction sets: `x86::avx512` (one 512-bit register per value, `__mmask8` masks) and
 //! `x86::avx2` (a pair of 256-bit registers per value; what AVX2 lacks, such as 64-bit
-//! min/max, products and conversions or the compress, is built exactly from what it has).
-//! `x86` instantiates the kernels per set inside functions that enable its features, and
+//! min/max, products and conversions or the compress, is built exactly from what it has), and
+//! on aarch64 `arm::neon` (four 128-bit registers per value; gathers and compresses lane by
+//! lane). `x86` and `arm` instantiate the kernels per set inside functions that enable its
+//! features, and
 //! [`path`] chooses at run time: the best set the processor has ([`VectorPath`]), or the
 //! scalar path with `RenderOptions::simd` off. The scalar path stays the definition: the unit
 //! tests here and the test binaries `vector` and `vector_back_end` compare every lane path the
 //! processor runs with it, bit for bit.
 //!
 //! Taken only where it is exact: `split` without shading, f64 working precision, any voxel
-//! type, with a cell mask, on a processor with AVX-512 F and DQ or with AVX2 (checked at run
-//! time); everything else takes the scalar path.
+//! type, with a cell mask, on a processor with AVX-512 F and DQ, with AVX2 or with NEON
+//! (checked at run time); everything else takes the scalar path.
 
 // The only module with `unsafe`: intrinsics behind a run-time feature check, and gathers whose
 // indices are clamped into their slices first (see `front_end`).
@@ -66,13 +68,15 @@ pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
 pub(crate) static BACK_END: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 
 /// The path an unshaded f64 `split` render takes on the CPU: eight rays per instruction on
-/// AVX-512 F+DQ or AVX2 (chosen at run time, the best the processor has), else one ray at a
-/// time. Every path gives the same image, bit for bit.
+/// AVX-512 F+DQ, AVX2 or NEON (chosen at run time, the best the processor has), else one ray
+/// at a time. Every path gives the same image, bit for bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 #[non_exhaustive]
 pub enum VectorPath {
     /// One ray at a time (`RenderOptions::simd` off, or no vector unit the lanes use).
     Scalar,
+    /// Eight lanes in four 128-bit registers (aarch64).
+    Neon,
     /// Eight lanes in pairs of 256-bit registers.
     Avx2,
     /// Eight lanes in 512-bit registers.
@@ -80,10 +84,11 @@ pub enum VectorPath {
 }
 
 impl VectorPath {
-    /// `"scalar"`, `"avx2"` or `"avx512"`.
+    /// `"scalar"`, `"neon"`, `"avx2"` or `"avx512"`.
     pub fn name(self) -> &'static str {
         match self {
             VectorPath::Scalar => "scalar",
+            VectorPath::Neon => "neon",
             VectorPath::Avx2 => "avx2",
             VectorPath::Avx512 => "avx512",
         }
@@ -103,13 +108,23 @@ static LIMIT: AtomicU8 = AtomicU8::new(u8::MAX);
 
 /// The best lane path this processor runs.
 fn detected() -> Path {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     {
-        x86::detect()
+        arch::detect()
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     {
         Path::Scalar
+    }
+}
+
+/// Whether this processor runs `p`.
+fn runs(p: Path) -> bool {
+    let best = detected();
+    match p {
+        Path::Scalar => true,
+        Path::Avx2 => best == Path::Avx2 || best == Path::Avx512,
+        _ => best == p,
     }
 }
 
@@ -119,7 +134,7 @@ pub(crate) fn path() -> Path {
     let best = detected();
     match LIMIT.load(Ordering::Relaxed) {
         l if l >= best as u8 => best,
-        l if l >= Path::Avx2 as u8 => Path::Avx2,
+        l if l >= Path::Avx2 as u8 && runs(Path::Avx2) => Path::Avx2,
         _ => Path::Scalar,
     }
 }
@@ -138,7 +153,7 @@ pub(crate) fn available() -> bool {
 /// The lane paths this processor runs (for tests: each is compared with the scalar path).
 #[cfg(test)]
 fn paths() -> Vec<Path> {
-    [Path::Avx512, Path::Avx2].into_iter().filter(|&p| p <= detected()).collect()
+    [Path::Avx512, Path::Avx2, Path::Neon].into_iter().filter(|&p| runs(p)).collect()
 }
 
 /// The voxel types the vector path gathers.
@@ -430,7 +445,7 @@ impl<'a> VectorSplit<'a> {
     /// RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
         // The intrinsics below rely on it (a cached feature test, once per group).
-        assert!(self.path != Path::Scalar && self.path <= detected(), "no {} here", self.path);
+        assert!(self.path != Path::Scalar && runs(self.path), "no {} here", self.path);
         assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
@@ -450,10 +465,10 @@ impl<'a> VectorSplit<'a> {
             for o in out.iter_mut().take(rays.len()) {
                 *o = [0.0; 4];
             }
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
             // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::walk_rays(self.path, self.origin, self.spacing, self.dims, rays, tr);
+                arch::walk_rays(self.path, self.origin, self.spacing, self.dims, rays, tr);
             }
             let n = tr.slot.len();
             if n == 0 {
@@ -462,10 +477,10 @@ impl<'a> VectorSplit<'a> {
             TRACED.fetch_add(n as u64, Ordering::Relaxed);
             let strides = self.mask.strides();
             s.lanes.clear();
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
             // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::start_lanes(self.path, &s.rays, self.dims, strides, &mut s.lanes);
+                arch::start_lanes(self.path, &s.rays, self.dims, strides, &mut s.lanes);
             }
             // One allocation per group (it borrows the TF, so it cannot live in the scratch); a
             // `GROUP`-long array on the stack instead measured 2–3 % slower.
@@ -502,11 +517,11 @@ impl<'a> VectorSplit<'a> {
                         s.order[*at as usize] = j as u32;
                         *at += 1;
                     }
-                    #[cfg(target_arch = "x86_64")]
+                    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
                     // SAFETY: the processor runs `self.path` (asserted above).
                     unsafe {
                         if let Some(tables) = &self.tables {
-                            x86::back_end(self.path, self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
+                            arch::back_end(self.path, self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
                         }
                     }
                 } else {
@@ -541,7 +556,8 @@ impl<'a> VectorSplit<'a> {
         tf: &'a TfTable<f64>,
         params: &'a RayParams<f64>,
     ) -> Self {
-        let tables = (cfg!(target_arch = "x86_64") && lanes_back_end(tf, params)).then(|| TfLanes::new(tf));
+        let tables = (cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) && lanes_back_end(tf, params))
+            .then(|| TfLanes::new(tf));
         VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path: path() }
     }
 
@@ -561,26 +577,32 @@ impl<'a> VectorSplit<'a> {
         round: i64,
     ) {
         assert!(round >= 1);
-        assert!(self.path != Path::Scalar && self.path <= detected(), "no {} here", self.path);
+        assert!(self.path != Path::Scalar && runs(self.path), "no {} here", self.path);
         let [nx, ny, nz] = self.dims;
         assert!(nx >= 2 && ny >= 2 && nz >= 2 && self.data.len() == nx * ny * nz);
         assert!(u32::try_from(rays.t0.len()).is_ok());
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
         // SAFETY: the processor runs `self.path` (asserted above).
         unsafe {
-            x86::front_end(self.path, self, rays, jobs, lanes, queue, pieces, resumed, round);
+            arch::front_end(self.path, self, rays, jobs, lanes, queue, pieces, resumed, round);
         }
     }
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(target_arch = "aarch64")]
+mod arm;
+#[cfg(target_arch = "aarch64")]
+use arm as arch;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 mod back_end;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 mod front_end;
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 mod lanes;
 #[cfg(target_arch = "x86_64")]
 mod x86;
+#[cfg(target_arch = "x86_64")]
+use x86 as arch;
 
 #[cfg(test)]
 mod tests;

@@ -164,7 +164,7 @@ fn world_rays_clip_on(path: Path) {
         for group in rays.chunks(GROUP) {
             tr.clear();
             // SAFETY: the processor runs `path` (`paths`).
-            unsafe { x86::walk_rays(path, origin, spacing, dims, group, &mut tr) };
+            unsafe { arch::walk_rays(path, origin, spacing, dims, group, &mut tr) };
             let mut k = 0;
             for (i, &(o_w, d_w)) in group.iter().enumerate() {
                 let (o, d, dw) = crate::render::grid_ray(origin, spacing, dims, o_w, d_w);
@@ -268,7 +268,7 @@ fn lanes_start_on(path: Path) {
         }
         let mut got = Vec::new();
         // SAFETY: the processor runs `path` (`paths`).
-        unsafe { x86::start_lanes(path, &rays, dims, strides, &mut got) };
+        unsafe { arch::start_lanes(path, &rays, dims, strides, &mut got) };
         assert_eq!(got.len(), rays.t0.len());
         for (i, g) in got.iter().enumerate() {
             let want = Lane::start(&rays, i, dims, strides);

@@ -109,7 +109,7 @@ macro_rules! dispatch {
         match $path {
             Path::Avx512 => on_avx512::$f($($arg),*),
             Path::Avx2 => on_avx2::$f($($arg),*),
-            Path::Scalar => unreachable!("the scalar path has no lanes"),
+            Path::Scalar | Path::Neon => unreachable!("no lanes for {} here", $path),
         }
     };
 }
