@@ -70,8 +70,9 @@ impl std::str::FromStr for Method {
 /// Working precision of the integration.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Precision {
-    /// f32: the scalar path in single precision. Where the processor has AVX-512, `split` in
-    /// f64 takes the vector path instead and is the faster of the two (docs/performance/history.md, ninth round).
+    /// f32: the scalar path in single precision. Where the processor has AVX-512 (or AVX2),
+    /// `split` in f64 takes the vector path instead and is the faster of the two on AVX-512
+    /// (docs/performance/history.md, ninth round).
     F32,
     /// f64.
     F64,
@@ -121,7 +122,7 @@ pub struct RenderOptions {
     /// Skip empty macro-cells (exact; off only to measure what it saves).
     pub skip_empty: bool,
     /// The vector front end (eight rays per instruction) where it applies and the processor
-    /// has AVX-512: `split` unshaded in f64 with a cell mask.
+    /// has AVX-512 or AVX2 ([`vector_path`]): `split` unshaded in f64 with a cell mask.
     /// Exact: images are bit-identical either way; off only to measure what it saves.
     pub simd: bool,
 }
@@ -254,6 +255,22 @@ impl RenderOptions {
 /// Whether this processor runs the vector front end ([`RenderOptions::simd`]).
 pub fn vector_front_end() -> bool {
     crate::vector::available()
+}
+
+pub use crate::vector::VectorPath;
+
+/// The path unshaded f64 `split` renders take on this processor with
+/// [`RenderOptions::simd`] on (the best instruction set it has that the lanes use; with it
+/// off, [`VectorPath::Scalar`]): what `raysplit info --cpu` and `rs.cpu_info()` name.
+pub fn vector_path() -> VectorPath {
+    crate::vector::path()
+}
+
+/// Lets renders take at most the path `best` from now on, in this process (for tests and
+/// measurements: the AVX2 path on a processor with AVX-512, or the scalar path throughout).
+#[doc(hidden)]
+pub fn limit_vector_path(best: VectorPath) {
+    crate::vector::limit(best)
 }
 
 /// Rays traced through the vector front end so far, by this process (for tests: that the

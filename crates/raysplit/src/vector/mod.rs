@@ -1,24 +1,25 @@
-//! The split for eight rays per instruction (AVX-512): the front end (the tile's rays clipped
-//! and their walks started, the walk over the cell mask, and each non-empty cell's cubic and
-//! range test) for a tile of rays at once, and, for TFs whose colour is constant where they
-//! absorb, the back end too.
+//! The split for eight rays per instruction (AVX-512, AVX2 or NEON): the front end (the tile's rays
+//! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
+//! cubic and range test) for a tile of rays at once, and, for TFs whose colour is constant
+//! where they absorb, the back end too.
 //!
-//! One ray's scalar walk is bound by its instructions and their branches (docs/performance/history.md),
-//! so this one runs eight walks in the lanes of 512-bit registers: every step advances all
-//! eight, the mask bit of each lane's cell is gathered, and the cells it marks non-empty are
-//! queued (stream compaction) and tested eight at a time: corners gathered, the cubic formed
-//! and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE
-//! operations in the same order (no fused multiply–add), so the cells that pass and their
-//! cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the next ray
-//! of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's pieces come
-//! in ray order, other rays' between them): images are bit-identical to the scalar path.
+//! One ray's scalar walk is bound by its instructions and their branches
+//! (docs/performance/history.md), so this one runs eight walks in eight lanes: every step
+//! advances all eight, the mask bit of each lane's cell is gathered, and the cells it marks
+//! non-empty are queued (stream compaction) and tested eight at a time: corners gathered, the
+//! cubic formed and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same
+//! IEEE operations in the same order (no fused multiply–add), so the cells that pass and
+//! their cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the
+//! next ray of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's
+//! pieces come in ray order, other rays' between them): images are bit-identical to the
+//! scalar path.
 //!
-//! The back end in lanes (`x86::back_end`) takes each round's pieces grouped by ray, one ray
-//! per lane, sixteen lanes in two registers per value that iterate together (one set's
-//! arithmetic fills the other's waits: each lane's split points follow one another through
-//! divisions), and integrates each lane's pieces in order as `SplitRay::feed` does, operation
-//! for operation: the split points by Newton's safeguarded iteration under the root budget
-//! (each lane iterating until its own stop), the segments' optical depth and opacity
+//! The back end in lanes (`back_end`) takes each round's pieces grouped by ray, one ray per
+//! lane, sixteen lanes in two sets per value that iterate together (one set's arithmetic
+//! fills the other's waits: each lane's split points follow one another through divisions),
+//! and integrates each lane's pieces in order as `SplitRay::feed` does, operation for
+//! operation: the split points by Newton's safeguarded iteration under the root budget (each
+//! lane iterating until its own stop), the segments' optical depth and opacity
 //! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` (the colour is constant on
 //! the interval, so no quadrature), compositing and early termination. A piece with an
 //! extremum inside goes to the scalar `feed` (its lane's state passed over and back). A TF
@@ -30,9 +31,22 @@
 //! the scalar walk it does not leap over empty regions (eight lanes stepping every cell cost
 //! less than the leaps' bookkeeping would).
 //!
+//! Written once: `front_end` and `back_end` are generic over the lane type of `lanes` (eight
+//! f64 lanes, eight i64 lanes, masks as the bits of a `u8`), whose implementations are the
+//! instruction sets: `x86::avx512` (one 512-bit register per value, `__mmask8` masks) and
+//! `x86::avx2` (a pair of 256-bit registers per value; what AVX2 lacks, such as 64-bit
+//! min/max, products and conversions or the compress, is built exactly from what it has), and
+//! on aarch64 `arm::neon` (four 128-bit registers per value; gathers and compresses lane by
+//! lane). `x86` and `arm` instantiate the kernels per set inside functions that enable its
+//! features, and
+//! [`path`] chooses at run time: the best set the processor has ([`VectorPath`]), or the
+//! scalar path with `RenderOptions::simd` off. The scalar path stays the definition: the unit
+//! tests here and the test binaries `vector` and `vector_back_end` compare every lane path the
+//! processor runs with it, bit for bit.
+//!
 //! Taken only where it is exact: `split` without shading, f64 working precision, any voxel
-//! type, with a cell mask, on a processor with AVX-512 F and DQ (checked at run time);
-//! everything else takes the scalar path.
+//! type, with a cell mask, on a processor with AVX-512 F and DQ, with AVX2 or with NEON
+//! (checked at run time); everything else takes the scalar path.
 
 // The only module with `unsafe`: intrinsics behind a run-time feature check, and gathers whose
 // indices are clamped into their slices first (see `front_end`).
@@ -44,7 +58,7 @@ use crate::integrate::{RayParams, Rgba, SplitRay};
 use crate::tf::TfTable;
 use crate::traversal::CellWalk;
 use std::cell::RefCell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
@@ -53,16 +67,93 @@ pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
 /// round (`render::vector_back_end_counts`).
 pub(crate) static BACK_END: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
 
+/// The path an unshaded f64 `split` render takes on the CPU: eight rays per instruction on
+/// AVX-512 F+DQ, AVX2 or NEON (chosen at run time, the best the processor has), else one ray
+/// at a time. Every path gives the same image, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[non_exhaustive]
+pub enum VectorPath {
+    /// One ray at a time (`RenderOptions::simd` off, or no vector unit the lanes use).
+    Scalar,
+    /// Eight lanes in four 128-bit registers (aarch64).
+    Neon,
+    /// Eight lanes in pairs of 256-bit registers.
+    Avx2,
+    /// Eight lanes in 512-bit registers.
+    Avx512,
+}
+
+impl VectorPath {
+    /// `"scalar"`, `"neon"`, `"avx2"` or `"avx512"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            VectorPath::Scalar => "scalar",
+            VectorPath::Neon => "neon",
+            VectorPath::Avx2 => "avx2",
+            VectorPath::Avx512 => "avx512",
+        }
+    }
+}
+
+impl std::fmt::Display for VectorPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+type Path = VectorPath;
+
+/// The best path [`path`] may return (`render::limit_vector_path`), as `VectorPath as u8`.
+static LIMIT: AtomicU8 = AtomicU8::new(u8::MAX);
+
+/// The best lane path this processor runs.
+fn detected() -> Path {
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    {
+        arch::detect()
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        Path::Scalar
+    }
+}
+
+/// Whether this processor runs `p`.
+fn runs(p: Path) -> bool {
+    let best = detected();
+    match p {
+        Path::Scalar => true,
+        Path::Avx2 => best == Path::Avx2 || best == Path::Avx512,
+        _ => best == p,
+    }
+}
+
+/// The path the vector front end takes here: the best this processor runs, at most the
+/// limit set.
+pub(crate) fn path() -> Path {
+    let best = detected();
+    match LIMIT.load(Ordering::Relaxed) {
+        l if l >= best as u8 => best,
+        l if l >= Path::Avx2 as u8 && runs(Path::Avx2) => Path::Avx2,
+        _ => Path::Scalar,
+    }
+}
+
+/// Sets the best path [`path`] may return (for tests and measurements: the AVX2 path on a
+/// processor with AVX-512).
+pub(crate) fn limit(best: Path) {
+    LIMIT.store(best as u8, Ordering::Relaxed);
+}
+
 /// Whether this processor runs the vector front end.
 pub(crate) fn available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    path() != Path::Scalar
+}
+
+/// The lane paths this processor runs (for tests: each is compared with the scalar path).
+#[cfg(test)]
+fn paths() -> Vec<Path> {
+    [Path::Avx512, Path::Avx2, Path::Neon].into_iter().filter(|&p| runs(p)).collect()
 }
 
 /// The voxel types the vector path gathers.
@@ -332,9 +423,11 @@ pub(crate) struct VectorSplit<'a> {
     pub(crate) params: &'a RayParams<f64>,
     /// The TF's tables for the back end's lanes, when it runs there.
     tables: Option<TfLanes>,
+    /// The lanes' instruction set (never `Scalar`), chosen once per render.
+    path: Path,
 }
 
-/// Whether the back end runs in lanes (`x86::back_end`): emission by parts, and a TF whose
+/// Whether the back end runs in lanes (`back_end`): emission by parts, and a TF whose
 /// colour is constant on every interval that absorbs (no segment needs quadrature), with few
 /// points (the lanes count them one by one, its tables fit two registers each), and no steps.
 fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {
@@ -352,7 +445,7 @@ impl<'a> VectorSplit<'a> {
     /// RGBA to `out` (same order).
     pub(crate) fn trace(&self, rays: &[([f64; 3], [f64; 3])], out: &mut [Rgba<f64>]) {
         // The intrinsics below rely on it (a cached feature test, once per group).
-        assert!(available(), "the vector path needs AVX-512 F and DQ");
+        assert!(self.path != Path::Scalar && runs(self.path), "no {} here", self.path);
         assert!(rays.len() <= GROUP && out.len() >= rays.len(), "a group of {} rays", rays.len());
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
@@ -372,10 +465,10 @@ impl<'a> VectorSplit<'a> {
             for o in out.iter_mut().take(rays.len()) {
                 *o = [0.0; 4];
             }
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+            // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::walk_rays(self.origin, self.spacing, self.dims, rays, tr);
+                arch::walk_rays(self.path, self.origin, self.spacing, self.dims, rays, tr);
             }
             let n = tr.slot.len();
             if n == 0 {
@@ -384,10 +477,10 @@ impl<'a> VectorSplit<'a> {
             TRACED.fetch_add(n as u64, Ordering::Relaxed);
             let strides = self.mask.strides();
             s.lanes.clear();
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+            #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+            // SAFETY: the processor runs `self.path` (asserted above).
             unsafe {
-                x86::start_lanes(&s.rays, self.dims, strides, &mut s.lanes);
+                arch::start_lanes(self.path, &s.rays, self.dims, strides, &mut s.lanes);
             }
             // One allocation per group (it borrows the TF, so it cannot live in the scratch); a
             // `GROUP`-long array on the stack instead measured 2–3 % slower.
@@ -424,13 +517,11 @@ impl<'a> VectorSplit<'a> {
                         s.order[*at as usize] = j as u32;
                         *at += 1;
                     }
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: the processor has AVX-512 F and DQ (`front_end` asserted it).
+                    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+                    // SAFETY: the processor runs `self.path` (asserted above).
                     unsafe {
                         if let Some(tables) = &self.tables {
-                            x86::back_end::<{ x86::LANE_SETS }>(
-                                self, tables, &s.pieces, &s.order, &s.groups, &mut integ,
-                            );
+                            arch::back_end(self.path, self, tables, &s.pieces, &s.order, &s.groups, &mut integ);
                         }
                     }
                 } else {
@@ -465,8 +556,9 @@ impl<'a> VectorSplit<'a> {
         tf: &'a TfTable<f64>,
         params: &'a RayParams<f64>,
     ) -> Self {
-        let tables = (cfg!(target_arch = "x86_64") && lanes_back_end(tf, params)).then(|| TfLanes::new(tf));
-        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables }
+        let tables = (cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) && lanes_back_end(tf, params))
+            .then(|| TfLanes::new(tf));
+        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path: path() }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
@@ -485,20 +577,32 @@ impl<'a> VectorSplit<'a> {
         round: i64,
     ) {
         assert!(round >= 1);
-        assert!(available(), "the vector front end needs AVX-512 F and DQ");
+        assert!(self.path != Path::Scalar && runs(self.path), "no {} here", self.path);
         let [nx, ny, nz] = self.dims;
         assert!(nx >= 2 && ny >= 2 && nz >= 2 && self.data.len() == nx * ny * nz);
         assert!(u32::try_from(rays.t0.len()).is_ok());
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the processor has AVX-512 F and DQ (asserted above).
+        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+        // SAFETY: the processor runs `self.path` (asserted above).
         unsafe {
-            x86::front_end(self, rays, jobs, lanes, queue, pieces, resumed, round);
+            arch::front_end(self.path, self, rays, jobs, lanes, queue, pieces, resumed, round);
         }
     }
 }
 
+#[cfg(target_arch = "aarch64")]
+mod arm;
+#[cfg(target_arch = "aarch64")]
+use arm as arch;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod back_end;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod front_end;
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+mod lanes;
 #[cfg(target_arch = "x86_64")]
 mod x86;
+#[cfg(target_arch = "x86_64")]
+use x86 as arch;
 
 #[cfg(test)]
 mod tests;
