@@ -7,6 +7,7 @@
 //! integrates each segment ([`integrate::segment`]), compositing front to back.
 
 pub mod accel;
+pub mod adjoint;
 mod auto_tf;
 pub use auto_tf::AUTO_BINS;
 pub mod brick;
@@ -25,6 +26,7 @@ pub mod traversal;
 mod vector;
 pub mod volume;
 
+pub use adjoint::{integrate_rays_vjp, render_vjp, Gradients};
 pub use camera::{Camera, Projection};
 pub use colormap::Colormap;
 pub use error::{Error, Result};

@@ -1,0 +1,580 @@
+//! Exact gradients of the split integral (DESIGN §13): the vector–Jacobian product of the
+//! premultiplied RGBA of a batch of rays ([`integrate_rays_vjp`]) or of an image
+//! ([`render_vjp`]) with respect to the voxel values and every transfer-function parameter.
+//!
+//! # The model and what is differentiated
+//!
+//! Along a ray, with σ(t) = σ(v(t)) and c(t) = c(v(t)) the TF applied to the trilinear value
+//! v(t), the emission–absorption model (Max 1995) gives the premultiplied output
+//!
+//! ```text
+//! C = ∫ c(t) σ(t) T(t) dt,   T(t) = exp(−∫₀ᵗ σ),   α = 1 − T_end,
+//! ```
+//!
+//! and the split integrator (Weiss & Westermann 2021) evaluates it segment by segment: the ray
+//! is cut where v crosses a control point, so on each segment `j` σ and c are linear in v and v
+//! is a cubic in the segment's parameter u ∈ [0, ℓⱼ]. Composited front to back,
+//! `C = Σⱼ Tⱼ Eⱼ`, `α = Σⱼ Tⱼ αⱼ`, `Tⱼ₊₁ = Tⱼ (1 − αⱼ)`, with `Eⱼ = ∫ c σ e^{−Pⱼ(u)} du`,
+//! `Pⱼ(u) = ∫₀ᵘ σ` and `αⱼ = 1 − e^{−τⱼ}`, `τⱼ = Pⱼ(ℓⱼ)`.
+//!
+//! For weights w (the cotangent) the loss is `L = w_rgb·C + w_a·α`. Let `Rⱼ = Σ_{i>j} Tᵢ
+//! (w_rgb·Eᵢ + w_a αᵢ)` be what lies behind segment `j` (the suffix, known in the front-to-back
+//! walk as `L − L_prefix` once `L` is known from the forward pass; nothing is inverted).
+//! Perturbing σ on segment `j` by `δσ(u)`, with `Δ(u) = ∫₀ᵘ δσ`, changes
+//!
+//! * the segment's own emission: `δEⱼ = ∫ c δσ e^{−P} du − ∫ c σ e^{−P} Δ(u) du`;
+//! * its opacity: `δαⱼ = e^{−τⱼ} Δ(ℓⱼ)`;
+//! * the transmittance of everything behind by the factor `(1 − Δ(ℓⱼ))`: `δL = −Rⱼ Δ(ℓⱼ)`.
+//!
+//! So `δL = Tⱼ ∫ e^{−P} (w·c) (δσ − σ Δ) du + Δ(ℓⱼ) (Tⱼ w_a e^{−τⱼ} − Rⱼ)`, and perturbing the
+//! colour by δc gives `δL = Tⱼ ∫ e^{−P} σ (w·δc) du`. The suffix inside the segment never
+//! appears: the inner integral of the adjoint is turned around so that only `Δ(u)`, an integral
+//! of a polynomial, is needed, and that is analytic.
+//!
+//! Every parameter θ enters σ and c on a segment through a few basis functions φ (σ and c are
+//! linear in v on the segment, v is linear in the corners): `φ₀ = 1`, `φ₁ = y(u) = v(u) − d_{k−1}`
+//! and the eight trilinear weights `bᵢ(u)` of the cell's corners along the ray (each a cubic:
+//! [`cell_cubic`] of a unit corner vector). With `Φ(u) = ∫₀ᵘ φ` (a quartic) the per-segment
+//! integrals are
+//!
+//! ```text
+//! Iₘ = ∫₀^ℓ e^{−P} (w·c) (φₘ − σ Φₘ) du,   Jₘ = ∫₀^ℓ e^{−P} σ φₘ du,
+//! g^σₘ = Tⱼ Iₘ + Φₘ(ℓ) (Tⱼ w_a e^{−τ} − Rⱼ),   g^cₘ = Tⱼ Jₘ,
+//! ```
+//!
+//! taken by adaptive Simpson ([`crate::integrate`]'s) to the same per-segment share of the
+//! tolerance as the forward emission, exactly (Gauss–Legendre, 4 points) where σ ≡ 0. In TF
+//! interval `k` (between points `k − 1` and `k`, width `W`, opacity scale `s`, slopes
+//! `σ′ = s(a_k − a_{k−1})/W` and `c′ = (c_k − c_{k−1})/W`):
+//!
+//! ```text
+//! ∂L/∂a_{k−1} += s g^σ₀ − (s/W) g^σ₁        ∂L/∂a_k += (s/W) g^σ₁
+//! ∂L/∂d_{k−1} += σ′(g^σ₁/W − g^σ₀) + Σ_ch w_ch c′_ch (g^c₁/W − g^c₀)
+//! ∂L/∂d_k     += −σ′ g^σ₁/W − Σ_ch w_ch c′_ch g^c₁/W
+//! ∂L/∂c_{k−1} += w (g^c₀ − g^c₁/W)          ∂L/∂c_k += w g^c₁/W
+//! ∂L/∂s       += a_{k−1} g^σ₀ + (a_k − a_{k−1})/W g^σ₁
+//! ∂L/∂corner_i += σ′ g^σ_{2+i} + (w·c′) g^c_{2+i}
+//! ```
+//!
+//! and in the constant extrapolation intervals only the end point's absorption, colour and `s`.
+//! σ and c are continuous in v (no steps), so moving a split point changes nothing to first
+//! order: the split points need no derivative. A TF step (two points at one position) makes
+//! the integrand jump there; its boundary term is not included. Cells with a NaN corner
+//! contribute nothing.
+//!
+//! # Passes and memory
+//!
+//! The forward result is the forward integrator's own ([`integrate_rays`]), so `value` is
+//! bit-identical to it. The backward pass walks each ray a second time, front to back, through
+//! every cell (also those the forward skips as empty: an absorption that is 0 still has a
+//! derivative), with the forward's split points (the same root budget, counted in the same
+//! cells) and the forward's segment results, so `Tⱼ` and the prefix of `L` are those of the
+//! forward walk exactly. Nothing is stored per sample: memory is the output, the parameters
+//! and one gradient accumulator per group of rays. Rays are dealt to a fixed number of groups
+//! (chosen from the problem size, not the thread count), each summed in ray order and the
+//! groups in index order, so the result does not depend on the number of threads.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+
+use crate::camera::Camera;
+use crate::error::{invalid, Error, Result};
+use crate::grid::{Grid, Voxel};
+use crate::integrate::{adaptive_simpson, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
+use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
+use crate::poly::{eval3, shift3};
+use crate::real::{fmax, fmin};
+use crate::render::{check_rays, grid_ray, integrate_rays, with_pool, Method, Precision, RenderControl, RenderOptions};
+use crate::tf::{Interval, TfTable, TransferFunction};
+use crate::volume::{Volume, VolumeData};
+
+/// The forward result and the gradients of `L = Σ w · out` (DESIGN §13).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gradients {
+    /// The forward output, premultiplied linear RGBA per ray (per pixel, row 0 at the top, for
+    /// [`render_vjp`]), as [`integrate_rays`] returns it.
+    pub value: Vec<[f64; 4]>,
+    /// ∂L/∂ each voxel value (data units), in the volume's order (x fastest: `(nz, ny, nx)`).
+    pub volume: Vec<f64>,
+    /// ∂L/∂ each control point's position (`tf.density`).
+    pub density: Vec<f64>,
+    /// ∂L/∂ each control point's absorption (before `opacity_scale`).
+    pub absorption: Vec<f64>,
+    /// ∂L/∂ each control point's colour.
+    pub color: Vec<[f64; 3]>,
+    /// ∂L/∂ the TF's `opacity_scale`.
+    pub opacity_scale: f64,
+}
+
+/// Gradient sums of one group of rays.
+#[derive(Clone)]
+struct Accum {
+    volume: Vec<f64>,
+    density: Vec<f64>,
+    absorption: Vec<f64>,
+    color: Vec<[f64; 3]>,
+    scale: f64,
+}
+
+impl Accum {
+    fn new(voxels: usize, points: usize) -> Self {
+        Accum {
+            volume: vec![0.0; voxels],
+            density: vec![0.0; points],
+            absorption: vec![0.0; points],
+            color: vec![[0.0; 3]; points],
+            scale: 0.0,
+        }
+    }
+    fn add(&mut self, o: &Accum) {
+        for (a, b) in self.volume.iter_mut().zip(&o.volume) {
+            *a += b;
+        }
+        for (a, b) in self.density.iter_mut().zip(&o.density) {
+            *a += b;
+        }
+        for (a, b) in self.absorption.iter_mut().zip(&o.absorption) {
+            *a += b;
+        }
+        for (a, b) in self.color.iter_mut().zip(&o.color) {
+            for c in 0..3 {
+                a[c] += b[c];
+            }
+        }
+        self.scale += o.scale;
+    }
+}
+
+/// One segment of a backward walk: where it lies in its cell, its cubic and TF interval, the
+/// forward's result for it and the transmittance in front.
+struct Seg<'a> {
+    s0: f64,
+    len: f64,
+    k: usize,
+    q: [f64; 4],
+    iv: &'a Interval<f64>,
+    r: SegmentResult<f64>,
+    trans: f64,
+    /// σ ≡ 0 on the segment (the forward skipped it).
+    dark: bool,
+}
+
+/// Walks a ray's cells and segments front to back as [`crate::integrate`]'s split integrator
+/// does (the same split points, results and early termination), through the cells it skips as
+/// empty too; calls `visit` for every segment of positive length.
+fn walk<'g, S: Voxel>(
+    grid: &'g Grid<'g, S>,
+    table: &TfTable<f64>,
+    p: &RayParams<f64>,
+    ray: &Ray<f64>,
+    mut visit: impl FnMut(&CellPiece<f64>, &Seg<'_>),
+) {
+    let total = ray.t_exit - ray.t_enter;
+    let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
+    let n_points = table.d.len();
+    let mut acc = Composite::<f64>::new();
+    let mut budget = RootBudget::new(table, p.root_tolerance);
+    for piece in cells(grid, None, ray, |_, _| false) {
+        // The forward visits a cell unless its corner range or its cubic's range is empty.
+        let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
+        for &c in &piece.corners[1..] {
+            lo = fmin(lo, c);
+            hi = fmax(hi, c);
+        }
+        let visited = !table.empty_on(lo, hi) && !table.empty_on(piece.lo, piece.hi);
+        let mut exact = RootBudget::exact();
+        let b = if visited {
+            budget.in_front(acc.trans);
+            &mut budget
+        } else {
+            &mut exact
+        };
+        let cubic = piece.cubic;
+        let go_on = split_cell_in(&cubic, piece.len, table, piece.lo, piece.hi, b, |s0, s1, k| {
+            let len = s1 - s0;
+            if len <= 0.0 {
+                return true;
+            }
+            let iv = &table.intervals[k];
+            let q = shift3(&cubic, s0);
+            let dark = !visited || iv.sigma_max == 0.0;
+            let r = if dark {
+                SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 }
+            } else {
+                let tol = tol_per_len * len / acc.trans;
+                segment(&q, len, iv, k == 0 || k == n_points, p, tol)
+            };
+            visit(&piece, &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
+            if dark {
+                return true;
+            }
+            acc.segment(r.e, r.alpha);
+            acc.trans >= p.ert
+        });
+        if !go_on {
+            return;
+        }
+    }
+}
+
+/// `∫₀ᵘ c` of a cubic.
+#[inline(always)]
+fn int3(c: &[f64; 4], u: f64) -> f64 {
+    (((c[3] * 0.25 * u + c[2] * (1.0 / 3.0)) * u + c[1] * 0.5) * u + c[0]) * u
+}
+
+/// Gauss–Legendre with 4 points on `[0, 1]` (nodes, weights): exact to degree 7.
+const GAUSS4: [(f64, f64); 4] = [
+    (0.5 - 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
+    (0.5 - 0.5 * 0.339_981_043_584_856_3, 0.5 * 0.652_145_154_862_546_1),
+    (0.5 + 0.5 * 0.339_981_043_584_856_3, 0.5 * 0.652_145_154_862_546_1),
+    (0.5 + 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
+];
+
+/// Number of basis functions φ: 1, y and the eight corner weights.
+const NB: usize = 10;
+
+/// The TF's parameters in f64, as given.
+struct TfParams<'a> {
+    d: &'a [f64],
+    a: &'a [f64],
+    c: &'a [[f64; 3]],
+    s: f64,
+}
+
+/// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
+/// forward pass.
+#[allow(clippy::too_many_lines)]
+fn ray_vjp<S: Voxel>(
+    grid: &Grid<'_, S>,
+    table: &TfTable<f64>,
+    tf: &TfParams<'_>,
+    p: &RayParams<f64>,
+    ray: &Ray<f64>,
+    w: [f64; 4],
+    l_total: f64,
+    acc: &mut Accum,
+) {
+    let total = ray.t_exit - ray.t_enter;
+    let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
+    let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let n = tf.d.len();
+    let [nx, ny, _] = grid.dims;
+    let mut prefix = 0.0;
+    // The corner weights' cubics along the ray from the current cell's entry.
+    let mut basis_cell = [usize::MAX; 3];
+    let mut basis = [[0.0; 4]; 8];
+    walk(grid, table, p, ray, |piece, sg| {
+        let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
+        let wa = w[3];
+        let wrgb = [w[0], w[1], w[2]];
+        let seg_l = trans * (wrgb[0] * r.e[0] + wrgb[1] * r.e[1] + wrgb[2] * r.e[2] + wa * r.alpha);
+        prefix += seg_l;
+        let behind = l_total - prefix;
+        let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
+        if piece.cell != basis_cell {
+            basis_cell = piece.cell;
+            for (i, b) in basis.iter_mut().enumerate() {
+                let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
+                *b = cell_cubic(&e, piece.local, ray.d);
+            }
+        }
+        let b: [[f64; 4]; 8] = std::array::from_fn(|i| shift3(&basis[i], s0));
+        let y = [q[0] - iv.d0, q[1], q[2], q[3]];
+        let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
+        let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
+        // Only φ₀ matters in the constant intervals.
+        let nb = if interior { NB } else { 1 };
+        let phis = |u: f64| -> ([f64; NB], [f64; NB]) {
+            let mut phi = [0.0; NB];
+            let mut big = [0.0; NB];
+            phi[0] = 1.0;
+            big[0] = u;
+            if nb > 1 {
+                phi[1] = eval3(&y, u);
+                big[1] = int3(&y, u);
+                for i in 0..8 {
+                    phi[2 + i] = eval3(&b[i], u);
+                    big[2 + i] = int3(&b[i], u);
+                }
+            }
+            (phi, big)
+        };
+        // [I₀..I₉, J₀..J₉] (without the transmittance in front).
+        let mut ij = [0.0; 2 * NB];
+        let e_tau;
+        if dark {
+            e_tau = 1.0;
+            for &(x, gw) in &GAUSS4 {
+                let u = x * len;
+                let (phi, _) = phis(u);
+                let wc = if nb > 1 { wc0 + wsc * phi[1] } else { wc0 };
+                for m in 0..nb {
+                    ij[m] += gw * len * wc * phi[m];
+                }
+            }
+        } else {
+            e_tau = 1.0 - r.alpha;
+            let sigma = SegmentSigma::new(&q, iv, k == 0 || k == n);
+            let g = |u: f64| -> [f64; 2 * NB] {
+                let e = (-sigma.depth(u)).exp();
+                let sig = sigma.sigma(u);
+                let (phi, big) = phis(u);
+                let wc = if nb > 1 { wc0 + wsc * phi[1] } else { wc0 };
+                let mut out = [0.0; 2 * NB];
+                for m in 0..nb {
+                    out[m] = e * wc * (phi[m] - sig * big[m]);
+                    out[NB + m] = e * sig * phi[m];
+                }
+                out
+            };
+            // The values' rounding: their terms' size times a few ulp.
+            let size = |u: f64| {
+                let (phi, big) = phis(u);
+                let sig = sigma.sigma(u).abs();
+                let wc = (wc0.abs() + wsc.abs() * phi[1].abs()).max(sig);
+                (0..nb).fold(0.0f64, |m, i| m.max(wc * (phi[i].abs() + sig * big[i].abs())))
+            };
+            let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
+            let tol = tol_per_len * len / trans * wmax.max(1.0);
+            ij = adaptive_simpson(&g, len, tol, noise, p.max_depth);
+        }
+        let kc = trans * wa * e_tau - behind;
+        let mut gs = [0.0; NB];
+        let mut gc = [0.0; NB];
+        for m in 0..nb {
+            let pi = match m {
+                0 => len,
+                1 => int3(&y, len),
+                _ => int3(&b[m - 2], len),
+            };
+            gs[m] = trans * ij[m] + pi * kc;
+            gc[m] = trans * ij[NB + m];
+        }
+        if !interior {
+            let i = if k == 0 { 0 } else { n - 1 };
+            acc.absorption[i] += tf.s * gs[0];
+            acc.scale += tf.a[i] * gs[0];
+            for ch in 0..3 {
+                acc.color[i][ch] += wrgb[ch] * gc[0];
+            }
+            return;
+        }
+        let (i0, i1) = (k - 1, k);
+        let width = tf.d[i1] - tf.d[i0];
+        let inv_w = 1.0 / width;
+        let (a0, a1) = (tf.a[i0], tf.a[i1]);
+        let ss = tf.s * (a1 - a0) * inv_w;
+        let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
+        let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
+        acc.absorption[i0] += tf.s * (gs[0] - inv_w * gs[1]);
+        acc.absorption[i1] += tf.s * inv_w * gs[1];
+        acc.density[i0] += ss * (inv_w * gs[1] - gs[0]) + wsc_p * (inv_w * gc[1] - gc[0]);
+        acc.density[i1] -= inv_w * (ss * gs[1] + wsc_p * gc[1]);
+        acc.scale += a0 * gs[0] + (a1 - a0) * inv_w * gs[1];
+        for ch in 0..3 {
+            acc.color[i0][ch] += wrgb[ch] * (gc[0] - inv_w * gc[1]);
+            acc.color[i1][ch] += wrgb[ch] * inv_w * gc[1];
+        }
+        let [cx, cy, cz] = piece.cell;
+        for corner in 0..8 {
+            let (x, yy, z) = (corner & 1, (corner >> 1) & 1, corner >> 2);
+            let idx = cx + x + nx * (cy + yy + ny * (cz + z));
+            acc.volume[idx] += ss * gs[2 + corner] + wsc_p * gc[2 + corner];
+        }
+    });
+}
+
+/// Voxels held by all groups' accumulators together at most (f64 each): the number of groups
+/// is this over the volume's size, 1 to [`MAX_GROUPS`].
+const GROUP_VOXELS: usize = 1 << 25;
+/// Most groups of rays (each with its own accumulator) a backward pass uses.
+const MAX_GROUPS: usize = 16;
+/// Rays per chunk: groups take chunks in turn; cancellation and progress per chunk.
+const CHUNK: usize = 64;
+
+/// Gradients of `L = Σᵢ wᵢ · outᵢ` over world-space rays (as [`integrate_rays`] takes them)
+/// for the cotangent `w` (one RGBA weight per ray), with the forward result: DESIGN §13.
+///
+/// Methods `split` and `reference` only (others: [`Error::InvalidArgument`] naming `method`),
+/// unshaded (else naming `shading`). The gradient is of the exact integral, with quadrature to
+/// the method's tolerance. The result is the same for any thread count. `ctrl` cancels and
+/// reports progress over both passes (the forward's rays, then the backward's).
+pub fn integrate_rays_vjp(
+    vol: &Volume,
+    tf: &TransferFunction,
+    origins: &[[f64; 3]],
+    directions: &[[f64; 3]],
+    cotangent: &[[f64; 4]],
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+) -> Result<Gradients> {
+    opts.validate()?;
+    if !matches!(opts.method, Method::Split | Method::Reference) {
+        return Err(invalid(
+            "method",
+            format!("{}: gradients are available for split and reference only", opts.method.name()),
+        ));
+    }
+    if opts.shading.is_some() {
+        return Err(invalid("shading", "gradients of shaded renders are not available"));
+    }
+    check_rays(origins, directions)?;
+    if cotangent.len() != origins.len() {
+        return Err(invalid("cotangent", format!("{} weights for {} rays", cotangent.len(), origins.len())));
+    }
+    if let Some(i) = cotangent.iter().position(|w| w.iter().any(|x| !x.is_finite())) {
+        return Err(invalid("cotangent", format!("row {i} is {:?}: must be finite", cotangent[i])));
+    }
+    let n_rays = origins.len();
+    let progress_total = 2 * n_rays;
+    let forward_progress = |done: usize, _: usize| {
+        if let Some(p) = ctrl.progress {
+            p(done, progress_total);
+        }
+    };
+    let forward_ctrl = RenderControl { cancel: ctrl.cancel, progress: Some(&forward_progress) };
+    let value = integrate_rays(vol, tf, origins, directions, opts, &forward_ctrl)?;
+    // The forward's segments are the backward walk's where both are in f64.
+    let same_walk = opts.method == Method::Reference || opts.precision == Precision::F64;
+    macro_rules! go {
+        ($buf:expr) => {
+            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, opts, ctrl)
+        };
+    }
+    let acc = with_pool(opts.threads, || match vol.data() {
+        VolumeData::U8(b) => go!(b),
+        VolumeData::U16(b) => go!(b),
+        VolumeData::I16(b) => go!(b),
+        VolumeData::F32(b) => go!(b),
+        VolumeData::F64(b) => go!(b),
+    })??;
+    Ok(Gradients {
+        value,
+        volume: acc.volume,
+        density: acc.density,
+        absorption: acc.absorption,
+        color: acc.color,
+        opacity_scale: acc.scale,
+    })
+}
+
+/// The backward pass over all rays, in groups (module docs): the summed gradients.
+fn backward<S: Voxel>(
+    vol: &Volume,
+    data: &[S],
+    tf: &TransferFunction,
+    origins: &[[f64; 3]],
+    directions: &[[f64; 3]],
+    cotangent: &[[f64; 4]],
+    value: &[[f64; 4]],
+    same_walk: bool,
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+) -> Result<Accum> {
+    let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
+    let table: TfTable<f64> = tf.table();
+    let params: RayParams<f64> = opts.params(vol.min_spacing());
+    let tfp = TfParams { d: tf.density(), a: tf.absorption(), c: tf.color(), s: tf.opacity_scale() };
+    let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
+    let n_voxels = data.len();
+    let n_points = tfp.d.len();
+    let n_rays = origins.len();
+    let n_chunks = n_rays.div_ceil(CHUNK);
+    let groups = (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_chunks.max(1));
+    let done = AtomicUsize::new(0);
+    let one = |i: usize, acc: &mut Accum| {
+        let w = cotangent[i];
+        if w.iter().all(|&x| x == 0.0) {
+            return;
+        }
+        let (o, d, _) = grid_ray(origin, spacing, dims, origins[i], directions[i]);
+        let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return };
+        let l_total = if same_walk {
+            (0..4).map(|c| w[c] * value[i][c]).sum()
+        } else {
+            // The forward ran in f32: its L from the f64 walk the backward takes.
+            let mut l = 0.0;
+            walk(&grid, &table, &params, &ray, |_, sg| {
+                let r = &sg.r;
+                l += sg.trans * (w[0] * r.e[0] + w[1] * r.e[1] + w[2] * r.e[2] + w[3] * r.alpha);
+            });
+            l
+        };
+        ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, acc);
+    };
+    let parts: Vec<Accum> = (0..groups)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|g| {
+            let mut acc = Accum::new(n_voxels, n_points);
+            for chunk in (g..n_chunks).step_by(groups) {
+                if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    return Err(Error::Cancelled);
+                }
+                let rays = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
+                let count = rays.len();
+                for i in rays {
+                    one(i, &mut acc);
+                }
+                let now = done.fetch_add(count, Ordering::Relaxed) + count;
+                if let Some(p) = ctrl.progress {
+                    p(n_rays + now, 2 * n_rays);
+                }
+            }
+            Ok(acc)
+        })
+        .collect::<Result<_>>()?;
+    let mut sum = Accum::new(n_voxels, n_points);
+    for part in &parts {
+        sum.add(part);
+    }
+    Ok(sum)
+}
+
+/// [`integrate_rays_vjp`] over the pixel rays of `cam` ([`Camera::ray`], the rays [`render()`]
+/// traces): `cotangent` holds one RGBA weight per pixel, row after row from the top
+/// (`height × width`), and `value` is the image in f64 (the render's before its f32 rounding).
+///
+/// [`render()`]: crate::render()
+pub fn render_vjp(
+    vol: &Volume,
+    tf: &TransferFunction,
+    cam: &Camera,
+    cotangent: &[[f64; 4]],
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+) -> Result<Gradients> {
+    let (w, h) = (cam.width(), cam.height());
+    if cotangent.len() != w * h {
+        return Err(invalid(
+            "cotangent",
+            format!("{} weights for a {w}×{h} image (give height × width × 4)", cotangent.len()),
+        ));
+    }
+    let (origins, directions): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..w * h).map(|i| cam.ray(i % w, i / w)).unzip();
+    integrate_rays_vjp(vol, tf, &origins, &directions, cotangent, opts, ctrl)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gauss4_is_exact_to_degree_7() {
+        for deg in 0..=7 {
+            let got: f64 = GAUSS4.iter().map(|&(x, w)| w * x.powi(deg)).sum();
+            let exact = 1.0 / f64::from(deg + 1);
+            assert!((got - exact).abs() < 1e-15, "degree {deg}: {got} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn int3_integrates_a_cubic() {
+        let c = [0.3, -1.0, 2.0, 0.5];
+        let u: f64 = 1.7;
+        let exact = 0.3 * u - 0.5 * u * u + 2.0 / 3.0 * u.powi(3) + 0.125 * u.powi(4);
+        assert!((int3(&c, u) - exact).abs() < 1e-14);
+    }
+}
