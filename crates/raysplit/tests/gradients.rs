@@ -1,0 +1,374 @@
+//! Gradients (DESIGN §13): `integrate_rays_vjp` and `render_vjp` against central finite
+//! differences of the `reference` forward, a closed form, the camera's rays, thread counts.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+
+use common::{random_rays, random_tf, Rng};
+use raysplit::{
+    integrate_rays, integrate_rays_vjp, render, render_vjp, Camera, Error, Gradients, Method, RenderControl,
+    RenderOptions, Shading, TransferFunction, Volume,
+};
+
+fn opts(method: Method) -> RenderOptions {
+    RenderOptions { method, ..RenderOptions::default() }
+}
+
+/// A random volume of `dims` vertices with values in [0, 1] and a non-unit spacing.
+fn small_volume(rng: &mut Rng, dims: [usize; 3]) -> Volume {
+    let n = dims.iter().product();
+    let data: Vec<f64> = (0..n).map(|_| rng.uniform(0.0, 1.0)).collect();
+    Volume::new(data, dims, [1.0, 0.8, 1.2], [0.3, -0.2, 0.1]).unwrap()
+}
+
+struct Scene {
+    data: Vec<f64>,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    d: Vec<f64>,
+    a: Vec<f64>,
+    c: Vec<[f64; 3]>,
+    s: f64,
+    origins: Vec<[f64; 3]>,
+    directions: Vec<[f64; 3]>,
+    w: Vec<[f64; 4]>,
+}
+
+impl Scene {
+    fn volume(&self) -> Volume {
+        Volume::new(self.data.clone(), self.dims, self.spacing, self.origin).unwrap()
+    }
+    fn tf(&self) -> TransferFunction {
+        TransferFunction::new(self.d.clone(), self.a.clone(), self.c.clone())
+            .unwrap()
+            .with_opacity_scale(self.s)
+            .unwrap()
+    }
+    /// L = Σ w · out by the reference forward.
+    fn loss(&self) -> f64 {
+        let out = integrate_rays(
+            &self.volume(),
+            &self.tf(),
+            &self.origins,
+            &self.directions,
+            &opts(Method::Reference),
+            &RenderControl::default(),
+        )
+        .unwrap();
+        out.iter().zip(&self.w).map(|(o, w)| (0..4).map(|c| o[c] * w[c]).sum::<f64>()).sum()
+    }
+    fn vjp(&self, method: Method) -> Gradients {
+        integrate_rays_vjp(
+            &self.volume(),
+            &self.tf(),
+            &self.origins,
+            &self.directions,
+            &self.w,
+            &opts(method),
+            &RenderControl::default(),
+        )
+        .unwrap()
+    }
+}
+
+fn random_scene(seed: u64) -> Scene {
+    let mut rng = Rng(seed);
+    let dims = [4, 5, 6];
+    let vol = small_volume(&mut rng, dims);
+    let k = 3 + rng.index(4);
+    let tf = random_tf(&mut rng, k, 0.6);
+    let (origins, directions) = random_rays(&mut rng, &vol, 6);
+    let w = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let data = match vol.data() {
+        raysplit::VolumeData::F64(b) => b.voxels().to_vec(),
+        _ => unreachable!(),
+    };
+    Scene {
+        data,
+        dims,
+        spacing: vol.spacing(),
+        origin: vol.origin(),
+        d: tf.density().to_vec(),
+        a: tf.absorption().to_vec(),
+        c: tf.color().to_vec(),
+        s: rng.uniform(0.5, 1.5),
+        origins,
+        directions,
+        w,
+    }
+}
+
+/// Central differences with Richardson extrapolation, `D(h)` and `D(h/2)` combined, of `L` as
+/// a function of one parameter set by `set`; `None` at a kink (the two steps disagree).
+fn fd(scene: &mut Scene, h: f64, set: &dyn Fn(&mut Scene, f64)) -> Option<f64> {
+    let mut at = |x: f64| {
+        set(scene, x);
+        let l = scene.loss();
+        set(scene, 0.0);
+        l
+    };
+    let d1 = (at(h) - at(-h)) / (2.0 * h);
+    let d2 = (at(h / 2.0) - at(-h / 2.0)) / h;
+    let r = (4.0 * d2 - d1) / 3.0;
+    // A kink inside ±h: the one-step estimates differ by O(the jump in slope).
+    ((d1 - d2).abs() <= 1e-4 * (1.0 + r.abs())).then_some(r)
+}
+
+/// Compares analytic against finite differences per parameter; returns (worst relative error,
+/// parameters compared, parameters skipped at a kink).
+fn compare(name: &str, got: &[f64], fds: &[Option<f64>], scale: f64) -> (f64, usize, usize) {
+    let mut worst = 0.0f64;
+    let (mut n, mut skipped) = (0, 0);
+    for (i, (g, f)) in got.iter().zip(fds).enumerate() {
+        let Some(f) = f else {
+            skipped += 1;
+            continue;
+        };
+        let rel = (g - f).abs() / (f.abs() + 1e-3 * scale).max(1e-12);
+        assert!(rel < 1e-6, "{name}[{i}]: analytic {g:.12e} vs finite differences {f:.12e} (relative {rel:.1e})");
+        worst = worst.max(rel);
+        n += 1;
+    }
+    println!("{name}: {n} compared, {skipped} at a kink, worst relative error {worst:.1e}");
+    (worst, n, skipped)
+}
+
+#[test]
+fn reference_gradients_match_finite_differences() {
+    let h = 1e-4;
+    let (mut total, mut total_skipped) = (0, 0);
+    for seed in [11u64, 12, 13] {
+        let mut scene = random_scene(seed);
+        let g = scene.vjp(Method::Reference);
+        let value = integrate_rays(
+            &scene.volume(),
+            &scene.tf(),
+            &scene.origins,
+            &scene.directions,
+            &opts(Method::Reference),
+            &RenderControl::default(),
+        )
+        .unwrap();
+        assert_eq!(g.value, value, "value differs from integrate_rays");
+        let base = scene.data.clone();
+        let vox: Vec<Option<f64>> =
+            (0..base.len()).map(|i| fd(&mut scene, h, &|s: &mut Scene, x| s.data[i] = base[i] + x)).collect();
+        let scale = vox.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        let mut results = vec![compare("volume", &g.volume, &vox, scale)];
+        let d0 = scene.d.clone();
+        let dens: Vec<Option<f64>> =
+            (0..d0.len()).map(|i| fd(&mut scene, h, &|s: &mut Scene, x| s.d[i] = d0[i] + x)).collect();
+        let scale = dens.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        results.push(compare("density", &g.density, &dens, scale));
+        let a0 = scene.a.clone();
+        let abs: Vec<Option<f64>> =
+            (0..a0.len()).map(|i| fd(&mut scene, h, &|s: &mut Scene, x| s.a[i] = a0[i] + x)).collect();
+        let scale = abs.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        results.push(compare("absorption", &g.absorption, &abs, scale));
+        let c0 = scene.c.clone();
+        let mut col = vec![];
+        let mut got = vec![];
+        for i in 0..c0.len() {
+            for ch in 0..3 {
+                // Colours stay in [0, 1].
+                let hc = h.min(0.5 * c0[i][ch]).min(0.5 * (1.0 - c0[i][ch]));
+                col.push(fd(&mut scene, hc, &|s: &mut Scene, x| s.c[i][ch] = c0[i][ch] + x));
+                got.push(g.color[i][ch]);
+            }
+        }
+        let scale = col.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+        results.push(compare("color", &got, &col, scale));
+        let s0 = scene.s;
+        let os = fd(&mut scene, h, &|s: &mut Scene, x| s.s = s0 + x);
+        results.push(compare("opacity_scale", &[g.opacity_scale], &[os], os.unwrap_or(1.0).abs()));
+        for (_, n, skipped) in results {
+            total += n;
+            total_skipped += skipped;
+        }
+        assert!(g.volume.iter().any(|&x| x != 0.0) && g.density.iter().any(|&x| x != 0.0), "seed {seed}: no gradient");
+    }
+    println!("{total} parameters compared, {total_skipped} skipped at a kink");
+    assert!(total_skipped * 10 < total, "{total_skipped} of {total} at a kink");
+}
+
+#[test]
+fn split_gradients_are_close_to_the_reference() {
+    let scene = random_scene(21);
+    let r = scene.vjp(Method::Reference);
+    let s = scene.vjp(Method::Split);
+    let scale = r.volume.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let err = r.volume.iter().zip(&s.volume).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    assert!(err < 1e-2 * scale.max(1e-3), "volume: {err} of {scale}");
+    for (a, b) in r.absorption.iter().zip(&s.absorption) {
+        assert!((a - b).abs() < 1e-2 * (a.abs() + 1e-2), "absorption {a} vs {b}");
+    }
+}
+
+#[test]
+fn constant_slab_has_closed_form_gradients() {
+    // A constant volume (v = 0.5) and a constant TF (σ = a·s): along x through n − 1 = 5 voxels
+    // of spacing 1.5, α = 1 − e^{−σℓ} with ℓ = 7.5, so dα/da = s·ℓ·e^{−σℓ} (split half and
+    // half between the two points, v sits midway), dα/ds = a·ℓ·e^{−σℓ}, dC/dc = α, and the
+    // voxels get nothing (σ does not depend on v).
+    let dims = [6, 3, 3];
+    let vol = Volume::new(vec![0.5f64; 54], dims, [1.5, 1.0, 1.0], [0.0; 3]).unwrap();
+    let (a, s) = (0.2, 1.3);
+    let tf = TransferFunction::new(vec![0.0, 1.0], vec![a, a], vec![[0.4, 0.6, 0.8]; 2])
+        .unwrap()
+        .with_opacity_scale(s)
+        .unwrap();
+    let len = 7.5;
+    let sigma = a * s;
+    let alpha = 1.0 - (-sigma * len).exp();
+    for method in [Method::Reference, Method::Split] {
+        let o = opts(method);
+        let ctrl = RenderControl::default();
+        let g =
+            integrate_rays_vjp(&vol, &tf, &[[-1.0, 1.0, 1.0]], &[[1.0, 0.0, 0.0]], &[[0.0, 0.0, 0.0, 1.0]], &o, &ctrl)
+                .unwrap();
+        let tol = if method == Method::Reference { 1e-12 } else { 1e-6 };
+        assert!((g.value[0][3] - alpha).abs() < tol, "{method:?}: α {} vs {alpha}", g.value[0][3]);
+        let da = s * len * (-sigma * len).exp();
+        assert!((g.absorption[0] - da / 2.0).abs() < tol, "{method:?}: {:?} vs {}", g.absorption, da / 2.0);
+        assert!((g.absorption[1] - da / 2.0).abs() < tol, "{method:?}: {:?} vs {}", g.absorption, da / 2.0);
+        let ds = a * len * (-sigma * len).exp();
+        assert!((g.opacity_scale - ds).abs() < tol, "{method:?}: {} vs {ds}", g.opacity_scale);
+        assert!(g.volume.iter().all(|x| x.abs() < tol), "{method:?}: voxel gradient {:?}", g.volume);
+        assert!(g.color.iter().flatten().all(|x| x.abs() < tol), "{method:?}: colour gradient through α");
+        // Colour: dC_g/dc_g = α, half to each point.
+        let g =
+            integrate_rays_vjp(&vol, &tf, &[[-1.0, 1.0, 1.0]], &[[1.0, 0.0, 0.0]], &[[0.0, 1.0, 0.0, 0.0]], &o, &ctrl)
+                .unwrap();
+        for i in 0..2 {
+            assert!((g.color[i][1] - alpha / 2.0).abs() < tol, "{method:?}: {:?}", g.color);
+            assert!(g.color[i][0].abs() < tol && g.color[i][2].abs() < tol);
+        }
+    }
+}
+
+fn camera_scene() -> (Volume, TransferFunction, Camera, Vec<[f64; 4]>) {
+    let vol = raysplit::marschner_lobb(12, 6.0, 0.25).unwrap();
+    let tf = TransferFunction::new(
+        vec![0.1, 0.3, 0.5, 0.8],
+        vec![0.0, 8.0, 2.0, 12.0],
+        vec![[0.9, 0.2, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9], [1.0, 1.0, 0.5]],
+    )
+    .unwrap();
+    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 13, 11).unwrap();
+    let mut rng = Rng(5);
+    let w = (0..13 * 11).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    (vol, tf, cam, w)
+}
+
+#[test]
+fn render_vjp_is_integrate_rays_vjp_over_the_pixel_rays() {
+    let (vol, tf, cam, w) = camera_scene();
+    let o = opts(Method::Split);
+    let ctrl = RenderControl::default();
+    let g = render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap();
+    let (origins, directions): (Vec<_>, Vec<_>) =
+        (0..13 * 11).map(|i| cam.ray(i % cam.width(), i / cam.width())).unzip();
+    let r = integrate_rays_vjp(&vol, &tf, &origins, &directions, &w, &o, &ctrl).unwrap();
+    assert_eq!(g, r);
+    // The value is the render's, before its f32 rounding.
+    let img = render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+    #[allow(clippy::cast_possible_truncation)]
+    let value: Vec<f32> = g.value.iter().flatten().map(|&x| x as f32).collect();
+    assert_eq!(value, img.data);
+    assert!(g.volume.iter().any(|&x| x != 0.0));
+}
+
+#[test]
+fn gradients_do_not_depend_on_the_thread_count() {
+    let (vol, tf, cam, w) = camera_scene();
+    let ctrl = RenderControl::default();
+    let run = |threads: usize| {
+        let o = RenderOptions { threads: Some(threads), ..opts(Method::Split) };
+        render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap()
+    };
+    let (one, four) = (run(1), run(4));
+    let bits = |g: &Gradients| -> Vec<u64> {
+        let mut v: Vec<u64> = g.volume.iter().map(|x| x.to_bits()).collect();
+        v.extend(g.density.iter().chain(&g.absorption).chain(g.color.iter().flatten()).map(|x| x.to_bits()));
+        v.push(g.opacity_scale.to_bits());
+        v
+    };
+    assert_eq!(bits(&one), bits(&four));
+    assert_eq!(one.value, four.value);
+}
+
+#[test]
+fn only_unshaded_split_and_reference_have_gradients() {
+    let (vol, tf, cam, w) = camera_scene();
+    let ctrl = RenderControl::default();
+    let field = |o: RenderOptions, w: &[[f64; 4]]| match render_vjp(&vol, &tf, &cam, w, &o, &ctrl) {
+        Err(Error::InvalidArgument { field, .. }) => field,
+        other => panic!("expected an error, got {other:?}"),
+    };
+    for m in [Method::Stepping, Method::Preintegrated, Method::ScaleInvariant] {
+        assert_eq!(field(opts(m), &w), "method");
+    }
+    let shaded = RenderOptions { shading: Some(Shading::default()), ..opts(Method::Split) };
+    assert_eq!(field(shaded, &w), "shading");
+    assert_eq!(field(opts(Method::Split), &w[1..]), "cotangent");
+    let mut bad = w.clone();
+    bad[3][2] = f64::NAN;
+    assert_eq!(field(opts(Method::Split), &bad), "cotangent");
+}
+
+#[test]
+fn cancel_and_progress() {
+    let (vol, tf, cam, w) = camera_scene();
+    let stop = AtomicBool::new(true);
+    let ctrl = RenderControl { cancel: Some(&stop), progress: None };
+    assert_eq!(render_vjp(&vol, &tf, &cam, &w, &opts(Method::Split), &ctrl), Err(Error::Cancelled));
+    let last = std::sync::Mutex::new((0, 0));
+    let report = |done: usize, total: usize| {
+        let mut l = last.lock().unwrap();
+        *l = (l.0.max(done), total);
+    };
+    let ctrl = RenderControl { cancel: None, progress: Some(&report) };
+    render_vjp(&vol, &tf, &cam, &w, &opts(Method::Split), &ctrl).unwrap();
+    assert_eq!(*last.lock().unwrap(), (2 * 13 * 11, 2 * 13 * 11));
+}
+
+/// Forward + backward against the forward alone (`cargo test -p raysplit --release --test
+/// gradients -- --ignored --nocapture timing`).
+#[test]
+#[ignore = "timing"]
+fn timing() {
+    let vol = raysplit::marschner_lobb(64, 6.0, 0.25).unwrap();
+    let tf =
+        TransferFunction::peaks(&[0.25, 0.5, 0.75], 0.1, &[20.0], &[[0.9, 0.3, 0.2], [0.2, 0.8, 0.3], [0.2, 0.3, 0.9]])
+            .unwrap();
+    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 256, 256).unwrap();
+    let o = RenderOptions { tolerance: 1e-3, ..opts(Method::Split) };
+    let ctrl = RenderControl::default();
+    let w = vec![[0.25; 4]; 256 * 256];
+    render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+    let best = |f: &dyn Fn()| {
+        (0..3)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let fwd = best(&|| {
+        render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+    });
+    let both = best(&|| {
+        render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap();
+    });
+    println!(
+        "Marschner–Lobb 64³, 256×256, split ε = 1e-3, {} threads: forward {:.1} ms, forward + backward {:.1} ms ({:.1}×)",
+        rayon::current_num_threads(),
+        fwd * 1e3,
+        both * 1e3,
+        both / fwd
+    );
+}
