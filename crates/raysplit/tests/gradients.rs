@@ -372,3 +372,78 @@ fn timing() {
         both / fwd
     );
 }
+
+#[test]
+fn zero_absorption_points_have_the_right_derivative() {
+    // Points with absorption 0 (peaks' feet, an empty interval): the forward skips what they
+    // leave empty, the backward does not. Against one-sided differences (absorption ≥ 0),
+    // Richardson-extrapolated: 2·D(h/2) − D(h).
+    let mut scene = random_scene(31);
+    scene.d = vec![0.05, 0.3, 0.45, 0.6, 0.9];
+    scene.a = vec![0.0, 0.0, 0.7, 0.0, 0.4];
+    scene.c = vec![[0.2, 0.4, 0.9], [0.8, 0.1, 0.3], [0.5, 0.5, 0.5], [0.1, 0.9, 0.2], [0.7, 0.6, 0.1]];
+    let g = scene.vjp(Method::Reference);
+    let l0 = scene.loss();
+    let h = 1e-4;
+    for i in [0, 1, 3] {
+        let mut at = |x: f64| {
+            scene.a[i] = x;
+            let l = scene.loss();
+            scene.a[i] = 0.0;
+            l
+        };
+        let (d1, d2) = ((at(h) - l0) / h, (at(h / 2.0) - l0) / (h / 2.0));
+        let fd = 2.0 * d2 - d1;
+        let rel = (g.absorption[i] - fd).abs() / fd.abs().max(1e-6);
+        println!("absorption[{i}] = 0: analytic {:.10e}, one-sided differences {fd:.10e} ({rel:.1e})", g.absorption[i]);
+        assert!(fd.abs() > 1e-6, "absorption[{i}]: no effect to check");
+        assert!(rel < 1e-5, "absorption[{i}]: analytic {} vs {fd}", g.absorption[i]);
+    }
+    // An opacity scale of 0 leaves the image empty but not its derivative.
+    let s = scene.s;
+    scene.s = 0.0;
+    let g0 = scene.vjp(Method::Reference);
+    assert!(g0.value.iter().flatten().all(|&x| x == 0.0));
+    scene.s = 1e-5;
+    let fd = scene.loss() / 1e-5;
+    scene.s = s;
+    assert!((g0.opacity_scale - fd).abs() < 1e-3 * fd.abs(), "opacity_scale at 0: {} vs {fd}", g0.opacity_scale);
+}
+
+#[test]
+fn storage_types_precision_and_missing_data() {
+    // Integer storage gives the f64 volume's gradients; f32 working precision takes its own
+    // f64 walk for the loss and lands within the tolerance; a NaN voxel gets no gradient.
+    let mut rng = Rng(41);
+    let dims = [5, 4, 6];
+    let bytes: Vec<u8> = (0..120).map(|_| rng.index(256) as u8).collect();
+    let wide: Vec<f64> = bytes.iter().map(|&b| f64::from(b)).collect();
+    let tf = TransferFunction::new(
+        vec![20.0, 90.0, 160.0, 230.0],
+        vec![0.1, 0.6, 0.2, 0.5],
+        vec![[0.9, 0.2, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9], [1.0, 1.0, 0.5]],
+    )
+    .unwrap();
+    let v8 = Volume::new(bytes, dims, [1.0; 3], [0.0; 3]).unwrap();
+    let v64 = Volume::new(wide.clone(), dims, [1.0; 3], [0.0; 3]).unwrap();
+    let (origins, directions) = random_rays(&mut rng, &v64, 20);
+    let w: Vec<[f64; 4]> = (0..20).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let ctrl = RenderControl::default();
+    let run = |v: &Volume, o: &RenderOptions| integrate_rays_vjp(v, &tf, &origins, &directions, &w, o, &ctrl).unwrap();
+    let split = opts(Method::Split);
+    let (a, b) = (run(&v8, &split), run(&v64, &split));
+    assert_eq!(a, b);
+    let f32 = RenderOptions { precision: raysplit::Precision::F32, ..split.clone() };
+    let c = run(&v64, &f32);
+    let scale = b.volume.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let err = b.volume.iter().zip(&c.volume).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    assert!(err <= 1e-3 * scale, "f32 forward: {err} of {scale}");
+    let mut holes = wide;
+    let hole = 2 + 5 * (1 + 4 * 3);
+    holes[hole] = f64::NAN;
+    let vn = Volume::new(holes, dims, [1.0; 3], [0.0; 3]).unwrap();
+    let g = run(&vn, &opts(Method::Reference));
+    assert!(g.volume.iter().chain(&g.density).chain(&g.absorption).all(|x| x.is_finite()));
+    assert_eq!(g.volume[hole], 0.0);
+    assert!(g.volume.iter().any(|&x| x != 0.0));
+}
