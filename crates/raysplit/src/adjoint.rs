@@ -57,6 +57,14 @@
 //! ```
 //!
 //! and in the constant extrapolation intervals only the end point's absorption, colour and `s`.
+//!
+//! The ray `p(t) = o + t û` (world, `û = d/|d|`) enters the values as `δv = ∇v·(δo + t δû)`:
+//! six more basis functions, the world gradient of the trilinear interpolant along the ray per
+//! axis (a polynomial: [`cell_cubic`] of the corner differences across that axis) and `t` times
+//! it, integrated in a quadrature of their own so that the other gradients keep their bits. Its
+//! ends move too: `∂L/∂t_exit = T_end σ (w·c + w_a)` (unless the ray terminated early),
+//! `∂L/∂t_enter = −σ (w·c + w_a − L)` where it enters the box from outside, each through the
+//! face that sets it (`t = (face − o_a)/û_a`); finally `∂L/∂d = (I − û ûᵀ) ∂L/∂û / |d|`.
 //! σ and c are continuous in v (no steps), so moving a split point changes nothing to first
 //! order: the split points need no derivative. A TF step (two points at one position) makes
 //! the integrand jump there; its boundary term is not included. Cells with a NaN corner
@@ -105,6 +113,11 @@ pub struct Gradients {
     pub color: Vec<[f64; 3]>,
     /// ∂L/∂ the TF's `opacity_scale`.
     pub opacity_scale: f64,
+    /// ∂L/∂ each ray's origin (world), [`integrate_rays_vjp`] only (empty for [`render_vjp`]).
+    pub origins: Vec<[f64; 3]>,
+    /// ∂L/∂ each ray's direction as given (any length; the component along it is 0),
+    /// [`integrate_rays_vjp`] only (empty for [`render_vjp`]).
+    pub directions: Vec<[f64; 3]>,
 }
 
 /// Gradient sums of one group of rays.
@@ -169,7 +182,7 @@ fn walk<'g, S: Voxel>(
     p: &RayParams<f64>,
     ray: &Ray<f64>,
     mut visit: impl FnMut(&CellPiece<f64>, &Seg<'_>),
-) {
+) -> (f64, bool) {
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let n_points = table.d.len();
@@ -213,9 +226,10 @@ fn walk<'g, S: Voxel>(
             acc.trans >= p.ert
         });
         if !go_on {
-            return;
+            return (acc.trans, true);
         }
     }
+    (acc.trans, false)
 }
 
 /// `∫₀ᵘ c` of a cubic.
@@ -232,8 +246,17 @@ const GAUSS4: [(f64, f64); 4] = [
     (0.5 + 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
 ];
 
-/// Number of basis functions φ: 1, y and the eight corner weights.
+/// `∫₀ᵘ x·c(x) dx` of a cubic.
+#[inline(always)]
+fn int_x3(c: &[f64; 4], u: f64) -> f64 {
+    ((((c[3] * 0.2 * u + c[2] * 0.25) * u + c[1] * (1.0 / 3.0)) * u + c[0] * 0.5) * u) * u
+}
+
+/// Basis functions φ for the TF and the voxels: 1, y and the eight corner weights.
 const NB: usize = 10;
+/// Basis functions for the ray's geometry: the world gradient of v along the ray per axis and
+/// t times it (integrated apart from the others, so that these stay the same bits).
+const NG: usize = 6;
 
 /// The TF's parameters in f64, as given.
 struct TfParams<'a> {
@@ -243,8 +266,68 @@ struct TfParams<'a> {
     s: f64,
 }
 
+/// What one ray's backward walk found besides the parameters' gradients: ∂L/∂o and ∂L/∂û
+/// through the values along the ray (zero without geometry), the transmittance at the end
+/// and whether the walk stopped early.
+struct RayEnd {
+    d_origin: [f64; 3],
+    d_unit: [f64; 3],
+    trans: f64,
+    stopped: bool,
+}
+
+/// The integrals `[I.., J..]` of a segment (module docs) for basis functions `phis(u) =
+/// (φ(u), Φ(u))`, the first `nb` of them: by 4-point Gauss–Legendre where σ ≡ 0 (`sigma`
+/// `None`: the integrands are polynomials of degree ≤ 6), else by adaptive Simpson.
+#[inline(always)]
+fn integrals<const B: usize, const K: usize>(
+    phis: &impl Fn(f64) -> ([f64; B], [f64; B]),
+    nb: usize,
+    len: f64,
+    wc: &impl Fn(f64) -> f64,
+    sigma: Option<&SegmentSigma<f64>>,
+    tol: f64,
+    max_depth: u32,
+) -> [f64; K] {
+    let mut ij = [0.0; K];
+    let Some(sigma) = sigma else {
+        for &(x, gw) in &GAUSS4 {
+            let u = x * len;
+            let (phi, _) = phis(u);
+            let c = wc(u);
+            for m in 0..nb {
+                ij[m] += gw * len * c * phi[m];
+            }
+        }
+        return ij;
+    };
+    let g = |u: f64| -> [f64; K] {
+        let e = (-sigma.depth(u)).exp();
+        let sig = sigma.sigma(u);
+        let (phi, big) = phis(u);
+        let c = wc(u);
+        let mut out = [0.0; K];
+        for m in 0..nb {
+            out[m] = e * c * (phi[m] - sig * big[m]);
+            out[B + m] = e * sig * phi[m];
+        }
+        out
+    };
+    // The values' rounding: their terms' size times a few ulp.
+    let size = |u: f64| {
+        let (phi, big) = phis(u);
+        let sig = sigma.sigma(u).abs();
+        let c = wc(u).abs().max(sig);
+        (0..nb).fold(0.0f64, |m, i| m.max(c * (phi[i].abs() + sig * big[i].abs())))
+    };
+    let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
+    adaptive_simpson(&g, len, tol, noise, max_depth)
+}
+
 /// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
-/// forward pass.
+/// forward pass. With `geo` (the world length from the world origin to `ray.o`, the inverse
+/// spacing) also the gradient with respect to the ray's origin and unit direction through the
+/// values along it.
 #[allow(clippy::too_many_lines)]
 fn ray_vjp<S: Voxel>(
     grid: &Grid<'_, S>,
@@ -254,18 +337,23 @@ fn ray_vjp<S: Voxel>(
     ray: &Ray<f64>,
     w: [f64; 4],
     l_total: f64,
+    geo: Option<(f64, [f64; 3])>,
     acc: &mut Accum,
-) {
+) -> RayEnd {
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let n = tf.d.len();
     let [nx, ny, _] = grid.dims;
     let mut prefix = 0.0;
-    // The corner weights' cubics along the ray from the current cell's entry.
+    let (mut d_origin, mut d_unit) = ([0.0; 3], [0.0; 3]);
+    // The corner weights' cubics along the ray from the current cell's entry, the grid
+    // gradient's (per axis) and the world length from the world origin to the cell's entry.
     let mut basis_cell = [usize::MAX; 3];
     let mut basis = [[0.0; 4]; 8];
-    walk(grid, table, p, ray, |piece, sg| {
+    let mut grad = [[0.0; 4]; 3];
+    let mut t_cell = 0.0;
+    let (trans_end, stopped) = walk(grid, table, p, ray, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
@@ -279,11 +367,24 @@ fn ray_vjp<S: Voxel>(
                 let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
                 *b = cell_cubic(&e, piece.local, ray.d);
             }
+            if let Some((t_off, inv_spacing)) = geo {
+                let c = &piece.corners;
+                for (a, g) in grad.iter_mut().enumerate() {
+                    // The trilinear derivative along axis a: the differences across it,
+                    // interpolated (constant along a), in world units.
+                    let bit = 1 << a;
+                    let diff: [f64; 8] = std::array::from_fn(|j| (c[j | bit] - c[j & !bit]) * inv_spacing[a]);
+                    *g = cell_cubic(&diff, piece.local, ray.d);
+                }
+                let a = (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m });
+                t_cell = t_off + (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a];
+            }
         }
         let b: [[f64; 4]; 8] = std::array::from_fn(|i| shift3(&basis[i], s0));
         let y = [q[0] - iv.d0, q[1], q[2], q[3]];
         let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
         let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
+        let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
         // Only φ₀ matters in the constant intervals.
         let nb = if interior { NB } else { 1 };
         let phis = |u: f64| -> ([f64; NB], [f64; NB]) {
@@ -301,55 +402,18 @@ fn ray_vjp<S: Voxel>(
             }
             (phi, big)
         };
+        let sigma = SegmentSigma::new(&q, iv, k == 0 || k == n);
+        let sigma = (!dark).then_some(&sigma);
+        let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
+        let tol = tol_per_len * len / trans * wmax.max(1.0);
         // [I₀..I₉, J₀..J₉] (without the transmittance in front).
-        let mut ij = [0.0; 2 * NB];
-        let e_tau;
-        if dark {
-            e_tau = 1.0;
-            for &(x, gw) in &GAUSS4 {
-                let u = x * len;
-                let (phi, _) = phis(u);
-                let wc = if nb > 1 { wc0 + wsc * phi[1] } else { wc0 };
-                for m in 0..nb {
-                    ij[m] += gw * len * wc * phi[m];
-                }
-            }
-        } else {
-            e_tau = 1.0 - r.alpha;
-            let sigma = SegmentSigma::new(&q, iv, k == 0 || k == n);
-            let g = |u: f64| -> [f64; 2 * NB] {
-                let e = (-sigma.depth(u)).exp();
-                let sig = sigma.sigma(u);
-                let (phi, big) = phis(u);
-                let wc = if nb > 1 { wc0 + wsc * phi[1] } else { wc0 };
-                let mut out = [0.0; 2 * NB];
-                for m in 0..nb {
-                    out[m] = e * wc * (phi[m] - sig * big[m]);
-                    out[NB + m] = e * sig * phi[m];
-                }
-                out
-            };
-            // The values' rounding: their terms' size times a few ulp.
-            let size = |u: f64| {
-                let (phi, big) = phis(u);
-                let sig = sigma.sigma(u).abs();
-                let wc = (wc0.abs() + wsc.abs() * phi[1].abs()).max(sig);
-                (0..nb).fold(0.0f64, |m, i| m.max(wc * (phi[i].abs() + sig * big[i].abs())))
-            };
-            let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
-            let tol = tol_per_len * len / trans * wmax.max(1.0);
-            ij = adaptive_simpson(&g, len, tol, noise, p.max_depth);
-        }
+        let ij: [f64; 2 * NB] = integrals(&phis, nb, len, &wc, sigma, tol, p.max_depth);
         let kc = trans * wa * e_tau - behind;
+        let (_, pi) = phis(len);
         let mut gs = [0.0; NB];
         let mut gc = [0.0; NB];
         for m in 0..nb {
-            let pi = match m {
-                0 => len,
-                1 => int3(&y, len),
-                _ => int3(&b[m - 2], len),
-            };
-            gs[m] = trans * ij[m] + pi * kc;
+            gs[m] = trans * ij[m] + pi[m] * kc;
             gc[m] = trans * ij[NB + m];
         }
         if !interior {
@@ -383,7 +447,32 @@ fn ray_vjp<S: Voxel>(
             let idx = cx + x + nx * (cy + yy + ny * (cz + z));
             acc.volume[idx] += ss * gs[2 + corner] + wsc_p * gc[2 + corner];
         }
+        if geo.is_some() {
+            // v moves with the ray: δv = ∇v·(δo + t δû) along it.
+            let gq: [[f64; 4]; 3] = std::array::from_fn(|a| shift3(&grad[a], s0));
+            let t0 = t_cell + s0;
+            let geos = |u: f64| -> ([f64; NG], [f64; NG]) {
+                let mut phi = [0.0; NG];
+                let mut big = [0.0; NG];
+                for a in 0..3 {
+                    let (g, ig) = (eval3(&gq[a], u), int3(&gq[a], u));
+                    phi[a] = g;
+                    big[a] = ig;
+                    phi[3 + a] = (t0 + u) * g;
+                    big[3 + a] = t0 * ig + int_x3(&gq[a], u);
+                }
+                (phi, big)
+            };
+            let ij: [f64; 2 * NG] = integrals(&geos, NG, len, &wc, sigma, tol, p.max_depth);
+            let (_, pi) = geos(len);
+            for a in 0..3 {
+                let term = |m: usize| ss * (trans * ij[m] + pi[m] * kc) + wsc_p * trans * ij[NG + m];
+                d_origin[a] += term(a);
+                d_unit[a] += term(3 + a);
+            }
+        }
     });
+    RayEnd { d_origin, d_unit, trans: trans_end, stopped }
 }
 
 /// Voxels held by all groups' accumulators together at most (f64 each): the number of groups
@@ -409,6 +498,20 @@ pub fn integrate_rays_vjp(
     cotangent: &[[f64; 4]],
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
+) -> Result<Gradients> {
+    vjp(vol, tf, origins, directions, cotangent, opts, ctrl, true)
+}
+
+/// [`integrate_rays_vjp`], with the rays' gradients or without (`geometry`).
+fn vjp(
+    vol: &Volume,
+    tf: &TransferFunction,
+    origins: &[[f64; 3]],
+    directions: &[[f64; 3]],
+    cotangent: &[[f64; 4]],
+    opts: &RenderOptions,
+    ctrl: &RenderControl<'_>,
+    geometry: bool,
 ) -> Result<Gradients> {
     opts.validate()?;
     if !matches!(opts.method, Method::Split | Method::Reference) {
@@ -440,10 +543,10 @@ pub fn integrate_rays_vjp(
     let same_walk = opts.method == Method::Reference || opts.precision == Precision::F64;
     macro_rules! go {
         ($buf:expr) => {
-            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, opts, ctrl)
+            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, geometry, opts, ctrl)
         };
     }
-    let acc = with_pool(opts.threads, || match vol.data() {
+    let (acc, rays) = with_pool(opts.threads, || match vol.data() {
         VolumeData::U8(b) => go!(b),
         VolumeData::U16(b) => go!(b),
         VolumeData::I16(b) => go!(b),
@@ -457,10 +560,16 @@ pub fn integrate_rays_vjp(
         absorption: acc.absorption,
         color: acc.color,
         opacity_scale: acc.scale,
+        origins: rays.iter().map(|r| r[0]).collect(),
+        directions: rays.iter().map(|r| r[1]).collect(),
     })
 }
 
-/// The backward pass over all rays, in groups (module docs): the summed gradients.
+/// ∂L/∂ one ray's origin and direction.
+type RayGrad = [[f64; 3]; 2];
+
+/// The backward pass over all rays, in groups (module docs): the summed gradients and, with
+/// `geometry`, each ray's (origin, direction), else none.
 fn backward<S: Voxel>(
     vol: &Volume,
     data: &[S],
@@ -470,27 +579,31 @@ fn backward<S: Voxel>(
     cotangent: &[[f64; 4]],
     value: &[[f64; 4]],
     same_walk: bool,
+    geometry: bool,
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
-) -> Result<Accum> {
+) -> Result<(Accum, Vec<RayGrad>)> {
     let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
     let tfp = TfParams { d: tf.density(), a: tf.absorption(), c: tf.color(), s: tf.opacity_scale() };
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
+    let (lo, hi) = vol.bounds();
+    let inv_spacing = spacing.map(|x| 1.0 / x);
     let n_voxels = data.len();
     let n_points = tfp.d.len();
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
     let groups = (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_chunks.max(1));
     let done = AtomicUsize::new(0);
-    let one = |i: usize, acc: &mut Accum| {
+    let one = |i: usize, acc: &mut Accum| -> [[f64; 3]; 2] {
         let w = cotangent[i];
         if w.iter().all(|&x| x == 0.0) {
-            return;
+            return [[0.0; 3]; 2];
         }
-        let (o, d, _) = grid_ray(origin, spacing, dims, origins[i], directions[i]);
-        let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return };
+        let (o_w, d_w) = (origins[i], directions[i]);
+        let (o, d, unit) = grid_ray(origin, spacing, dims, o_w, d_w);
+        let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return [[0.0; 3]; 2] };
         let l_total = if same_walk {
             (0..4).map(|c| w[c] * value[i][c]).sum()
         } else {
@@ -502,35 +615,87 @@ fn backward<S: Voxel>(
             });
             l
         };
-        ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, acc);
+        if !geometry {
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, acc);
+            return [[0.0; 3]; 2];
+        }
+        // The box's entry and exit in world length from the world origin, and the faces that
+        // set them (the ray is moved to its entry when it starts outside: grid_ray).
+        let (mut t_in, mut a_in, mut t_out, mut a_out) = (f64::NEG_INFINITY, 3, f64::INFINITY, 3);
+        for a in 0..3 {
+            if unit[a] != 0.0 {
+                let (t1, t2) = ((lo[a] - o_w[a]) / unit[a], (hi[a] - o_w[a]) / unit[a]);
+                if t1.min(t2) > t_in {
+                    (t_in, a_in) = (t1.min(t2), a);
+                }
+                if t1.max(t2) < t_out {
+                    (t_out, a_out) = (t1.max(t2), a);
+                }
+            }
+        }
+        let t_off = t_in.max(0.0);
+        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), acc);
+        let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
+        let radiance = |v: f64| {
+            let (sigma, c) = table.eval(v);
+            (sigma, w[0] * c[0] + w[1] * c[1] + w[2] * c[2] + w[3])
+        };
+        // The ends move with the ray: dL/dt_exit = T_end σ (w·c + w_a) there (unless the ray
+        // ended early), dL/dt_enter = −σ (w·c + w_a − L) where it enters from outside; a face
+        // time t = (face − o_a)/û_a has ∂t/∂o_a = −1/û_a, ∂t/∂û_a = −t/û_a.
+        if !end.stopped && a_out < 3 {
+            let p: [f64; 3] = std::array::from_fn(|a| ray.o[a] + ray.t_exit * ray.d[a]);
+            let (sigma, wc) = radiance(grid.sample(p));
+            let b = end.trans * sigma * wc;
+            d_o[a_out] -= b / unit[a_out];
+            d_u[a_out] -= b * (t_off + ray.t_exit) / unit[a_out];
+        }
+        if t_in > 0.0 && a_in < 3 {
+            let (sigma, wc) = radiance(grid.sample(ray.o));
+            let b = -sigma * (wc - l_total);
+            d_o[a_in] -= b / unit[a_in];
+            d_u[a_in] -= b * t_in / unit[a_in];
+        }
+        // û = d/|d|: ∂L/∂d = (I − û ûᵀ) ∂L/∂û / |d|.
+        let len = (d_w[0] * d_w[0] + d_w[1] * d_w[1] + d_w[2] * d_w[2]).sqrt();
+        let along = d_u[0] * unit[0] + d_u[1] * unit[1] + d_u[2] * unit[2];
+        [d_o, std::array::from_fn(|a| (d_u[a] - along * unit[a]) / len)]
     };
-    let parts: Vec<Accum> = (0..groups)
+    let parts: Vec<(Accum, Vec<(usize, RayGrad)>)> = (0..groups)
         .into_par_iter()
         .with_max_len(1)
         .map(|g| {
             let mut acc = Accum::new(n_voxels, n_points);
+            let mut rays = Vec::new();
             for chunk in (g..n_chunks).step_by(groups) {
                 if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
                     return Err(Error::Cancelled);
                 }
-                let rays = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
-                let count = rays.len();
-                for i in rays {
-                    one(i, &mut acc);
+                let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
+                let count = range.len();
+                for i in range {
+                    let r = one(i, &mut acc);
+                    if geometry {
+                        rays.push((i, r));
+                    }
                 }
                 let now = done.fetch_add(count, Ordering::Relaxed) + count;
                 if let Some(p) = ctrl.progress {
                     p(n_rays + now, 2 * n_rays);
                 }
             }
-            Ok(acc)
+            Ok((acc, rays))
         })
         .collect::<Result<_>>()?;
     let mut sum = Accum::new(n_voxels, n_points);
-    for part in &parts {
+    let mut per_ray = vec![[[0.0; 3]; 2]; if geometry { n_rays } else { 0 }];
+    for (part, rays) in &parts {
         sum.add(part);
+        for &(i, r) in rays {
+            per_ray[i] = r;
+        }
     }
-    Ok(sum)
+    Ok((sum, per_ray))
 }
 
 /// [`integrate_rays_vjp`] over the pixel rays of `cam` ([`Camera::ray`], the rays [`render()`]
@@ -554,7 +719,7 @@ pub fn render_vjp(
         ));
     }
     let (origins, directions): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..w * h).map(|i| cam.ray(i % w, i / w)).unzip();
-    integrate_rays_vjp(vol, tf, &origins, &directions, cotangent, opts, ctrl)
+    vjp(vol, tf, &origins, &directions, cotangent, opts, ctrl, false)
 }
 
 #[cfg(test)]

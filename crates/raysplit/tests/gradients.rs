@@ -195,6 +195,38 @@ fn reference_gradients_match_finite_differences() {
 }
 
 #[test]
+fn ray_gradients_match_finite_differences() {
+    // Origins (outside the box and inside) and directions (not of unit length), through the
+    // values along the ray and the box's entry and exit.
+    let h = 1e-5;
+    let (mut total, mut skipped) = (0, 0);
+    for seed in [51u64, 52] {
+        let mut scene = random_scene(seed);
+        for d in &mut scene.directions {
+            *d = d.map(|x| 0.7 * x);
+        }
+        let g = scene.vjp(Method::Reference);
+        let (o0, d0) = (scene.origins.clone(), scene.directions.clone());
+        let (mut fo, mut fdir, mut go, mut gd) = (vec![], vec![], vec![], vec![]);
+        for i in 0..o0.len() {
+            for a in 0..3 {
+                fo.push(fd(&mut scene, h, &|s: &mut Scene, x| s.origins[i][a] = o0[i][a] + x));
+                fdir.push(fd(&mut scene, h, &|s: &mut Scene, x| s.directions[i][a] = d0[i][a] + x));
+                go.push(g.origins[i][a]);
+                gd.push(g.directions[i][a]);
+            }
+        }
+        for (name, got, fds) in [("origins", &go, &fo), ("directions", &gd, &fdir)] {
+            let scale = fds.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+            let (_, n, k) = compare(name, got, fds, scale);
+            total += n;
+            skipped += k;
+        }
+    }
+    assert!(skipped * 5 < total, "{skipped} of {total} at a kink");
+}
+
+#[test]
 fn split_gradients_are_close_to_the_reference() {
     let scene = random_scene(21);
     let r = scene.vjp(Method::Reference);
@@ -272,7 +304,10 @@ fn render_vjp_is_integrate_rays_vjp_over_the_pixel_rays() {
     let (origins, directions): (Vec<_>, Vec<_>) =
         (0..13 * 11).map(|i| cam.ray(i % cam.width(), i / cam.width())).unzip();
     let r = integrate_rays_vjp(&vol, &tf, &origins, &directions, &w, &o, &ctrl).unwrap();
-    assert_eq!(g, r);
+    // The same bits, and the rays' gradients only from integrate_rays_vjp.
+    assert!(g.origins.is_empty() && g.directions.is_empty());
+    assert_eq!(r.origins.len(), origins.len());
+    assert_eq!(g, Gradients { origins: vec![], directions: vec![], ..r });
     // The value is the render's, before its f32 rounding.
     let img = render(&vol, &tf, &cam, &o, &ctrl).unwrap();
     #[allow(clippy::cast_possible_truncation)]
