@@ -472,6 +472,11 @@ fn ray_vjp<S: Voxel>(
             }
         }
     });
+    // The walk composited what the forward did: its loss is the forward's, up to rounding.
+    debug_assert!(
+        (prefix - l_total).abs() <= 1e-9 * (1.0 + l_total.abs()),
+        "the backward walk's loss {prefix} is not the forward's {l_total}"
+    );
     RayEnd { d_origin, d_unit, trans: trans_end, stopped }
 }
 

@@ -233,6 +233,7 @@ fn split_gradients_are_close_to_the_reference() {
     let s = scene.vjp(Method::Split);
     let scale = r.volume.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let err = r.volume.iter().zip(&s.volume).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    println!("split (ε = 1e-3) against reference: volume gradient within {:.1e} of its largest", err / scale);
     assert!(err < 1e-2 * scale.max(1e-3), "volume: {err} of {scale}");
     for (a, b) in r.absorption.iter().zip(&s.absorption) {
         assert!((a - b).abs() < 1e-2 * (a.abs() + 1e-2), "absorption {a} vs {b}");
