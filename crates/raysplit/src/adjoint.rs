@@ -361,7 +361,18 @@ fn ray_vjp<S: Voxel>(
         prefix += seg_l;
         let behind = l_total - prefix;
         let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
-        if piece.cell != basis_cell {
+        // Only φ₀ matters in the constant intervals; where σ ≡ 0 with a flat σ (both points'
+        // absorption 0), only φ₀ and φ₁ do (the corners' weights meet σ′ = 0 and J = 0).
+        let flat_dark = dark && iv.sigma_slope == 0.0;
+        let nb = if !interior {
+            1
+        } else if flat_dark {
+            2
+        } else {
+            NB
+        };
+        // The cell's cubics, once per cell where a segment needs them.
+        if nb == NB && piece.cell != basis_cell {
             basis_cell = piece.cell;
             for (i, b) in basis.iter_mut().enumerate() {
                 let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
@@ -380,13 +391,11 @@ fn ray_vjp<S: Voxel>(
                 t_cell = t_off + (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a];
             }
         }
-        let b: [[f64; 4]; 8] = std::array::from_fn(|i| shift3(&basis[i], s0));
+        let b: [[f64; 4]; 8] = if nb == NB { std::array::from_fn(|i| shift3(&basis[i], s0)) } else { [[0.0; 4]; 8] };
         let y = [q[0] - iv.d0, q[1], q[2], q[3]];
         let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
         let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
         let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
-        // Only φ₀ matters in the constant intervals.
-        let nb = if interior { NB } else { 1 };
         let phis = |u: f64| -> ([f64; NB], [f64; NB]) {
             let mut phi = [0.0; NB];
             let mut big = [0.0; NB];
@@ -395,6 +404,8 @@ fn ray_vjp<S: Voxel>(
             if nb > 1 {
                 phi[1] = eval3(&y, u);
                 big[1] = int3(&y, u);
+            }
+            if nb > 2 {
                 for i in 0..8 {
                     phi[2 + i] = eval3(&b[i], u);
                     big[2 + i] = int3(&b[i], u);
@@ -440,6 +451,9 @@ fn ray_vjp<S: Voxel>(
         for ch in 0..3 {
             acc.color[i0][ch] += wrgb[ch] * (gc[0] - inv_w * gc[1]);
             acc.color[i1][ch] += wrgb[ch] * inv_w * gc[1];
+        }
+        if nb < NB {
+            return;
         }
         let [cx, cy, cz] = piece.cell;
         for corner in 0..8 {

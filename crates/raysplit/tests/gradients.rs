@@ -371,8 +371,8 @@ fn cancel_and_progress() {
     assert_eq!(*last.lock().unwrap(), (2 * 13 * 11, 2 * 13 * 11));
 }
 
-/// Forward + backward against the forward alone (`cargo test -p raysplit --release --test
-/// gradients -- --ignored --nocapture timing`).
+/// Forward + backward against the forward alone (`cargo test -p raysplit --locked --test
+/// gradients -- --ignored --nocapture timing`; the test profile is optimised).
 #[test]
 #[ignore = "timing"]
 fn timing() {
@@ -385,21 +385,21 @@ fn timing() {
     let ctrl = RenderControl::default();
     let w = vec![[0.25; 4]; 256 * 256];
     render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-    let best = |f: &dyn Fn()| {
-        (0..3)
-            .map(|_| {
-                let t = std::time::Instant::now();
-                f();
-                t.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min)
+    let time = |f: &dyn Fn()| {
+        let t = std::time::Instant::now();
+        f();
+        t.elapsed().as_secs_f64()
     };
-    let fwd = best(&|| {
-        render(&vol, &tf, &cam, &o, &ctrl).unwrap();
-    });
-    let both = best(&|| {
-        render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap();
-    });
+    // Interleaved, the best of five each (the machine may be busy).
+    let (mut fwd, mut both) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..5 {
+        fwd = fwd.min(time(&|| {
+            render(&vol, &tf, &cam, &o, &ctrl).unwrap();
+        }));
+        both = both.min(time(&|| {
+            render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap();
+        }));
+    }
     println!(
         "Marschner–Lobb 64³, 256×256, split ε = 1e-3, {} threads: forward {:.1} ms, forward + backward {:.1} ms ({:.1}×)",
         rayon::current_num_threads(),
