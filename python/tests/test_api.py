@@ -90,7 +90,12 @@ def test_layouts_give_identical_images(peaks_tf):
 
 
 def test_simd_off_gives_the_same_image(peaks_tf):
-    # The vector front end (AVX-512, where present) is exact: off, the image is the same bits.
+    # The vector path (AVX-512, AVX2 or NEON, where present) is exact: off, the image is the
+    # same bits. `cpu_info` names the path taken; on x86-64 with AVX2 it is a vector one.
+    path = rs.cpu_info()
+    assert path in {"avx512", "avx2", "neon", "scalar"}
+    if pathlib.Path("/proc/cpuinfo").exists() and " avx2 " in pathlib.Path("/proc/cpuinfo").read_text():
+        assert path in {"avx512", "avx2"}
     vol = rs.marschner_lobb(32)
     cam = rs.Camera.orbit(vol, width=160, height=160)
     on = rs.render(vol, peaks_tf, cam)

@@ -31,11 +31,16 @@ enum Command {
     /// at rest, a transfer function editor over the histogram, Save PNG (exact, with its scene).
     View(ViewArgs),
     /// Print a volume file's shape, dtype, spacing, origin, orientation, value range, missing
-    /// (NaN) voxels and histogram.
+    /// (NaN) voxels and histogram; or, with --cpu, the vector path CPU renders take.
     Info {
         /// Volume file (.nrrd, .nhdr, .nii, .nii.gz, .hdr, .tif/.tiff, .dcm, .npy, .cvol, .dat,
         /// .json/.raw) or a folder holding a DICOM series.
-        file: PathBuf,
+        #[arg(required_unless_present = "cpu")]
+        file: Option<PathBuf>,
+        /// Print the vector path `split` renders take on this processor (avx512, avx2, neon or
+        /// scalar; --no-simd forces scalar).
+        #[arg(long)]
+        cpu: bool,
         /// The DICOM series to read from a folder holding several (SeriesInstanceUID or SeriesNumber).
         #[arg(long, value_name = "UID|NUMBER")]
         series: Option<String>,
@@ -101,7 +106,8 @@ pub struct MethodArgs {
     /// Do not skip empty macro-cells (exact either way; for measuring what skipping saves).
     #[arg(long)]
     no_skip_empty: bool,
-    /// Do not use the vector front end (AVX-512; exact either way: for measuring what it saves).
+    /// Do not use the vector path (AVX-512, AVX2 or NEON, whichever the processor has; exact
+    /// either way: for measuring what it saves).
     #[arg(long)]
     no_simd: bool,
 }
@@ -640,7 +646,11 @@ fn main() {
         // `bench --gpu` has its own module, which uses bench's scenes (one direction only).
         Command::Bench(a) if a.gpu && !a.report => bench_gpu::run(a.quick, a.ct.as_deref(), a.out.as_ref()),
         Command::Bench(a) => bench::run(a),
-        Command::Info { file, series } => info(file, series.as_deref()),
+        Command::Info { cpu: true, .. } => {
+            print_out(&format!("vector path: {}\n", raysplit::render::vector_path().name()))
+        }
+        Command::Info { file: Some(file), series, .. } => info(file, series.as_deref()),
+        Command::Info { file: None, .. } => Err(anyhow::anyhow!("info: name a volume file or folder, or --cpu")),
         Command::Convert { input, series, output, nan_value } => convert(input, series.as_deref(), output, *nan_value),
     };
     if let Err(e) = r {

@@ -197,6 +197,18 @@ fn root() -> PathBuf {
 }
 
 #[test]
+fn info_cpu_names_the_vector_path() {
+    let out = bin().args(["info", "--cpu"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let path = text.trim().strip_prefix("vector path: ").unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(path, raysplit::render::vector_path().name());
+    // Neither a file nor --cpu: an error naming the file it needs.
+    let out = bin().arg("info").output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("<FILE>"));
+}
+
+#[test]
 fn info_and_convert() {
     let fixture = root().join("tests/fixtures/ct-head-crop.nrrd");
     let out = bin().arg("info").arg(&fixture).output().unwrap();

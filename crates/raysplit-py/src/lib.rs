@@ -103,6 +103,13 @@ fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) 
     }
 }
 
+/// The vector path CPU `split` renders take on this processor: "avx512", "avx2", "neon" or
+/// "scalar" (``simd=False`` forces the scalar path).
+#[pyfunction]
+fn cpu_info() -> String {
+    raysplit::render::vector_path().name().to_string()
+}
+
 /// The GPU adapter ``backend="gpu"`` uses, e.g. "NVIDIA H100 (Vulkan)"; RuntimeError when there
 /// is none. The device is opened once per process.
 #[pyfunction]
@@ -123,6 +130,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::integrate_rays, m)?)?;
     m.add_function(wrap_pyfunction!(render::integrate_brick, m)?)?;
     m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
+    m.add_function(wrap_pyfunction!(cpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(render::to_srgb8, m)?)?;
     m.add_function(wrap_pyfunction!(render::save_image, m)?)?;
     m.add_function(wrap_pyfunction!(render::load_scene, m)?)?;

@@ -105,7 +105,7 @@ pub(crate) fn options(
 /// ``shading``: True (Phong, headlight) or a dict of ambient/diffuse/specular/shininess, for
 /// split, stepping and isosurfaces. ``skip_empty``: skip empty macro-cells and cells (exact:
 /// the image is bit-identical either way; off only to measure what it saves). ``simd``: walk
-/// eight rays per instruction where the processor has AVX-512 (split unshaded in f64; exact:
+/// eight rays per instruction where the processor has AVX-512, AVX2 or NEON (split unshaded in f64; exact:
 /// bit-identical either way; off only to measure what it saves).
 /// ``tolerance``: absolute error bound per channel (split adaptive: quadrature, split points and
 /// early termination share it; split Simpson: split points and early termination; stepping:
