@@ -40,6 +40,7 @@ nav:
       - Transfer functions: guide/transfer-functions.md
       - Cameras: guide/cameras.md
       - Methods and ε: guide/methods.md
+      - Gradients: guide/gradients.md
       - Command line: guide/cli.md
       - Scene format: scene-format.md
       - Viewer: viewer.md

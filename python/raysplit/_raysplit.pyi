@@ -233,6 +233,60 @@ def save_image(
 def load_scene(
     path: str | os.PathLike[str] | None = ..., *, size: tuple[int, int] | None = ..., series: str | None = ...
 ) -> tuple[Volume, TransferFunction, Camera, dict[str, Any]]: ...
+def render_vjp(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: Camera,
+    cotangent: npt.ArrayLike,
+    *,
+    method: str = ...,
+    tolerance: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    backend: str = ...,
+    shading: bool | dict[str, float] | None = ...,
+    skip_empty: bool = ...,
+) -> Gradients: ...
+def integrate_rays_vjp(
+    volume: Volume,
+    tf: TransferFunction,
+    origins: npt.ArrayLike,
+    directions: npt.ArrayLike,
+    cotangent: npt.ArrayLike,
+    *,
+    method: str = ...,
+    tolerance: float = ...,
+    quadrature: str | None = ...,
+    samples: int | None = ...,
+    precision: str = ...,
+    emission: str = ...,
+    threads: int | None = ...,
+    backend: str = ...,
+    shading: bool | dict[str, float] | None = ...,
+    skip_empty: bool = ...,
+) -> Gradients: ...
+
+class Gradients:
+    @property
+    def value(self) -> npt.NDArray[Any]: ...
+    @property
+    def volume(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def density(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def absorption(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def color(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def opacity_scale(self) -> float: ...
+    @property
+    def origins(self) -> npt.NDArray[np.float64] | None: ...
+    @property
+    def directions(self) -> npt.NDArray[np.float64] | None: ...
+
 def cpu_info() -> str:
     """The vector path CPU renders take: ``avx512``, ``avx2``, ``neon`` or ``scalar``."""
     ...

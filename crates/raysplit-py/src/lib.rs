@@ -17,6 +17,7 @@ use raysplit_io::IoError;
 
 mod buffer;
 mod camera;
+mod gradients;
 mod render;
 mod tf;
 mod viewer;
@@ -129,6 +130,9 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::render_certified, m)?)?;
     m.add_function(wrap_pyfunction!(render::integrate_rays, m)?)?;
     m.add_function(wrap_pyfunction!(render::integrate_brick, m)?)?;
+    m.add_function(wrap_pyfunction!(gradients::render_vjp, m)?)?;
+    m.add_function(wrap_pyfunction!(gradients::integrate_rays_vjp, m)?)?;
+    m.add_class::<gradients::PyGradients>()?;
     m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(cpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(render::to_srgb8, m)?)?;
