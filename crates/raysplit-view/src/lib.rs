@@ -313,25 +313,19 @@ impl Viewer {
                 return Err(err("render.certify composites over the background; turn transparent off to certify"));
             };
             let vol = self.volume_for(st.crop).map_err(err)?;
-            let c =
-                raysplit_io::certify::render_certified(&vol, &st.tf, &st.cam, opts, 8, bg, ctrl).map_err(render_err)?;
+            let c = raysplit_io::certify::render_certified(&vol, &st.tf, &st.cam, opts, 8, bg, ctrl).map_err(err)?;
             return raysplit_io::certify::encode_certified_png(&c, &chunks).map_err(err);
         }
         let rendered;
         let img = match img {
             Some(i) => i,
             None => {
-                rendered = self.render(st.crop, &st.tf, &st.cam, opts, ctrl).map_err(render_err)?;
+                rendered = self.render(st.crop, &st.tf, &st.cam, opts, ctrl).map_err(err)?;
                 &rendered
             }
         };
         raysplit_io::image::encode_png(img, false, st.background, &chunks, false).map_err(err)
     }
-}
-
-/// A render error as the client reads it (a cancelled render says why it was).
-fn render_err(e: impl std::fmt::Display) -> ViewError {
-    err(e)
 }
 
 pub(crate) fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
