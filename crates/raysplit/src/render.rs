@@ -282,9 +282,11 @@ pub fn vector_rays_traced() -> u64 {
 
 /// What the vector back end did so far, by this process (for tests: that each of its paths
 /// was taken): pieces integrated in lanes, pieces it passed to the scalar path (an extremum
-/// inside), segments thicker than ln 2/2, rays taken up again in a later round.
+/// inside), segments thicker than ln 2/2, rays taken up again in a later round, colour-ramp
+/// segments whose emission the lanes' first quadrature panel gave, and those the scalar
+/// quadrature refined.
 #[doc(hidden)]
-pub fn vector_back_end_counts() -> [u64; 4] {
+pub fn vector_back_end_counts() -> [u64; 6] {
     crate::vector::BACK_END.each_ref().map(|c| c.load(Ordering::Relaxed))
 }
 

@@ -1,5 +1,5 @@
-//! The vector back end (each ray's pieces integrated in a SIMD lane, for TFs whose colour is
-//! constant where they absorb) against the scalar path: every ray's f64 RGBA bit for bit, on every
+//! The vector back end (each ray's pieces integrated in a SIMD lane; colour ramps' quadrature
+//! too, by its first panel) against the scalar path: every ray's f64 RGBA bit for bit, on every
 //! lane path the processor runs (AVX-512, AVX2, NEON). One test in its own binary, so that the
 //! counts of what the back end did are this test's alone: on each lane path each of its paths
 //! (lanes, an extremum's piece passed to the scalar path, a thick segment's exponential) must have
@@ -139,22 +139,56 @@ fn rays_match() {
         eprintln!("no vector unit the lanes use here: both sides were the scalar path");
     }
 
-    // A TF whose colour varies where it absorbs keeps the scalar back end (after the vector
-    // front end), and its rays too are the scalar path's.
-    let vol = smooth_volume(&mut rng, 24);
-    let tf = TransferFunction::new(
-        vec![0.4, 0.5, 0.6],
-        vec![0.0, 5.0, 0.0],
-        vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    )
-    .unwrap();
-    let (o, d) = random_rays(&mut rng, &vol, 20_000);
-    let opts = RenderOptions::default();
-    let scalar = integrate_rays(&vol, &tf, &o, &d, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
-    let before = vector_back_end_counts();
-    let vector = integrate_rays(&vol, &tf, &o, &d, &opts, &ctrl).unwrap();
-    assert_eq!(vector_back_end_counts(), before, "a colour ramp went through the lanes");
-    for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
-        assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "colour ramp, ray {i}: {a:?} against {b:?}");
+    // TFs whose colour varies where they absorb: with the adaptive quadrature the lanes take
+    // each segment's first panel (and the scalar quadrature the panels it halves); with
+    // Simpson's rule the back end stays scalar. Rays bit for bit the scalar path's either way.
+    let ramps: Vec<(&str, TransferFunction)> = vec![
+        (
+            "colour ramp",
+            TransferFunction::new(
+                vec![0.4, 0.5, 0.6],
+                vec![0.0, 5.0, 0.0],
+                vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            )
+            .unwrap(),
+        ),
+        ("steep ramps, opaque", ramp_tf(&mut rng, 9, 300.0)),
+        ("thin ramps", ramp_tf(&mut rng, 6, 0.5)),
+    ];
+    for (what, tf) in &ramps {
+        let vol = smooth_volume(&mut rng, 24);
+        let (o, d) = random_rays(&mut rng, &vol, 20_000);
+        for (quadrature, tolerance) in [(None, 1e-3), (None, 1e-7), (Some(raysplit::Quadrature::Simpson(10)), 1e-3)] {
+            let mut opts = RenderOptions { tolerance, ..RenderOptions::default() };
+            if let Some(q) = quadrature {
+                opts.quadrature = q;
+            }
+            let scalar =
+                integrate_rays(&vol, tf, &o, &d, &RenderOptions { simd: false, ..opts.clone() }, &ctrl).unwrap();
+            let before = vector_back_end_counts();
+            let vector = integrate_rays(&vol, tf, &o, &d, &opts, &ctrl).unwrap();
+            let after = vector_back_end_counts();
+            let did: Vec<u64> = (0..6).map(|i| after[i] - before[i]).collect();
+            eprintln!("{what}, {quadrature:?}, ε {tolerance}: back end {did:?}");
+            if quadrature.is_some() || !vector_front_end() {
+                assert_eq!(did, [0; 6], "{what}: Simpson's rule went through the lanes");
+            } else {
+                assert!(did[4] > 100, "{what}: only {} ramp segments by the lanes' panel", did[4]);
+                assert!(did[5] > 10, "{what}: only {} ramp segments refined in scalar", did[5]);
+            }
+            for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
+                assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "{what}, ray {i}: {a:?} against {b:?}");
+            }
+        }
     }
+}
+
+/// A random TF with a random colour at each point (ramps wherever it absorbs).
+fn ramp_tf(rng: &mut Rng, k: usize, sigma_max: f64) -> TransferFunction {
+    let mut d: Vec<f64> = (0..k).map(|_| rng.uniform(0.2, 0.8)).collect();
+    d.sort_by(f64::total_cmp);
+    d.dedup();
+    let a = d.iter().map(|_| if rng.uniform(0.0, 1.0) < 0.2 { 0.0 } else { rng.uniform(0.0, sigma_max) }).collect();
+    let c = d.iter().map(|_| [rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0)]).collect();
+    TransferFunction::new(d, a, c).unwrap()
 }

@@ -296,7 +296,7 @@ pub(crate) fn split_pieces<T: Real>(
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SplitRay<'a, T> {
     /// Per unit length of the ray, share of the quadrature budget (DESIGN §6.7).
-    tol_per_len: T,
+    pub(crate) tol_per_len: T,
     pub(crate) acc: Composite<T>,
     pub(crate) budget: RootBudget<'a, T>,
     /// Terminated early: later pieces change nothing.

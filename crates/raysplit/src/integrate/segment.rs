@@ -85,12 +85,7 @@ pub fn segment<T: Real>(
             let (start, end) = by_parts_ends(q, &sigma, alpha, len);
             let j = match p.quadrature {
                 Quadrature::Simpson(n) => simpson_ends(&|u| [g(u).0], len, n, [start.0], [end.0])[0],
-                Quadrature::Adaptive => {
-                    // g = v′·(α(τ) − α(P)), the difference rounded to a few ulp of α and of P
-                    // (more where P's terms cancel: then the stop comes later, never early).
-                    let scale = T::c(8.0) * (q[1].abs() + deriv3(q, len).abs()) * (alpha + tau);
-                    adaptive_hermite(&g, len, start, end, tol / slope_max, T::c(16.0) * T::EPS * scale, p.max_depth)
-                }
+                Quadrature::Adaptive => by_parts_adaptive(q, &sigma, alpha, tau, len, start, end, tol / slope_max, p.max_depth),
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
         }
@@ -113,6 +108,30 @@ pub fn segment<T: Real>(
         }
     };
     SegmentResult { e, tau, alpha }
+}
+
+/// The by-parts integral `J` of a segment ([`segment`]) by adaptive quadrature to `tol`
+/// (absolute, on `J`), its integrand's end values and derivatives `start`, `end` given
+/// ([`by_parts_ends`]). Shared by the scalar path and the vector back end, which takes a
+/// segment here when its lanes' first panel is not accepted.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn by_parts_adaptive<T: Real>(
+    q: &[T; 4],
+    sigma: &SegmentSigma<T>,
+    alpha: T,
+    tau: T,
+    len: T,
+    start: (T, T),
+    end: (T, T),
+    tol: T,
+    max_depth: u32,
+) -> T {
+    let g = move |u: T| by_parts_integrand(q, sigma, alpha, u);
+    // g = v′·(α(τ) − α(P)), the difference rounded to a few ulp of α and of P (more where P's
+    // terms cancel: then the stop comes later, never early).
+    let scale = T::c(8.0) * (q[1].abs() + deriv3(q, len).abs()) * (alpha + tau);
+    adaptive_hermite(&g, len, start, end, tol, T::c(16.0) * T::EPS * scale, max_depth)
 }
 
 /// The by-parts emission's integrand `g(u) = v′(u)·(e^{−P(u)} − e^{−τ})` and its derivative

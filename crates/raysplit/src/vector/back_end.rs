@@ -4,7 +4,7 @@
 
 use super::lanes::{op, Lanes};
 use super::{Pieces, TfLanes, VectorSplit};
-use crate::integrate::SplitRay;
+use crate::integrate::{by_parts_adaptive, SegmentSigma, SplitRay};
 
 /// Lane masks over `N` registers: bit `8·b + l` is lane `l` of register `b`.
 type M = u32;
@@ -82,6 +82,14 @@ impl<S: Lanes, const N: usize> F<S, N> {
         let mut r = self;
         for b in 0..N {
             r.0[b] = S::abs(self.0[b]);
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn neg(self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::neg(self.0[b]);
         }
         r
     }
@@ -305,6 +313,8 @@ struct LaneAcc {
     a: [f64; MAX_LANES],
     trans: [f64; MAX_LANES],
     n: [f64; MAX_LANES],
+    /// The ray's quadrature budget per unit length (`SplitRay::tol_per_len`).
+    tol: [f64; MAX_LANES],
 }
 
 /// The most lanes the back end takes (`M` holds their bits).
@@ -313,8 +323,7 @@ const MAX_LANES: usize = 16;
 /// The split's back end for `8·N` rays at a time (`N` ≤ 2 registers per value, their
 /// lanes iterating together so that one set's arithmetic fills the other's waits), each
 /// lane integrating its ray's pieces in ray order: `SplitRay::feed` operation for operation
-/// (split points, segments, compositing, early termination), for a TF whose colour is
-/// constant on every interval that absorbs (so no segment needs quadrature). A piece with
+/// (split points, segments and their quadrature, compositing, early termination). A piece with
 /// an extremum inside (or not clearly without one) goes to the scalar `feed`, with its
 /// lane's state. `groups` lists each ray (index into `integ`) with its pieces,
 /// `order[start..end]` indices into `pieces`.
@@ -350,7 +359,12 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
     let one = F::<S, N>::splat(1.0);
     let (two, three, six) = (F::<S, N>::splat(2.0), F::<S, N>::splat(3.0), F::<S, N>::splat(6.0));
     let ert = F::<S, N>::splat(v.params.ert);
-    let mut counts = [0u64; 3];
+    let mut counts = [0u64; 6];
+    let max_depth = v.params.max_depth;
+    let refines = max_depth.min(62) > 0;
+    let (half, quarter, third) = (F::<S, N>::splat(0.5), F::<S, N>::splat(0.25), F::<S, N>::splat(1.0 / 3.0));
+    let (four, sixth, twelfth, fifth) =
+        (F::<S, N>::splat(4.0), F::<S, N>::splat(1.0 / 6.0), F::<S, N>::splat(1.0 / 12.0), F::<S, N>::splat(0.2));
     let mut st = LaneAcc::default();
     let mut ray = [0usize; MAX_LANES];
     let (mut pos, mut end) = ([0i64; MAX_LANES], [0i64; MAX_LANES]);
@@ -372,6 +386,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
             st.a[l] = acc.a;
             st.trans[l] = acc.trans;
             st.n[l] = integ[r].budget.n;
+            st.tol[l] = integ[r].tol_per_len;
             live |= 1 << l;
         }};
     }
@@ -462,6 +477,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let mut acc_a = F::<S, N>::load(&st.a);
         let mut trans = F::<S, N>::load(&st.trans);
         let mut n = F::<S, N>::load(&st.n);
+        let tol_per_len = F::<S, N>::load(&st.tol);
         let bt = trans;
         let mut done: M = 0;
         // `split_cell`: the interval at the start, from the first non-zero derivative.
@@ -520,10 +536,76 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
                     for b in 0..N {
                         alpha.0[b] = opacity::<S>(tau.0[b], part(seg, b), &mut counts[2]);
                     }
+                    // A colour ramp: `E = c(0)·α + c′_v·J` with J by parts (`integrate::segment`),
+                    // its adaptive quadrature's first panel here, a panel it would halve passed
+                    // to that quadrature in scalar (the same operations either way).
+                    let smx = perm(&tl.slope_max, k);
+                    let ramp = seg & smx.cmp::<{ op::NEQ }>(zero);
+                    let mut j = zero;
+                    if ramp != 0 {
+                        let tol = tol_per_len.mul(l).div(trans).div(smx);
+                        let start = (q1.mul(alpha), two.mul(q2).mul(alpha).sub(q1.mul(sg0)));
+                        let sig_l = sg3.mul(l).add(sg2).mul(l).add(sg1).mul(l).add(sg0);
+                        let dv_l = three.mul(q3).mul(l).add(two.mul(q2)).mul(l).add(q1);
+                        let end1 = dv_l.neg().mul(sig_l).mul(one.sub(alpha));
+                        // `hermite_refine` on [0, l]: one sample, the middle.
+                        let mid = half.mul(l);
+                        let pm = sg3.mul(quarter).mul(mid).add(sg2.mul(third));
+                        let pm = pm.mul(mid).add(sg1.mul(half));
+                        let pm = pm.mul(mid).add(sg0).mul(mid);
+                        let mut am = zero;
+                        for b in 0..N {
+                            am.0[b] = opacity::<S>(pm.0[b], part(ramp, b), &mut counts[2]);
+                        }
+                        let dvm = three.mul(q3).mul(mid).add(two.mul(q2)).mul(mid).add(q1);
+                        let fm = dvm.mul(alpha.sub(am));
+                        let simpson = l.mul(sixth).mul(start.0.add(four.mul(fm)).add(zero));
+                        let ends = l.mul(l).mul(twelfth).mul(start.1.sub(end1));
+                        let corrected = l.mul(half).mul(start.0.add(zero)).add(ends);
+                        let diff = corrected.sub(simpson);
+                        j = simpson.add(diff.mul(fifth));
+                        let halve = if refines { ramp & !diff.abs().cmp::<{ op::LE }>(tol) } else { 0 };
+                        counts[4] += u64::from((ramp & !halve).count_ones());
+                        if halve != 0 {
+                            counts[5] += u64::from(halve.count_ones());
+                            let mut f = [[0f64; MAX_LANES]; 14];
+                            for (x, out) in [q0, q1, q2, q3, sg0, sg1, sg2, sg3, alpha, tau, l, start.0, start.1, end1]
+                                .iter()
+                                .zip(f.iter_mut())
+                            {
+                                x.store(out);
+                            }
+                            let mut tv = [0f64; MAX_LANES];
+                            tol.store(&mut tv);
+                            let mut jv = [0f64; MAX_LANES];
+                            j.store(&mut jv);
+                            let mut h = halve;
+                            while h != 0 {
+                                let ln = h.trailing_zeros() as usize;
+                                h &= h - 1;
+                                let q = [f[0][ln], f[1][ln], f[2][ln], f[3][ln]];
+                                let sigma = SegmentSigma { sg: [f[4][ln], f[5][ln], f[6][ln], f[7][ln]] };
+                                jv[ln] = by_parts_adaptive(
+                                    &q,
+                                    &sigma,
+                                    f[8][ln],
+                                    f[9][ln],
+                                    f[10][ln],
+                                    (f[11][ln], f[12][ln]),
+                                    (0.0, f[13][ln]),
+                                    tv[ln],
+                                    max_depth,
+                                );
+                            }
+                            j = F::load(&jv);
+                        }
+                    }
                     let w = trans.mul(alpha);
                     for ch in 0..3 {
-                        let c0 = perm(&tl.col[ch], k).add(perm(&tl.slope[ch], k).mul(x0));
+                        let sc = perm(&tl.slope[ch], k);
+                        let c0 = perm(&tl.col[ch], k).add(sc.mul(x0));
                         let e = c0.mul(alpha);
+                        let e = e.select(ramp, e.add(sc.mul(j)));
                         rgb[ch] = rgb[ch].select(seg, rgb[ch].add(trans.mul(e)));
                     }
                     acc_a = acc_a.select(seg, acc_a.add(w));

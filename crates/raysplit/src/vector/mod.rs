@@ -1,7 +1,6 @@
 //! The split for eight rays per instruction (AVX-512, AVX2 or NEON): the front end (the tile's rays
 //! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
-//! cubic and range test) for a tile of rays at once, and, for TFs whose colour is constant
-//! where they absorb, the back end too.
+//! cubic and range test) for a tile of rays at once, and the back end too.
 //!
 //! One ray's scalar walk is bound by its instructions and their branches
 //! (docs/performance/history.md), so this one runs eight walks in eight lanes: every step
@@ -20,11 +19,13 @@
 //! and integrates each lane's pieces in order as `SplitRay::feed` does, operation for
 //! operation: the split points by Newton's safeguarded iteration under the root budget (each
 //! lane iterating until its own stop), the segments' optical depth and opacity
-//! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` (the colour is constant on
-//! the interval, so no quadrature), compositing and early termination. A piece with an
-//! extremum inside goes to the scalar `feed` (its lane's state passed over and back). A TF
-//! with colour ramps where it absorbs, or more than `MAX_POINTS` points, keeps the scalar back
-//! end. Rays are bit-identical to the scalar path (test binary `vector_back_end`).
+//! (`real::thick_opacity` above ln 2/2, no libm), emission `c·α` where the colour is constant
+//! on the interval, and on a colour ramp the by-parts integral's adaptive quadrature: its first
+//! panel in lanes (nearly every segment's only one), a panel it would halve passed to the
+//! scalar quadrature with its lane's numbers; compositing and early termination. A piece with
+//! an extremum inside goes to the scalar `feed` (its lane's state passed over and back). A TF
+//! with more than `MAX_POINTS` points, or colour ramps under Simpson's rule, keeps the scalar
+//! back end. Rays are bit-identical to the scalar path (test binary `vector_back_end`).
 //!
 //! The walk goes in rounds: a ray stops once `ROUND` of its cells were queued, its pieces are
 //! integrated, and only rays that have not terminated early walk on in the next round. Unlike
@@ -63,9 +64,10 @@ use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
 /// Pieces the back end's lanes integrated, pieces they passed to the scalar `feed` (an
-/// extremum inside), segments thicker than ln 2/2, and rays the lanes took up again in a later
-/// round (`render::vector_back_end_counts`).
-pub(crate) static BACK_END: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
+/// extremum inside), segments thicker than ln 2/2, rays the lanes took up again in a later
+/// round, segments of colour ramps whose emission the lanes' first quadrature panel gave, and
+/// those whose panel was refined by the scalar quadrature (`render::vector_back_end_counts`).
+pub(crate) static BACK_END: [AtomicU64; 6] = [const { AtomicU64::new(0) }; 6];
 
 /// The path an unshaded f64 `split` render takes on the CPU: eight rays per instruction on
 /// AVX-512 F+DQ, AVX2 or NEON (chosen at run time, the best the processor has), else one ray
@@ -379,6 +381,8 @@ struct TfLanes {
     smax: [f64; 16],
     col: [[f64; 16]; 3],
     slope: [[f64; 16]; 3],
+    /// The largest colour slope's magnitude (as `integrate::segment` takes it).
+    slope_max: [f64; 16],
     inv_cost: [f64; 16],
     rho_max: [f64; 16],
 }
@@ -398,6 +402,8 @@ impl TfLanes {
                 t.col[c][j] = iv.color0[c];
                 t.slope[c][j] = iv.color_slope[c];
             }
+            let sc = iv.color_slope;
+            t.slope_max[j] = sc[0].abs().max(sc[1].abs()).max(sc[2].abs());
         }
         let n = tf.root_inv_cost.len().min(16);
         t.inv_cost[..n].copy_from_slice(&tf.root_inv_cost[..n]);
@@ -427,15 +433,17 @@ pub(crate) struct VectorSplit<'a> {
     path: Path,
 }
 
-/// Whether the back end runs in lanes (`back_end`): emission by parts, and a TF whose
-/// colour is constant on every interval that absorbs (no segment needs quadrature), with few
-/// points (the lanes count them one by one, its tables fit two registers each), and no steps.
+/// Whether the back end runs in lanes (`back_end`): emission by parts, either a TF whose
+/// colour is constant on every interval that absorbs (no segment needs quadrature) or the
+/// adaptive quadrature (whose first panel the lanes take), with few points (the lanes count
+/// them one by one, its tables fit two registers each), and no steps.
 fn lanes_back_end(tf: &TfTable<f64>, params: &RayParams<f64>) -> bool {
     params.emission == crate::integrate::Emission::ByParts
         && tf.d.len() <= MAX_POINTS
         && tf.root_inv_cost.len() == tf.d.len()
         && tf.root_rho_max.len() == tf.d.len()
-        && tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3])
+        && (params.quadrature == crate::integrate::Quadrature::Adaptive
+            || tf.intervals.iter().all(|iv| iv.sigma_max == 0.0 || iv.color_slope == [0.0; 3]))
         // A step's two crossings share one root (`for_each_crossing`); the lanes find each.
         && tf.d.windows(2).all(|w| w[0] < w[1])
 }

@@ -1,0 +1,185 @@
+#!/usr/bin/env python3
+"""Split against VTK's fixed-point CPU mapper on real scans, side by side in one run: the four
+scenes of the speed target (CT head with the bench TF, Colin27 MRI, Marschner–Lobb narrow
+peaks, CT head with the automatic TF of ``raysplit view ct-head.nrrd``), each rendered by
+split ε = 1e-3 with the vector path, split with ``simd=False`` and VTK at one voxel, interleaved;
+the median of RUNS is reported with each image's error against ``reference``. A timing harness,
+not a test; needs the ``vtk`` package and the scans in ``../shared/data`` (or RAYSPLIT_DATA).
+
+    python bench/real-data-speed.py [--runs N] [--json OUT.json] > docs/bench/real-data-speed.md
+
+Also times the CT head at 1920×1080 (split only) and, with ``--sizes``, time against image size
+and volume size (Marschner–Lobb 128³ → 512³) for split and VTK, with a plot.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from harness import peaks_tf, vtk_available, vtk_render  # noqa: E402
+
+import raysplit as rs  # noqa: E402
+from raysplit import metrics  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def data_dir() -> pathlib.Path:
+    env = os.environ.get("RAYSPLIT_DATA")
+    return pathlib.Path(env) if env else ROOT.parent / "shared" / "data"
+
+
+def scenes():
+    d = data_dir()
+    out = []
+    ct = d / "ct-head.nrrd"
+    if ct.exists():
+        v, tf, cam, _ = rs.load_scene(ROOT / "bench/scenes/ct_head.json", size=(960, 540))
+        out.append(("CT head (bench/scenes/ct_head.json), 960×540", v, tf, cam))
+    mri = ROOT / "bench/scenes/mri_colin27.json"
+    if (d / "mri-colin27-1mm.nii.gz").exists():
+        v, tf, cam, _ = rs.load_scene(mri, size=(960, 540))
+        out.append(("Colin27 MRI (bench/scenes/mri_colin27.json), 960×540", v, tf, cam))
+    v = rs.marschner_lobb(128)
+    cam = rs.Camera.orbit(v, yaw=30, pitch=25, width=512, height=512)
+    out.append(("Marschner–Lobb 128³ → 512², peaks 0.002", v, peaks_tf(0.002), cam))
+    if ct.exists():
+        v, tf, cam, _ = rs.load_scene(ct, size=(512, 512))
+        out.append(("CT head as a file (automatic TF, colour ramp), 512²", v, tf, cam))
+    return out
+
+
+def timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def row(name, vol, tf, cam, runs, use_vtk):
+    ref = rs.render(vol, tf, cam, method="reference")
+    rs.render(vol, tf, cam)  # builds the volume's macro grid and cell mask, as a viewer would
+    split, plain, vtk = [], [], []
+    img = pimg = vimg = None
+    for _ in range(runs):
+        img, s = timed(lambda: rs.render(vol, tf, cam, tolerance=1e-3))
+        split.append(s)
+        pimg, s = timed(lambda: rs.render(vol, tf, cam, tolerance=1e-3, simd=False))
+        plain.append(s)
+        if use_vtk:
+            vimg, s = vtk_render(vol, tf, cam, "fixed_point", min(vol.spacing))
+            vtk.append(s)
+    r = {
+        "scene": name,
+        "split_s": statistics.median(split),
+        "split_no_simd_s": statistics.median(plain),
+        "split_max_error": metrics.max_abs(img, ref),
+        "split_mse": metrics.mse(img, ref),
+        "no_simd_identical": bool((img == pimg).all()),
+        "all_runs": {"split": split, "no_simd": plain, "vtk": vtk},
+    }
+    if use_vtk:
+        rgb = ref[..., :3]
+        r.update(
+            vtk_s=statistics.median(vtk),
+            vtk_max_error=metrics.max_abs(vimg, rgb),
+            vtk_mse=metrics.mse(vimg, rgb),
+        )
+    return r
+
+
+def size_rows(runs, use_vtk):
+    tf = peaks_tf(0.002)
+    rows = []
+    v = rs.marschner_lobb(128)
+    for px in (256, 512, 1024):
+        cam = rs.Camera.orbit(v, yaw=30, pitch=25, width=px, height=px)
+        rs.render(v, tf, cam)
+        s = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(runs))
+        t = statistics.median(vtk_render(v, tf, cam, "fixed_point", v.spacing[0])[1] for _ in range(runs)) if use_vtk else None
+        rows.append({"axis": "image", "n": 128, "pixels": px, "split_s": s, "vtk_s": t})
+    for n in (128, 256, 512):
+        v = rs.marschner_lobb(n)
+        cam = rs.Camera.orbit(v, yaw=30, pitch=25, width=512, height=512)
+        rs.render(v, tf, cam)
+        s = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(runs))
+        t = statistics.median(vtk_render(v, tf, cam, "fixed_point", v.spacing[0])[1] for _ in range(runs)) if use_vtk else None
+        rows.append({"axis": "volume", "n": n, "pixels": 512, "split_s": s, "vtk_s": t})
+        del v
+    return rows
+
+
+def plot(rows, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for ax, axis, key, label in ((axes[0], "image", "pixels", "image side (pixels), ML 128³"), (axes[1], "volume", "n", "volume side (voxels), 512² image")):
+        rs_ = [r for r in rows if r["axis"] == axis]
+        xs = [r[key] for r in rs_]
+        ax.loglog(xs, [r["split_s"] for r in rs_], "o-", label="split ε=1e-3")
+        if rs_ and rs_[0]["vtk_s"] is not None:
+            ax.loglog(xs, [r["vtk_s"] for r in rs_], "s--", label="VTK fixed-point, 1 voxel")
+        ax.set_xlabel(label)
+        ax.set_ylabel("seconds")
+        ax.set_xticks(xs, [str(x) for x in xs])
+        ax.legend()
+    fig.suptitle("Marschner–Lobb, peaks 0.002: time against image and volume size")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--json", type=pathlib.Path)
+    ap.add_argument("--sizes", type=pathlib.Path, help="also time sizes and save the plot here (PNG)")
+    ap.add_argument("--no-vtk", action="store_true")
+    a = ap.parse_args(argv)
+    if a.runs < 1:
+        sys.exit("--runs must be at least 1")
+    use_vtk = not a.no_vtk and vtk_available()
+    rows = [row(*s, a.runs, use_vtk) for s in scenes()]
+    report = {"vector_path": rs.cpu_info(), "runs": a.runs, "rows": rows}
+    ct = data_dir() / "ct-head.nrrd"
+    if ct.exists():
+        v, tf, cam, _ = rs.load_scene(ROOT / "bench/scenes/ct_head.json", size=(1920, 1080))
+        rs.render(v, tf, cam)
+        report["ct_1080p_s"] = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(a.runs))
+    if a.sizes:
+        report["sizes"] = size_rows(a.runs, use_vtk)
+        plot(report["sizes"], a.sizes)
+    if a.json:
+        a.json.write_text(json.dumps(report, indent=1))
+    print(f"Vector path: `{report['vector_path']}`; median of {a.runs} interleaved runs.\n")
+    print("| scene | split ε=1e-3 | split, simd off | VTK fixed-point 1 voxel | VTK / split | VTK / split (simd off) | split max error | VTK max error |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        v = r.get("vtk_s")
+        ratio = f"{v / r['split_s']:.2f}×" if v else "—"
+        ratio2 = f"{v / r['split_no_simd_s']:.2f}×" if v else "—"
+        print(
+            f"| {r['scene']} | {r['split_s']:.3f} s | {r['split_no_simd_s']:.3f} s | "
+            + (f"{v:.3f} s" if v else "—")
+            + f" | {ratio} | {ratio2} | {r['split_max_error']:.1e} | "
+            + (f"{r['vtk_max_error']:.2f}" if v else "—")
+            + " |"
+        )
+    if "ct_1080p_s" in report:
+        print(f"\nCT head 1920×1080, split ε=1e-3: {report['ct_1080p_s']:.3f} s")
+    if "sizes" in report:
+        print("\n| axis | volume | image | split | VTK |\n|---|---|---|---|---|")
+        for r in report["sizes"]:
+            t = f"{r['vtk_s']:.3f} s" if r["vtk_s"] else "—"
+            print(f"| {r['axis']} | {r['n']}³ | {r['pixels']}² | {r['split_s']:.3f} s | {t} |")
+
+
+if __name__ == "__main__":
+    main()
