@@ -146,8 +146,13 @@ def main():
     ct_path = (ROOT / "bench" / "scenes" / ct["volume"]["path"]).resolve()
     if ct_path.exists():
         ct["volume"]["path"] = str(ct_path)
-        ct["camera"]["width"], ct["camera"]["height"] = 1024, 768
-        rows.append(measure(binary, "CT head", ct))
+        for w, h in ((512, 512), (1024, 768)):
+            ct["camera"]["width"], ct["camera"]["height"] = w, h
+            rows.append(measure(binary, "CT head (bench/scenes/ct_head.json)", ct))
+        # What `raysplit view ct-head.nrrd` opens: the automatic TF and the fitted camera.
+        auto = {"volume": {"type": "file", "path": str(ct_path)}, "transfer_function": {"type": "auto"}}
+        auto["camera"] = {"type": "orbit", "width": 512, "height": 512}
+        rows.append(measure(binary, "CT head as a file (automatic TF)", auto))
     print("| scene | exact size | input → first preview | previews/s while dragging | last input → exact |")
     print("|---|---|---|---|---|")
     for r in rows:

@@ -1,7 +1,7 @@
 //! Renders a scene several times in one process (the volume's acceleration structures built by
 //! the first render, as in a viewer) and prints each render's seconds: a profiling driver.
 //!
-//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [scalar]
+//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [vector|scalar|both]
 
 use raysplit::{render, RenderControl};
 use raysplit_io::scene::Scene;
@@ -9,7 +9,7 @@ use std::path::Path;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).ok_or("usage: repeat_render SCENE [WxH] [N] [scalar]")?;
+    let path = args.get(1).ok_or("usage: repeat_render SCENE [WxH] [N] [vector|scalar|both]")?;
     let size = match args.get(2) {
         Some(s) => {
             let (w, h) = s.split_once('x').ok_or("size is WxH")?;
@@ -22,15 +22,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let vol = scene.volume()?;
     let tf = scene.transfer_function_for(&vol)?;
     let cam = scene.camera(&vol, size)?;
-    let mut opts = scene.options()?;
-    opts.simd = args.get(4).map(String::as_str) != Some("scalar");
+    let opts = scene.options()?;
+    // `both`: the vector and the scalar path alternating, each one's fastest render and median.
+    let modes: Vec<bool> = match args.get(4).map(String::as_str) {
+        Some("scalar") => vec![false],
+        Some("both") => vec![true, false],
+        _ => vec![true],
+    };
     let ctrl = RenderControl::default();
+    let mut times = vec![Vec::new(); modes.len()];
     for i in 0..=n {
-        let t0 = std::time::Instant::now();
-        render(&vol, &tf, &cam, &opts, &ctrl)?;
-        let s = t0.elapsed().as_secs_f64();
-        if i > 0 {
-            println!("{s:.4}");
+        for (m, &simd) in modes.iter().enumerate() {
+            let o = raysplit::RenderOptions { simd, ..opts.clone() };
+            let t0 = std::time::Instant::now();
+            render(&vol, &tf, &cam, &o, &ctrl)?;
+            if i > 0 {
+                times[m].push(t0.elapsed().as_secs_f64());
+            }
+        }
+    }
+    for (t, simd) in times.iter_mut().zip(&modes) {
+        t.sort_by(f64::total_cmp);
+        let path = if *simd { "vector" } else { "scalar" };
+        if let (Some(min), Some(med)) = (t.first(), t.get(t.len() / 2)) {
+            println!("{path}: fastest {min:.4} s, median {med:.4} s");
         }
     }
     Ok(())

@@ -103,7 +103,7 @@ impl PyTf {
 
     /// The automatic TF of ``volume`` (what ``raysplit render VOLUME-FILE`` shows): a
     /// ``colormap`` ramp (a built-in name) between robust percentiles of its histogram, the
-    /// dominant background bin left out, absorption rising with value to 16 / (box diagonal).
+    /// dominant background peak (a CT's air) left out, absorption rising with value to 16 / (box diagonal).
     ///
     /// >>> import raysplit as rs
     /// >>> tf = rs.TransferFunction.auto(rs.marschner_lobb(16))

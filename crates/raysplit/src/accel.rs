@@ -79,17 +79,17 @@ pub const LEAP: usize = 7;
 
 /// Per-cell emptiness as bit sets, one padded row of 64-bit words per (y, z) cell row: bit set
 /// when σ = 0 on the cell's corner range, computed with the same arithmetic as the per-cell test
-/// of the integrators, so consulting it instead skips the same cells. Beside each row lie the
-/// same cells' "far" bits: set when every cell within [`LEAP`] cells on each axis is empty too
+/// of the integrators, so consulting it instead skips the same cells. Beside each cell's bit
+/// lies its "far" bit: set when every cell within [`LEAP`] cells on each axis is empty too
 /// (cells outside the volume count as empty: a ray leaves the box before reaching them), so a
 /// ray there can leap out of that cube. A walk learns both from one running bit index.
 #[derive(Debug, Clone)]
 pub struct CellMask {
-    /// Words per row of cells along x (of each of the two bit sets).
+    /// Words per row of 64 cells along x (a row holds twice as many: two bits per cell).
     pub words_per_row: usize,
     /// Cells along y.
     pub ny: usize,
-    /// Per row: `words_per_row` words of cell bits, then as many of far bits.
+    /// Per row: `2·words_per_row` words, cell `i`'s bit at `2i`, its far bit at `2i + 1`.
     pub bits: Vec<u64>,
 }
 
@@ -192,17 +192,23 @@ impl CellMask {
                 });
             }
         }
+        // Interleaved: cell i's bit at 2i, its far bit at 2i + 1 (one load, or one gather of a
+        // lane walk, reads both).
         let mut bits = vec![0u64; 2 * wpr * n_rows];
         bits.par_chunks_mut(2 * wpr).enumerate().for_each(|(row, words)| {
-            words[..wpr].copy_from_slice(&cells[wpr * row..wpr * (row + 1)]);
-            words[wpr..].copy_from_slice(&far[wpr * row..wpr * (row + 1)]);
+            for w in 0..wpr {
+                let (c, f) = (cells[wpr * row + w], far[wpr * row + w]);
+                words[2 * w] = spread(c as u32) | spread(f as u32) << 1;
+                words[2 * w + 1] = spread((c >> 32) as u32) | spread((f >> 32) as u32) << 1;
+            }
         });
         CellMask { words_per_row: wpr, ny: cy, bits }
     }
 
-    /// Bit positions per cell step along x, y, z: bit `Σ cell[a]·strides[a]` is the cell's.
+    /// Bit positions per cell step along x, y, z: bit `Σ cell[a]·strides[a]` is the cell's,
+    /// the next bit its far bit.
     pub fn strides(&self) -> [usize; 3] {
-        [1, 128 * self.words_per_row, 128 * self.words_per_row * self.ny]
+        [2, 128 * self.words_per_row, 128 * self.words_per_row * self.ny]
     }
     /// Whether the cell at bit position `pos` (see [`CellMask::strides`]) is empty.
     #[inline(always)]
@@ -212,7 +218,7 @@ impl CellMask {
     /// Whether every cell within [`LEAP`] cells of the one at bit position `pos` is empty.
     #[inline(always)]
     pub fn far_bit(&self, pos: usize) -> bool {
-        (self.bits[pos / 64 + self.words_per_row] >> (pos % 64)) & 1 == 1
+        (self.bits[pos / 64] >> (pos % 64 + 1)) & 1 == 1
     }
     /// Whether `cell` is empty.
     #[inline(always)]
@@ -230,6 +236,16 @@ impl CellMask {
         let [s0, s1, s2] = self.strides();
         cell[0] * s0 + cell[1] * s1 + cell[2] * s2
     }
+}
+
+/// `x`'s bit i at bit 2i (the others clear).
+fn spread(x: u32) -> u64 {
+    let mut v = u64::from(x);
+    v = (v | v << 16) & 0x0000_ffff_0000_ffff;
+    v = (v | v << 8) & 0x00ff_00ff_00ff_00ff;
+    v = (v | v << 4) & 0x0f0f_0f0f_0f0f_0f0f;
+    v = (v | v << 2) & 0x3333_3333_3333_3333;
+    (v | v << 1) & 0x5555_5555_5555_5555
 }
 
 /// Sets the bit of every cell with a NaN corner (missing data: transparent) in `cells`, rows of

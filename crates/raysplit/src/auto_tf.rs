@@ -15,8 +15,11 @@ impl TransferFunction {
     /// A transfer function for `vol` from its histogram, by a fixed rule:
     ///
     /// 1. The histogram of the values (1024 equal bins over the value range, NaN ignored).
-    /// 2. The background: the most populated bin, when it holds at least 20 % of the voxels
-    ///    (air in a CT, the zero outside an MRI's head), is left out of what follows.
+    /// 2. The background: the most populated bin and the bins around it holding at least 1 %
+    ///    of its count, when together they hold at least 20 % of the voxels, start in the
+    ///    bottom twentieth of the range and span at most an eighth of it (or are that one
+    ///    bin) — air in a CT, spread by noise, the zero outside an MRI's head — is left out
+    ///    of what follows.
     /// 3. The ramp spans the 1st to the 99.9th percentile `[lo, hi]` of the remaining voxels,
     ///    and starts above the background bin when that lies below them.
     /// 4. Absorption rises with value as `σ(v) = σ_max·w²`, `w = (v − lo)/(hi − lo)` (so dense
@@ -78,15 +81,29 @@ fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
     let width = (vmax - vmin) / n as f64;
     let total: u64 = counts.iter().sum();
     let (mode, &top) = counts.iter().enumerate().max_by_key(|&(i, &c)| (c, std::cmp::Reverse(i))).unwrap_or((0, &0));
-    let background = (top * 5 >= total && top < total).then_some(mode);
-    let rest = total - background.map_or(0, |b| counts[b]);
+    // The background's peak: the bins around the mode holding at least 1 % of its count (a
+    // CT's air is spread over some 50 HU by noise, no single bin a fifth of the voxels; its
+    // tail left in, every cell of air would absorb a little). A peak wider than one bin counts
+    // only at the bottom of the range, where air lies, and narrower than an eighth of it.
+    let (mut b0, mut b1) = (mode, mode);
+    while b0 > 0 && counts[b0 - 1] * 100 >= top {
+        b0 -= 1;
+    }
+    while b1 + 1 < n && counts[b1 + 1] * 100 >= top {
+        b1 += 1;
+    }
+    let peak: u64 = counts[b0..=b1].iter().sum();
+    let at_bottom = b0 == b1 || (b0 * 20 < n && (b1 - b0 + 1) * 8 <= n);
+    let background = (peak * 5 >= total && peak < total && at_bottom).then_some((b0, b1));
+    let in_background = |i: usize| background.is_some_and(|(b0, b1)| (b0..=b1).contains(&i));
+    let rest = total - background.map_or(0, |_| peak);
     // The value below which a share `q` of the remaining voxels lies (linear within a bin).
     let quantile = |q: f64| {
         #[allow(clippy::cast_precision_loss)]
         let target = q * rest as f64;
         let mut seen = 0.0;
         for (i, &c) in counts.iter().enumerate() {
-            if Some(i) == background || c == 0 {
+            if in_background(i) || c == 0 {
                 continue;
             }
             #[allow(clippy::cast_precision_loss)]
@@ -99,9 +116,9 @@ fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
         vmax
     };
     let (mut lo, hi) = (quantile(0.01), quantile(0.999));
-    if let Some(b) = background {
-        let above = vmin + width * (b + 1) as f64;
-        if above <= hi && b as f64 * width + vmin <= lo {
+    if let Some((b0, b1)) = background {
+        let above = vmin + width * (b1 + 1) as f64;
+        if above <= hi && b0 as f64 * width + vmin <= lo {
             lo = lo.max(above);
         }
     }
@@ -129,6 +146,21 @@ mod tests {
         // 1 % and 99.9 % of the 2902 voxels outside the background.
         assert!((lo - 101.0).abs() < 0.1, "{lo}");
         assert!((hi - 199.9).abs() < 0.2, "{hi}");
+        // A noisy background (a CT's air): a peak of bins at the bottom, none a fifth of
+        // the voxels, together 60 %; the ramp starts above it.
+        let mut counts = vec![0u64; 1000];
+        for (i, c) in counts[0..30].iter_mut().enumerate() {
+            *c = 400 - (i as u64 * 25).abs_diff(375).min(360);
+        }
+        for c in &mut counts[100..800] {
+            *c = 4;
+        }
+        let background: u64 = counts[..30].iter().sum();
+        assert!(background * 5 > counts.iter().sum::<u64>() && counts.iter().all(|&c| c * 5 < background));
+        let (lo, hi) = ramp_span(&counts, 0.0, 1000.0);
+        let peak_end = 30;
+        assert!(lo >= peak_end as f64 && lo < 110.0, "{lo} (the peak ends at {peak_end})");
+        assert!((hi - 799.3).abs() < 1.0, "{hi}");
         // No dominant bin: plain percentiles.
         let flat = vec![10u64; 100];
         let (lo, hi) = ramp_span(&flat, 0.0, 1.0);

@@ -177,7 +177,10 @@ fn rays_match() {
                 assert!(did[5] > 10, "{what}: only {} ramp segments refined in scalar", did[5]);
             }
             for (i, (a, b)) in scalar.iter().zip(&vector).enumerate() {
-                assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "{what}, ray {i}: {a:?} against {b:?}");
+                assert!(
+                    a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{what}, ray {i}: {a:?} against {b:?}"
+                );
             }
         }
     }

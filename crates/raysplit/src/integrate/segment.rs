@@ -85,7 +85,9 @@ pub fn segment<T: Real>(
             let (start, end) = by_parts_ends(q, &sigma, alpha, len);
             let j = match p.quadrature {
                 Quadrature::Simpson(n) => simpson_ends(&|u| [g(u).0], len, n, [start.0], [end.0])[0],
-                Quadrature::Adaptive => by_parts_adaptive(q, &sigma, alpha, tau, len, start, end, tol / slope_max, p.max_depth),
+                Quadrature::Adaptive => {
+                    by_parts_adaptive(q, &sigma, alpha, tau, len, start, end, tol / slope_max, p.max_depth)
+                }
             };
             std::array::from_fn(|k| c0[k] * alpha + sc[k] * j)
         }

@@ -40,6 +40,8 @@ pub(super) unsafe fn front_end<S: Lanes>(
     let max_pos = S::splat_i((v.mask.bits.len() * 64 - 1) as i64);
     let zero_i = S::splat_i(0);
     let one_i = S::splat_i(1);
+    let two_i = S::splat_i(2);
+    let leap_i = S::splat_i(crate::accel::LEAP as i64);
     let c63 = S::splat_i(63);
     let zd = S::splat(0.0);
     let (mut o, mut inv, mut t_next) = ([zd; 3], [zd; 3], [zd; 3]);
@@ -134,10 +136,14 @@ pub(super) unsafe fn front_end<S: Lanes>(
             let ends = S::k_or(last, leave);
             // `last_segment`: the segment ends at max(t_exit, t_cur).
             let t1 = S::select_k(tn, ends, fmax::<S>(t_exit, t_cur));
-            // The mask bit of each lane's cell (clear: not empty).
+            // The mask bits of each lane's cell (clear: not empty; the next bit, set: far from
+            // any non-empty cell).
             let pos = S::min_i(S::max_i(lin, zero_i), max_pos);
             let word = S::gather_masked_ik(active_k, bits, S::shr_i(pos, 6));
-            let filled = S::testn_k(S::shrv_i(word, S::and_i(pos, c63)), one_i);
+            let cell_bits = S::shrv_i(word, S::and_i(pos, c63));
+            let filled = S::testn_k(cell_bits, one_i);
+            // Lanes far from any non-empty cell leap (below) instead of stepping.
+            let leap = S::k_bits(S::k_andnot(moving, S::k_or(S::testn_k(cell_bits, two_i), ends)));
             // `cells` drops zero-length pieces.
             let long = S::cmp_k::<{ op::GT }>(S::sub(t1, t_cur), zd);
             let take_k = S::k_and(S::k_and(active_k, filled), long);
@@ -159,17 +165,60 @@ pub(super) unsafe fn front_end<S: Lanes>(
             // Lanes whose ray has had its round (and goes on) stop after this step.
             let full_k = S::k_andnot(S::k_and(S::eq_k(queued, round), active_k), ends);
             // `CellWalk::cross`: every axis whose crossing is the next moves.
+            let stepping = S::k_andnot(S::k_of(0xff), S::k_of(leap));
             for a in 0..3 {
-                lin = S::select_ik(lin, hit[a], S::add_i(lin, dlin[a]));
+                let hit = S::k_and(hit[a], stepping);
+                lin = S::select_ik(lin, hit, S::add_i(lin, dlin[a]));
                 // The next plane is `cell + 1` moving up (step 1), `cell` moving down.
                 let plane = S::to_f(S::add_i(moved[a], S::max_i(step[a], zero_i)));
                 let t = S::mul(S::sub(plane, o[a]), inv[a]);
-                t_next[a] = S::select_k(t_next[a], hit[a], t);
+                t_next[a] = S::select_k(t_next[a], hit, t);
+                cell[a] = S::select_ik(cell[a], hit, moved[a]);
             }
-            cell = moved;
-            t_cur = S::select_k(t_cur, moving, tn);
+            t_cur = S::select_k(t_cur, S::k_and(moving, stepping), tn);
+            let mut left: u8 = 0;
+            if leap != 0 {
+                // `CellWalk::skip_around(LEAP)`: out of the cube of cells within LEAP of this
+                // one at the nearest of its far faces, each axis advanced past the crossings
+                // up to there (the state walking through leaves: the same crossing times).
+                let mut t_bx = S::splat(f64::INFINITY);
+                for a in 0..3 {
+                    let up = S::gt_i(step[a], zero_i);
+                    let down = S::gt_i(zero_i, step[a]);
+                    let far = S::select_i(
+                        S::select_i(cell[a], up, S::add_i(cell[a], leap_i)),
+                        down,
+                        S::sub_i(cell[a], leap_i),
+                    );
+                    let far = S::min_i(S::max_i(far, zero_i), last_cell[a]);
+                    let plane = S::to_f(S::add_i(far, S::max_i(step[a], zero_i)));
+                    let t = S::mul(S::sub(plane, o[a]), inv[a]);
+                    t_bx = S::select(t_bx, up | down, S::min(t_bx, t));
+                }
+                let mut go = leap & !S::cmp::<{ op::GE }>(t_bx, t_exit);
+                left = leap & !go;
+                for a in 0..3 {
+                    loop {
+                        let adv = go & S::cmp::<{ op::LE }>(t_next[a], t_bx);
+                        if adv == 0 {
+                            break;
+                        }
+                        let c = S::add_i(cell[a], step[a]);
+                        let out = adv & S::k_bits(S::gt_uk(c, last_cell[a]));
+                        go &= !out;
+                        left |= out;
+                        let ok = adv & !out;
+                        cell[a] = S::select_i(cell[a], ok, c);
+                        lin = S::select_i(lin, ok, S::add_i(lin, dlin[a]));
+                        let plane = S::to_f(S::add_i(c, S::max_i(step[a], zero_i)));
+                        let t = S::mul(S::sub(plane, o[a]), inv[a]);
+                        t_next[a] = S::select(t_next[a], ok, t);
+                    }
+                }
+                t_cur = S::select(t_cur, go, S::max(t_cur, t_bx));
+            }
             let full = S::k_bits(full_k);
-            let stop = S::k_bits(S::k_or(ends, full_k));
+            let stop = S::k_bits(S::k_or(ends, full_k)) | left;
             if stop != 0 {
                 active &= !stop;
                 // Stopped rays keep their walk for the next round.

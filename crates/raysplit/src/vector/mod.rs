@@ -28,9 +28,11 @@
 //! back end. Rays are bit-identical to the scalar path (test binary `vector_back_end`).
 //!
 //! The walk goes in rounds: a ray stops once `ROUND` of its cells were queued, its pieces are
-//! integrated, and only rays that have not terminated early walk on in the next round. Unlike
-//! the scalar walk it does not leap over empty regions (eight lanes stepping every cell cost
-//! less than the leaps' bookkeeping would).
+//! integrated, and only rays that have not terminated early walk on in the next round. A lane
+//! whose cell's far bit is set (the cell mask holds it beside the cell's own, so the step's one
+//! gather reads both) leaps out of the empty cube around it as the scalar walk does
+//! (`CellWalk::skip_around`: the same crossing times, so the walk after the leap is the one
+//! stepping through would have left).
 //!
 //! Written once: `front_end` and `back_end` are generic over the lane type of `lanes` (eight
 //! f64 lanes, eight i64 lanes, masks as the bits of a `u8`), whose implementations are the
