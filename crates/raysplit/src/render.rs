@@ -280,6 +280,13 @@ pub fn vector_rays_traced() -> u64 {
     crate::vector::TRACED.load(Ordering::Relaxed)
 }
 
+/// How many leaps over empty space the vector walk's lanes made so far, by this process (for
+/// tests: that the comparison with the scalar path covers them).
+#[doc(hidden)]
+pub fn vector_leaps() -> u64 {
+    crate::vector::LEAPS.load(Ordering::Relaxed)
+}
+
 /// What the vector back end did so far, by this process (for tests: that each of its paths
 /// was taken): pieces integrated in lanes, pieces it passed to the scalar path (an extremum
 /// inside), segments thicker than ln 2/2, rays taken up again in a later round, colour-ramp

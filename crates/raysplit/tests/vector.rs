@@ -8,7 +8,9 @@
 mod common;
 
 use common::{random_rays, Rng};
-use raysplit::render::{limit_vector_path, vector_front_end, vector_path, vector_rays_traced, VectorPath};
+use raysplit::render::{
+    limit_vector_path, vector_front_end, vector_leaps, vector_path, vector_rays_traced, VectorPath,
+};
 use raysplit::{
     integrate_rays, marschner_lobb, Camera, Precision, Projection, RenderControl, RenderOptions, TransferFunction,
     Volume, VolumeData,
@@ -97,6 +99,51 @@ fn images_match() {
         let got = raysplit::render(&ml, &tf, &cam, &opts, &ctrl).unwrap();
         let err = want.data.iter().zip(&got.data).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(f64::from(err) <= opts.tolerance + 1e-6, "ML width {width}: {err} from the reference");
+    }
+
+    // Small blobs in a large empty box: the lanes leap over the empty space around them (the
+    // cell mask's far bits), from outside the box, from inside it, along an axis and along a
+    // diagonal; leaps that end at the box's exit and leaps that end beside a blob.
+    let leaps_before = vector_leaps();
+    let n = 72;
+    let blobs = [[20.0, 30.0, 40.0], [50.0, 50.0, 25.0], [36.5, 36.5, 36.5]];
+    let data: Vec<f32> = (0..n * n * n)
+        .map(|i| {
+            let p = [(i % n) as f64, (i / n % n) as f64, (i / (n * n)) as f64];
+            blobs
+                .iter()
+                .map(|b| {
+                    let r2: f64 = (0..3).map(|a| (p[a] - b[a]).powi(2)).sum();
+                    (-r2 / 18.0).exp()
+                })
+                .sum::<f64>() as f32
+        })
+        .collect();
+    let sparse = Volume::new(data, [n, n, n], [1.0, 0.8, 1.2], [0.0; 3]).unwrap();
+    let tf = TransferFunction::new(vec![0.2, 0.5, 0.9], vec![0.0, 3.0, 1.0], vec![[0.9, 0.5, 0.2]; 3]).unwrap();
+    let (lo, hi) = sparse.bounds();
+    let mid: [f64; 3] = std::array::from_fn(|a| (lo[a] + hi[a]) / 2.0);
+    let corner: [f64; 3] = std::array::from_fn(|a| lo[a] + 0.1 * (hi[a] - lo[a]));
+    let cams = [
+        Camera::orbit(sparse.bounds(), 33.0, 21.0, None, 45.0, 140, 140).unwrap(),
+        Camera::orbit(sparse.bounds(), 0.0, 0.0, None, 30.0, 140, 140).unwrap(),
+        Camera::new(corner, mid, [0.0, 0.0, 1.0], Projection::Perspective { fov_y: 90.0 }, 140, 140).unwrap(),
+        Camera::new(
+            [mid[0], mid[1], lo[2] - 5.0],
+            mid,
+            [0.0, 1.0, 0.0],
+            Projection::Orthographic { height: 1.1 * (hi[1] - lo[1]) },
+            140,
+            140,
+        )
+        .unwrap(),
+    ];
+    for (k, cam) in cams.iter().enumerate() {
+        traced += same_image(&format!("blobs in an empty box, camera {k}"), &sparse, &tf, cam, &opts);
+    }
+    if vector_front_end() {
+        let leaps = vector_leaps() - leaps_before;
+        assert!(leaps > 10_000, "the lanes leapt only {leaps} times: the leaps' comparison is vacuous");
     }
 
     // Smooth random volumes with uneven spacing; TFs whose support has closed and open ends

@@ -106,6 +106,7 @@ pub(super) unsafe fn front_end<S: Lanes>(
         }};
     }
     let mut active: u8 = 0;
+    let mut leaps = 0u64;
     let mut next = 0usize;
     q.n = 0;
     while active != 0xff && next < n {
@@ -178,6 +179,7 @@ pub(super) unsafe fn front_end<S: Lanes>(
             t_cur = S::select_k(t_cur, S::k_and(moving, stepping), tn);
             let mut left: u8 = 0;
             if leap != 0 {
+                leaps += u64::from(leap.count_ones());
                 // `CellWalk::skip_around(LEAP)`: out of the cube of cells within LEAP of this
                 // one at the nearest of its far faces, each axis advanced past the crossings
                 // up to there (the state walking through leaves: the same crossing times).
@@ -245,6 +247,7 @@ pub(super) unsafe fn front_end<S: Lanes>(
             test_cells::<S>(v, rays, q, pieces);
         }
     }
+    super::LEAPS.fetch_add(leaps, std::sync::atomic::Ordering::Relaxed);
     if q.n > 0 {
         test_cells::<S>(v, rays, q, pieces);
     }

@@ -65,6 +65,8 @@ use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 
 /// Rays traced here so far (`render::vector_rays_traced`).
 pub(crate) static TRACED: AtomicU64 = AtomicU64::new(0);
+/// Lanes' leaps over empty space so far (`render::vector_leaps`).
+pub(crate) static LEAPS: AtomicU64 = AtomicU64::new(0);
 /// Pieces the back end's lanes integrated, pieces they passed to the scalar `feed` (an
 /// extremum inside), segments thicker than ln 2/2, rays the lanes took up again in a later
 /// round, segments of colour ramps whose emission the lanes' first quadrature panel gave, and
