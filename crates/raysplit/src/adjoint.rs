@@ -86,13 +86,14 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
+use crate::accel::EmptySpace;
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
 use crate::integrate::{adaptive_simpson, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
-use crate::real::{fmax, fmin};
+use crate::real::{fmax, fmin, Real};
 use crate::render::{check_rays, grid_ray, integrate_rays, with_pool, Method, Precision, RenderControl, RenderOptions};
 use crate::tf::{Interval, TfTable, TransferFunction};
 use crate::volume::{Volume, VolumeData};
@@ -173,22 +174,102 @@ struct Seg<'a> {
     dark: bool,
 }
 
+/// Space the backward walk leaps over (module docs): the cells whose values all lie in a TF
+/// extrapolation interval `k` (0 or K) where σ ≡ 0 because that end point's absorption is 0.
+/// There σ and c are constant and σ ≡ 0, so of all the gradients only ∂L/∂a at that end
+/// point gets anything, `s·ℓ·(T (w·c + w_a) − R)` over a stretch of length `ℓ` (g^σ₀ of a dark
+/// segment), and `T` and `R` are the same across a run of such cells: its length is all that
+/// is needed, and the walk takes it from the gaps between the cells it visits.
+struct Air {
+    /// Per macro block: all its values in the interval.
+    blocks: Vec<bool>,
+    bdims: [usize; 3],
+    /// The interval (0 or K).
+    k: usize,
+    /// Its end point: air is `hi < edge` (k = 0) or `lo > edge` (k = K).
+    edge: f64,
+}
+
+impl Air {
+    /// The dark extrapolation interval of `tf` over `vol`'s blocks, if there is one and the
+    /// volume has no missing data (a NaN cell is skipped too, and is not air).
+    fn new(vol: &Volume, tf: &TransferFunction, grid_nan: bool) -> Option<Air> {
+        let (d, a) = (tf.density(), tf.absorption());
+        let n = d.len();
+        if grid_nan || n == 0 {
+            return None;
+        }
+        let mg = vol.macro_grid();
+        let (k, edge) = if a[0] == 0.0 {
+            (0, d[0])
+        } else if a[n - 1] == 0.0 {
+            (n, d[n - 1])
+        } else {
+            return None;
+        };
+        let air = Air { blocks: Vec::new(), bdims: mg.bdims, k, edge };
+        let blocks = mg.range.iter().map(|&(lo, hi)| air.is_air(lo, hi)).collect();
+        Some(Air { blocks, ..air })
+    }
+
+    /// Whether values in `[lo, hi]` all lie in the interval (strictly inside: a value on the
+    /// end point belongs to the next interval, whose σ need not be 0).
+    #[inline(always)]
+    fn is_air(&self, lo: f64, hi: f64) -> bool {
+        if self.k == 0 {
+            hi < self.edge
+        } else {
+            lo > self.edge
+        }
+    }
+}
+
+/// The world length from a ray's origin to a piece's entry (along the direction's largest
+/// component, the best conditioned).
+#[inline(always)]
+fn entry_t(piece: &CellPiece<f64>, ray: &Ray<f64>) -> f64 {
+    let a = (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m });
+    (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a]
+}
+
 /// Walks a ray's cells and segments front to back as [`crate::integrate`]'s split integrator
 /// does (the same split points, results and early termination), through the cells it skips as
-/// empty too; calls `visit` for every segment of positive length.
+/// empty too except those `air` leaps over, each run of which it visits as one dark segment
+/// of interval `air.k` without a piece; calls `visit` for every segment of positive length.
 fn walk<'g, S: Voxel>(
     grid: &'g Grid<'g, S>,
     table: &TfTable<f64>,
     p: &RayParams<f64>,
     ray: &Ray<f64>,
-    mut visit: impl FnMut(&CellPiece<f64>, &Seg<'_>),
+    air: Option<&Air>,
+    emission: bool,
+    mut visit: impl FnMut(Option<&CellPiece<f64>>, &Seg<'_>),
 ) -> (f64, bool) {
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let n_points = table.d.len();
     let mut acc = Composite::<f64>::new();
     let mut budget = RootBudget::new(table, p.root_tolerance);
-    for piece in cells(grid, None, ray, |_, _| false) {
+    let no_result = SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 };
+    // Where the last visited piece ended (air lies between it and the next).
+    let mut t_done = ray.t_enter;
+    let gap = |from: f64, to: f64, trans: f64, visit: &mut dyn FnMut(Option<&CellPiece<f64>>, &Seg<'_>)| {
+        if let Some(air) = air {
+            let len = to - from;
+            if len > 0.0 {
+                let iv = &table.intervals[air.k];
+                visit(None, &Seg { s0: 0.0, len, k: air.k, q: [0.0; 4], iv, r: no_result, trans, dark: true });
+            }
+        }
+    };
+    let empty = air.map(|a| EmptySpace { bdims: a.bdims, empty: &a.blocks, cells: None });
+    let is_air = |lo: f64, hi: f64| air.is_some_and(|a| a.is_air(lo, hi));
+    for piece in cells(grid, empty, ray, is_air) {
+        if air.is_some() {
+            let t0 = entry_t(&piece, ray);
+            gap(t_done, t0, acc.trans, &mut visit);
+            t_done = t0 + piece.len;
+        }
         // The forward visits a cell unless its corner range or its cubic's range is empty.
         let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
         for &c in &piece.corners[1..] {
@@ -212,13 +293,19 @@ fn walk<'g, S: Voxel>(
             let iv = &table.intervals[k];
             let q = shift3(&cubic, s0);
             let dark = !visited || iv.sigma_max == 0.0;
+            let constant = k == 0 || k == n_points;
             let r = if dark {
-                SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 }
-            } else {
+                no_result
+            } else if emission {
                 let tol = tol_per_len * len / acc.trans;
-                segment(&q, len, iv, k == 0 || k == n_points, p, tol)
+                segment(&q, len, iv, constant, p, tol)
+            } else {
+                // The opacity as `segment` has it (the transmittance, hence the split points and
+                // the early termination, are the forward's); the emission is the caller's.
+                let tau = SegmentSigma::new(&q, iv, constant).depth(len).max(0.0);
+                SegmentResult { e: [0.0; 3], tau, alpha: tau.opacity() }
             };
-            visit(&piece, &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
+            visit(Some(&piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
             if dark {
                 return true;
             }
@@ -229,13 +316,8 @@ fn walk<'g, S: Voxel>(
             return (acc.trans, true);
         }
     }
+    gap(t_done, ray.t_exit, acc.trans, &mut visit);
     (acc.trans, false)
-}
-
-/// `∫₀ᵘ c` of a cubic.
-#[inline(always)]
-fn int3(c: &[f64; 4], u: f64) -> f64 {
-    (((c[3] * 0.25 * u + c[2] * (1.0 / 3.0)) * u + c[1] * 0.5) * u + c[0]) * u
 }
 
 /// Gauss–Legendre with 4 points on `[0, 1]` (nodes, weights): exact to degree 7.
@@ -246,17 +328,33 @@ const GAUSS4: [(f64, f64); 4] = [
     (0.5 + 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
 ];
 
-/// `∫₀ᵘ x·c(x) dx` of a cubic.
+/// Monomials ψₘ(u) = (u/ℓ)ᵐ, m < NM, on a segment of length ℓ: every basis function φ of the
+/// module docs is a polynomial of degree ≤ 4 in u (1, y and the corner weights are cubics, the
+/// geometry's t·∇v a quartic), so its integrals `I`, `J` are combinations of the monomials'
+/// (ten integrands per segment, whatever the number of parameters it touches; the same ones
+/// with the rays' gradients or without, so the others keep their bits).
+const NM: usize = 5;
+
+/// `(ψ(u), Ψ(u))` of [`NM`] on a segment of length `len`: `Ψₘ(u) = ∫₀ᵘ ψₘ = ℓ xᵐ⁺¹/(m + 1)`.
 #[inline(always)]
-fn int_x3(c: &[f64; 4], u: f64) -> f64 {
-    ((((c[3] * 0.2 * u + c[2] * 0.25) * u + c[1] * (1.0 / 3.0)) * u + c[0] * 0.5) * u) * u
+fn monomials(len: f64) -> impl Fn(f64) -> ([f64; NM], [f64; NM]) {
+    let inv = 1.0 / len;
+    move |u| {
+        let x = u * inv;
+        let mut phi = [1.0; NM];
+        for m in 1..NM {
+            phi[m] = phi[m - 1] * x;
+        }
+        let big = std::array::from_fn(|m| len * phi[m] * x / (m + 1) as f64);
+        (phi, big)
+    }
 }
 
-/// Basis functions φ for the TF and the voxels: 1, y and the eight corner weights.
-const NB: usize = 10;
-/// Basis functions for the ray's geometry: the world gradient of v along the ray per axis and
-/// t times it (integrated apart from the others, so that these stay the same bits).
-const NG: usize = 6;
+/// A cubic in u as coefficients on the monomials ψ of a segment of length `len`.
+#[inline(always)]
+fn scaled(c: &[f64; 4], len: f64) -> [f64; NM] {
+    [c[0], c[1] * len, c[2] * len * len, c[3] * len * len * len, 0.0]
+}
 
 /// The TF's parameters in f64, as given.
 struct TfParams<'a> {
@@ -338,6 +436,7 @@ fn ray_vjp<S: Voxel>(
     w: [f64; 4],
     l_total: f64,
     geo: Option<(f64, [f64; 3])>,
+    air: Option<&Air>,
     acc: &mut Accum,
 ) -> RayEnd {
     let total = ray.t_exit - ray.t_enter;
@@ -353,26 +452,82 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
-    let (trans_end, stopped) = walk(grid, table, p, ray, |piece, sg| {
+    let (trans_end, stopped) = walk(grid, table, p, ray, air, false, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
-        let seg_l = trans * (wrgb[0] * r.e[0] + wrgb[1] * r.e[1] + wrgb[2] * r.e[2] + wa * r.alpha);
-        prefix += seg_l;
-        let behind = l_total - prefix;
         let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
-        // Only φ₀ matters in the constant intervals; where σ ≡ 0 with a flat σ (both points'
-        // absorption 0), only φ₀ and φ₁ do (the corners' weights meet σ′ = 0 and J = 0).
-        let flat_dark = dark && iv.sigma_slope == 0.0;
-        let nb = if !interior {
-            1
-        } else if flat_dark {
-            2
+        let constant = k == 0 || k == n;
+        let y = [q[0] - iv.d0, q[1], q[2], q[3]];
+        let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
+        let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
+        let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
+        let sigma = SegmentSigma::new(&q, iv, constant);
+        let sigma = (!dark).then_some(&sigma);
+        let tol = tol_per_len * len / trans * wmax.max(1.0);
+        // [D₀..D₄, C₀..C₄]: the monomials' integrals (without the transmittance in front).
+        let ij: [f64; 2 * NM] = integrals(&monomials(len), NM, len, &wc, sigma, tol, p.max_depth);
+        let y_m = scaled(&y, len);
+        // The segment's share of L from the same integrals: E = c(0) α + c′ ∫ (y − y(0)) σ e^{−P}
+        // (the forward's by parts, DESIGN §6.5), α as the forward has it.
+        let e_w = if dark {
+            0.0
         } else {
-            NB
+            let wc_start = if constant { wc0 } else { wc0 + wsc * y[0] };
+            let tail = if constant { 0.0 } else { (1..NM).map(|m| y_m[m] * ij[NM + m]).sum::<f64>() };
+            wc_start * r.alpha + wsc * tail
         };
-        // The cell's cubics, once per cell where a segment needs them.
-        if nb == NB && piece.cell != basis_cell {
+        prefix += trans * (e_w + wa * r.alpha);
+        let behind = l_total - prefix;
+        let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
+        let kc = trans * wa * e_tau - behind;
+        // g^σ and g^c of a basis function φ = Σ f_m ψ_m (module docs).
+        // Ψₘ(ℓ) = ℓ/(m + 1), with the end's term in front.
+        let ends: [f64; NM] = std::array::from_fn(|m| len / (m + 1) as f64 * kc);
+        let g_of = |f: &[f64; NM]| -> (f64, f64) {
+            let (mut i, mut j, mut end) = (0.0, 0.0, 0.0);
+            for m in 0..NM {
+                i += f[m] * ij[m];
+                j += f[m] * ij[NM + m];
+                end += f[m] * ends[m];
+            }
+            (trans * i + end, trans * j)
+        };
+        let (gs0, gc0) = (trans * ij[0] + len * kc, trans * ij[NM]);
+        if !interior {
+            let i = if k == 0 { 0 } else { n - 1 };
+            acc.absorption[i] += tf.s * gs0;
+            acc.scale += tf.a[i] * gs0;
+            for ch in 0..3 {
+                acc.color[i][ch] += wrgb[ch] * gc0;
+            }
+            return;
+        }
+        let (gs1, gc1) = g_of(&y_m);
+        let (i0, i1) = (k - 1, k);
+        let width = tf.d[i1] - tf.d[i0];
+        let inv_w = 1.0 / width;
+        let (a0, a1) = (tf.a[i0], tf.a[i1]);
+        let ss = tf.s * (a1 - a0) * inv_w;
+        let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
+        let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
+        acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
+        acc.absorption[i1] += tf.s * inv_w * gs1;
+        acc.density[i0] += ss * (inv_w * gs1 - gs0) + wsc_p * (inv_w * gc1 - gc0);
+        acc.density[i1] -= inv_w * (ss * gs1 + wsc_p * gc1);
+        acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
+        for ch in 0..3 {
+            acc.color[i0][ch] += wrgb[ch] * (gc0 - inv_w * gc1);
+            acc.color[i1][ch] += wrgb[ch] * inv_w * gc1;
+        }
+        // Where σ ≡ 0 with a flat σ (both points' absorption 0) the corners' weights meet σ′ = 0
+        // and J = 0: nothing more.
+        if dark && iv.sigma_slope == 0.0 {
+            return;
+        }
+        let Some(piece) = piece else { return };
+        // The cell's cubics, once per cell.
+        if piece.cell != basis_cell {
             basis_cell = piece.cell;
             for (i, b) in basis.iter_mut().enumerate() {
                 let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
@@ -391,104 +546,35 @@ fn ray_vjp<S: Voxel>(
                 t_cell = t_off + (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a];
             }
         }
-        let b: [[f64; 4]; 8] = if nb == NB { std::array::from_fn(|i| shift3(&basis[i], s0)) } else { [[0.0; 4]; 8] };
-        let y = [q[0] - iv.d0, q[1], q[2], q[3]];
-        let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
-        let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
-        let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
-        let phis = |u: f64| -> ([f64; NB], [f64; NB]) {
-            let mut phi = [0.0; NB];
-            let mut big = [0.0; NB];
-            phi[0] = 1.0;
-            big[0] = u;
-            if nb > 1 {
-                phi[1] = eval3(&y, u);
-                big[1] = int3(&y, u);
-            }
-            if nb > 2 {
-                for i in 0..8 {
-                    phi[2 + i] = eval3(&b[i], u);
-                    big[2 + i] = int3(&b[i], u);
-                }
-            }
-            (phi, big)
-        };
-        let sigma = SegmentSigma::new(&q, iv, k == 0 || k == n);
-        let sigma = (!dark).then_some(&sigma);
-        let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
-        let tol = tol_per_len * len / trans * wmax.max(1.0);
-        // [I₀..I₉, J₀..J₉] (without the transmittance in front).
-        let ij: [f64; 2 * NB] = integrals(&phis, nb, len, &wc, sigma, tol, p.max_depth);
-        let kc = trans * wa * e_tau - behind;
-        let (_, pi) = phis(len);
-        let mut gs = [0.0; NB];
-        let mut gc = [0.0; NB];
-        for m in 0..nb {
-            gs[m] = trans * ij[m] + pi[m] * kc;
-            gc[m] = trans * ij[NB + m];
-        }
-        if !interior {
-            let i = if k == 0 { 0 } else { n - 1 };
-            acc.absorption[i] += tf.s * gs[0];
-            acc.scale += tf.a[i] * gs[0];
-            for ch in 0..3 {
-                acc.color[i][ch] += wrgb[ch] * gc[0];
-            }
-            return;
-        }
-        let (i0, i1) = (k - 1, k);
-        let width = tf.d[i1] - tf.d[i0];
-        let inv_w = 1.0 / width;
-        let (a0, a1) = (tf.a[i0], tf.a[i1]);
-        let ss = tf.s * (a1 - a0) * inv_w;
-        let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
-        let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
-        acc.absorption[i0] += tf.s * (gs[0] - inv_w * gs[1]);
-        acc.absorption[i1] += tf.s * inv_w * gs[1];
-        acc.density[i0] += ss * (inv_w * gs[1] - gs[0]) + wsc_p * (inv_w * gc[1] - gc[0]);
-        acc.density[i1] -= inv_w * (ss * gs[1] + wsc_p * gc[1]);
-        acc.scale += a0 * gs[0] + (a1 - a0) * inv_w * gs[1];
-        for ch in 0..3 {
-            acc.color[i0][ch] += wrgb[ch] * (gc[0] - inv_w * gc[1]);
-            acc.color[i1][ch] += wrgb[ch] * inv_w * gc[1];
-        }
-        if nb < NB {
-            return;
-        }
         let [cx, cy, cz] = piece.cell;
-        for corner in 0..8 {
+        for (corner, b) in basis.iter().enumerate() {
+            let (gs, gc) = g_of(&scaled(&shift3(b, s0), len));
             let (x, yy, z) = (corner & 1, (corner >> 1) & 1, corner >> 2);
             let idx = cx + x + nx * (cy + yy + ny * (cz + z));
-            acc.volume[idx] += ss * gs[2 + corner] + wsc_p * gc[2 + corner];
+            acc.volume[idx] += ss * gs + wsc_p * gc;
         }
         if geo.is_some() {
-            // v moves with the ray: δv = ∇v·(δo + t δû) along it.
-            let gq: [[f64; 4]; 3] = std::array::from_fn(|a| shift3(&grad[a], s0));
+            // v moves with the ray: δv = ∇v·(δo + t δû) along it, t = t0 + u.
             let t0 = t_cell + s0;
-            let geos = |u: f64| -> ([f64; NG], [f64; NG]) {
-                let mut phi = [0.0; NG];
-                let mut big = [0.0; NG];
-                for a in 0..3 {
-                    let (g, ig) = (eval3(&gq[a], u), int3(&gq[a], u));
-                    phi[a] = g;
-                    big[a] = ig;
-                    phi[3 + a] = (t0 + u) * g;
-                    big[3 + a] = t0 * ig + int_x3(&gq[a], u);
-                }
-                (phi, big)
-            };
-            let ij: [f64; 2 * NG] = integrals(&geos, NG, len, &wc, sigma, tol, p.max_depth);
-            let (_, pi) = geos(len);
             for a in 0..3 {
-                let term = |m: usize| ss * (trans * ij[m] + pi[m] * kc) + wsc_p * trans * ij[NG + m];
-                d_origin[a] += term(a);
-                d_unit[a] += term(3 + a);
+                let g = shift3(&grad[a], s0);
+                let tg = [t0 * g[0], t0 * g[1] + g[0], t0 * g[2] + g[1], t0 * g[3] + g[2]];
+                let mut tg = scaled(&tg, len);
+                tg[4] = g[3] * len.powi(4);
+                let term = |f: &[f64; NM]| {
+                    let (gs, gc) = g_of(f);
+                    ss * gs + wsc_p * gc
+                };
+                d_origin[a] += term(&scaled(&g, len));
+                d_unit[a] += term(&tg);
             }
         }
     });
-    // The walk composited what the forward did: its loss is the forward's, up to rounding.
+    // The walk's loss is the forward's up to the quadratures' tolerance (its emission is the
+    // adjoint's integrals', not the forward's rule).
     debug_assert!(
-        (prefix - l_total).abs() <= 1e-9 * (1.0 + l_total.abs()),
+        (prefix - l_total).abs()
+            <= 1e-9 * (1.0 + l_total.abs()) + 10.0 * p.quad_tolerance * w.iter().map(|x| x.abs()).sum::<f64>(),
         "the backward walk's loss {prefix} is not the forward's {l_total}"
     );
     RayEnd { d_origin, d_unit, trans: trans_end, stopped }
@@ -606,6 +692,8 @@ fn backward<S: Voxel>(
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
     let tfp = TfParams { d: tf.density(), a: tf.absorption(), c: tf.color(), s: tf.opacity_scale() };
+    // Leaping over air is exact (Air); `skip_empty = false` walks every cell, as a check.
+    let air = if opts.skip_empty { Air::new(vol, tf, grid.nan) } else { None };
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
     let (lo, hi) = vol.bounds();
     let inv_spacing = spacing.map(|x| 1.0 / x);
@@ -628,14 +716,14 @@ fn backward<S: Voxel>(
         } else {
             // The forward ran in f32: its L from the f64 walk the backward takes.
             let mut l = 0.0;
-            walk(&grid, &table, &params, &ray, |_, sg| {
+            walk(&grid, &table, &params, &ray, air.as_ref(), true, |_, sg| {
                 let r = &sg.r;
                 l += sg.trans * (w[0] * r.e[0] + w[1] * r.e[1] + w[2] * r.e[2] + w[3] * r.alpha);
             });
             l
         };
         if !geometry {
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, acc);
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, air.as_ref(), acc);
             return [[0.0; 3]; 2];
         }
         // The box's entry and exit in world length from the world origin, and the faces that
@@ -653,7 +741,8 @@ fn backward<S: Voxel>(
             }
         }
         let t_off = t_in.max(0.0);
-        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), acc);
+        let end =
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), air.as_ref(), acc);
         let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
         let radiance = |v: f64| {
             let (sigma, c) = table.eval(v);
@@ -755,10 +844,18 @@ mod tests {
     }
 
     #[test]
-    fn int3_integrates_a_cubic() {
+    fn monomials_and_their_integrals() {
+        // ψ(u) = (u/ℓ)ᵐ and Ψ = ∫ψ; a cubic on them is the cubic.
+        let (len, u) = (1.7, 0.9);
+        let (phi, big) = monomials(len)(u);
+        for m in 0..NM {
+            let x = u / len;
+            assert!((phi[m] - x.powi(m as i32)).abs() < 1e-15);
+            assert!((big[m] - len * x.powi(m as i32 + 1) / (m + 1) as f64).abs() < 1e-15);
+        }
         let c = [0.3, -1.0, 2.0, 0.5];
-        let u: f64 = 1.7;
-        let exact = 0.3 * u - 0.5 * u * u + 2.0 / 3.0 * u.powi(3) + 0.125 * u.powi(4);
-        assert!((int3(&c, u) - exact).abs() < 1e-14);
+        let f = scaled(&c, len);
+        let got: f64 = (0..NM).map(|m| f[m] * phi[m]).sum();
+        assert!((got - eval3(&c, u)).abs() < 1e-14);
     }
 }

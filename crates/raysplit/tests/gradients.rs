@@ -483,3 +483,91 @@ fn storage_types_precision_and_missing_data() {
     assert_eq!(g.volume[hole], 0.0);
     assert!(g.volume.iter().any(|&x| x != 0.0));
 }
+
+#[test]
+fn leaping_over_air_changes_no_gradient() {
+    // A blob in 40³ (so whole blocks lie outside it), the air in the first TF interval with
+    // absorption 0, then (values flipped) in the last: the backward leaps over it, and gets
+    // what walking every cell gets (`skip_empty = false`), and ∂L/∂a at the air's end point
+    // agrees with one-sided differences.
+    let dims = [40, 40, 40];
+    let blob = |flip: bool| -> Vec<f64> {
+        let mut v = Vec::with_capacity(40 * 40 * 40);
+        for z in 0..40 {
+            for y in 0..40 {
+                for x in 0..40 {
+                    let r2 = [x, y, z].iter().map(|&c| (f64::from(c) - 21.3).powi(2)).sum::<f64>();
+                    let b = (-r2 / 60.0).exp();
+                    v.push(if flip { 1.0 - b } else { b });
+                }
+            }
+        }
+        v
+    };
+    let mut rng = Rng(77);
+    for (flip, a, end) in [(false, vec![0.0, 0.6, 0.0, 2.0], 0), (true, vec![1.5, 0.0, 0.8, 0.0], 3)] {
+        let data = blob(flip);
+        let mut scene = Scene {
+            data,
+            dims,
+            spacing: [1.0, 0.9, 1.1],
+            origin: [0.0; 3],
+            d: vec![0.1, 0.3, 0.5, 0.9],
+            a,
+            c: vec![[0.9, 0.2, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9], [1.0, 1.0, 0.5]],
+            s: 0.7,
+            origins: vec![],
+            directions: vec![],
+            w: vec![],
+        };
+        let (o, d) = random_rays(&mut rng, &scene.volume(), 40);
+        scene.w = (0..o.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+        (scene.origins, scene.directions) = (o, d);
+        let run = |scene: &Scene, skip_empty: bool| {
+            let o = RenderOptions { skip_empty, ..opts(Method::Reference) };
+            integrate_rays_vjp(
+                &scene.volume(),
+                &scene.tf(),
+                &scene.origins,
+                &scene.directions,
+                &scene.w,
+                &o,
+                &RenderControl::default(),
+            )
+            .unwrap()
+        };
+        let (leap, every) = (run(&scene, true), run(&scene, false));
+        assert_eq!(leap.value, every.value);
+        let close = |name: &str, a: &[f64], b: &[f64]| {
+            let scale = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!((x - y).abs() <= 1e-11 * scale, "{name}[{i}]: leaping {x:e}, every cell {y:e}");
+            }
+        };
+        close("volume", &leap.volume, &every.volume);
+        close("density", &leap.density, &every.density);
+        close("absorption", &leap.absorption, &every.absorption);
+        close("color", &leap.color.concat(), &every.color.concat());
+        close("opacity_scale", &[leap.opacity_scale], &[every.opacity_scale]);
+        close("origins", &leap.origins.concat(), &every.origins.concat());
+        close("directions", &leap.directions.concat(), &every.directions.concat());
+        // The air's end point: one-sided (absorption ≥ 0), Richardson-extrapolated.
+        let l0 = scene.loss();
+        let h = 1e-5;
+        let mut at = |x: f64| {
+            scene.a[end] = x;
+            let l = scene.loss();
+            scene.a[end] = 0.0;
+            l
+        };
+        let (d1, d2) = ((at(h) - l0) / h, (at(h / 2.0) - l0) / (h / 2.0));
+        let fd = 2.0 * d2 - d1;
+        let got = leap.absorption[end];
+        println!(
+            "air in interval {}: ∂L/∂a[{end}] {got:.10e}, one-sided differences {fd:.10e}",
+            if flip { 4 } else { 0 }
+        );
+        assert!(fd.abs() > 1e-3, "absorption[{end}]: no effect to check");
+        assert!((got - fd).abs() < 1e-6 * fd.abs(), "absorption[{end}]: analytic {got} vs {fd}");
+    }
+}
