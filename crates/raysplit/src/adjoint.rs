@@ -43,7 +43,10 @@
 //! ```
 //!
 //! taken by adaptive Simpson ([`crate::integrate`]'s) to the same per-segment share of the
-//! tolerance as the forward emission, exactly (Gauss–Legendre, 4 points) where σ ≡ 0. In TF
+//! tolerance as the forward emission, exactly (Gauss–Legendre, 4 points) where σ ≡ 0. Every φ
+//! is a polynomial of degree ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4
+//! (ten integrands `Dₘ`, `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for
+//! `φₘ = Σ fₘₚ ψₚ`. In TF
 //! interval `k` (between points `k − 1` and `k`, width `W`, opacity scale `s`, slopes
 //! `σ′ = s(a_k − a_{k−1})/W` and `c′ = (c_k − c_{k−1})/W`):
 //!
@@ -73,14 +76,21 @@
 //! # Passes and memory
 //!
 //! The forward result is the forward integrator's own ([`integrate_rays`]), so `value` is
-//! bit-identical to it. The backward pass walks each ray a second time, front to back, through
-//! every cell (also those the forward skips as empty: an absorption that is 0 still has a
-//! derivative), with the forward's split points (the same root budget, counted in the same
-//! cells) and the forward's segment results, so `Tⱼ` and the prefix of `L` are those of the
-//! forward walk exactly. Nothing is stored per sample: memory is the output, the parameters
-//! and one gradient accumulator per group of rays. Rays are dealt to a fixed number of groups
-//! (chosen from the problem size, not the thread count), each summed in ray order and the
-//! groups in index order, so the result does not depend on the number of threads.
+//! bit-identical to it. The backward pass walks each ray a second time, front to back, with
+//! the forward's split points (the same root budget, counted in the same cells) and opacities,
+//! so `Tⱼ` is the forward walk's exactly; the segment's emission, for the prefix of `L`, comes
+//! from the adjoint's own integrals (`E = c(0) α + c′ Σₚ ỹₚ Cₚ`, `ỹ` the coefficients of y),
+//! so `Rⱼ` is the forward's to the quadrature's tolerance. It goes through the cells the
+//! forward skips as empty too (an absorption that is 0 still has a derivative), except air:
+//! where σ ≡ 0 because the values lie in an extrapolation interval whose end point has
+//! absorption 0, only that point's ∂L/∂a gets anything, `s ℓ (T (w·c + w_a) − R)` for a
+//! stretch of length ℓ with `T` and `R` fixed, so runs of such cells are leapt over by the
+//! macro grid's blocks and counted by their length (a value on the end point is not air: the
+//! right derivative sees the next interval). Nothing is stored per sample: memory is the
+//! output, the parameters and one gradient accumulator per group of rays. Rays are dealt to a
+//! fixed number of groups (chosen from the problem size, not the thread count), each summed
+//! in ray order and the groups in index order, so the result does not depend on the number
+//! of threads.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
