@@ -1,7 +1,7 @@
 # Typed stub of the compiled module; checked against it by python/tests/test_process.py.
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -249,6 +249,7 @@ def render_vjp(
     backend: str = ...,
     shading: bool | dict[str, float] | None = ...,
     skip_empty: bool = ...,
+    progress: Callable[[int, int], object] | None = ...,
 ) -> Gradients: ...
 def integrate_rays_vjp(
     volume: Volume,
@@ -267,6 +268,7 @@ def integrate_rays_vjp(
     backend: str = ...,
     shading: bool | dict[str, float] | None = ...,
     skip_empty: bool = ...,
+    progress: Callable[[int, int], object] | None = ...,
 ) -> Gradients: ...
 
 class Gradients:

@@ -168,3 +168,22 @@ def test_jax_adapter_gradients():
     grads = jax.jit(jax.grad(lambda v: f(v, *args[1:]).sum()))(args[0])
     want = rs.render_vjp(rs.Volume(data), rs.TransferFunction(**tf), cam, np.ones((5, 6, 4)), method="reference")
     np.testing.assert_allclose(np.asarray(grads), want.volume, rtol=1e-9, atol=1e-12)
+
+
+def test_progress_reports_both_passes_and_can_stop_the_call():
+    vol = rs.marschner_lobb(16)
+    tf = rs.TransferFunction.peaks([0.5], 0.1, 10.0, [0.9, 0.5, 0.2])
+    cam = rs.Camera.orbit(vol, width=40, height=30)
+    seen = []
+    rs.render_vjp(vol, tf, cam, np.ones((30, 40, 4)), progress=lambda done, total: seen.append((done, total)))
+    n = 2 * 40 * 30
+    assert seen[-1] == (n, n) and all(t == n for _, t in seen)
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+    def stop(done, total):
+        raise RuntimeError("enough")
+
+    with pytest.raises(RuntimeError, match="enough"):
+        rs.render_vjp(vol, tf, cam, np.ones((30, 40, 4)), progress=stop)
+    with pytest.raises(ValueError, match="progress"):
+        rs.render_vjp(vol, tf, cam, np.ones((30, 40, 4)), progress=3)

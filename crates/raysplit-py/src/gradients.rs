@@ -121,7 +121,10 @@ fn gradients(
 /// derivative of the exact integral, not of a stepped approximation: ``reference`` to ~1e-9
 /// relative, ``split`` with its quadrature at ``tolerance``. Methods ``split`` and
 /// ``reference`` on the CPU, without shading (others: ValueError). Releases the GIL; Ctrl-C
-/// raises KeyboardInterrupt. Other keywords as :func:`render`.
+/// raises KeyboardInterrupt. ``progress``: a callable ``progress(done, total)`` called on the
+/// calling thread as the work goes (``done`` of ``total`` rays over both passes, at most every
+/// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. Other keywords as
+/// :func:`render`.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> vol = rs.marschner_lobb(8)
@@ -132,7 +135,8 @@ fn gradients(
 /// ((6, 8, 4), (8, 8, 8), 3)
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, cotangent, *, method="split", tolerance=1e-3, quadrature=None, samples=None,
-                    precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None, skip_empty=true))]
+                    precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None, skip_empty=true,
+                    progress=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn render_vjp(
     py: Python<'_>,
@@ -150,14 +154,22 @@ pub(crate) fn render_vjp(
     backend: &str,
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
+    progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
+    if let Some(p) = progress {
+        if !p.is_callable() {
+            return Err(value_err("progress", "expected a callable progress(done, total) or None"));
+        }
+    }
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
     let (w, h) = (cam.width(), cam.height());
     let cot = cotangent_rows(py, cotangent, &[h, w, 4])?;
-    let g = interruptible(py, |ctrl| raysplit::render_vjp(vol, tf, cam, &cot, &opts, ctrl).map_err(core_err))?;
+    let g = interruptible_progress(py, progress, |ctrl| {
+        raysplit::render_vjp(vol, tf, cam, &cot, &opts, ctrl).map_err(core_err)
+    })?;
     // As `render` returns it: float32.
     #[allow(clippy::cast_possible_truncation)]
     let value: Vec<f32> = g.value.iter().flatten().map(|&x| x as f32).collect();
@@ -180,7 +192,7 @@ pub(crate) fn render_vjp(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, cotangent, *, method="split", tolerance=1e-3, quadrature=None,
                     samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None,
-                    skip_empty=true))]
+                    skip_empty=true, progress=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn integrate_rays_vjp(
     py: Python<'_>,
@@ -199,7 +211,13 @@ pub(crate) fn integrate_rays_vjp(
     backend: &str,
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
+    progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
+    if let Some(p) = progress {
+        if !p.is_callable() {
+            return Err(value_err("progress", "expected a callable progress(done, total) or None"));
+        }
+    }
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
@@ -210,8 +228,9 @@ pub(crate) fn integrate_rays_vjp(
     }
     let cot = cotangent_rows(py, cotangent, &[o.len(), 4])?;
     let (vol, tf) = (&volume.inner, &tf.inner);
-    let g =
-        interruptible(py, |ctrl| raysplit::integrate_rays_vjp(vol, tf, &o, &d, &cot, &opts, ctrl).map_err(core_err))?;
+    let g = interruptible_progress(py, progress, |ctrl| {
+        raysplit::integrate_rays_vjp(vol, tf, &o, &d, &cot, &opts, ctrl).map_err(core_err)
+    })?;
     let n = g.value.len();
     let value =
         PyArray1::from_vec(py, g.value.iter().flatten().copied().collect()).reshape([n, 4])?.into_any().unbind();

@@ -70,14 +70,46 @@ fn count(field: &str, v: i64) -> PyResult<usize> {
 /// Runs `work` with the GIL released on a worker thread while this thread watches for
 /// signals; Ctrl-C cancels the render and raises KeyboardInterrupt.
 fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) -> PyResult<R> + Send) -> PyResult<R> {
+    interruptible_progress(py, None, work)
+}
+
+/// [`interruptible`], and with `progress` a Python callable `progress(done, total)` called
+/// from this thread (with the GIL) whenever the count moved, at most every 10 ms and once at
+/// the end; an exception it raises cancels the work and is raised.
+fn interruptible_progress<R: Send>(
+    py: Python<'_>,
+    progress: Option<&Bound<'_, PyAny>>,
+    work: impl FnOnce(&RenderControl<'_>) -> PyResult<R> + Send,
+) -> PyResult<R> {
+    use std::sync::atomic::AtomicUsize;
     let cancel_flag = AtomicBool::new(false);
     let cancel = &cancel_flag;
+    let (done, total) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let (done, total) = (&done, &total);
+    let report = move |d: usize, t: usize| {
+        done.fetch_max(d, Ordering::Relaxed);
+        total.store(t, Ordering::Relaxed);
+    };
+    let callback = progress.map(|p| p.clone().unbind());
     let mut signal: Option<PyErr> = None;
+    let mut shown = (0, 0);
+    let show = |signal: &mut Option<PyErr>, shown: &mut (usize, usize)| {
+        let Some(cb) = callback.as_ref() else { return };
+        let now = (done.load(Ordering::Relaxed), total.load(Ordering::Relaxed));
+        if signal.is_none() && now != *shown && now.1 > 0 {
+            *shown = now;
+            if let Err(e) = Python::attach(|py| cb.bind(py).call1(now).map(|_| ())) {
+                *signal = Some(e);
+                cancel.store(true, Ordering::Relaxed);
+            }
+        }
+    };
     let joined = py.detach(|| {
         let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
-        std::thread::scope(|s| {
+        let joined = std::thread::scope(|s| {
             let handle = s.spawn(move || {
-                let r = work(&RenderControl { cancel: Some(cancel), progress: None });
+                let ctrl = RenderControl { cancel: Some(cancel), progress: Some(&report) };
+                let r = work(&ctrl);
                 let _ = done_tx.send(());
                 r
             });
@@ -91,9 +123,12 @@ fn interruptible<R: Send>(py: Python<'_>, work: impl FnOnce(&RenderControl<'_>) 
                         cancel.store(true, Ordering::Relaxed);
                     }
                 }
+                show(&mut signal, &mut shown);
             }
             handle.join()
-        })
+        });
+        show(&mut signal, &mut shown);
+        joined
     });
     if let Some(e) = signal {
         return Err(e);
