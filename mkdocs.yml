@@ -46,7 +46,9 @@ nav:
       - Viewer: viewer.md
       - GPU: gpu.md
       - Bricked rendering on Dask: distributed.md
-  - Gallery: gallery.md
+  - Gallery:
+      - Real scans: gallery.md
+      - TF reconstruction: gallery/tf-fit.md
   - Python API: api.md
   - Internals: internals.md
   - Performance:
@@ -59,4 +61,5 @@ nav:
       - GPU on lavapipe: bench/gpu-lavapipe/gpu-bench.md
       - Restructuring check: bench/structure.md
       - Bricked rendering: bench/bricked.md
+      - Gradients: bench/gradients.md
       - Evaluation report: eval/report.md

@@ -1,0 +1,118 @@
+"""Forward against forward + backward (DESIGN §13): ``rs.render`` and ``rs.render_vjp`` at the
+same ε, side by side, on the CT head scene and Marschner–Lobb; the median of interleaved runs
+and each call's peak memory above what the process held before it.
+
+    python bench/grad-bench.py [--runs 5] [--size 512] [--out docs/bench/gradients.md]
+
+A benchmark harness, not a test: it asserts nothing. Peak memory is Linux's VmHWM, reset before
+each call through /proc/self/clear_refs (elsewhere it is left out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import pathlib
+import platform
+import statistics
+import time
+
+import numpy as np
+
+import raysplit as rs
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _status(field: str) -> int | None:
+    try:
+        for line in pathlib.Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def peak_of(call):
+    """(seconds, bytes above the resident set before the call at its peak, or None)."""
+    try:
+        pathlib.Path("/proc/self/clear_refs").write_text("5")
+        before = _status("VmRSS")
+    except OSError:
+        before = None
+    t = time.perf_counter()
+    call()
+    dt = time.perf_counter() - t
+    after = _status("VmHWM") if before is not None else None
+    return dt, (after - before if after is not None else None)
+
+
+def cpu_name() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def scenes(size: int):
+    vol, tf, cam, _ = rs.load_scene(ROOT / "bench" / "scenes" / "ct_head.json", size=(size, size))
+    nz, ny, nx = vol.shape
+    yield f"CT head {nx}×{ny}×{nz} int16 (bench/scenes/ct_head.json)", vol, tf, cam
+    ml = rs.marschner_lobb(128)
+    peaks = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.1, 20.0, [[0.9, 0.3, 0.2], [0.2, 0.8, 0.3], [0.2, 0.3, 0.9]])
+    yield "Marschner–Lobb 128³, three peaks", ml, peaks, rs.Camera.orbit(ml, yaw=30, pitch=25, width=size, height=size)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--size", type=int, default=512, help="image width and height")
+    ap.add_argument("--tolerance", type=float, default=1e-3)
+    ap.add_argument("--out", type=pathlib.Path, help="write a markdown table here")
+    a = ap.parse_args()
+    rows = []
+    for name, vol, tf, cam in scenes(a.size):
+        opts = {"method": "split", "tolerance": a.tolerance}
+        w = np.full((cam.height, cam.width, 4), 0.25)
+        # Warm: the macro grid and cell mask the volume keeps between renders.
+        rs.render(vol, tf, cam, **opts)
+        rs.render_vjp(vol, tf, cam, w, **opts)
+        fwd, both, mem_f, mem_b = [], [], [], []
+        for _ in range(a.runs):
+            t, m = peak_of(functools.partial(rs.render, vol, tf, cam, **opts))
+            fwd.append(t)
+            mem_f.append(m)
+            t, m = peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, **opts))
+            both.append(t)
+            mem_b.append(m)
+        f, b = statistics.median(fwd), statistics.median(both)
+        mib = lambda ms: "–" if None in ms else f"{max(ms) / 2**20:.0f}"  # noqa: E731
+        row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, mib(mem_f), mib(mem_b), vol.shape)
+        rows.append(row)
+        print(
+            f"{name}: forward {f * 1e3:.0f} ms, forward + backward {b * 1e3:.0f} ms ({b / f:.1f}×), "
+            f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} MiB"
+        )
+    machine = f"{cpu_name()}, {rs.cpu_info()} path, threads: all ({__import__('os').cpu_count()} CPUs)"
+    lines = [
+        "| scene | image | forward (ms) | forward + backward (ms) | ratio | peak memory forward (MiB) | "
+        "peak memory with gradients (MiB) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, img, f, b, r, mf, mb, _ in rows:
+        lines.append(f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {mf} | {mb} |")
+    table = "\n".join(lines)
+    print(f"\nMachine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs\n\n{table}")
+    if a.out:
+        a.out.write_text(
+            f"Machine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs "
+            f"(`python bench/grad-bench.py --runs {a.runs} --size {a.size}`).\n\n{table}\n"
+        )
+
+
+if __name__ == "__main__":
+    main()
