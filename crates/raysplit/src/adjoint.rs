@@ -151,10 +151,8 @@ impl Accum {
             scale: 0.0,
         }
     }
-    fn add(&mut self, o: &Accum) {
-        for (a, b) in self.volume.iter_mut().zip(&o.volume) {
-            *a += b;
-        }
+    /// Adds `o`'s TF gradients (the voxels' are summed apart: [`sum_groups`]).
+    fn add_tf(&mut self, o: &Accum) {
         for (a, b) in self.density.iter_mut().zip(&o.density) {
             *a += b;
         }
@@ -591,8 +589,12 @@ fn ray_vjp<S: Voxel>(
 }
 
 /// Voxels held by all groups' accumulators together at most (f64 each): the number of groups
-/// is this over the volume's size, 1 to [`MAX_GROUPS`].
+/// is this over the volume's size, 1 to [`MAX_GROUPS`], and at most one per [`GROUP_RAYS`].
 const GROUP_VOXELS: usize = 1 << 25;
+/// Rays per group at least: each group's accumulator costs a pass over the whole volume
+/// (its pages, then the sum), which a few rays do not repay (1024 rays through the CT head
+/// took 400 ms with 4 groups against 6 ms for their forward).
+const GROUP_RAYS: usize = 8192;
 /// Most groups of rays (each with its own accumulator) a backward pass uses.
 const MAX_GROUPS: usize = 16;
 /// Rays per chunk: groups take chunks in turn; cancellation and progress per chunk.
@@ -711,7 +713,7 @@ fn backward<S: Voxel>(
     let n_points = tfp.d.len();
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
-    let groups = (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_chunks.max(1));
+    let groups = (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_rays.div_ceil(GROUP_RAYS).max(1));
     let done = AtomicUsize::new(0);
     let one = |i: usize, acc: &mut Accum| -> [[f64; 3]; 2] {
         let w = cotangent[i];
@@ -805,15 +807,39 @@ fn backward<S: Voxel>(
             Ok((acc, rays))
         })
         .collect::<Result<_>>()?;
-    let mut sum = Accum::new(n_voxels, n_points);
     let mut per_ray = vec![[[0.0; 3]; 2]; if geometry { n_rays } else { 0 }];
-    for (part, rays) in &parts {
-        sum.add(part);
-        for &(i, r) in rays {
+    let mut accs = Vec::with_capacity(parts.len());
+    for (part, rays) in parts {
+        for (i, r) in rays {
             per_ray[i] = r;
         }
+        accs.push(part);
     }
-    Ok((sum, per_ray))
+    Ok((sum_groups(accs, n_voxels, n_points), per_ray))
+}
+
+/// The groups' sums, each element summed over the groups in index order (into the first
+/// group's accumulator; the voxels in parallel, by blocks): the same bits for any thread count.
+fn sum_groups(parts: Vec<Accum>, n_voxels: usize, n_points: usize) -> Accum {
+    const BLOCK: usize = 1 << 15;
+    let mut parts = parts.into_iter();
+    let Some(mut sum) = parts.next() else { return Accum::new(n_voxels, n_points) };
+    let rest: Vec<Accum> = parts.collect();
+    if rest.is_empty() {
+        return sum;
+    }
+    sum.volume.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+        let (from, n) = (b * BLOCK, out.len());
+        for part in &rest {
+            for (a, x) in out.iter_mut().zip(&part.volume[from..from + n]) {
+                *a += x;
+            }
+        }
+    });
+    for part in &rest {
+        sum.add_tf(part);
+    }
+    sum
 }
 
 /// [`integrate_rays_vjp`] over the pixel rays of `cam` ([`Camera::ray`], the rays [`render()`]

@@ -334,6 +334,17 @@ fn gradients_do_not_depend_on_the_thread_count() {
     };
     assert_eq!(bits(&one), bits(&four));
     assert_eq!(one.value, four.value);
+    // Enough rays for several groups of rays (each with its own accumulator, summed apart).
+    let mut rng = Rng(5);
+    let (origins, directions) = random_rays(&mut rng, &vol, 30_000);
+    let w: Vec<[f64; 4]> = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let run = |threads: usize| {
+        let o = RenderOptions { threads: Some(threads), ..opts(Method::Split) };
+        integrate_rays_vjp(&vol, &tf, &origins, &directions, &w, &o, &ctrl).unwrap()
+    };
+    let (one, three) = (run(1), run(3));
+    assert_eq!(bits(&one), bits(&three));
+    assert_eq!(one.origins, three.origins);
 }
 
 #[test]
