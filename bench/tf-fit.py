@@ -338,13 +338,25 @@ def write(a, results, start_psnr, total, vol, truth, par, start, held):
             f"{r['position_err']:.0f} | {r['absorption_err']:.3f} | {r['color_err']:.3f} | "
             f"{r['param_err']:.2f} | {r['time']:.2f} |"
         )
+    if all(r["param_err"] > 1.0 for r in results.values()):
+        lines += [
+            "",
+            "Every driver matches the views (held-out PSNR far above the start's) while its TF ends "
+            "farther from the truth than the start (parameter error above 1): at this image size "
+            "the views do not determine the TF (a thin, dense shell and a wider, fainter one look "
+            "alike), so this run compares how well each driver fits the images, not how well it "
+            "recovers the parameters; the three land close together, so stepping's bias does not "
+            "show at this size.",
+        ]
     lines += [
         "",
         f"The start's held-out PSNR: {start_psnr:.1f} dB. Time per iteration is one loss and gradient "
         f"over all {a.views} views on this machine's CPUs; the stepped renderer samples the volume once "
         "beforehand (the volume is fixed here), so its time is the TF lookup and compositing only, "
-        "which favours it, and it runs in float32 as DiffDVR does. A position error counts every "
-        "control point, also those of σ = 0 whose position the images barely constrain.",
+        "which favours it, and it runs in float32 as DiffDVR does. The exact method's time is two "
+        "calls per view (a forward for the residual, then `render_vjp`, which renders again) and "
+        "includes the gradient of every voxel, which `render_vjp` always computes. A position error "
+        "counts every control point, also those of σ = 0 whose position the images barely constrain.",
         "",
         f"Produced by `python bench/tf-fit.py --size {a.size} --iterations {a.iterations}` "
         f"({total / 60:.1f} min here).",
