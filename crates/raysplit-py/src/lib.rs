@@ -118,6 +118,19 @@ fn gpu_info(py: Python<'_>) -> PyResult<String> {
     py.detach(Gpu::shared).map(|g| g.adapter_name()).map_err(gpu_err)
 }
 
+/// One of the viewer's front-end files (``"viewer.js"``, the ES module; ``"viewer.html"``, the
+/// controls; ``"viewer.css"``), shared by the page ``raysplit view`` serves and the notebook
+/// widget: compiled in from the one copy both use.
+#[pyfunction]
+fn _viewer_asset(name: &str) -> PyResult<&'static str> {
+    match name {
+        "viewer.js" => Ok(raysplit_view::SCRIPT),
+        "viewer.html" => Ok(raysplit_view::MARKUP),
+        "viewer.css" => Ok(raysplit_view::STYLE),
+        other => Err(value_err("name", format!("{other:?}: expected viewer.js, viewer.html or viewer.css"))),
+    }
+}
+
 /// The compiled core of the ``raysplit`` package.
 #[pymodule]
 fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -139,6 +152,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::save_image, m)?)?;
     m.add_function(wrap_pyfunction!(render::load_scene, m)?)?;
     m.add_class::<PyViewer>()?;
+    m.add_function(wrap_pyfunction!(_viewer_asset, m)?)?;
     m.add("REFERENCE_TOLERANCE", raysplit::REFERENCE_TOLERANCE)?;
     Ok(())
 }

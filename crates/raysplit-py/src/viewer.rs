@@ -2,18 +2,25 @@
 
 use crate::*;
 
-/// The viewer server behind :func:`raysplit.view` (see ``raysplit/viewer.py``): a local HTTP
-/// server on its own thread, rendering previews while the state changes and the exact frame at
-/// rest. The state is a scene as JSON text.
+/// The viewer behind :func:`raysplit.view` (see ``raysplit/viewer.py``): the state and its
+/// render scheduler (previews while the state changes, the exact frame at rest), served by a
+/// local HTTP server on its own thread (``serve=True``) and/or read frame by frame
+/// (``next_frame``: the notebook widget). The state is a scene as JSON text.
 #[pyclass(module = "raysplit", name = "_Viewer")]
 pub(crate) struct PyViewer {
     viewer: std::sync::Arc<raysplit_view::Viewer>,
-    url: String,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    url: Option<String>,
+    /// Drives `next_frame`'s wait (a timer only; the server has its own runtime).
+    waiter: tokio::runtime::Runtime,
+    // Behind locks: `close` runs while another thread waits in `next_frame` (both borrow `self`).
+    stop: std::sync::Mutex<Option<tokio::sync::oneshot::Sender<()>>>,
+    thread: std::sync::Mutex<Option<std::thread::JoinHandle<()>>>,
     /// Keeps a lent numpy array alive as long as the viewer reads it.
     _array: Py<PyAny>,
 }
+
+/// A frame as Python gets it: `(id, exact, png, status)`.
+type FrameTuple<'py> = (u64, bool, Bound<'py, pyo3::types::PyBytes>, String);
 
 pub(crate) fn view_err(e: raysplit_view::ViewError) -> PyErr {
     PyValueError::new_err(e.0)
@@ -24,7 +31,7 @@ impl PyViewer {
     #[new]
     #[pyo3(signature = (volume, tf, camera, *, method="split", tolerance=1e-3, step=0.1, quadrature=None, samples=None,
                         shading=None, background=(0.0, 0.0, 0.0), backend="cpu", host="127.0.0.1", port=0,
-                        preview_pixels=65536))]
+                        preview_pixels=65536, serve=true))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -42,6 +49,7 @@ impl PyViewer {
         host: &str,
         port: u16,
         preview_pixels: i64,
+        serve: bool,
     ) -> PyResult<Self> {
         let modes = ModeArgs {
             table_size: 512,
@@ -73,7 +81,11 @@ impl PyViewer {
         let viewer = raysplit_view::Viewer::from_json(vol, first, std::path::PathBuf::from("."), volume_json, backend)
             .map_err(view_err)?;
         viewer.set_preview_pixels(count("preview_pixels", preview_pixels)?);
-        PyViewer::start(py, viewer, host, port, volume.array.clone_ref(py))
+        if serve {
+            PyViewer::start(py, viewer, host, port, volume.array.clone_ref(py))
+        } else {
+            PyViewer::unserved(viewer, volume.array.clone_ref(py))
+        }
     }
 
     /// A viewer of a scene file, a volume file (automatic TF) or a PNG raysplit saved (what
@@ -132,10 +144,37 @@ impl PyViewer {
         PyViewer::start(py, viewer, host, port, py.None())
     }
 
-    /// The page's address (token included).
+    /// The page's address (token included); None when not served.
     #[getter]
-    fn url(&self) -> String {
+    fn url(&self) -> Option<String> {
         self.url.clone()
+    }
+
+    /// The histogram the TF editor draws, as JSON text: ``{lo, hi, counts, dims}``.
+    fn histogram_json(&self) -> String {
+        self.viewer.histogram().to_string()
+    }
+
+    /// Waits (GIL released) up to ``timeout`` seconds for a frame newer than ``after``:
+    /// ``(id, exact, png, status)`` (``png`` empty for a frame that failed: ``status`` says
+    /// why), or None on timeout or once closed. Frames of older states are skipped.
+    #[pyo3(signature = (after, timeout=0.5))]
+    fn next_frame<'py>(&self, py: Python<'py>, after: u64, timeout: f64) -> PyResult<Option<FrameTuple<'py>>> {
+        if !(timeout.is_finite() && timeout >= 0.0) {
+            return Err(value_err("timeout", format!("{timeout}: must be a finite number of seconds ≥ 0")));
+        }
+        let wait = Duration::from_secs_f64(timeout.min(3600.0));
+        let viewer = std::sync::Arc::clone(&self.viewer);
+        let f = py.detach(|| self.waiter.block_on(viewer.next_frame(after, wait)));
+        Ok(f.map(|f| (f.id, f.exact, pyo3::types::PyBytes::new(py, &f.png), f.status.clone())))
+    }
+
+    /// The current state's exact frame as the PNG Save PNG downloads (the scene in its
+    /// ``raysplit-scene`` text chunk; certified with ``render.certify``). Blocks, GIL released.
+    fn save_png<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        let viewer = std::sync::Arc::clone(&self.viewer);
+        let png = py.detach(move || viewer.save_png()).map_err(view_err)?;
+        Ok(pyo3::types::PyBytes::new(py, &png))
     }
 
     /// The state as normalized scene JSON text.
@@ -171,11 +210,12 @@ impl PyViewer {
     }
 
     /// Stops the server (the page stops updating).
-    fn close(&mut self, py: Python<'_>) {
-        if let Some(stop) = self.stop.take() {
+    fn close(&self, py: Python<'_>) {
+        if let Some(stop) = self.stop.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take() {
             let _ = stop.send(());
         }
-        if let Some(t) = self.thread.take() {
+        let thread = self.thread.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+        if let Some(t) = thread {
             py.detach(|| {
                 let _ = t.join();
             });
@@ -227,13 +267,39 @@ impl PyViewer {
             .detach(move || url.recv_timeout(std::time::Duration::from_secs(30)))
             .map_err(|_| PyRuntimeError::new_err("the viewer server did not start"))?
             .map_err(|e| PyOSError::new_err(format!("viewer server on {host}:{port}: {e}")))?;
-        Ok(PyViewer { viewer, url, stop: Some(stop), thread: Some(thread), _array: array })
+        Ok(PyViewer {
+            viewer,
+            url: Some(url),
+            waiter: waiter()?,
+            stop: std::sync::Mutex::new(Some(stop)),
+            thread: std::sync::Mutex::new(Some(thread)),
+            _array: array,
+        })
     }
+
+    /// No server: frames are read with `next_frame`.
+    fn unserved(viewer: std::sync::Arc<raysplit_view::Viewer>, array: Py<PyAny>) -> PyResult<Self> {
+        Ok(PyViewer {
+            viewer,
+            url: None,
+            waiter: waiter()?,
+            stop: std::sync::Mutex::new(None),
+            thread: std::sync::Mutex::new(None),
+            _array: array,
+        })
+    }
+}
+
+fn waiter() -> PyResult<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
 impl Drop for PyViewer {
     fn drop(&mut self) {
-        if let Some(stop) = self.stop.take() {
+        if let Some(stop) = self.stop.get_mut().unwrap_or_else(std::sync::PoisonError::into_inner).take() {
             let _ = stop.send(());
         }
         self.viewer.close();

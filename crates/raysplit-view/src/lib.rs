@@ -25,7 +25,7 @@ use raysplit_io::Scene;
 use serde_json::{json, Value};
 
 pub use scheduler::{SaveRefused, PREVIEW_LIMIT, PREVIEW_PATIENCE, SAVE_QUEUE};
-pub use server::{serve, ServeOptions, Served};
+pub use server::{serve, ServeOptions, Served, MARKUP, SCRIPT, STYLE};
 
 /// Previews have at most this many pixels (the exact frame's size divided by a whole factor),
 /// fewer where the machine renders too slowly for that.

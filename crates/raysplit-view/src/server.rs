@@ -20,7 +20,12 @@ use crate::scheduler::{Output, SaveRefused, Want};
 use crate::Viewer;
 
 const PAGE: &str = include_str!("../assets/index.html");
-const SCRIPT: &str = include_str!("../assets/viewer.js");
+/// The viewer's front end: one ES module, the page's and the notebook widget's.
+pub const SCRIPT: &str = include_str!("../assets/viewer.js");
+/// The viewer's controls (the page's body, the widget's contents).
+pub const MARKUP: &str = include_str!("../assets/viewer.html");
+/// Their style sheet (scoped to `.raysplit`).
+pub const STYLE: &str = include_str!("../assets/viewer.css");
 
 /// How long a frame request waits for a new frame before answering 204.
 const POLL: Duration = Duration::from_secs(20);
@@ -412,7 +417,10 @@ fn client_error(msg: impl std::fmt::Display) -> Response {
 }
 
 async fn page(State(app): State<App>) -> Response {
-    let html = PAGE.replace("{{TOKEN}}", &app.guard.token);
+    // The page is the shell with the controls and their style put in once; the token per request.
+    static SHELL: std::sync::LazyLock<String> =
+        std::sync::LazyLock::new(|| PAGE.replace("{{STYLE}}", STYLE).replace("{{VIEWER}}", MARKUP));
+    let html = SHELL.replace("{{TOKEN}}", &app.guard.token);
     no_store(([(header::CONTENT_TYPE, "text/html; charset=utf-8")], html).into_response())
 }
 
