@@ -1,0 +1,180 @@
+"""The notebook widget in a real JupyterLab 4, driven in headless Chromium by Playwright: the
+widget shows the exact frame, a drag shows previews then the exact frame, the kernel sees the
+dragged camera, and the page talks to no port but JupyterLab's."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+
+import pytest
+
+from .test_viewer import CHROMIUM, CHROMIUM_FLAGS
+
+
+def need(module, why):
+    # CI installs every one of these: missing is a failure there.
+    if os.environ.get("CI"):
+        return __import__(module)
+    return pytest.importorskip(module, reason=why)
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+NOTEBOOK = {
+    "cells": [
+        {
+            "cell_type": "code",
+            "metadata": {},
+            "execution_count": None,
+            "outputs": [],
+            "source": (
+                "import raysplit as rs\n"
+                "vol = rs.marschner_lobb(41)\n"
+                "viewer = rs.view(vol, camera=rs.Camera.orbit(vol, yaw=30, width=512, height=512))\n"
+                "viewer"
+            ),
+        },
+        {
+            "cell_type": "code",
+            "metadata": {},
+            "execution_count": None,
+            "outputs": [],
+            "source": 'import json; print("CAMERA", json.dumps(viewer.scene["camera"]))',
+        },
+    ],
+    "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3 (ipykernel)", "language": "python"}},
+    "nbformat": 4,
+    "nbformat_minor": 5,
+}
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    need("jupyterlab", "the notebook test needs JupyterLab 4: pip install jupyterlab")
+    need("anywidget", "the notebook widget needs anywidget: pip install 'raysplit[notebook]'")
+    if not os.path.exists(CHROMIUM):
+        if os.environ.get("CI"):
+            pytest.fail("chromium missing in CI")
+        pytest.skip("no chromium at /usr/bin/chromium (apt-get install chromium)")
+    root = tmp_path_factory.mktemp("lab")
+    home = tmp_path_factory.mktemp("lab-settings")
+    (root / "widget.ipynb").write_text(json.dumps(NOTEBOOK))
+    port, token = free_port(), "raysplit-test-token"
+    # Its settings, workspaces and runtime files in the temporary folder, none of the user's.
+    env = dict(os.environ)
+    for var in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR", "JUPYTERLAB_SETTINGS_DIR", "JUPYTERLAB_WORKSPACES_DIR"):
+        env[var] = str(home / var.lower())
+    args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
+            f"--ServerApp.port={port}", f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={root}",
+            "--ServerApp.port_retries=0", "--LabApp.news_url=", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]  # fmt: skip
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        args.append("--allow-root")
+    log = open(root / "lab.log", "w")
+    proc = subprocess.Popen(args, cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    end = time.monotonic() + 120
+    while True:
+        try:
+            with urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=5):
+                break
+        except (urllib.error.URLError, ConnectionError):
+            if proc.poll() is not None or time.monotonic() > end:
+                log.close()
+                pytest.fail(f"JupyterLab did not start:\n{(home / 'lab.log').read_text()[-3000:]}")
+            time.sleep(0.3)
+    yield base, token, port
+    proc.terminate()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    log.close()
+
+
+def run_cell(pg, index, shows, tries=6):
+    """Runs cell ``index`` until its output holds ``shows`` (a selector): a run asked for while
+    the notebook still connects to its new kernel may be dropped."""
+    cell = pg.locator(".jp-Notebook .jp-Cell").nth(index)
+    for _ in range(tries):
+        cell.locator(".jp-InputArea-editor").click()
+        pg.keyboard.press("Shift+Enter")
+        try:
+            cell.locator(f".jp-OutputArea-output {shows}").first.wait_for(timeout=20_000)
+            return cell
+        except Exception:  # a Playwright timeout: run it again
+            continue
+    pytest.fail(f"cell {index} did not show {shows}")
+
+
+def test_widget_in_jupyterlab_streams_over_the_kernel(lab):
+    sync_api = need("playwright.sync_api", "the browser tests need Playwright: pip install playwright")
+    base, token, port = lab
+    contacted = []
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        pg = browser.new_page()
+        pg.on("request", lambda r: contacted.append(r.url))
+        pg.on("websocket", lambda w: contacted.append(w.url))
+        pg.goto(f"{base}/lab/tree/widget.ipynb?token={token}", timeout=120_000)
+        pg.wait_for_selector(".jp-Notebook .jp-Cell", timeout=120_000)
+        # The kernel is up once its status says idle (a kernel dialog, should one come, accepted).
+        pg.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=120_000)
+        if pg.locator(".jp-Dialog").count():
+            pg.locator(".jp-Dialog .jp-mod-accept").click()
+        run_cell(pg, 0, ".raysplit")
+        view = pg.locator(".raysplit img#view")
+        pg.wait_for_function(
+            "() => { const v = document.querySelector('.raysplit img#view');"
+            " return v && v.dataset.state === 'exact' && Number(v.dataset.frame) > 0; }",
+            timeout=120_000,
+        )
+        assert "exact" in pg.locator(".raysplit #status").inner_text()
+        # Record every state shown from here on, then drag.
+        pg.evaluate(
+            """() => { const v = document.querySelector('.raysplit img#view'); window.seen = [];
+                 window.lastFrame = performance.now();
+                 new MutationObserver(() => { window.seen.push(v.dataset.state); window.lastFrame = performance.now(); })
+                   .observe(v, { attributes: true, attributeFilter: ['data-frame'] }); }"""
+        )
+        box = view.bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        pg.mouse.move(x, y)
+        pg.mouse.down()
+        for i in range(1, 16):
+            pg.mouse.move(x + 8 * i, y + 2 * i)
+            pg.wait_for_timeout(30)
+        pg.mouse.up()
+        pg.wait_for_function(
+            "() => window.seen.length && document.querySelector('.raysplit img#view').dataset.state === 'exact'"
+            " && performance.now() - window.lastFrame > 700",
+            timeout=120_000,
+        )
+        seen = pg.evaluate("() => window.seen")
+        assert "preview" in seen and seen[-1] == "exact", seen
+        # The kernel sees the camera the drag made.
+        cell = run_cell(pg, 1, "pre")
+        out = cell.locator(".jp-OutputArea-output")
+        line = next(t for t in out.inner_text().splitlines() if t.startswith("CAMERA"))
+        camera = json.loads(line.split(" ", 1)[1])
+        assert camera["width"] == 512
+        browser.close()
+    # The dragged eye is not the starting one (yaw 30 of the fitted orbit).
+    import raysplit as rs
+
+    vol = rs.marschner_lobb(41)
+    start = rs.Camera.orbit(vol, yaw=30, width=512, height=512)
+    assert max(abs(a - b) for a, b in zip(camera["eye"], start.eye)) > 1e-3
+    # Nothing but JupyterLab's own address (and in-page blob/data URLs) was contacted.
+    others = {u for u in contacted if not u.startswith(("blob:", "data:")) and urllib.parse.urlsplit(u).port != port}
+    hosts = {urllib.parse.urlsplit(u).hostname for u in contacted if not u.startswith(("blob:", "data:"))}
+    assert not others and hosts == {"127.0.0.1"}, sorted(others)[:10]
