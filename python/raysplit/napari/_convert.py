@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-#: Control points of the TF made from a layer's colormap.
-TF_POINTS = 17
+#: Control points of the TF made from a layer's colormap (as many as the automatic TF has: each one
+#: splits every cell a ray crosses, so more cost time).
+TF_POINTS = 9
 #: The default absorption at the upper contrast limit, in units of 1 / (the volume's diagonal):
 #: a ray through the whole volume at that value has this optical depth.
 SIGMA_DIAGONALS = 8.0

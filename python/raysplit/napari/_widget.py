@@ -47,6 +47,7 @@ class RenderWidget(QWidget):
         self._layer = None
         self._volume = None
         self._pump = None
+        self._sent_camera = self._sent_tf = None
         self._stop = threading.Event()
         self.frames_shown = 0
         self.last_state = ""
@@ -158,6 +159,7 @@ class RenderWidget(QWidget):
             self._core = None
             self.status.setText(f"error: {e}")
             return
+        self._sent_camera = self._sent_tf = None
         self._stop = threading.Event()
         self._pump = threading.Thread(target=self._run, args=(self._core, self._stop), daemon=True)
         self._pump.start()
@@ -171,10 +173,26 @@ class RenderWidget(QWidget):
             self.status.setText(f"{what}: {e}")
 
     def _camera_changed(self, *_):
-        self._update("camera", lambda: self._core.set_camera(self.camera()))
+        # napari re-emits camera events with nothing changed (its canvas syncs the model); a
+        # new state would cancel the exact frame in progress, so only a new view is sent.
+        def apply():
+            cam = self.camera()
+            key = (cam.eye, cam.target, cam.up, cam.fov_y, cam.view_height, cam.width, cam.height)
+            if key != self._sent_camera:
+                self._core.set_camera(cam)
+                self._sent_camera = key
+
+        self._update("camera", apply)
 
     def _tf_changed(self, *_):
-        self._update("transfer function", lambda: self._core.set_tf(self.tf()))
+        def apply():
+            tf = self.tf()
+            key = (tuple(tf.density), tuple(tf.absorption), tuple(map(tuple, tf.color)))
+            if key != self._sent_tf:
+                self._core.set_tf(tf)
+                self._sent_tf = key
+
+        self._update("transfer function", apply)
 
     def _render_changed(self, *_):
         def apply():
