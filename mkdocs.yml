@@ -44,6 +44,8 @@ nav:
       - Command line: guide/cli.md
       - Scene format: scene-format.md
       - Viewer: viewer.md
+      - Notebook widget: guide/notebook.md
+      - napari: guide/napari.md
       - GPU: gpu.md
       - Bricked rendering on Dask: distributed.md
   - Gallery: gallery.md
