@@ -127,3 +127,35 @@ def test_dock_widget_renders_and_follows_the_camera(make_napari_viewer, qtbot, t
     scene = json.loads(png_text(saved, "raysplit-scene"))
     assert scene["transfer_function"]["density"][0] == pytest.approx(0.3)
     assert np.array_equal(pixels(saved), pixels(w.last_png))
+
+
+def test_dock_shows_napari_s_orientation(make_napari_viewer, qtbot):
+    # A blob at high x and low y: napari's default axes put x to the right and y down, so the
+    # dock shows it top right (raysplit's own frame, right-handed, has it top left).
+    from qtpy.QtCore import QBuffer, QIODevice
+
+    from raysplit.napari import RenderWidget, mirrored
+
+    d = np.zeros((40, 40, 40), np.float32)
+    d[15:25, 5:12, 28:36] = 1.0
+    viewer = make_napari_viewer()
+    viewer.add_image(d, colormap="gray")
+    viewer.dims.ndisplay = 3
+    assert mirrored(viewer.camera)
+    w = RenderWidget(viewer)
+    qtbot.addWidget(w)
+    w.size.setValue(64)
+    qtbot.waitUntil(lambda: w.last_state == "exact", timeout=60_000)
+
+    def blob(img):
+        ys, xs = np.nonzero(img > img.max() * 0.5)
+        return xs.mean() / img.shape[1], ys.mean() / img.shape[0]
+
+    raw = np.asarray(Image.open(io.BytesIO(w.last_png)).convert("L"), dtype=float)
+    buf = QBuffer()
+    buf.open(QIODevice.OpenModeFlag.WriteOnly)
+    w.image.pixmap().toImage().save(buf, "PNG")
+    shown = np.asarray(Image.open(io.BytesIO(bytes(buf.data()))).convert("L"), dtype=float)
+    (rx, ry), (sx, sy) = blob(raw), blob(shown)
+    assert rx < 0.5 and ry < 0.5, (rx, ry)
+    assert sx > 0.5 and sy < 0.5, (sx, sy)

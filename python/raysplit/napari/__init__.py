@@ -9,9 +9,9 @@
   PNG (the exact frame with its scene).
 """
 
-from ._convert import camera_from_napari, tf_from_layer, volume_from_layer
+from ._convert import camera_from_napari, mirrored, tf_from_layer, volume_from_layer
 
-__all__ = ["RenderWidget", "camera_from_napari", "tf_from_layer", "volume_from_layer"]
+__all__ = ["RenderWidget", "camera_from_napari", "mirrored", "tf_from_layer", "volume_from_layer"]
 
 
 def __getattr__(name):

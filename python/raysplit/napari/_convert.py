@@ -77,9 +77,8 @@ def camera_from_napari(camera, canvas_size, width: int, height: int, volume=None
     (z, y, x) world order; ``zoom`` is canvas pixels per world unit across the canvas's smaller
     side; ``perspective`` is the field of view in degrees across that side (0: orthographic).
     The eye sits where vispy puts it (perspective: half that side's extent over tan(fov / 2)
-    from the centre; orthographic: outside the volume). napari's default axes are left-handed,
-    raysplit's right-handed: the image is then napari's mirrored left to right
-    (:func:`mirrored`)."""
+    from the centre; orthographic: outside the volume). With napari's default axes the image
+    is napari's view mirrored left to right (:func:`mirrored`)."""
     import raysplit as rs
 
     ch, cw = (float(v) for v in canvas_size)
@@ -108,10 +107,11 @@ def camera_from_napari(camera, canvas_size, width: int, height: int, volume=None
 
 
 def mirrored(camera) -> bool:
-    """Whether napari shows its scene left-handed (its default), so that raysplit's
-    right-handed image is napari's mirrored left to right."""
+    """Whether raysplit's image of napari's view is napari's mirrored left to right: where
+    napari's axes are right-handed in its (z, y, x) order (its default: z towards the viewer,
+    y down, x right), they are left-handed in raysplit's (x, y, z)."""
     try:
         from napari.utils.camera_orientations import Handedness
     except ImportError:  # pragma: no cover - older napari: its default axes
         return True
-    return camera.handedness == Handedness.LEFT
+    return camera.handedness == Handedness.RIGHT

@@ -220,7 +220,7 @@ class RenderWidget(QWidget):
             return
         image = QImage.fromData(png, "PNG")
         if mirrored(self.viewer.camera):
-            # napari's default axes are left-handed: show its view, not the mirror image.
+            # napari's default axes are left-handed in (x, y, z): show its view, not the mirror.
             image = image.mirrored(True, False)
         shown = QPixmap.fromImage(image).scaled(
             self.image.size(), Qt.AspectRatioMode.KeepAspectRatio, Qt.TransformationMode.SmoothTransformation
