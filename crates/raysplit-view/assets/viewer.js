@@ -43,6 +43,7 @@ export function mount(root, link) {
         const body = pending;
         pending = null;
         const answer = await link.put(body);
+        if (answer.later) continue; // the link answers on its own (answered below)
         if (answer.error) {
           showError(answer.error);
         } else {
@@ -78,6 +79,17 @@ export function mount(root, link) {
     img.dataset.state = f.state;
     img.dataset.frame = String(shown);
     $("status").textContent = f.status;
+  }
+
+  // The answer to the newest edit, where the link does not wait for it.
+  function answered(a) {
+    if (a.error) {
+      showError(a.error);
+      return;
+    }
+    showError("");
+    scene = a.scene;
+    if (!pending && !drag && tfDrag < 0) syncControls();
   }
 
   // A state set elsewhere (the kernel): the controls and the orbit follow it.
@@ -484,7 +496,7 @@ export function mount(root, link) {
     orbit = orbitFrom(scene.camera);
     syncControls();
     fitSigma();
-    link.frames(show, external);
+    link.frames(show, external, answered);
   }
 
   const ready = start();
@@ -565,8 +577,8 @@ function download(blob, name) {
 }
 
 function kernelLink(model) {
-  let seq = 0;
-  const answers = new Map(); // put number → its resolve
+  let seq = 0; // edits sent
+  let onAnswer = null;
   let shown = Promise.resolve(); // frames are shown in order
   let showFrame = null;
   let onScene = null;
@@ -580,10 +592,10 @@ function kernelLink(model) {
         .catch(() => {})
         .then(() => model.send({ type: "ack", id: msg.id }));
     } else if (msg.type === "put-done") {
+      // Edits are not waited for (the comm keeps them in order): errors are shown, and the
+      // newest edit's state is the controls'.
       if (msg.scene) lastScene = JSON.stringify(msg.scene);
-      const res = answers.get(msg.seq);
-      answers.delete(msg.seq);
-      if (res) res(msg.error ? { error: msg.error } : { scene: msg.scene });
+      if (onAnswer && (msg.error || msg.seq === seq)) onAnswer(msg.error ? { error: msg.error } : { scene: msg.scene });
     } else if (msg.type === "saved") {
       if (buffers && buffers.length) download(new Blob([buffers[0]], { type: "image/png" }), "raysplit.png");
       else onError(msg.error || "Save PNG failed");
@@ -602,17 +614,15 @@ function kernelLink(model) {
     async load() {
       return { scene: JSON.parse(model.get("_scene")), hist: JSON.parse(model.get("_histogram")) };
     },
-    put(patch) {
+    async put(patch) {
       seq += 1;
-      const n = seq;
-      return new Promise((res) => {
-        answers.set(n, res);
-        model.send({ type: "put", seq: n, patch });
-      });
+      model.send({ type: "put", seq, patch });
+      return { later: true };
     },
-    frames(show, external) {
+    frames(show, external, answered) {
       showFrame = show;
       onScene = external;
+      onAnswer = answered;
       model.send({ type: "ready" });
     },
     bindSaves({ savePng, saveScene, sceneNow }) {
