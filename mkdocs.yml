@@ -58,6 +58,7 @@ nav:
       - Tuning history: performance/history.md
       - Benchmark report: bench/report.md
       - Real data: bench/real-data.md
+      - Real scans against VTK: bench/real-data-speed.md
       - Certified output: bench/certified.md
       - Viewer latency: bench/viewer.md
       - GPU on lavapipe: bench/gpu-lavapipe/gpu-bench.md

@@ -21,10 +21,10 @@ import sys
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from harness import peaks_tf, vtk_available, vtk_render  # noqa: E402
+from harness import peaks_tf, vtk_available, vtk_render
 
-import raysplit as rs  # noqa: E402
-from raysplit import metrics  # noqa: E402
+import raysplit as rs
+from raysplit import metrics
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -92,24 +92,28 @@ def row(name, vol, tf, cam, runs, use_vtk):
     return r
 
 
+def time_pair(vol, tf, cam, runs, use_vtk):
+    """Median seconds of split and of VTK (None without it) for one scene."""
+    rs.render(vol, tf, cam)  # builds the volume's macro grid and cell mask
+    split = statistics.median(timed(lambda: rs.render(vol, tf, cam))[1] for _ in range(runs))
+    if not use_vtk:
+        return split, None
+    return split, statistics.median(vtk_render(vol, tf, cam, "fixed_point", vol.spacing[0])[1] for _ in range(runs))
+
+
 def size_rows(runs, use_vtk):
     tf = peaks_tf(0.002)
     rows = []
-    v = rs.marschner_lobb(128)
+    vol = rs.marschner_lobb(128)
     for px in (256, 512, 1024):
-        cam = rs.Camera.orbit(v, yaw=30, pitch=25, width=px, height=px)
-        rs.render(v, tf, cam)
-        s = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(runs))
-        t = statistics.median(vtk_render(v, tf, cam, "fixed_point", v.spacing[0])[1] for _ in range(runs)) if use_vtk else None
+        cam = rs.Camera.orbit(vol, yaw=30, pitch=25, width=px, height=px)
+        s, t = time_pair(vol, tf, cam, runs, use_vtk)
         rows.append({"axis": "image", "n": 128, "pixels": px, "split_s": s, "vtk_s": t})
     for n in (128, 256, 512):
-        v = rs.marschner_lobb(n)
-        cam = rs.Camera.orbit(v, yaw=30, pitch=25, width=512, height=512)
-        rs.render(v, tf, cam)
-        s = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(runs))
-        t = statistics.median(vtk_render(v, tf, cam, "fixed_point", v.spacing[0])[1] for _ in range(runs)) if use_vtk else None
+        vol = rs.marschner_lobb(n)
+        cam = rs.Camera.orbit(vol, yaw=30, pitch=25, width=512, height=512)
+        s, t = time_pair(vol, tf, cam, runs, use_vtk)
         rows.append({"axis": "volume", "n": n, "pixels": 512, "split_s": s, "vtk_s": t})
-        del v
     return rows
 
 
@@ -120,7 +124,10 @@ def plot(rows, out):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for ax, axis, key, label in ((axes[0], "image", "pixels", "image side (pixels), ML 128³"), (axes[1], "volume", "n", "volume side (voxels), 512² image")):
+    for ax, axis, key, label in (
+        (axes[0], "image", "pixels", "image side (pixels), ML 128³"),
+        (axes[1], "volume", "n", "volume side (voxels), 512² image"),
+    ):
         rs_ = [r for r in rows if r["axis"] == axis]
         xs = [r[key] for r in rs_]
         ax.loglog(xs, [r["split_s"] for r in rs_], "o-", label="split ε=1e-3")
@@ -128,6 +135,7 @@ def plot(rows, out):
             ax.loglog(xs, [r["vtk_s"] for r in rs_], "s--", label="VTK fixed-point, 1 voxel")
         ax.set_xlabel(label)
         ax.set_ylabel("seconds")
+        ax.minorticks_off()
         ax.set_xticks(xs, [str(x) for x in xs])
         ax.legend()
     fig.suptitle("Marschner–Lobb, peaks 0.002: time against image and volume size")
@@ -159,7 +167,9 @@ def main(argv=None):
     if a.json:
         a.json.write_text(json.dumps(report, indent=1))
     print(f"Vector path: `{report['vector_path']}`; median of {a.runs} interleaved runs.\n")
-    print("| scene | split ε=1e-3 | split, simd off | VTK fixed-point 1 voxel | VTK / split | VTK / split (simd off) | split max error | VTK max error |")
+    print(
+        "| scene | split ε=1e-3 | split, simd off | VTK fixed-point 1 voxel | VTK / split | VTK / split (simd off) | split max error | VTK max error |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         v = r.get("vtk_s")
