@@ -105,13 +105,23 @@ def run_cell(pg, index, shows, tries=6):
     """Runs cell ``index`` until its output holds ``shows`` (a selector): a run asked for while
     the notebook still connects to its new kernel may be dropped."""
     cell = pg.locator(".jp-Notebook .jp-Cell").nth(index)
-    for _ in range(tries):
-        cell.locator(".jp-InputArea-editor").click()
-        pg.keyboard.press("Shift+Enter")
+    for attempt in range(tries):
         try:
+            # Right after the kernel connects the notebook may still be laying itself out (the
+            # click then times out on a loaded machine): that too is a try.
+            cell.locator(".jp-InputArea-editor").click(timeout=15_000)
+            pg.keyboard.press("Shift+Enter")
             cell.locator(f".jp-OutputArea-output {shows}").first.wait_for(timeout=20_000)
             return cell
-        except Exception:  # a Playwright timeout: run it again
+        except Exception:  # a Playwright timeout: run it again, every second time after a reload
+            if attempt % 2 == 1:
+                # A notebook whose runs are all dropped (its kernel connection not taken up, seen
+                # on a loaded 2-core machine) takes them after a reload.
+                pg.reload(timeout=120_000)
+                pg.wait_for_selector(".jp-Notebook .jp-Cell", timeout=120_000)
+                pg.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=120_000)
+                cell = pg.locator(".jp-Notebook .jp-Cell").nth(index)
+            pg.wait_for_timeout(1000)
             continue
     pytest.fail(f"cell {index} did not show {shows}")
 
