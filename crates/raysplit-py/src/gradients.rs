@@ -156,11 +156,7 @@ pub(crate) fn render_vjp(
     skip_empty: bool,
     progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
-    if let Some(p) = progress {
-        if !p.is_callable() {
-            return Err(value_err("progress", "expected a callable progress(done, total) or None"));
-        }
-    }
+    check_progress(progress)?;
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
@@ -213,11 +209,7 @@ pub(crate) fn integrate_rays_vjp(
     skip_empty: bool,
     progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
-    if let Some(p) = progress {
-        if !p.is_callable() {
-            return Err(value_err("progress", "expected a callable progress(done, total) or None"));
-        }
-    }
+    check_progress(progress)?;
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
@@ -235,4 +227,12 @@ pub(crate) fn integrate_rays_vjp(
     let value =
         PyArray1::from_vec(py, g.value.iter().flatten().copied().collect()).reshape([n, 4])?.into_any().unbind();
     gradients(py, g, vol, value, true)
+}
+
+/// A `progress=` argument must be a callable `progress(done, total)` or None.
+fn check_progress(progress: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    match progress {
+        Some(p) if !p.is_callable() => Err(value_err("progress", "expected a callable progress(done, total) or None")),
+        _ => Ok(()),
+    }
 }

@@ -360,6 +360,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
     let (two, three, six) = (F::<S, N>::splat(2.0), F::<S, N>::splat(3.0), F::<S, N>::splat(6.0));
     let ert = F::<S, N>::splat(v.params.ert);
     let mut counts = [0u64; 6];
+    // Whether any interval that absorbs has a colour ramp: without, segments skip the test.
+    let any_ramp = (0..=nd.min(15)).any(|j| tl.slope_max[j] != 0.0 && tl.smax[j] != 0.0);
     let max_depth = v.params.max_depth;
     let refines = max_depth.min(62) > 0;
     let (half, quarter, third) = (F::<S, N>::splat(0.5), F::<S, N>::splat(0.25), F::<S, N>::splat(1.0 / 3.0));
@@ -540,7 +542,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
                     // its adaptive quadrature's first panel here, a panel it would halve passed
                     // to that quadrature in scalar (the same operations either way).
                     let smx = perm(&tl.slope_max, k);
-                    let ramp = seg & smx.cmp::<{ op::NEQ }>(zero);
+                    let ramp = if any_ramp { seg & smx.cmp::<{ op::NEQ }>(zero) } else { 0 };
                     let mut j = zero;
                     if ramp != 0 {
                         let tol = tol_per_len.mul(l).div(trans).div(smx);
