@@ -3,6 +3,7 @@ widget shows the exact frame, a drag shows previews then the exact frame, the ke
 dragged camera, and the page talks to no port but JupyterLab's."""
 
 import json
+import importlib
 import os
 import socket
 import subprocess
@@ -19,8 +20,9 @@ from .test_viewer import CHROMIUM, CHROMIUM_FLAGS
 
 def need(module, why):
     # CI installs every one of these: missing is a failure there.
+    # import_module, not __import__: a dotted name must give its last part.
     if os.environ.get("CI"):
-        return __import__(module)
+        return importlib.import_module(module)
     return pytest.importorskip(module, reason=why)
 
 
