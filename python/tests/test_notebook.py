@@ -2,8 +2,8 @@
 widget shows the exact frame, a drag shows previews then the exact frame, the kernel sees the
 dragged camera, and the page talks to no port but JupyterLab's."""
 
-import json
 import importlib
+import json
 import os
 import socket
 import subprocess
