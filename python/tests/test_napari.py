@@ -159,3 +159,37 @@ def test_dock_shows_napari_s_orientation(make_napari_viewer, qtbot):
     (rx, ry), (sx, sy) = blob(raw), blob(shown)
     assert rx < 0.5 and ry < 0.5, (rx, ry)
     assert sx > 0.5 and sy < 0.5, (sx, sy)
+
+
+def test_dock_leaves_the_background_transparent(make_napari_viewer, qtbot):
+    # napari's default contrast limits span the data range, air included: the dock's TF
+    # absorbs from the top of the volume's background, and with the box unticked from the
+    # lower limit.
+    from raysplit.napari import RenderWidget
+
+    rng = np.random.default_rng(3)
+    d = rng.uniform(0.0, 0.02, (24, 24, 24)).astype(np.float32)
+    d[8:16, 8:16, 8:16] = 1.0
+    vol = rs.Volume(d)
+    viewer = make_napari_viewer()
+    layer = viewer.add_image(d, colormap="gray")
+    viewer.dims.ndisplay = 3
+    w = RenderWidget(viewer)
+    qtbot.addWidget(w)
+    w.size.setValue(48)
+    w.tolerance.setCurrentText("1e-4")
+    sigma = w.sigma.value() / np.linalg.norm(np.subtract(*vol.bounds))
+    floor = vol.background()[1]
+    assert w.transparent_background.isChecked() and layer.contrast_limits[0] < floor
+    clear = tf_from_layer(layer, sigma, vol, floor)
+    assert w.tf().density == clear.density and clear.sigma(0.01) == 0.0
+    cam = expected_camera(viewer, w, vol)
+    img = rs.render(vol, clear, cam, tolerance=1e-4)
+    wait_showing(qtbot, w, rs.to_srgb8(img))
+    w.transparent_background.setChecked(False)
+    fog = tf_from_layer(layer, sigma, vol)
+    fogged = rs.render(vol, fog, cam, tolerance=1e-4)
+    wait_showing(qtbot, w, rs.to_srgb8(fogged))
+    # Rays through air alone: clear with the floor, fogged without.
+    air = (img[..., 3] == 0.0) & (fogged[..., 3] > 1e-3)
+    assert air.sum() > 50 and img[..., 3].max() > 0.5

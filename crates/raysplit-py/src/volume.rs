@@ -209,6 +209,20 @@ impl PyVolume {
     fn value_range(&self) -> (f64, f64) {
         self.inner.value_range()
     }
+    /// The value span ``(lo, hi)`` of the volume's background (a CT's air, the zero around
+    /// an MRI's head), found as :meth:`TransferFunction.auto` finds it (a peak of its histogram
+    /// holding at least a fifth of the voxels, at the bottom of the range), or None when it has
+    /// none. A transfer function absorbing there fills the empty space with fog.
+    ///
+    /// >>> import numpy as np, raysplit as rs
+    /// >>> v = np.zeros((16, 16, 16), np.float32); v[4:12, 4:12, 4:12] = np.linspace(1, 2, 8)
+    /// >>> lo, hi = rs.Volume(v).background(); lo == 0.0 and hi < 1.0
+    /// True
+    /// >>> rs.marschner_lobb(16).background() is None
+    /// True
+    fn background(&self, py: Python<'_>) -> Option<(f64, f64)> {
+        py.detach(|| self.inner.background())
+    }
     /// World box ((x0, y0, z0), (x1, y1, z1)) from vertex 0 to vertex n−1.
     #[getter]
     fn bounds(&self) -> ((f64, f64, f64), (f64, f64, f64)) {

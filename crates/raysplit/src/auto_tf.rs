@@ -74,13 +74,31 @@ impl TransferFunction {
     }
 }
 
-/// `[lo, hi]` of the ramp from a histogram of `counts.len()` bins over `[vmin, vmax]`
-/// (steps 2–3 of [`TransferFunction::auto`]).
-fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
+impl Volume {
+    /// The value span `[lo, hi)` of the volume's background (air in a CT, the zero outside an
+    /// MRI's head) by step 2 of [`TransferFunction::auto`]'s rule, or `None` when it has
+    /// none: what a transfer function should leave transparent.
+    pub fn background(&self) -> Option<(f64, f64)> {
+        let (vmin, vmax) = self.value_range();
+        if vmax.partial_cmp(&vmin) != Some(std::cmp::Ordering::Greater) {
+            return None;
+        }
+        background_span(&self.histogram(AUTO_BINS), vmin, vmax)
+    }
+}
+
+/// [`Volume::background`] from a histogram of `counts.len()` equal bins over `[vmin, vmax]`.
+fn background_span(counts: &[u64], vmin: f64, vmax: f64) -> Option<(f64, f64)> {
+    let width = (vmax - vmin) / counts.len() as f64;
+    #[allow(clippy::cast_precision_loss)]
+    background_bins(counts).map(|(b0, b1)| (vmin + width * b0 as f64, vmin + width * (b1 + 1) as f64))
+}
+
+/// The background's bins `b0..=b1` (step 2 of [`TransferFunction::auto`]).
+fn background_bins(counts: &[u64]) -> Option<(usize, usize)> {
     let n = counts.len();
-    let width = (vmax - vmin) / n as f64;
     let total: u64 = counts.iter().sum();
-    let (mode, &top) = counts.iter().enumerate().max_by_key(|&(i, &c)| (c, std::cmp::Reverse(i))).unwrap_or((0, &0));
+    let (mode, &top) = counts.iter().enumerate().max_by_key(|&(i, &c)| (c, std::cmp::Reverse(i)))?;
     // The background's peak: the bins around the mode holding at least 1 % of its count (a
     // CT's air is spread over some 50 HU by noise, no single bin a fifth of the voxels; its
     // tail left in, every cell of air would absorb a little). A peak wider than one bin counts
@@ -94,9 +112,18 @@ fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
     }
     let peak: u64 = counts[b0..=b1].iter().sum();
     let at_bottom = b0 == b1 || (b0 * 20 < n && (b1 - b0 + 1) * 8 <= n);
-    let background = (peak * 5 >= total && peak < total && at_bottom).then_some((b0, b1));
+    (peak * 5 >= total && peak < total && at_bottom).then_some((b0, b1))
+}
+
+/// `[lo, hi]` of the ramp from a histogram of `counts.len()` bins over `[vmin, vmax]`
+/// (steps 2–3 of [`TransferFunction::auto`]).
+fn ramp_span(counts: &[u64], vmin: f64, vmax: f64) -> (f64, f64) {
+    let width = (vmax - vmin) / counts.len() as f64;
+    let total: u64 = counts.iter().sum();
+    let background = background_bins(counts);
+    let peak: u64 = background.map_or(0, |(b0, b1)| counts[b0..=b1].iter().sum());
     let in_background = |i: usize| background.is_some_and(|(b0, b1)| (b0..=b1).contains(&i));
-    let rest = total - background.map_or(0, |_| peak);
+    let rest = total - peak;
     // The value below which a share `q` of the remaining voxels lies (linear within a bin).
     let quantile = |q: f64| {
         #[allow(clippy::cast_precision_loss)]
@@ -165,6 +192,25 @@ mod tests {
         let flat = vec![10u64; 100];
         let (lo, hi) = ramp_span(&flat, 0.0, 1.0);
         assert!((lo - 0.01).abs() < 1e-9 && (hi - 0.999).abs() < 1e-9, "{lo} {hi}");
+    }
+
+    #[test]
+    fn the_background_is_the_peak_at_the_bottom() {
+        // 60 % of the voxels at 0 … 2 (air with noise), the rest spread over 10 … 100.
+        let data: Vec<f32> = (0..1000)
+            .map(|i| if i % 5 < 3 { ((i * 7919) % 200) as f32 / 100.0 } else { 10.0 + (i % 91) as f32 })
+            .collect();
+        let vol = Volume::new(data, [10, 10, 10], [1.0; 3], [0.0; 3]).unwrap_or_else(|e| panic!("{e}"));
+        let (lo, hi) = vol.background().unwrap_or_else(|| panic!("no background found"));
+        assert!(lo == 0.0 && hi > 2.0 && hi < 10.0, "{lo} {hi}");
+        // The automatic ramp starts where the background ends.
+        let tf = TransferFunction::auto(&vol, "gray").unwrap_or_else(|e| panic!("{e}"));
+        assert!(tf.density()[0] >= hi, "{} < {hi}", tf.density()[0]);
+        // Values spread evenly have none; nor has a constant volume.
+        let even = Volume::new((0..1000).map(|i| i as f32).collect::<Vec<f32>>(), [10, 10, 10], [1.0; 3], [0.0; 3]);
+        assert_eq!(even.unwrap_or_else(|e| panic!("{e}")).background(), None);
+        let flat = Volume::new(vec![7u8; 8], [2, 2, 2], [1.0; 3], [0.0; 3]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(flat.background(), None);
     }
 
     #[test]

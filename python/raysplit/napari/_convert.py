@@ -43,11 +43,17 @@ def diagonal(volume) -> float:
     return float(np.linalg.norm(np.subtract(hi, lo))) or 1.0
 
 
-def tf_from_layer(layer, sigma: float | None = None, volume=None):
+def tf_from_layer(layer, sigma: float | None = None, volume=None, floor: float | None = None):
     """A :class:`raysplit.TransferFunction` from an Image layer: :data:`TF_POINTS` points from
     the lower to the upper contrast limit, coloured by the layer's colormap (sRGB → linear),
     absorption rising linearly from 0 to ``sigma`` times the colormap's alpha and the layer's
-    opacity. ``sigma`` defaults to :data:`SIGMA_DIAGONALS` / the volume's diagonal."""
+    opacity. ``sigma`` defaults to :data:`SIGMA_DIAGONALS` / the volume's diagonal.
+
+    ``floor``: values up to it absorb nothing (the top of the volume's background,
+    :meth:`raysplit.Volume.background`). napari's default contrast limits span the whole data
+    range, air included; a TF absorbing there would fill the empty space with fog and leave
+    no cell to skip. Where ``floor`` lies between the limits, the absorption rises from 0 at
+    ``floor`` instead, the colours still following the colormap over the limits."""
     import raysplit as rs
 
     lo, hi = (float(v) for v in layer.contrast_limits)
@@ -59,12 +65,18 @@ def tf_from_layer(layer, sigma: float | None = None, volume=None):
         sigma = SIGMA_DIAGONALS / (diagonal(volume) if volume is not None else 1.0)
     if not (math.isfinite(sigma) and sigma >= 0):
         raise ValueError(f"sigma: {sigma} must be a finite number ≥ 0")
-    t = np.linspace(0.0, 1.0, TF_POINTS)
+    if floor is not None and not math.isfinite(floor):
+        raise ValueError(f"floor: {floor} must be a finite number or None")
+    start = floor if floor is not None and lo < floor < hi else lo
+    density = start + np.linspace(0.0, 1.0, TF_POINTS) * (hi - start)
+    density[-1] = hi
+    t = (density - lo) / (hi - lo)
     rgba = np.asarray(layer.colormap.map(t), dtype=np.float64).reshape(TF_POINTS, 4)
     opacity = float(layer.opacity)
+    rise = (density - start) / (hi - start)
     return rs.TransferFunction(
-        density=list(lo + t * (hi - lo)),
-        absorption=list(sigma * opacity * rgba[:, 3] * t),
+        density=list(density),
+        absorption=list(sigma * opacity * rgba[:, 3] * rise),
         color=_linear(rgba[:, :3]).tolist(),
     )
 

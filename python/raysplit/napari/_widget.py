@@ -14,6 +14,7 @@ import threading
 from qtpy.QtCore import QObject, Qt, Signal
 from qtpy.QtGui import QImage, QPixmap
 from qtpy.QtWidgets import (
+    QCheckBox,
     QComboBox,
     QDoubleSpinBox,
     QFileDialog,
@@ -46,6 +47,7 @@ class RenderWidget(QWidget):
         self._core = None
         self._layer = None
         self._volume = None
+        self._background = None
         self._pump = None
         self._sent_camera = self._sent_tf = None
         self._stop = threading.Event()
@@ -74,6 +76,11 @@ class RenderWidget(QWidget):
         self.sigma.setDecimals(2)
         self.sigma.setValue(SIGMA_DIAGONALS)
         self.sigma.setToolTip("optical depth across the volume's diagonal at the upper contrast limit")
+        self.transparent_background = QCheckBox("background transparent")
+        self.transparent_background.setChecked(True)
+        self.transparent_background.setToolTip(
+            "values up to the top of the volume's background (a CT's air, the zero around an MRI) absorb nothing"
+        )
         self.save = QPushButton("Save PNG")
         self.save.setToolTip("the exact frame, with its scene in the PNG")
         form = QFormLayout()
@@ -81,6 +88,7 @@ class RenderWidget(QWidget):
         form.addRow("ε (per channel)", self.tolerance)
         form.addRow("height (px)", self.size)
         form.addRow("σ (depth / diagonal)", self.sigma)
+        form.addRow("", self.transparent_background)
         box = QVBoxLayout(self)
         box.addWidget(self.image, 1)
         box.addWidget(self.status)
@@ -91,6 +99,7 @@ class RenderWidget(QWidget):
         self.tolerance.currentTextChanged.connect(self._render_changed)
         self.size.valueChanged.connect(self._camera_changed)
         self.sigma.valueChanged.connect(self._tf_changed)
+        self.transparent_background.toggled.connect(self._tf_changed)
         self.save.clicked.connect(self._save_clicked)
         napari_viewer.camera.events.connect(self._camera_changed)
         napari_viewer.layers.selection.events.active.connect(self._select)
@@ -115,8 +124,10 @@ class RenderWidget(QWidget):
         return camera_from_napari(self.viewer.camera, (ch, cw), width, height, self._volume)
 
     def tf(self):
-        """The TF of the layer's colormap, contrast limits and opacity (see ``tf_from_layer``)."""
-        return tf_from_layer(self._layer, self.sigma.value() / diagonal(self._volume), self._volume)
+        """The TF of the layer's colormap, contrast limits and opacity (see ``tf_from_layer``),
+        transparent up to the top of the volume's background while that box is ticked."""
+        floor = self._background[1] if self._background and self.transparent_background.isChecked() else None
+        return tf_from_layer(self._layer, self.sigma.value() / diagonal(self._volume), self._volume, floor)
 
     def _image_layer(self):
         from napari.layers import Image
@@ -147,6 +158,7 @@ class RenderWidget(QWidget):
 
         try:
             self._volume = volume_from_layer(layer)
+            self._background = self._volume.background()
             self._core = _Viewer(
                 self._volume,
                 self.tf(),
