@@ -192,15 +192,19 @@ unsafe fn perm<S: Lanes, const N: usize>(table: &[f64; 16], i: I<S, N>) -> F<S, 
     r
 }
 
-/// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`.
+/// `Σ_j [d_j ≤ v]` (`le`) or `Σ_j [d_j < v]` per lane: `count_le` / `count_lt`. The compares'
+/// masks stay as the set holds them (on AVX2 and NEON a bit mask would be expanded back
+/// into a vector for every point's increment).
 #[inline(always)]
 unsafe fn count<S: Lanes, const N: usize>(d: &[f64], v: F<S, N>, le: bool) -> I<S, N> {
-    let one = I::<S, N>::splat(1);
+    let one = S::splat_i(1);
     let mut n = I::<S, N>::splat(0);
     for &x in d {
-        let x = F::<S, N>::splat(x);
-        let m = if le { x.cmp::<{ op::LE }>(v) } else { x.cmp::<{ op::LT }>(v) };
-        n = n.select(m, n.add(one));
+        let x = S::splat(x);
+        for b in 0..N {
+            let k = if le { S::cmp_k::<{ op::LE }>(x, v.0[b]) } else { S::cmp_k::<{ op::LT }>(x, v.0[b]) };
+            n.0[b] = S::select_ik(n.0[b], k, S::add_i(n.0[b], one));
+        }
     }
     n
 }
