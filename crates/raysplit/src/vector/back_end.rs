@@ -15,6 +15,119 @@ fn part(m: M, b: usize) -> u8 {
     (m >> (8 * b)) as u8
 }
 
+/// A lane mask over `N` registers as the set holds it (AVX-512: mask registers; AVX2 and
+/// NEON: vectors), so compares feed blends without passing through the bits of an integer
+/// (on AVX2 and NEON each pass costs a movemask one way and a broadcast and shifts back).
+#[derive(Clone, Copy)]
+struct K<S: Lanes, const N: usize>([S::K; N]);
+
+impl<S: Lanes, const N: usize> K<S, N> {
+    /// The lanes of the bits of `m`.
+    #[inline(always)]
+    unsafe fn of(m: M) -> Self {
+        let mut r = [S::k_of(0); N];
+        for (b, k) in r.iter_mut().enumerate() {
+            *k = S::k_of(part(m, b));
+        }
+        K(r)
+    }
+    #[inline(always)]
+    unsafe fn bits(self) -> M {
+        let mut m = 0;
+        for b in 0..N {
+            m |= M::from(S::k_bits(self.0[b])) << (8 * b);
+        }
+        m
+    }
+    #[inline(always)]
+    unsafe fn any(self) -> bool {
+        self.bits() != 0
+    }
+    #[inline(always)]
+    unsafe fn and(self, o: Self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::k_and(self.0[b], o.0[b]);
+        }
+        r
+    }
+    #[inline(always)]
+    unsafe fn or(self, o: Self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::k_or(self.0[b], o.0[b]);
+        }
+        r
+    }
+    /// `self & !o`.
+    #[inline(always)]
+    unsafe fn andnot(self, o: Self) -> Self {
+        let mut r = self;
+        for b in 0..N {
+            r.0[b] = S::k_andnot(self.0[b], o.0[b]);
+        }
+        r
+    }
+    /// Every lane.
+    #[inline(always)]
+    unsafe fn all() -> Self {
+        K([S::k_of(0xff); N])
+    }
+    #[inline(always)]
+    unsafe fn not(self) -> Self {
+        Self::all().andnot(self)
+    }
+    /// `self != o` per lane.
+    #[inline(always)]
+    unsafe fn xor(self, o: Self) -> Self {
+        self.or(o).andnot(self.and(o))
+    }
+}
+
+// The operators of masks. A `K` exists only where `S`'s features are present (every one is
+// made by the set's own operations inside a kernel that `S`'s entry point runs), so its
+// operations, the set's, may run.
+impl<S: Lanes, const N: usize> std::ops::BitAnd for K<S, N> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, o: Self) -> Self {
+        unsafe { self.and(o) }
+    }
+}
+impl<S: Lanes, const N: usize> std::ops::BitOr for K<S, N> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, o: Self) -> Self {
+        unsafe { self.or(o) }
+    }
+}
+impl<S: Lanes, const N: usize> std::ops::BitXor for K<S, N> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitxor(self, o: Self) -> Self {
+        unsafe { self.xor(o) }
+    }
+}
+impl<S: Lanes, const N: usize> std::ops::BitAndAssign for K<S, N> {
+    #[inline(always)]
+    fn bitand_assign(&mut self, o: Self) {
+        *self = *self & o;
+    }
+}
+impl<S: Lanes, const N: usize> std::ops::BitOrAssign for K<S, N> {
+    #[inline(always)]
+    fn bitor_assign(&mut self, o: Self) {
+        *self = *self | o;
+    }
+}
+impl<S: Lanes, const N: usize> std::ops::Not for K<S, N> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        unsafe { K::not(self) }
+    }
+}
+
 /// `N` sets of eight f64 lanes worked as one vector of `8·N` lanes (the back end's sets of
 /// lanes, interleaved). Each operation is the lane type's on each set, so a lane's arithmetic
 /// is that of one set's.
@@ -52,30 +165,26 @@ impl<S: Lanes, const N: usize> F<S, N> {
     }
     /// `self OP o` per lane.
     #[inline(always)]
-    unsafe fn cmp<const OP: i32>(self, o: Self) -> M {
-        let mut m = 0;
+    unsafe fn cmp<const OP: i32>(self, o: Self) -> K<S, N> {
+        let mut m = K::<S, N>::all();
         for b in 0..N {
-            m |= M::from(S::cmp::<OP>(self.0[b], o.0[b])) << (8 * b);
+            m.0[b] = S::cmp_k::<OP>(self.0[b], o.0[b]);
         }
         m
     }
     /// `a` in the lanes of `m`, `self` elsewhere.
     #[inline(always)]
-    unsafe fn select(self, m: M, a: Self) -> Self {
+    unsafe fn select(self, m: K<S, N>, a: Self) -> Self {
         let mut r = self;
         for b in 0..N {
-            r.0[b] = S::select(self.0[b], part(m, b), a.0[b]);
+            r.0[b] = S::select_k(self.0[b], m.0[b], a.0[b]);
         }
         r
     }
     /// `self` in the lanes of `m`, zero elsewhere.
     #[inline(always)]
-    unsafe fn keep(self, m: M) -> Self {
-        let mut r = self;
-        for b in 0..N {
-            r.0[b] = S::keep(part(m, b), self.0[b]);
-        }
-        r
+    unsafe fn keep(self, m: K<S, N>) -> Self {
+        Self::splat(0.0).select(m, self)
     }
     #[inline(always)]
     unsafe fn abs(self) -> Self {
@@ -121,50 +230,44 @@ impl<S: Lanes, const N: usize> I<S, N> {
         I([S::splat_i(x); N])
     }
     #[inline(always)]
-    unsafe fn gt(self, o: Self) -> M {
-        let mut m = 0;
+    unsafe fn gt(self, o: Self) -> K<S, N> {
+        let mut m = K::<S, N>::all();
         for b in 0..N {
-            m |= M::from(S::gt_i(self.0[b], o.0[b])) << (8 * b);
+            m.0[b] = S::gt_k(self.0[b], o.0[b]);
         }
         m
     }
     #[inline(always)]
-    unsafe fn eq(self, o: Self) -> M {
-        let mut m = 0;
+    unsafe fn eq(self, o: Self) -> K<S, N> {
+        let mut m = K::<S, N>::all();
         for b in 0..N {
-            m |= M::from(S::eq_i(self.0[b], o.0[b])) << (8 * b);
+            m.0[b] = S::eq_k(self.0[b], o.0[b]);
         }
         m
     }
-    /// The lanes' bits of all `N` sets (a compare's complement).
-    const ALL: M = if N >= 4 { M::MAX } else { (1 << (8 * N)) - 1 };
     #[inline(always)]
-    unsafe fn le(self, o: Self) -> M {
-        !self.gt(o) & Self::ALL
+    unsafe fn le(self, o: Self) -> K<S, N> {
+        self.gt(o).not()
     }
     #[inline(always)]
-    unsafe fn lt(self, o: Self) -> M {
+    unsafe fn lt(self, o: Self) -> K<S, N> {
         o.gt(self)
     }
     #[inline(always)]
-    unsafe fn ge(self, o: Self) -> M {
-        !o.gt(self) & Self::ALL
+    unsafe fn ge(self, o: Self) -> K<S, N> {
+        o.gt(self).not()
     }
     #[inline(always)]
-    unsafe fn select(self, m: M, a: Self) -> Self {
+    unsafe fn select(self, m: K<S, N>, a: Self) -> Self {
         let mut r = self;
         for b in 0..N {
-            r.0[b] = S::select_i(self.0[b], part(m, b), a.0[b]);
+            r.0[b] = S::select_ik(self.0[b], m.0[b], a.0[b]);
         }
         r
     }
     #[inline(always)]
-    unsafe fn keep(self, m: M) -> Self {
-        let mut r = self;
-        for b in 0..N {
-            r.0[b] = S::keep_i(part(m, b), self.0[b]);
-        }
-        r
+    unsafe fn keep(self, m: K<S, N>) -> Self {
+        Self::splat(0).select(m, self)
     }
     #[inline(always)]
     unsafe fn load(p: &[i64; MAX_LANES]) -> Self {
@@ -231,7 +334,7 @@ unsafe fn accepts<S: Lanes, const N: usize>(
     rho: F<S, N>,
     dx: F<S, N>,
     df: F<S, N>,
-) -> M {
+) -> K<S, N> {
     let adf = df.abs();
     let c16 = F::<S, N>::splat(16.0).mul(v2);
     let c4 = F::<S, N>::splat(4.0).mul(v2);
@@ -250,10 +353,10 @@ unsafe fn root<S: Lanes, const N: usize>(
     target: F<S, N>,
     mut lo: F<S, N>,
     mut hi: F<S, N>,
-    rising: M,
+    rising: K<S, N>,
     guess: F<S, N>,
     stop: (F<S, N>, F<S, N>, F<S, N>),
-    act: M,
+    act: K<S, N>,
 ) -> (F<S, N>, F<S, N>) {
     let (a, rho_max, v2) = stop;
     let zero = F::<S, N>::splat(0.0);
@@ -270,7 +373,7 @@ unsafe fn root<S: Lanes, const N: usize>(
     let mut df = deriv3v(c, t);
     let mut run = act & !accepts(a, rho_max, v2, f.abs(), zero, df);
     let mut iter = 0;
-    while run != 0 && iter < 100 {
+    while run.any() && iter < 100 {
         iter += 1;
         let q = f.div(df);
         let tn = t.sub(q);
@@ -433,11 +536,12 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let c = [field!(0), field!(1), field!(2), field!(3)];
         let (len, plo, phi) = (field!(4), field!(5), field!(6));
         let mut m = live;
+        let mk = K::<S, N>::of(m);
         // Lanes whose ray terminated in the scalar `feed`.
         let mut ended: M = 0;
         // `split_cell_in`: one segment when no point lies inside the piece's range.
         let k_single = count(points, plo, true);
-        let single = count(points, phi, false).le(k_single) & m;
+        let single = count(points, phi, false).le(k_single) & mk;
         // `monotone_pieces`: a piece with an extremum inside goes to the scalar path.
         let b0 = c[1];
         let b1 = c[1].add(c[2].mul(len));
@@ -447,7 +551,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let bmin = b2.min(b1.min(b0));
         let bmax = b2.max(b1.max(b0));
         let monotone = bmin.cmp::<{ op::GT }>(margin) | bmax.cmp::<{ op::LT }>(zero.sub(margin));
-        let scalar = m & !single & !monotone;
+        let scalar = (mk & !single & !monotone).bits();
         if scalar != 0 {
             let mut f = [[0f64; MAX_LANES]; 7];
             for (j, x) in c.iter().chain([len, plo, phi].iter()).enumerate() {
@@ -476,6 +580,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
             counts[1] += u64::from(scalar.count_ones());
         }
         counts[0] += u64::from(m.count_ones());
+        let mk = K::<S, N>::of(m);
         let mut rgb = [zero; 3];
         for ch in 0..3 {
             rgb[ch] = F::load(&st.rgb[ch]);
@@ -485,7 +590,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let mut n = F::<S, N>::load(&st.n);
         let tol_per_len = F::<S, N>::load(&st.tol);
         let bt = trans;
-        let mut done: M = 0;
+        let mut done = K::<S, N>::of(0);
         // `split_cell`: the interval at the start, from the first non-zero derivative.
         let nz1 = c[1].cmp::<{ op::NEQ }>(zero);
         let nz2 = c[2].cmp::<{ op::NEQ }>(zero);
@@ -503,7 +608,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let v_hi = va.select(rising, vb);
         let first = count(points, v_lo, true);
         let endc = count(points, v_hi, false);
-        let crossing = m & !single & (rising | fallp);
+        let crossing = mk & !single & (rising | fallp);
         let nroots = endc.sub(first).max(zero_i).keep(crossing);
         let mut i = endc.sub(one_i).select(rising, first);
         let d_i = perm(&tl.d, i);
@@ -517,11 +622,11 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         // emit(s0, s1, k) of the lanes `act`: the segment's opacity and emission, composited.
         macro_rules! emit {
             ($act:expr, $s0:expr, $s1:expr) => {{
-                let (act, s0, s1): (M, F<S, N>, F<S, N>) = ($act, $s0, $s1);
+                let (act, s0, s1): (K<S, N>, F<S, N>, F<S, N>) = ($act, $s0, $s1);
                 let l = s1.sub(s0);
                 let smax = perm(&tl.smax, k);
                 let seg = act & l.cmp::<{ op::NLE }>(zero) & smax.cmp::<{ op::NEQ }>(zero);
-                if seg != 0 {
+                if seg.any() {
                     // shift3(cubic, s0)
                     let q0 = eval3v(&c, s0);
                     let c3x3 = three.mul(c[3]);
@@ -540,15 +645,15 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
                     let tau = p.max(zero);
                     let mut alpha = zero;
                     for b in 0..N {
-                        alpha.0[b] = opacity::<S>(tau.0[b], part(seg, b), &mut counts[2]);
+                        alpha.0[b] = opacity::<S>(tau.0[b], S::k_bits(seg.0[b]), &mut counts[2]);
                     }
                     // A colour ramp: `E = c(0)·α + c′_v·J` with J by parts (`integrate::segment`),
                     // its adaptive quadrature's first panel here, a panel it would halve passed
                     // to that quadrature in scalar (the same operations either way).
                     let smx = perm(&tl.slope_max, k);
-                    let ramp = if any_ramp { seg & smx.cmp::<{ op::NEQ }>(zero) } else { 0 };
+                    let ramp = if any_ramp { seg & smx.cmp::<{ op::NEQ }>(zero) } else { K::of(0) };
                     let mut j = zero;
-                    if ramp != 0 {
+                    if ramp.any() {
                         let tol = tol_per_len.mul(l).div(trans).div(smx);
                         let start = (q1.mul(alpha), two.mul(q2).mul(alpha).sub(q1.mul(sg0)));
                         let sig_l = sg3.mul(l).add(sg2).mul(l).add(sg1).mul(l).add(sg0);
@@ -561,7 +666,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
                         let pm = pm.mul(mid).add(sg0).mul(mid);
                         let mut am = zero;
                         for b in 0..N {
-                            am.0[b] = opacity::<S>(pm.0[b], part(ramp, b), &mut counts[2]);
+                            am.0[b] = opacity::<S>(pm.0[b], S::k_bits(ramp.0[b]), &mut counts[2]);
                         }
                         let dvm = three.mul(q3).mul(mid).add(two.mul(q2)).mul(mid).add(q1);
                         let fm = dvm.mul(alpha.sub(am));
@@ -570,8 +675,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
                         let corrected = l.mul(half).mul(start.0.add(zero)).add(ends);
                         let diff = corrected.sub(simpson);
                         j = simpson.add(diff.mul(fifth));
-                        let halve = if refines { ramp & !diff.abs().cmp::<{ op::LE }>(tol) } else { 0 };
-                        counts[4] += u64::from((ramp & !halve).count_ones());
+                        let halve = if refines { (ramp & !diff.abs().cmp::<{ op::LE }>(tol)).bits() } else { 0 };
+                        counts[4] += u64::from((ramp.bits() & !halve).count_ones());
                         if halve != 0 {
                             counts[5] += u64::from(halve.count_ones());
                             let mut f = [[0f64; MAX_LANES]; 14];
@@ -622,8 +727,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         }
         let mut j = zero_i;
         loop {
-            let act = m & !done & nroots.gt(j);
-            if act == 0 {
+            let act = mk & !done & nroots.gt(j);
+            if !act.any() {
                 break;
             }
             let stop = if budgeted {
@@ -648,7 +753,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
             i = i.select(act, nxt);
             j = j.add(one_i);
         }
-        emit!(m & !done, s_start, len);
+        emit!(mk & !done, s_start, len);
         for ch in 0..3 {
             rgb[ch].store_masked(&mut st.rgb[ch], m);
         }
@@ -658,7 +763,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         // Lanes whose ray ended (terminated, or out of pieces this round) take the next.
         let pos_v = pos_v.add(one_i);
         pos_v.store(&mut pos);
-        let mut retire = live & (done | ended | pos_v.eq(I::load(&end)));
+        let done = done.bits();
+        let mut retire = live & (done | ended | pos_v.eq(I::load(&end)).bits());
         while retire != 0 {
             let l = retire.trailing_zeros() as usize;
             retire &= retire - 1;

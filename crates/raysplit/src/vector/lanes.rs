@@ -83,6 +83,8 @@ pub(super) trait Lanes: Copy {
     unsafe fn eq_k(a: Self::I, b: Self::I) -> Self::K;
     /// `a > b`, unsigned.
     unsafe fn gt_uk(a: Self::I, b: Self::I) -> Self::K;
+    /// `a > b`, signed.
+    unsafe fn gt_k(a: Self::I, b: Self::I) -> Self::K;
     /// `a & b == 0`.
     unsafe fn testn_k(a: Self::I, b: Self::I) -> Self::K;
     /// As [`Lanes::select`].
@@ -108,7 +110,6 @@ pub(super) trait Lanes: Copy {
     unsafe fn shrv_i(a: Self::I, n: Self::I) -> Self::I;
     unsafe fn min_i(a: Self::I, b: Self::I) -> Self::I;
     unsafe fn max_i(a: Self::I, b: Self::I) -> Self::I;
-    unsafe fn eq_i(a: Self::I, b: Self::I) -> u8;
     /// `a > b`, signed.
     unsafe fn gt_i(a: Self::I, b: Self::I) -> u8;
     unsafe fn select_i(a: Self::I, m: u8, b: Self::I) -> Self::I;

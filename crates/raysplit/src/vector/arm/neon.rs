@@ -235,6 +235,10 @@ impl Lanes for Neon {
         both!(a, b, |a, b| vcgtq_u64(vreinterpretq_u64_s64(a), vreinterpretq_u64_s64(b)))
     }
     #[inline(always)]
+    unsafe fn gt_k(a: Q, b: Q) -> U {
+        both!(a, b, |a, b| vcgtq_s64(a, b))
+    }
+    #[inline(always)]
     unsafe fn testn_k(a: Q, b: Q) -> U {
         both!(a, b, |a, b| not(vtstq_s64(a, b)))
     }
@@ -334,10 +338,6 @@ impl Lanes for Neon {
     #[inline(always)]
     unsafe fn max_i(a: Q, b: Q) -> Q {
         both!(a, b, |a, b| vbslq_s64(vcgtq_s64(a, b), a, b))
-    }
-    #[inline(always)]
-    unsafe fn eq_i(a: Q, b: Q) -> u8 {
-        Self::k_bits(Self::eq_k(a, b))
     }
     #[inline(always)]
     unsafe fn gt_i(a: Q, b: Q) -> u8 {

@@ -239,6 +239,10 @@ impl Lanes for Avx2 {
         both!(a, b, |a, b| _mm256_cmpgt_epi64(_mm256_xor_si256(a, s), _mm256_xor_si256(b, s)))
     }
     #[inline(always)]
+    unsafe fn gt_k(a: Q, b: Q) -> Q {
+        both!(a, b, |a, b| _mm256_cmpgt_epi64(a, b))
+    }
+    #[inline(always)]
     unsafe fn testn_k(a: Q, b: Q) -> Q {
         let z = _mm256_setzero_si256();
         both!(a, b, |a, b| _mm256_cmpeq_epi64(_mm256_and_si256(a, b), z))
@@ -321,10 +325,6 @@ impl Lanes for Avx2 {
     #[inline(always)]
     unsafe fn max_i(a: Q, b: Q) -> Q {
         both!(a, b, |a, b| _mm256_blendv_epi8(b, a, _mm256_cmpgt_epi64(a, b)))
-    }
-    #[inline(always)]
-    unsafe fn eq_i(a: Q, b: Q) -> u8 {
-        bits_of_i(both!(a, b, |a, b| _mm256_cmpeq_epi64(a, b)))
     }
     #[inline(always)]
     unsafe fn gt_i(a: Q, b: Q) -> u8 {

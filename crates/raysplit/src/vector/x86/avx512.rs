@@ -127,6 +127,10 @@ impl Lanes for Avx512 {
         _mm512_cmpgt_epu64_mask(a, b)
     }
     #[inline(always)]
+    unsafe fn gt_k(a: __m512i, b: __m512i) -> u8 {
+        _mm512_cmpgt_epi64_mask(a, b)
+    }
+    #[inline(always)]
     unsafe fn testn_k(a: __m512i, b: __m512i) -> u8 {
         _mm512_testn_epi64_mask(a, b)
     }
@@ -194,10 +198,6 @@ impl Lanes for Avx512 {
     #[inline(always)]
     unsafe fn max_i(a: __m512i, b: __m512i) -> __m512i {
         _mm512_max_epi64(a, b)
-    }
-    #[inline(always)]
-    unsafe fn eq_i(a: __m512i, b: __m512i) -> u8 {
-        _mm512_cmpeq_epi64_mask(a, b)
     }
     #[inline(always)]
     unsafe fn gt_i(a: __m512i, b: __m512i) -> u8 {
