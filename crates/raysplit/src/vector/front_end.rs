@@ -200,22 +200,43 @@ pub(super) unsafe fn front_end<S: Lanes>(
                 let mut go = leap & !S::cmp::<{ op::GE }>(t_bx, t_exit);
                 left = leap & !go;
                 for a in 0..3 {
-                    loop {
-                        let adv = go & S::cmp::<{ op::LE }>(t_next[a], t_bx);
-                        if adv == 0 {
-                            break;
-                        }
-                        let c = S::add_i(cell[a], step[a]);
-                        let out = adv & S::k_bits(S::gt_uk(c, last_cell[a]));
-                        go &= !out;
-                        left |= out;
-                        let ok = adv & !out;
-                        cell[a] = S::select_i(cell[a], ok, c);
-                        lin = S::select_i(lin, ok, S::add_i(lin, dlin[a]));
-                        let plane = S::to_f(S::add_i(c, S::max_i(step[a], zero_i)));
-                        let t = S::mul(S::sub(plane, o[a]), inv[a]);
-                        t_next[a] = S::select(t_next[a], ok, t);
+                    // The crossings the scalar walk passes one by one (each at or before
+                    // t_bx), counted by a binary search: the crossing times t_j of cells
+                    // cell + j·step rise strictly with j, and t_bx lies at or before the
+                    // cube's far face on this axis, so there are at most LEAP + 1 of them.
+                    let moving = S::k_andnot(S::k_of(go), S::eq_k(step[a], zero_i));
+                    let up = S::gt_k(step[a], zero_i);
+                    let off = S::max_i(step[a], zero_i);
+                    // t_j: `t_next` for j = 0, else the plane leaving cell + j·step.
+                    macro_rules! passed {
+                        ($j:expr) => {{
+                            let j = $j;
+                            let js = S::select_ik(S::sub_i(zero_i, j), up, j);
+                            let plane = S::to_f(S::add_i(S::add_i(cell[a], js), off));
+                            let t = S::mul(S::sub(plane, o[a]), inv[a]);
+                            let t = S::select_k(t, S::eq_k(j, zero_i), t_next[a]);
+                            S::k_and(moving, S::cmp_k::<{ op::LE }>(t, t_bx))
+                        }};
                     }
+                    const _: () = assert!(crate::accel::LEAP + 1 <= 8);
+                    let mut k = zero_i;
+                    for half in [4, 2, 1] {
+                        let h = S::splat_i(half);
+                        k = S::select_ik(k, passed!(S::add_i(k, S::sub_i(h, one_i))), S::add_i(k, h));
+                    }
+                    k = S::select_ik(k, passed!(k), S::add_i(k, one_i));
+                    let ks = S::select_ik(S::sub_i(zero_i, k), up, k);
+                    let c = S::add_i(cell[a], ks);
+                    // The walk stops where a crossing would leave the box (the cells it
+                    // passes are monotone: the last is outside if any is).
+                    let out = go & S::k_bits(S::gt_uk(c, last_cell[a]));
+                    go &= !out;
+                    left |= out;
+                    let ok = S::k_andnot(S::k_of(go), S::eq_k(k, zero_i));
+                    cell[a] = S::select_ik(cell[a], ok, c);
+                    lin = S::select_ik(lin, ok, S::add_i(lin, S::mul_i(k, dlin[a])));
+                    let plane = S::to_f(S::add_i(c, off));
+                    t_next[a] = S::select_k(t_next[a], ok, S::mul(S::sub(plane, o[a]), inv[a]));
                 }
                 t_cur = S::select(t_cur, go, S::max(t_cur, t_bx));
             }
