@@ -218,7 +218,7 @@ pub(super) unsafe fn front_end<S: Lanes>(
                             S::k_and(moving, S::cmp_k::<{ op::LE }>(t, t_bx))
                         }};
                     }
-                    const _: () = assert!(crate::accel::LEAP + 1 <= 8);
+                    const _: () = assert!(crate::accel::LEAP < 8); // LEAP + 1 ≤ 8 crossings
                     let mut k = zero_i;
                     for half in [4, 2, 1] {
                         let h = S::splat_i(half);
