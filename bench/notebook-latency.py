@@ -10,6 +10,11 @@ default scene (Marschner–Lobb 128³, three peaks, orbit yaw 30 pitch 25, 512×
 
     bench/notebook-latency.py jupyterlab     # JupyterLab 4 in headless Chromium (Playwright)
     xvfb-run -a env QT_QPA_PLATFORM=offscreen bench/notebook-latency.py napari [--hidden] [--limits=LO,HI]
+        [--scan=FILE] [--fog]
+
+``--scan`` renders a volume file (e.g. the CT head) in napari instead of Marschner–Lobb, in gray
+at napari's default contrast limits unless ``--limits``; ``--fog`` unticks the dock's
+"background transparent".
 
 Prints one JSON object per run.
 """
@@ -155,7 +160,7 @@ def jupyterlab():
     }
 
 
-def napari_widget(hidden=False, limits=None):
+def napari_widget(hidden=False, limits=None, scan=None, fog=False):
     import napari
     import numpy as np
     from qtpy.QtWidgets import QApplication
@@ -163,11 +168,12 @@ def napari_widget(hidden=False, limits=None):
     import raysplit as rs
     from raysplit.napari import RenderWidget
 
-    vol = rs.marschner_lobb(128)
+    vol = rs.Volume.load(scan) if scan else rs.marschner_lobb(128)
     viewer = napari.Viewer(show=False)
     sx, sy, sz = vol.spacing
     ox, oy, oz = vol.origin
-    layer = viewer.add_image(np.asarray(vol.data), scale=(sz, sy, sx), translate=(oz, oy, ox), colormap="viridis")
+    cmap = "gray" if scan else "viridis"
+    layer = viewer.add_image(np.asarray(vol.data), scale=(sz, sy, sx), translate=(oz, oy, ox), colormap=cmap)
     # Hidden: napari does not draw the layer itself (with Mesa's software OpenGL that draw
     # shares the CPU with raysplit); the dock widget still renders it.
     layer.visible = not hidden
@@ -178,6 +184,7 @@ def napari_widget(hidden=False, limits=None):
     rs.render(vol, rs.TransferFunction.auto(vol), rs.Camera.orbit(vol, width=64, height=64))  # warm the pool
     t0 = time.perf_counter()
     w = RenderWidget(viewer)
+    w.transparent_background.setChecked(not fog)
     log = []  # (time, state) of each frame shown, polled as the event loop runs
 
     def pump_until(cond, timeout=120):
@@ -211,6 +218,8 @@ def napari_widget(hidden=False, limits=None):
     during = [t for t, _ in log if start <= t <= up]
     out = {
         "front_end": "napari dock widget" + (" (layer hidden in napari)" if hidden else ""),
+        "volume": str(scan) if scan else "Marschner–Lobb 128³",
+        "background_transparent": not fog,
         "contrast_limits": list(layer.contrast_limits),
         "canvas": w.canvas_size(),
         "size": [w.camera().width, w.camera().height],
@@ -233,4 +242,7 @@ if __name__ == "__main__":
         limits = next(
             (tuple(map(float, a.split("=")[1].split(","))) for a in sys.argv if a.startswith("--limits=")), None
         )
-        print(json.dumps(napari_widget(hidden="--hidden" in sys.argv, limits=limits)))
+        scan = next((a.split("=", 1)[1] for a in sys.argv if a.startswith("--scan=")), None)
+        print(
+            json.dumps(napari_widget(hidden="--hidden" in sys.argv, limits=limits, scan=scan, fog="--fog" in sys.argv))
+        )
