@@ -43,31 +43,6 @@ impl<S: Lanes, const N: usize> K<S, N> {
     unsafe fn any(self) -> bool {
         self.bits() != 0
     }
-    #[inline(always)]
-    unsafe fn and(self, o: Self) -> Self {
-        let mut r = self;
-        for b in 0..N {
-            r.0[b] = S::k_and(self.0[b], o.0[b]);
-        }
-        r
-    }
-    #[inline(always)]
-    unsafe fn or(self, o: Self) -> Self {
-        let mut r = self;
-        for b in 0..N {
-            r.0[b] = S::k_or(self.0[b], o.0[b]);
-        }
-        r
-    }
-    /// `self & !o`.
-    #[inline(always)]
-    unsafe fn andnot(self, o: Self) -> Self {
-        let mut r = self;
-        for b in 0..N {
-            r.0[b] = S::k_andnot(self.0[b], o.0[b]);
-        }
-        r
-    }
     /// Every lane.
     #[inline(always)]
     unsafe fn all() -> Self {
@@ -157,6 +132,8 @@ macro_rules! binary {
 
 binary!(F; add => add, sub => sub, mul => mul, div => div, min => min, max => max);
 binary!(I; add => add_i, sub => sub_i, max => max_i);
+// `andnot`: `self & !o`.
+binary!(K; and => k_and, or => k_or, andnot => k_andnot);
 
 impl<S: Lanes, const N: usize> F<S, N> {
     #[inline(always)]
@@ -551,7 +528,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         let bmin = b2.min(b1.min(b0));
         let bmax = b2.max(b1.max(b0));
         let monotone = bmin.cmp::<{ op::GT }>(margin) | bmax.cmp::<{ op::LT }>(zero.sub(margin));
-        let scalar = (mk & !single & !monotone).bits();
+        let scalar_k = mk & !single & !monotone;
+        let scalar = scalar_k.bits();
         if scalar != 0 {
             let mut f = [[0f64; MAX_LANES]; 7];
             for (j, x) in c.iter().chain([len, plo, phi].iter()).enumerate() {
@@ -580,7 +558,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
             counts[1] += u64::from(scalar.count_ones());
         }
         counts[0] += u64::from(m.count_ones());
-        let mk = K::<S, N>::of(m);
+        let mk = mk & !scalar_k;
         let mut rgb = [zero; 3];
         for ch in 0..3 {
             rgb[ch] = F::load(&st.rgb[ch]);
