@@ -10,9 +10,11 @@ import raysplit as rs
 RNG = np.random.default_rng(7)
 
 
-def small_scene():
-    data = RNG.uniform(0.0, 1.0, (4, 5, 6))
-    tf = dict(density=[0.1, 0.35, 0.6, 0.9], absorption=[0.5, 3.0, 1.0, 2.5], color=RNG.uniform(0, 1, (4, 3)).tolist())
+def small_scene(rng=RNG):
+    """A random 6×5×4 volume, a 4-point TF and a 6×5 orbit camera (the torch tests take it too,
+    with their own generator)."""
+    data = rng.uniform(0.0, 1.0, (4, 5, 6))
+    tf = dict(density=[0.1, 0.35, 0.6, 0.9], absorption=[0.5, 3.0, 1.0, 2.5], color=rng.uniform(0, 1, (4, 3)).tolist())
     cam = rs.Camera.orbit(rs.Volume(data), yaw=35, pitch=20, width=6, height=5)
     return data, tf, cam
 

@@ -7,6 +7,8 @@ import pytest
 
 import raysplit as rs
 
+from . import test_gradients
+
 torch = pytest.importorskip("torch")
 rst = pytest.importorskip("raysplit.torch")
 
@@ -14,10 +16,7 @@ RNG = np.random.default_rng(11)
 
 
 def small_scene():
-    data = RNG.uniform(0.0, 1.0, (4, 5, 6))
-    tf = dict(density=[0.1, 0.35, 0.6, 0.9], absorption=[0.5, 3.0, 1.0, 2.5], color=RNG.uniform(0, 1, (4, 3)).tolist())
-    cam = rs.Camera.orbit(rs.Volume(data), yaw=35, pitch=20, width=6, height=5)
-    return data, tf, cam
+    return test_gradients.small_scene(RNG)
 
 
 def tensors(data, tf, dtype=torch.float64):
