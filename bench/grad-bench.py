@@ -1,6 +1,7 @@
 """Forward against forward + backward (DESIGN §13): ``rs.render`` and ``rs.render_vjp`` at the
-same ε, side by side, on the CT head scene and Marschner–Lobb; the median of interleaved runs
-and each call's peak memory above what the process held before it.
+same ε, side by side, on the CT head scene and Marschner–Lobb: with every gradient, and with
+the TF's alone (``wrt="tf"``, what a TF fit asks for); the median of interleaved runs and each
+call's peak memory above what the process held before it.
 
     python bench/grad-bench.py [--runs 5] [--size 512] [--out docs/bench/gradients.md]
 
@@ -81,7 +82,7 @@ def main() -> None:
         # Warm: the macro grid and cell mask the volume keeps between renders.
         rs.render(vol, tf, cam, **opts)
         rs.render_vjp(vol, tf, cam, w, **opts)
-        fwd, both, mem_f, mem_b = [], [], [], []
+        fwd, both, tf_only, mem_f, mem_b, mem_t = [], [], [], [], [], []
         for _ in range(a.runs):
             t, m = peak_of(functools.partial(rs.render, vol, tf, cam, **opts))
             fwd.append(t)
@@ -89,22 +90,26 @@ def main() -> None:
             t, m = peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, **opts))
             both.append(t)
             mem_b.append(m)
-        f, b = statistics.median(fwd), statistics.median(both)
+            t, m = peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, wrt="tf", **opts))
+            tf_only.append(t)
+            mem_t.append(m)
+        f, b, t = statistics.median(fwd), statistics.median(both), statistics.median(tf_only)
         mib = lambda ms: "–" if None in ms else f"{max(ms) / 2**20:.0f}"  # noqa: E731
-        row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, mib(mem_f), mib(mem_b), vol.shape)
-        rows.append(row)
+        row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, t * 1e3, t / f)
+        rows.append((*row, mib(mem_f), mib(mem_b), mib(mem_t)))
         print(
             f"{name}: forward {f * 1e3:.0f} ms, forward + backward {b * 1e3:.0f} ms ({b / f:.1f}×), "
-            f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} MiB"
+            f"TF only {t * 1e3:.0f} ms ({t / f:.1f}×), "
+            f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} / {mib(mem_t)} MiB"
         )
     machine = f"{cpu_name()}, {rs.cpu_info()} path, threads: all ({__import__('os').cpu_count()} CPUs)"
     lines = [
-        "| scene | image | forward (ms) | forward + backward (ms) | ratio | peak memory forward (MiB) | "
-        "peak memory with gradients (MiB) |",
-        "|---|---|---|---|---|---|---|",
+        "| scene | image | forward (ms) | forward + backward (ms) | ratio | TF only (ms) | ratio | "
+        "peak memory forward / all / TF only (MiB) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for name, img, f, b, r, mf, mb, _ in rows:
-        lines.append(f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {mf} | {mb} |")
+    for name, img, f, b, r, t, rt, mf, mb, mt in rows:
+        lines.append(f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {t:.0f} | {rt:.1f}× | {mf} / {mb} / {mt} |")
     table = "\n".join(lines)
     print(f"\nMachine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs\n\n{table}")
     if a.out:

@@ -116,7 +116,7 @@ class Exact:
             img = rs.integrate_rays(self.vol, tf, *(x.reshape(-1, 3) for x in cam.rays()), tolerance=self.tol)
             r = img.reshape(target.shape) - target
             loss += float(np.sum(r * r)) / n
-            g = rs.render_vjp(self.vol, tf, cam, 2.0 * r / n, tolerance=self.tol)
+            g = rs.render_vjp(self.vol, tf, cam, 2.0 * r / n, tolerance=self.tol, wrt="tf")
             gd, ga, gc = gd + g.density, ga + g.absorption, gc + g.color
         return loss, gd, ga, gc
 
@@ -192,6 +192,23 @@ class Stepped:
         return loss, gd, ga, gc
 
 
+def tf_curves(d, a, c, v):
+    """σ(v) and the emission density σ(v)·c(v) ((n, 3)) of a TF at values v (linear between the
+    points, constant beyond them, as raysplit's TFs are)."""
+    sigma = np.interp(v, d, a)
+    color = np.stack([np.interp(v, d, c[:, ch]) for ch in range(3)], axis=1)
+    return sigma, sigma[:, None] * color
+
+
+def tf_error(d, a, c, v):
+    """RMS differences of σ and σ·c from the truth's over the values v (the volume's voxels):
+    the TF as a function where the data lie, which is what the images see (a point's position
+    in a range no voxel has, or under σ = 0, is not)."""
+    s, e = tf_curves(d, a, c, v)
+    s0, e0 = tf_curves(TRUE_D, TRUE_A, TRUE_C, v)
+    return float(np.sqrt(np.mean((s - s0) ** 2))), float(np.sqrt(np.mean((e - e0) ** 2)))
+
+
 def psnr(vol, tf, cams, targets, tol):
     out = []
     for cam, target in zip(cams, targets):
@@ -227,6 +244,8 @@ def main() -> None:
     d0 = np.sort(TRUE_D + rng.normal(0.0, 120.0, TRUE_D.shape))
     start = par.project(par.pack(d0, rng.uniform(0.0, 0.3, TRUE_A.shape), rng.uniform(0.2, 0.9, TRUE_C.shape)))
     truth_x = par.pack(TRUE_D, TRUE_A, TRUE_C)
+    values = rng.choice(np.asarray(vol.data, np.float64).ravel(), 200_000)
+    start_sigma_err, start_emission_err = tf_error(*par.unpack(start), values)
     methods = [
         Exact(vol, cams, targets, a.tolerance),
         Stepped(vol, cams, targets, 0.5),
@@ -260,6 +279,8 @@ def main() -> None:
             "absorption_err": float(np.sqrt(np.mean((ab - TRUE_A) ** 2))),
             "color_err": float(np.sqrt(np.mean((c - TRUE_C) ** 2))),
             "param_err": float(np.linalg.norm(err) / np.linalg.norm(truth_x - start)),
+            "sigma_err": tf_error(d, ab, c, values)[0] / start_sigma_err,
+            "emission_err": tf_error(d, ab, c, values)[1] / start_emission_err,
             "psnr": psnr(vol, tf_of(d, ab, c), held, held_targets, 1e-5),
             "tf": {"density": d.tolist(), "absorption": ab.tolist(), "color": c.tolist()},
             "k": k,
@@ -293,7 +314,7 @@ def write(a, results, start_psnr, total, vol, truth, par, start, held):
     v = np.linspace(lo, hi, 800)
     ax[1].plot(v, [truth.sigma(x) for x in v], "k", lw=2, label="truth")
     for name, r in results.items():
-        tf = tf_of(**r["tf"]) if False else tf_of(r["tf"]["density"], r["tf"]["absorption"], r["tf"]["color"])
+        tf = tf_of(r["tf"]["density"], r["tf"]["absorption"], r["tf"]["color"])
         ax[1].plot(v, [tf.sigma(x) for x in v], label=name)
     s0 = tf_of(*par.unpack(start))
     ax[1].plot(v, [s0.sigma(x) for x in v], ":", color="grey", label="start")
@@ -329,15 +350,23 @@ def write(a, results, start_psnr, total, vol, truth, par, start, held):
         "",
         "| driven by | loss it sees (last) | exact loss of its TF | held-out PSNR (dB) | "
         "position error (HU, RMS) | absorption error (RMS) | colour error (RMS) | "
-        "parameter error / start's | time per iteration (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "parameter error / start's | σ(v) error over the voxels / start's | σ·c error / start's | "
+        "time per iteration (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         lines.append(
             f"| {name} | {r['loss'][-1]:.2e} | {r['exact_loss'][-1][1]:.2e} | {r['psnr']:.1f} | "
             f"{r['position_err']:.0f} | {r['absorption_err']:.3f} | {r['color_err']:.3f} | "
-            f"{r['param_err']:.2f} | {r['time']:.2f} |"
+            f"{r['param_err']:.2f} | {r['sigma_err']:.2f} | {r['emission_err']:.2f} | {r['time']:.2f} |"
         )
+    lines += [
+        "",
+        "The σ(v) and σ·c columns compare the TF as a function, over the values of 200 000 of the "
+        "volume's voxels, with the truth's (RMS, over the start's): what the images can see. The "
+        "parameter columns also count positions in value ranges no voxel has or under σ = 0, which "
+        "no image constrains.",
+    ]
     if all(r["param_err"] > 1.0 for r in results.values()):
         lines += [
             "",
@@ -354,8 +383,8 @@ def write(a, results, start_psnr, total, vol, truth, par, start, held):
         f"over all {a.views} views on this machine's CPUs; the stepped renderer samples the volume once "
         "beforehand (the volume is fixed here), so its time is the TF lookup and compositing only, "
         "which favours it, and it runs in float32 as DiffDVR does. The exact method's time is two "
-        "calls per view (a forward for the residual, then `render_vjp`, which renders again) and "
-        "includes the gradient of every voxel, which `render_vjp` always computes. A position error "
+        "calls per view (a forward for the residual, then `render_vjp`, which renders again), the "
+        'latter for the TF\'s gradients alone (`wrt="tf"`: no voxel gradients). A position error '
         "counts every control point, also those of σ = 0 whose position the images barely constrain.",
         "",
         f"Produced by `python bench/tf-fit.py --size {a.size} --iterations {a.iterations}` "

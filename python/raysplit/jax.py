@@ -7,8 +7,10 @@ of the split integrator (:func:`raysplit.render_vjp`), not through a stepped app
 
 ``volume`` (nz, ny, nx), ``density`` and ``absorption`` (K,), ``color`` (K, 3) are arrays (float64
 with ``jax_enable_x64``, else float32); ``camera`` an :class:`raysplit.Camera`; the keywords are
-those of :func:`raysplit.render_vjp` (``method`` "split" or "reference", ``tolerance``, …) plus
-``spacing`` and ``origin`` of the grid. The image is (H, W, 4) premultiplied RGBA in the
+those of :func:`raysplit.render_vjp` (``method`` "split" or "reference", ``tolerance``, ``wrt``, …)
+plus ``spacing`` and ``origin`` of the grid. JAX cannot tell the adapter which arguments a
+:func:`jax.grad` differentiates: ``wrt="tf"`` skips the voxels' gradients (they come back as
+zeros), which makes a TF fit's backward pass several times cheaper. The image is (H, W, 4) premultiplied RGBA in the
 volume's dtype, computed in float64. The render runs on the CPU through :func:`jax.pure_callback`, so it works
 under :func:`jax.jit` too. Install with ``pip install "raysplit[jax]"``.
 """
@@ -51,6 +53,8 @@ def render(
     """The image of ``volume`` through the TF (``density``, ``absorption``, ``color``) and
     ``camera``, differentiable with respect to the four arrays."""
     options = {"method": "split", "tolerance": 1e-3, **options}
+    if isinstance(options.get("wrt"), list):
+        options["wrt"] = tuple(options["wrt"])  # hashable: the options are a static argument
     return _render(
         tuple(spacing), tuple(origin), camera, tuple(sorted(options.items())), volume, density, absorption, color
     )
@@ -74,7 +78,7 @@ def _forward(spacing, origin, camera, options, volume, density, absorption, colo
         # values `render_vjp` differentiates.
         vol, tf = _scene(volume, density, absorption, color, spacing, origin)
         o, d = (a.reshape(-1, 3) for a in camera.rays())
-        rgba = _rs.integrate_rays(vol, tf, o, d, **dict(options))
+        rgba = _rs.integrate_rays(vol, tf, o, d, **{k: v for k, v in options if k != "wrt"})
         return np.asarray(rgba.reshape(camera.height, camera.width, 4), dtype=dtype)
 
     out = jax.pure_callback(host, _shape(camera, dtype), volume, density, absorption, color)
@@ -87,11 +91,12 @@ def _backward(spacing, origin, camera, options, residuals, g):
     def host(volume, density, absorption, color, g):
         vol, tf = _scene(volume, density, absorption, color, spacing, origin)
         grads = _rs.render_vjp(vol, tf, camera, np.asarray(g, np.float64), **dict(options))
-        return (
-            np.asarray(grads.volume, volume.dtype),
-            np.asarray(grads.density, density.dtype),
-            np.asarray(grads.absorption, absorption.dtype),
-            np.asarray(grads.color, color.dtype),
+        # A group `wrt` left out gets zeros.
+        return tuple(
+            np.zeros(np.shape(x), x.dtype) if got is None else np.asarray(got, x.dtype)
+            for got, x in zip(
+                (grads.volume, grads.density, grads.absorption, grads.color), (volume, density, absorption, color)
+            )
         )
 
     shapes = tuple(jax.ShapeDtypeStruct(np.shape(a), jnp.result_type(a)) for a in residuals)

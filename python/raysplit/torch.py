@@ -62,7 +62,11 @@ class _Render(torch.autograd.Function):
         scene = ctx.scene
         volume, density, absorption, color = ctx.saved_tensors
         vol = scene["volume"](volume)
-        grads = _rs.render_vjp(vol, _tf(density, absorption, color), scene["camera"], _host(g), **scene["options"])
+        # Only the groups autograd asks for: the voxels' accumulators cost most of a small call.
+        need = ctx.needs_input_grad
+        wrt = [name for name, want in (("volume", need[1]), ("tf", any(need[2:]))) if want]
+        tf = _tf(density, absorption, color)
+        grads = _rs.render_vjp(vol, tf, scene["camera"], _host(g), wrt=wrt, **scene["options"])
 
         def back(a: np.ndarray, like: torch.Tensor) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(a)).to(like.device, like.dtype)
@@ -119,6 +123,8 @@ def render(
     floats = [t.dtype for t in (volume, density, absorption, color)]
     dtype = torch.float64 if torch.float64 in floats else floats[0]
     options = {"method": "split", "tolerance": 1e-3, **options}
+    if "wrt" in options:
+        raise ValueError("invalid wrt: the torch adapter differentiates what requires grad (set requires_grad instead)")
     if options["method"] not in ("split", "reference"):
         # Checked here: the forward would render, the backward refuse.
         raise ValueError(f"invalid method: {options['method']!r}: gradients are available for split and reference only")

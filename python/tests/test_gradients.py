@@ -172,6 +172,62 @@ def test_jax_adapter_gradients():
     np.testing.assert_allclose(np.asarray(grads), want.volume, rtol=1e-9, atol=1e-12)
 
 
+def test_wrt_leaves_out_groups_and_keeps_the_others_bits():
+    data, tf, cam = small_scene(np.random.default_rng(11))
+    vol, tf = rs.Volume(data), rs.TransferFunction(**tf)
+    w = np.random.default_rng(3).uniform(-1, 1, (cam.height, cam.width, 4))
+    full = rs.render_vjp(vol, tf, cam, w)
+    g = rs.render_vjp(vol, tf, cam, w, wrt="tf")
+    assert g.volume is None
+    for name in ("density", "absorption", "color"):
+        np.testing.assert_array_equal(getattr(g, name), getattr(full, name))
+    assert g.opacity_scale == full.opacity_scale
+    np.testing.assert_array_equal(g.value, full.value)
+    g = rs.render_vjp(vol, tf, cam, w, wrt=["volume"])
+    assert g.density is None and g.absorption is None and g.color is None and g.opacity_scale is None
+    np.testing.assert_array_equal(g.volume, full.volume)
+    assert "None" in repr(g)
+    o, d = (a.reshape(-1, 3) for a in cam.rays())
+    w = w.reshape(-1, 4)
+    full = rs.integrate_rays_vjp(vol, tf, o, d, w)
+    g = rs.integrate_rays_vjp(vol, tf, o, d, w, wrt=("rays",))
+    assert g.volume is None and g.density is None
+    np.testing.assert_array_equal(g.origins, full.origins)
+    np.testing.assert_array_equal(g.directions, full.directions)
+    assert rs.integrate_rays_vjp(vol, tf, o, d, w, wrt="tf").origins is None
+
+
+@pytest.mark.parametrize(
+    "wrt, match",
+    [("voxels", "voxels"), ([], "no group"), ("rays", "integrate_rays_vjp"), (3, "sequence of names")],
+)
+def test_bad_wrt_names_what_is_wrong(wrt, match):
+    data, tf, cam = small_scene(np.random.default_rng(11))
+    with pytest.raises(ValueError, match=f"wrt.*{match}"):
+        rs.render_vjp(rs.Volume(data), rs.TransferFunction(**tf), cam, np.ones((cam.height, cam.width, 4)), wrt=wrt)
+
+
+def test_jax_adapter_tf_only():
+    jax = pytest.importorskip("jax")
+    import raysplit.jax as rsj
+
+    jax.config.update("jax_enable_x64", True)
+    data, tf, cam = small_scene(np.random.default_rng(11))
+    args = (
+        jax.numpy.asarray(data),
+        *(jax.numpy.asarray(tf[k], dtype=jax.numpy.float64) for k in ("density", "absorption", "color")),
+    )
+
+    def loss(wrt):
+        return lambda *a: rsj.render(*a, cam, method="reference", wrt=wrt).sum()
+
+    full = jax.grad(loss(None), argnums=(0, 1, 2, 3))(*args)
+    tf_only = jax.grad(loss(["tf"]), argnums=(0, 1, 2, 3))(*args)
+    assert not np.any(np.asarray(tf_only[0])) and np.any(np.asarray(full[0]))
+    for a, b in zip(full[1:], tf_only[1:]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_progress_reports_both_passes_and_can_stop_the_call():
     vol = rs.marschner_lobb(16)
     tf = rs.TransferFunction.peaks([0.5], 0.1, 10.0, [0.9, 0.5, 0.2])

@@ -2,13 +2,14 @@
 //! split integrator, with numpy in and out.
 
 use crate::*;
+use raysplit::Wrt;
 
 /// The gradients of L = Σ cotangent · output: ``value`` (the forward output, as ``render`` or
 /// ``integrate_rays`` returns it), ``volume`` (float64 (nz, ny, nx): ∂L/∂ each voxel value),
 /// ``density``, ``absorption`` (float64 (K,): ∂L/∂ each control point's position and
 /// absorption), ``color`` (float64 (K, 3)), ``opacity_scale`` (float), and for
 /// ``integrate_rays_vjp`` ``origins`` and ``directions`` (float64 (N, 3); ``None`` from
-/// ``render_vjp``).
+/// ``render_vjp``). A group the call's ``wrt`` leaves out is ``None``.
 #[pyclass(name = "Gradients", module = "raysplit", frozen)]
 pub(crate) struct PyGradients {
     #[pyo3(get)]
@@ -22,7 +23,7 @@ pub(crate) struct PyGradients {
     #[pyo3(get)]
     color: Py<PyAny>,
     #[pyo3(get)]
-    opacity_scale: f64,
+    opacity_scale: Option<f64>,
     #[pyo3(get)]
     origins: Py<PyAny>,
     #[pyo3(get)]
@@ -33,13 +34,14 @@ pub(crate) struct PyGradients {
 impl PyGradients {
     fn __repr__(&self, py: Python<'_>) -> String {
         let shape = |a: &Py<PyAny>| a.bind(py).getattr("shape").map(|s| s.to_string()).unwrap_or_default();
+        let shape = |a: &Py<PyAny>| if a.is_none(py) { "None".to_owned() } else { shape(a) };
+        let scale = self.opacity_scale.map_or_else(|| "None".to_owned(), |s| format!("{s:.6e}"));
         format!(
-            "Gradients(value {}, volume {}, density {}, color {}, opacity_scale {:.6e})",
+            "Gradients(value {}, volume {}, density {}, color {}, opacity_scale {scale})",
             shape(&self.value),
             shape(&self.volume),
             shape(&self.density),
             shape(&self.color),
-            self.opacity_scale
         )
     }
 }
@@ -89,12 +91,42 @@ fn vjp_options(
     Ok(opts)
 }
 
+/// The groups a `wrt=` names: `None` for all of them (the rays' for `integrate_rays_vjp` only),
+/// else a name or a sequence of names.
+fn wrt_arg(wrt: Option<&Bound<'_, PyAny>>, rays: bool) -> PyResult<Wrt> {
+    let known: &[&str] = if rays { &["volume", "tf", "rays"] } else { &["volume", "tf"] };
+    let Some(wrt) = wrt else { return Ok(Wrt { rays, ..Wrt::ALL }) };
+    let names: Vec<String> = if let Ok(name) = wrt.extract::<String>() {
+        vec![name]
+    } else {
+        wrt.try_iter()
+            .and_then(|it| it.map(|x| x?.extract::<String>()).collect::<PyResult<_>>())
+            .map_err(|_| value_err("wrt", format!("expected a name or a sequence of names of {known:?}")))?
+    };
+    if names.is_empty() {
+        return Err(value_err("wrt", format!("no group named: name one or more of {known:?}")));
+    }
+    let mut out = Wrt { volume: false, tf: false, rays: false };
+    for n in &names {
+        match n.as_str() {
+            "volume" => out.volume = true,
+            "tf" => out.tf = true,
+            "rays" if rays => out.rays = true,
+            "rays" => {
+                return Err(value_err("wrt", "\"rays\": render_vjp has no rays' gradients (integrate_rays_vjp has)"))
+            }
+            other => return Err(value_err("wrt", format!("{other:?} is not one of {known:?}"))),
+        }
+    }
+    Ok(out)
+}
+
 fn gradients(
     py: Python<'_>,
     g: raysplit::Gradients,
     vol: &raysplit::Volume,
     value: Py<PyAny>,
-    rays: bool,
+    wrt: Wrt,
 ) -> PyResult<PyGradients> {
     let [nx, ny, nz] = vol.dims();
     let k = g.density.len();
@@ -103,13 +135,23 @@ fn gradients(
         Ok(PyArray1::from_vec(py, v.into_iter().flatten().collect()).reshape([n, 3])?.into_any().unbind())
     };
     let none = || py.None();
+    let vec1 = |v: Vec<f64>| PyArray1::from_vec(py, v).into_any().unbind();
+    let (tf, rays) = (wrt.tf, wrt.rays);
     Ok(PyGradients {
         value,
-        volume: PyArray1::from_vec(py, g.volume).reshape([nz, ny, nx])?.into_any().unbind(),
-        density: PyArray1::from_vec(py, g.density).into_any().unbind(),
-        absorption: PyArray1::from_vec(py, g.absorption).into_any().unbind(),
-        color: PyArray1::from_vec(py, g.color.into_iter().flatten().collect()).reshape([k, 3])?.into_any().unbind(),
-        opacity_scale: g.opacity_scale,
+        volume: if wrt.volume {
+            PyArray1::from_vec(py, g.volume).reshape([nz, ny, nx])?.into_any().unbind()
+        } else {
+            none()
+        },
+        density: if tf { vec1(g.density) } else { none() },
+        absorption: if tf { vec1(g.absorption) } else { none() },
+        color: if tf {
+            PyArray1::from_vec(py, g.color.into_iter().flatten().collect()).reshape([k, 3])?.into_any().unbind()
+        } else {
+            none()
+        },
+        opacity_scale: tf.then_some(g.opacity_scale),
         origins: if rays { rows3(g.origins)? } else { none() },
         directions: if rays { rows3(g.directions)? } else { none() },
     })
@@ -123,8 +165,11 @@ fn gradients(
 /// ``reference`` on the CPU, without shading (others: ValueError). Releases the GIL; Ctrl-C
 /// raises KeyboardInterrupt. ``progress``: a callable ``progress(done, total)`` called on the
 /// calling thread as the work goes (``done`` of ``total`` rays over both passes, at most every
-/// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. Other keywords as
-/// :func:`render`.
+/// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. ``wrt``: the
+/// groups to differentiate, ``"volume"`` and/or ``"tf"`` (a name or a sequence; default
+/// both); those left out are ``None`` in the result and cost nothing — ``wrt="tf"`` skips the
+/// voxels' accumulators, most of a small call's time, and gives the same TF gradients. Other
+/// keywords as :func:`render`.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> vol = rs.marschner_lobb(8)
@@ -136,7 +181,7 @@ fn gradients(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, cotangent, *, method="split", tolerance=1e-3, quadrature=None, samples=None,
                     precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None, skip_empty=true,
-                    progress=None))]
+                    progress=None, wrt=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn render_vjp(
     py: Python<'_>,
@@ -155,29 +200,31 @@ pub(crate) fn render_vjp(
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
     progress: Option<&Bound<'_, PyAny>>,
+    wrt: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
     check_progress(progress)?;
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
+    let wrt = wrt_arg(wrt, false)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
     let (w, h) = (cam.width(), cam.height());
     let cot = cotangent_rows(py, cotangent, &[h, w, 4])?;
     let g = interruptible_progress(py, progress, |ctrl| {
-        raysplit::render_vjp(vol, tf, cam, &cot, &opts, ctrl).map_err(core_err)
+        raysplit::render_vjp_wrt(vol, tf, cam, &cot, &opts, wrt, ctrl).map_err(core_err)
     })?;
     // As `render` returns it: float32.
     #[allow(clippy::cast_possible_truncation)]
     let value: Vec<f32> = g.value.iter().flatten().map(|&x| x as f32).collect();
     let value = PyArray1::from_vec(py, value).reshape([h, w, 4])?.into_any().unbind();
-    gradients(py, g, vol, value, false)
+    gradients(py, g, vol, value, wrt)
 }
 
 /// The vector–Jacobian product of :func:`integrate_rays`: for weights ``cotangent`` (N, 4),
 /// the gradients of L = Σ cotangent · rgba with respect to the voxels, the transfer function
 /// and the rays' ``origins`` and ``directions`` ((N, 3) each), with the forward result
-/// (:class:`Gradients`). Methods ``split`` (default) and ``reference``; other keywords as
-/// :func:`render_vjp`.
+/// (:class:`Gradients`). Methods ``split`` (default) and ``reference``; ``wrt`` may also name
+/// ``"rays"`` (default: all three); other keywords as :func:`render_vjp`.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> vol = rs.Volume(np.full((2, 2, 2), 0.5))
@@ -188,7 +235,7 @@ pub(crate) fn render_vjp(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, cotangent, *, method="split", tolerance=1e-3, quadrature=None,
                     samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None,
-                    skip_empty=true, progress=None))]
+                    skip_empty=true, progress=None, wrt=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn integrate_rays_vjp(
     py: Python<'_>,
@@ -208,11 +255,13 @@ pub(crate) fn integrate_rays_vjp(
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
     progress: Option<&Bound<'_, PyAny>>,
+    wrt: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
     check_progress(progress)?;
     let opts = vjp_options(
         method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
     )?;
+    let wrt = wrt_arg(wrt, true)?;
     let o = rows3(py, "origins", origins)?;
     let d = rows3(py, "directions", directions)?;
     if o.len() != d.len() {
@@ -221,12 +270,12 @@ pub(crate) fn integrate_rays_vjp(
     let cot = cotangent_rows(py, cotangent, &[o.len(), 4])?;
     let (vol, tf) = (&volume.inner, &tf.inner);
     let g = interruptible_progress(py, progress, |ctrl| {
-        raysplit::integrate_rays_vjp(vol, tf, &o, &d, &cot, &opts, ctrl).map_err(core_err)
+        raysplit::integrate_rays_vjp_wrt(vol, tf, &o, &d, &cot, &opts, wrt, ctrl).map_err(core_err)
     })?;
     let n = g.value.len();
     let value =
         PyArray1::from_vec(py, g.value.iter().flatten().copied().collect()).reshape([n, 4])?.into_any().unbind();
-    gradients(py, g, vol, value, true)
+    gradients(py, g, vol, value, wrt)
 }
 
 /// A `progress=` argument must be a callable `progress(done, total)` or None.

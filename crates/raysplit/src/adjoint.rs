@@ -114,9 +114,11 @@ pub struct Gradients {
     /// The forward output, premultiplied linear RGBA per ray (per pixel, row 0 at the top, for
     /// [`render_vjp`]), as [`integrate_rays`] returns it.
     pub value: Vec<[f64; 4]>,
-    /// ∂L/∂ each voxel value (data units), in the volume's order (x fastest: `(nz, ny, nx)`).
+    /// ∂L/∂ each voxel value (data units), in the volume's order (x fastest: `(nz, ny, nx)`);
+    /// empty without [`Wrt::volume`].
     pub volume: Vec<f64>,
-    /// ∂L/∂ each control point's position (`tf.density`).
+    /// ∂L/∂ each control point's position (`tf.density`); empty without [`Wrt::tf`], as are
+    /// `absorption` and `color` (and `opacity_scale` is 0).
     pub density: Vec<f64>,
     /// ∂L/∂ each control point's absorption (before `opacity_scale`).
     pub absorption: Vec<f64>,
@@ -124,11 +126,34 @@ pub struct Gradients {
     pub color: Vec<[f64; 3]>,
     /// ∂L/∂ the TF's `opacity_scale`.
     pub opacity_scale: f64,
-    /// ∂L/∂ each ray's origin (world), [`integrate_rays_vjp`] only (empty for [`render_vjp`]).
+    /// ∂L/∂ each ray's origin (world), [`integrate_rays_vjp`] with [`Wrt::rays`] only (else
+    /// empty).
     pub origins: Vec<[f64; 3]>,
     /// ∂L/∂ each ray's direction as given (any length; the component along it is 0),
-    /// [`integrate_rays_vjp`] only (empty for [`render_vjp`]).
+    /// [`integrate_rays_vjp`] with [`Wrt::rays`] only (else empty).
     pub directions: Vec<[f64; 3]>,
+}
+
+/// The parameter groups a vector–Jacobian product differentiates (DESIGN §13's `wrt`). The
+/// forward result always comes with them; a group left out costs nothing and comes back empty
+/// ([`Gradients`]). Leaving out the voxels saves one accumulator per group of rays over the
+/// whole volume and the corners' weights on every absorbing segment (most of a small call's
+/// time); leaving out the TF saves the quadrature of the segments where only the TF's
+/// parameters have a derivative (σ ≡ 0 with both points' absorption 0, and the extrapolation
+/// intervals).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wrt {
+    /// ∂L/∂ each voxel value.
+    pub volume: bool,
+    /// ∂L/∂ the TF's positions, absorptions, colours and opacity scale.
+    pub tf: bool,
+    /// ∂L/∂ each ray's origin and direction ([`integrate_rays_vjp_wrt`] only).
+    pub rays: bool,
+}
+
+impl Wrt {
+    /// Every group.
+    pub const ALL: Wrt = Wrt { volume: true, tf: true, rays: true };
 }
 
 /// Gradient sums of one group of rays.
@@ -445,6 +470,7 @@ fn ray_vjp<S: Voxel>(
     l_total: f64,
     geo: Option<(f64, [f64; 3])>,
     air: Option<&Air>,
+    wrt: Wrt,
     acc: &mut Accum,
 ) -> RayEnd {
     let total = ray.t_exit - ray.t_enter;
@@ -469,6 +495,15 @@ fn ray_vjp<S: Voxel>(
         let y = [q[0] - iv.d0, q[1], q[2], q[3]];
         let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
         let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
+        if !wrt.tf && (constant || (dark && iv.sigma_slope == 0.0)) {
+            // Only the TF's parameters have a derivative here (σ′ = 0, module docs); the
+            // segment still counts in the prefix of L (E = c α where c is constant), rounded
+            // as below.
+            if !dark {
+                prefix += trans * (wc0 * r.alpha + wa * r.alpha);
+            }
+            return;
+        }
         let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
         let sigma = SegmentSigma::new(&q, iv, constant);
         let sigma = (!dark).then_some(&sigma);
@@ -530,14 +565,14 @@ fn ray_vjp<S: Voxel>(
         }
         // Where σ ≡ 0 with a flat σ (both points' absorption 0) the corners' weights meet σ′ = 0
         // and J = 0: nothing more.
-        if dark && iv.sigma_slope == 0.0 {
+        if (dark && iv.sigma_slope == 0.0) || !(wrt.volume || geo.is_some()) {
             return;
         }
         let Some(piece) = piece else { return };
         // The cell's cubics, once per cell.
         if piece.cell != basis_cell {
             basis_cell = piece.cell;
-            for (i, b) in basis.iter_mut().enumerate() {
+            for (i, b) in basis.iter_mut().enumerate().filter(|_| wrt.volume) {
                 let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
                 *b = cell_cubic(&e, piece.local, ray.d);
             }
@@ -555,7 +590,7 @@ fn ray_vjp<S: Voxel>(
             }
         }
         let [cx, cy, cz] = piece.cell;
-        for (corner, b) in basis.iter().enumerate() {
+        for (corner, b) in basis.iter().enumerate().filter(|_| wrt.volume) {
             let (gs, gc) = g_of(&scaled(&shift3(b, s0), len));
             let (x, yy, z) = (corner & 1, (corner >> 1) & 1, corner >> 2);
             let idx = cx + x + nx * (cy + yy + ny * (cz + z));
@@ -597,6 +632,8 @@ const GROUP_VOXELS: usize = 1 << 25;
 const GROUP_RAYS: usize = 8192;
 /// Most groups of rays (each with its own accumulator) a backward pass uses.
 const MAX_GROUPS: usize = 16;
+/// Most groups without the voxels' gradients.
+const MAX_TF_GROUPS: usize = 256;
 /// Rays per chunk: groups take chunks in turn; cancellation and progress per chunk.
 const CHUNK: usize = 64;
 
@@ -616,10 +653,27 @@ pub fn integrate_rays_vjp(
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
 ) -> Result<Gradients> {
-    vjp(vol, tf, origins, directions, cotangent, opts, ctrl, true)
+    integrate_rays_vjp_wrt(vol, tf, origins, directions, cotangent, opts, Wrt::ALL, ctrl)
 }
 
-/// [`integrate_rays_vjp`], with the rays' gradients or without (`geometry`).
+/// [`integrate_rays_vjp`] for the parameter groups `wrt` only (the others come back empty);
+/// the gradients it gives are bit-identical to [`integrate_rays_vjp`]'s.
+#[allow(clippy::too_many_arguments)]
+pub fn integrate_rays_vjp_wrt(
+    vol: &Volume,
+    tf: &TransferFunction,
+    origins: &[[f64; 3]],
+    directions: &[[f64; 3]],
+    cotangent: &[[f64; 4]],
+    opts: &RenderOptions,
+    wrt: Wrt,
+    ctrl: &RenderControl<'_>,
+) -> Result<Gradients> {
+    vjp(vol, tf, origins, directions, cotangent, opts, wrt, ctrl)
+}
+
+/// [`integrate_rays_vjp_wrt`] (the rays' gradients with `wrt.rays`).
+#[allow(clippy::too_many_arguments)]
 fn vjp(
     vol: &Volume,
     tf: &TransferFunction,
@@ -627,8 +681,8 @@ fn vjp(
     directions: &[[f64; 3]],
     cotangent: &[[f64; 4]],
     opts: &RenderOptions,
+    wrt: Wrt,
     ctrl: &RenderControl<'_>,
-    geometry: bool,
 ) -> Result<Gradients> {
     opts.validate()?;
     if !matches!(opts.method, Method::Split | Method::Reference) {
@@ -660,7 +714,7 @@ fn vjp(
     let same_walk = opts.method == Method::Reference || opts.precision == Precision::F64;
     macro_rules! go {
         ($buf:expr) => {
-            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, geometry, opts, ctrl)
+            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, wrt, opts, ctrl)
         };
     }
     let (acc, rays) = with_pool(opts.threads, || match vol.data() {
@@ -670,13 +724,14 @@ fn vjp(
         VolumeData::F32(b) => go!(b),
         VolumeData::F64(b) => go!(b),
     })??;
+    let tf_or_none = |v: Vec<f64>| if wrt.tf { v } else { Vec::new() };
     Ok(Gradients {
         value,
         volume: acc.volume,
-        density: acc.density,
-        absorption: acc.absorption,
-        color: acc.color,
-        opacity_scale: acc.scale,
+        density: tf_or_none(acc.density),
+        absorption: tf_or_none(acc.absorption),
+        color: if wrt.tf { acc.color } else { Vec::new() },
+        opacity_scale: if wrt.tf { acc.scale } else { 0.0 },
         origins: rays.iter().map(|r| r[0]).collect(),
         directions: rays.iter().map(|r| r[1]).collect(),
     })
@@ -696,7 +751,7 @@ fn backward<S: Voxel>(
     cotangent: &[[f64; 4]],
     value: &[[f64; 4]],
     same_walk: bool,
-    geometry: bool,
+    wrt: Wrt,
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
 ) -> Result<(Accum, Vec<RayGrad>)> {
@@ -709,11 +764,17 @@ fn backward<S: Voxel>(
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
     let (lo, hi) = vol.bounds();
     let inv_spacing = spacing.map(|x| 1.0 / x);
-    let n_voxels = data.len();
+    let geometry = wrt.rays;
+    let n_voxels = if wrt.volume { data.len() } else { 0 };
     let n_points = tfp.d.len();
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
-    let groups = (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_rays.div_ceil(GROUP_RAYS).max(1));
+    let groups = if wrt.volume {
+        (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_rays.div_ceil(GROUP_RAYS).max(1))
+    } else {
+        // Without the voxels' an accumulator is a few numbers: many groups, for the balance.
+        n_chunks.clamp(1, MAX_TF_GROUPS)
+    };
     let done = AtomicUsize::new(0);
     let one = |i: usize, acc: &mut Accum| -> [[f64; 3]; 2] {
         let w = cotangent[i];
@@ -735,7 +796,7 @@ fn backward<S: Voxel>(
             l
         };
         if !geometry {
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, air.as_ref(), acc);
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, air.as_ref(), wrt, acc);
             return [[0.0; 3]; 2];
         }
         // The box's entry and exit in world length from the world origin, and the faces that
@@ -754,7 +815,7 @@ fn backward<S: Voxel>(
         }
         let t_off = t_in.max(0.0);
         let end =
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), air.as_ref(), acc);
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), air.as_ref(), wrt, acc);
         let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
         let radiance = |v: f64| {
             let (sigma, c) = table.eval(v);
@@ -781,16 +842,19 @@ fn backward<S: Voxel>(
         let along = d_u[0] * unit[0] + d_u[1] * unit[1] + d_u[2] * unit[2];
         [d_o, std::array::from_fn(|a| (d_u[a] - along * unit[a]) / len)]
     };
-    let parts: Vec<(Accum, Vec<(usize, RayGrad)>)> = (0..groups)
+    // Each group's voxel sums; the TF's per chunk, so that they do not depend on the groups.
+    type Part = (Vec<f64>, Vec<(usize, Accum)>, Vec<(usize, RayGrad)>);
+    let parts: Vec<Part> = (0..groups)
         .into_par_iter()
         .with_max_len(1)
         .map(|g| {
-            let mut acc = Accum::new(n_voxels, n_points);
-            let mut rays = Vec::new();
+            let mut volume = vec![0.0; n_voxels];
+            let (mut tf_sums, mut rays) = (Vec::new(), Vec::new());
             for chunk in (g..n_chunks).step_by(groups) {
                 if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
                     return Err(Error::Cancelled);
                 }
+                let mut acc = Accum { volume: std::mem::take(&mut volume), ..Accum::new(0, n_points) };
                 let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
                 let count = range.len();
                 for i in range {
@@ -799,46 +863,50 @@ fn backward<S: Voxel>(
                         rays.push((i, r));
                     }
                 }
+                volume = std::mem::take(&mut acc.volume);
+                tf_sums.push((chunk, acc));
                 let now = done.fetch_add(count, Ordering::Relaxed) + count;
                 if let Some(p) = ctrl.progress {
                     p(n_rays + now, 2 * n_rays);
                 }
             }
-            Ok((acc, rays))
+            Ok((volume, tf_sums, rays))
         })
         .collect::<Result<_>>()?;
     let mut per_ray = vec![[[0.0; 3]; 2]; if geometry { n_rays } else { 0 }];
-    let mut accs = Vec::with_capacity(parts.len());
-    for (part, rays) in parts {
+    let mut volumes = Vec::with_capacity(parts.len());
+    let mut chunks = Vec::with_capacity(n_chunks);
+    for (volume, tf_sums, rays) in parts {
         for (i, r) in rays {
             per_ray[i] = r;
         }
-        accs.push(part);
+        volumes.push(volume);
+        chunks.extend(tf_sums);
     }
-    Ok((sum_groups(accs, n_voxels, n_points), per_ray))
+    chunks.sort_unstable_by_key(|&(chunk, _)| chunk);
+    let mut sum = Accum::new(0, n_points);
+    for (_, part) in &chunks {
+        sum.add_tf(part);
+    }
+    sum.volume = sum_groups(volumes);
+    Ok((sum, per_ray))
 }
 
-/// The groups' sums, each element summed over the groups in index order (into the first
-/// group's accumulator; the voxels in parallel, by blocks): the same bits for any thread count.
-fn sum_groups(parts: Vec<Accum>, n_voxels: usize, n_points: usize) -> Accum {
+/// The groups' voxel sums, each element summed over the groups in index order (into the
+/// first group's; in parallel, by blocks): the same bits for any thread count.
+fn sum_groups(parts: Vec<Vec<f64>>) -> Vec<f64> {
     const BLOCK: usize = 1 << 15;
     let mut parts = parts.into_iter();
-    let Some(mut sum) = parts.next() else { return Accum::new(n_voxels, n_points) };
-    let rest: Vec<Accum> = parts.collect();
-    if rest.is_empty() {
-        return sum;
-    }
-    sum.volume.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+    let Some(mut sum) = parts.next() else { return Vec::new() };
+    let rest: Vec<Vec<f64>> = parts.collect();
+    sum.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
         let (from, n) = (b * BLOCK, out.len());
         for part in &rest {
-            for (a, x) in out.iter_mut().zip(&part.volume[from..from + n]) {
+            for (a, x) in out.iter_mut().zip(&part[from..from + n]) {
                 *a += x;
             }
         }
     });
-    for part in &rest {
-        sum.add_tf(part);
-    }
     sum
 }
 
@@ -855,6 +923,20 @@ pub fn render_vjp(
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
 ) -> Result<Gradients> {
+    render_vjp_wrt(vol, tf, cam, cotangent, opts, Wrt::ALL, ctrl)
+}
+
+/// [`render_vjp`] for the parameter groups `wrt` only (the others come back empty, the rays'
+/// always); the gradients it gives are bit-identical to [`render_vjp`]'s.
+pub fn render_vjp_wrt(
+    vol: &Volume,
+    tf: &TransferFunction,
+    cam: &Camera,
+    cotangent: &[[f64; 4]],
+    opts: &RenderOptions,
+    wrt: Wrt,
+    ctrl: &RenderControl<'_>,
+) -> Result<Gradients> {
     let (w, h) = (cam.width(), cam.height());
     if cotangent.len() != w * h {
         return Err(invalid(
@@ -863,7 +945,7 @@ pub fn render_vjp(
         ));
     }
     let (origins, directions): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..w * h).map(|i| cam.ray(i % w, i / w)).unzip();
-    vjp(vol, tf, &origins, &directions, cotangent, opts, ctrl, false)
+    vjp(vol, tf, &origins, &directions, cotangent, opts, Wrt { rays: false, ..wrt }, ctrl)
 }
 
 #[cfg(test)]

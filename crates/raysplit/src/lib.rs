@@ -26,7 +26,7 @@ pub mod traversal;
 mod vector;
 pub mod volume;
 
-pub use adjoint::{integrate_rays_vjp, render_vjp, Gradients};
+pub use adjoint::{integrate_rays_vjp, integrate_rays_vjp_wrt, render_vjp, render_vjp_wrt, Gradients, Wrt};
 pub use camera::{Camera, Projection};
 pub use colormap::Colormap;
 pub use error::{Error, Result};

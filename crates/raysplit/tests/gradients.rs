@@ -8,8 +8,8 @@ use std::sync::atomic::AtomicBool;
 
 use common::{random_rays, random_tf, Rng};
 use raysplit::{
-    integrate_rays, integrate_rays_vjp, render, render_vjp, Camera, Error, Gradients, Method, RenderControl,
-    RenderOptions, Shading, TransferFunction, Volume,
+    integrate_rays, integrate_rays_vjp, integrate_rays_vjp_wrt, render, render_vjp, render_vjp_wrt, Camera, Error,
+    Gradients, Method, RenderControl, RenderOptions, Shading, TransferFunction, Volume, Wrt,
 };
 
 fn opts(method: Method) -> RenderOptions {
@@ -348,6 +348,46 @@ fn gradients_do_not_depend_on_the_thread_count() {
 }
 
 #[test]
+fn each_group_alone_has_the_bits_of_all_of_them() {
+    // A subset of `wrt` skips work (the voxels' accumulators, the segments only the TF sees),
+    // never changes what it computes: the same bits, whatever the thread count, and the
+    // groups left out empty.
+    let (vol, tf, cam, w) = camera_scene();
+    let ctrl = RenderControl::default();
+    let all = render_vjp(&vol, &tf, &cam, &w, &opts(Method::Split), &ctrl).unwrap();
+    let tf_bits = |g: &Gradients| -> Vec<u64> {
+        let mut v: Vec<u64> =
+            g.density.iter().chain(&g.absorption).chain(g.color.iter().flatten()).map(|x| x.to_bits()).collect();
+        v.push(g.opacity_scale.to_bits());
+        v
+    };
+    for threads in [1, 3] {
+        let o = RenderOptions { threads: Some(threads), ..opts(Method::Split) };
+        let tf_only = Wrt { volume: false, tf: true, rays: false };
+        let g = render_vjp_wrt(&vol, &tf, &cam, &w, &o, tf_only, &ctrl).unwrap();
+        assert_eq!(g.value, all.value);
+        assert!(g.volume.is_empty());
+        assert_eq!(tf_bits(&g), tf_bits(&all), "TF only, {threads} threads");
+        let vol_only = Wrt { volume: true, tf: false, rays: false };
+        let g = render_vjp_wrt(&vol, &tf, &cam, &w, &o, vol_only, &ctrl).unwrap();
+        assert!(g.density.is_empty() && g.absorption.is_empty() && g.color.is_empty() && g.opacity_scale == 0.0);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&g.volume), bits(&all.volume), "voxels only, {threads} threads");
+    }
+    // The rays' gradients alone, through rays that start inside the volume too.
+    let mut rng = Rng(9);
+    let (origins, directions) = random_rays(&mut rng, &vol, 500);
+    let w: Vec<[f64; 4]> = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let o = opts(Method::Split);
+    let all = integrate_rays_vjp(&vol, &tf, &origins, &directions, &w, &o, &ctrl).unwrap();
+    let rays_only = Wrt { volume: false, tf: false, rays: true };
+    let g = integrate_rays_vjp_wrt(&vol, &tf, &origins, &directions, &w, &o, rays_only, &ctrl).unwrap();
+    assert!(g.volume.is_empty() && g.density.is_empty());
+    assert_eq!((g.origins, g.directions), (all.origins, all.directions));
+    assert!(all.volume.iter().any(|&x| x != 0.0) && all.absorption.iter().any(|&x| x != 0.0));
+}
+
+#[test]
 fn only_unshaded_split_and_reference_have_gradients() {
     let (vol, tf, cam, w) = camera_scene();
     let ctrl = RenderControl::default();
@@ -402,7 +442,8 @@ fn timing() {
         t.elapsed().as_secs_f64()
     };
     // Interleaved, the best of five each (the machine may be busy).
-    let (mut fwd, mut both) = (f64::INFINITY, f64::INFINITY);
+    let (mut fwd, mut both, mut tf_only) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    let tf_wrt = Wrt { volume: false, tf: true, rays: false };
     for _ in 0..5 {
         fwd = fwd.min(time(&|| {
             render(&vol, &tf, &cam, &o, &ctrl).unwrap();
@@ -410,13 +451,19 @@ fn timing() {
         both = both.min(time(&|| {
             render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap();
         }));
+        tf_only = tf_only.min(time(&|| {
+            render_vjp_wrt(&vol, &tf, &cam, &w, &o, tf_wrt, &ctrl).unwrap();
+        }));
     }
     println!(
-        "Marschner–Lobb 64³, 256×256, split ε = 1e-3, {} threads: forward {:.1} ms, forward + backward {:.1} ms ({:.1}×)",
+        "Marschner–Lobb 64³, 256×256, split ε = 1e-3, {} threads: forward {:.1} ms, forward + backward {:.1} ms \
+         ({:.1}×), the TF's gradients alone {:.1} ms ({:.1}×)",
         rayon::current_num_threads(),
         fwd * 1e3,
         both * 1e3,
-        both / fwd
+        both / fwd,
+        tf_only * 1e3,
+        tf_only / fwd
     );
 }
 
