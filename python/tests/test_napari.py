@@ -193,3 +193,89 @@ def test_dock_leaves_the_background_transparent(make_napari_viewer, qtbot):
     # Rays through air alone: clear with the floor, fogged without.
     air = (img[..., 3] == 0.0) & (fogged[..., 3] > 1e-3)
     assert air.sum() > 50 and img[..., 3].max() > 0.5
+
+
+def test_tf_editor_edits_what_the_dock_renders(make_napari_viewer, qtbot, tmp_path):
+    # raysplit's TF editor in the dock: it starts from the layer's TF; a drag moves a point
+    # (value across, absorption up, on linear axes over the plot), a double-click adds one
+    # with the colour the TF has there, a right-click removes it; the exact frame follows.
+    from qtpy.QtCore import QEvent, QPoint, QPointF, Qt
+    from qtpy.QtGui import QMouseEvent
+    from qtpy.QtWidgets import QApplication
+
+    from raysplit.napari import RenderWidget
+    from raysplit.napari._tf_editor import HEADROOM, MARGIN
+
+    vol = rs.marschner_lobb(33)
+    viewer = make_napari_viewer()
+    sx, sy, sz = vol.spacing
+    ox, oy, oz = vol.origin
+    layer = viewer.add_image(
+        np.asarray(vol.data), scale=(sz, sy, sx), translate=(oz, oy, ox), colormap="viridis", contrast_limits=(0.2, 1.0)
+    )
+    viewer.dims.ndisplay = 3
+    w = RenderWidget(viewer)
+    qtbot.addWidget(w)
+    w.size.setValue(48)
+    w.tolerance.setCurrentText("1e-4")
+    start = w.layer_tf()
+    w.tf_source.setCurrentText("editor")
+    ed = w.editor
+    assert ed.isVisibleTo(w) and not w.sigma.isEnabled()
+    assert w.tf().density == start.density and w.tf().absorption == start.absorption
+    ed.resize(400, 160)
+    width, height = ed.width() - 2 * MARGIN, ed.height() - 2 * MARGIN
+    lo, hi = vol.value_range
+    a_max = max(start.absorption) * HEADROOM
+    d, a, c = list(start.density), list(start.absorption), [list(x) for x in start.color]
+    assert len(d) >= 3
+    # The interior point of most absorption, dragged right by a third of the gap to the next
+    # point and up by 10 px.
+    i = max(range(1, len(d) - 1), key=lambda k: a[k])
+    px = lambda v: MARGIN + (v - lo) / (hi - lo) * width  # noqa: E731
+    py = lambda s: MARGIN + height - s / a_max * height  # noqa: E731
+    x0, y0 = round(px(d[i])), round(py(a[i]))
+    x1, y1 = x0 + max(1, round((px(d[i + 1]) - px(d[i])) / 3)), y0 - 10
+    qtbot.mousePress(ed, Qt.MouseButton.LeftButton, pos=QPoint(x0, y0))
+    # Qt 5's QTest.mouseMove sends no event with a button held: a move event by hand.
+    move = QMouseEvent(
+        QEvent.Type.MouseMove, QPointF(x1, y1), Qt.MouseButton.NoButton, Qt.MouseButton.LeftButton,
+        Qt.KeyboardModifier.NoModifier,
+    )  # fmt: skip
+    QApplication.sendEvent(ed, move)
+    qtbot.mouseRelease(ed, Qt.MouseButton.LeftButton, pos=QPoint(x1, y1))
+    d[i] = lo + (x1 - MARGIN) / width * (hi - lo)
+    a[i] = (MARGIN + height - y1) / height * a_max
+    got = w.tf()
+    np.testing.assert_allclose(got.density, d, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.absorption, a, rtol=0, atol=1e-12)
+    edited = rs.TransferFunction(density=d, absorption=a, color=c)
+    cam = expected_camera(viewer, w, vol)
+    moved = rs.to_srgb8(rs.render(vol, edited, cam, tolerance=1e-4))
+    assert not np.array_equal(moved, rs.to_srgb8(rs.render(vol, start, cam, tolerance=1e-4)))
+    wait_showing(qtbot, w, moved)
+    # A double-click where no point is adds one, coloured as the TF is there.
+    x2 = next(x for x in range(MARGIN, MARGIN + width) if all(abs(x - px(v)) > 20 for v in d))
+    y2 = MARGIN + height // 2
+    qtbot.mouseDClick(ed, Qt.MouseButton.LeftButton, pos=QPoint(x2, y2))
+    got = w.tf()
+    assert len(got.density) == len(d) + 1
+    v2 = lo + (x2 - MARGIN) / width * (hi - lo)
+    k = got.density.index(min(got.density, key=lambda x: abs(x - v2)))
+    assert got.density[k] == pytest.approx(v2) and got.absorption[k] == pytest.approx(
+        a_max * (height - height // 2) / height
+    )
+    np.testing.assert_allclose(got.color[k], [np.interp(v2, d, [x[ch] for x in c]) for ch in range(3)])
+    # A right-click on it removes it; the points left are the edited ones.
+    qtbot.mouseClick(ed, Qt.MouseButton.RightButton, pos=QPoint(x2, y2))
+    assert w.tf().density == got.density[:k] + got.density[k + 1 :]
+    wait_showing(qtbot, w, moved)
+    path = w.save_png(str(tmp_path / "edited.png"))
+    scene = json.loads(png_text(open(path, "rb").read(), "raysplit-scene"))
+    np.testing.assert_allclose(scene["transfer_function"]["density"], d)
+    # Back to the layer's look: the layer's TF again, its controls enabled.
+    w.tf_source.setCurrentText("layer colormap")
+    assert w.sigma.isEnabled() and not ed.isVisibleTo(w)
+    assert w.tf().density == start.density
+    layer.contrast_limits = (0.3, 1.0)
+    assert w.tf().density[0] == pytest.approx(0.3)

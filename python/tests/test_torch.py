@@ -52,6 +52,27 @@ def test_backward_is_render_vjp():
         np.testing.assert_array_equal(got.grad.numpy(), want)
 
 
+def test_only_what_requires_grad_is_computed():
+    # The TF's gradients alone when the voxels do not require grad, and the other way round:
+    # the same values as with everything (render_vjp's wrt keeps their bits).
+    data, tf, cam = small_scene()
+    w = RNG.normal(size=(5, 6, 4))
+    full = rs.render_vjp(rs.Volume(data), rs.TransferFunction(**tf), cam, w, tolerance=1e-5)
+    volume, density, absorption, color = tensors(data, tf)
+    volume.requires_grad_(False)
+    (rst.render(volume, density, absorption, color, cam, tolerance=1e-5) * torch.from_numpy(w)).sum().backward()
+    assert volume.grad is None
+    for got, want in ((density, full.density), (absorption, full.absorption), (color, full.color)):
+        np.testing.assert_array_equal(got.grad.numpy(), want)
+    volume, density, absorption, color = tensors(data, tf)
+    for t in (density, absorption, color):
+        t.requires_grad_(False)
+    (rst.render(volume, density, absorption, color, cam, tolerance=1e-5) * torch.from_numpy(w)).sum().backward()
+    np.testing.assert_array_equal(volume.grad.numpy(), full.volume)
+    with pytest.raises(ValueError, match="wrt"):
+        rst.render(volume, density, absorption, color, cam, wrt="tf")
+
+
 def test_float32_and_a_raysplit_volume():
     data, tf, cam = small_scene()
     _, density, absorption, color = tensors(data, tf, torch.float32)

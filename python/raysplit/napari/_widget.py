@@ -4,6 +4,8 @@ The state lives in a raysplit viewer core without a page (the scheduler ``rayspl
 every camera or layer change replaces its state, it renders a preview and then the exact
 frame of the newest state on its own threads (a newer state cancels older work), and a worker
 thread here hands the frames to the Qt thread. Save PNG writes the exact frame with its scene.
+The TF follows the layer's colormap, contrast limits and opacity, or raysplit's own editor
+(``_tf_editor``), which starts from the layer's.
 """
 
 from __future__ import annotations
@@ -27,9 +29,12 @@ from qtpy.QtWidgets import (
 )
 
 from ._convert import SIGMA_DIAGONALS, camera_from_napari, diagonal, mirrored, tf_from_layer, volume_from_layer
+from ._tf_editor import TfEditor
 
 METHODS = ("split", "reference", "stepping")
 TOLERANCES = ("1e-1", "1e-2", "1e-3", "1e-4", "1e-5")
+#: Where the TF comes from: the layer's look, or raysplit's editor.
+TF_SOURCES = ("layer colormap", "editor")
 
 
 class _Frames(QObject):
@@ -81,6 +86,11 @@ class RenderWidget(QWidget):
         self.transparent_background.setToolTip(
             "values up to the top of the volume's background (a CT's air, the zero around an MRI) absorb nothing"
         )
+        self.tf_source = QComboBox()
+        self.tf_source.addItems(TF_SOURCES)
+        self.tf_source.setToolTip("the layer's colormap, contrast limits and opacity, or raysplit's TF editor")
+        self.editor = TfEditor()
+        self.editor.setVisible(False)
         self.save = QPushButton("Save PNG")
         self.save.setToolTip("the exact frame, with its scene in the PNG")
         form = QFormLayout()
@@ -89,10 +99,12 @@ class RenderWidget(QWidget):
         form.addRow("height (px)", self.size)
         form.addRow("σ (depth / diagonal)", self.sigma)
         form.addRow("", self.transparent_background)
+        form.addRow("transfer function", self.tf_source)
         box = QVBoxLayout(self)
         box.addWidget(self.image, 1)
         box.addWidget(self.status)
         box.addLayout(form)
+        box.addWidget(self.editor)
         box.addWidget(self.save)
 
         self.method.currentTextChanged.connect(self._render_changed)
@@ -100,6 +112,8 @@ class RenderWidget(QWidget):
         self.size.valueChanged.connect(self._camera_changed)
         self.sigma.valueChanged.connect(self._tf_changed)
         self.transparent_background.toggled.connect(self._tf_changed)
+        self.tf_source.currentTextChanged.connect(self._tf_source_changed)
+        self.editor.changed.connect(self._tf_changed)
         self.save.clicked.connect(self._save_clicked)
         napari_viewer.camera.events.connect(self._camera_changed)
         napari_viewer.layers.selection.events.active.connect(self._select)
@@ -124,10 +138,30 @@ class RenderWidget(QWidget):
         return camera_from_napari(self.viewer.camera, (ch, cw), width, height, self._volume)
 
     def tf(self):
+        """The TF rendered: the editor's (``tf_source`` "editor"), else :meth:`layer_tf`."""
+        if self.tf_source.currentText() == "editor":
+            return self.editor.tf()
+        return self.layer_tf()
+
+    def layer_tf(self):
         """The TF of the layer's colormap, contrast limits and opacity (see ``tf_from_layer``),
         transparent up to the top of the volume's background while that box is ticked."""
         floor = self._background[1] if self._background and self.transparent_background.isChecked() else None
         return tf_from_layer(self._layer, self.sigma.value() / diagonal(self._volume), self._volume, floor)
+
+    def _start_editor(self):
+        """The editor from the layer's TF, over the volume's values."""
+        self.editor.set_tf(self.layer_tf(), self._volume.value_range, self._volume.data)
+
+    def _tf_source_changed(self, source):
+        editing = source == "editor"
+        # The layer's controls of the TF mean nothing to the editor's.
+        self.sigma.setEnabled(not editing)
+        self.transparent_background.setEnabled(not editing)
+        self.editor.setVisible(editing)
+        if editing and self._volume is not None:
+            self._start_editor()
+        self._tf_changed()
 
     def _image_layer(self):
         from napari.layers import Image
@@ -159,6 +193,8 @@ class RenderWidget(QWidget):
         try:
             self._volume = volume_from_layer(layer)
             self._background = self._volume.background()
+            if self.tf_source.currentText() == "editor":
+                self._start_editor()
             self._core = _Viewer(
                 self._volume,
                 self.tf(),
