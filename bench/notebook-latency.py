@@ -10,11 +10,13 @@ default scene (Marschner–Lobb 128³, three peaks, orbit yaw 30 pitch 25, 512×
 
     bench/notebook-latency.py jupyterlab     # JupyterLab 4 in headless Chromium (Playwright)
     xvfb-run -a env QT_QPA_PLATFORM=offscreen bench/notebook-latency.py napari [--hidden] [--limits=LO,HI]
-        [--scan=FILE] [--fog]
+        [--scan=FILE] [--fog] [--tf=scene]
 
 ``--scan`` renders a volume file (e.g. the CT head) in napari instead of Marschner–Lobb, in gray
 at napari's default contrast limits unless ``--limits``; ``--fog`` unticks the dock's
-"background transparent".
+"background transparent"; ``--tf=scene`` renders the default scene's TF (its three peaks) through
+the dock's TF editor instead of the layer's colormap (the dock starts with the layer's TF and
+switches at once, so the first frame may wait for that state to give way).
 
 Prints one JSON object per run.
 """
@@ -160,7 +162,7 @@ def jupyterlab():
     }
 
 
-def napari_widget(hidden=False, limits=None, scan=None, fog=False):
+def napari_widget(hidden=False, limits=None, scan=None, fog=False, scene_tf=False):
     import napari
     import numpy as np
     from qtpy.QtWidgets import QApplication
@@ -185,6 +187,12 @@ def napari_widget(hidden=False, limits=None, scan=None, fog=False):
     t0 = time.perf_counter()
     w = RenderWidget(viewer)
     w.transparent_background.setChecked(not fog)
+    if scene_tf:
+        ns = {}
+        exec(SCENE, ns)
+        w.tf_source.setCurrentText("editor")
+        w.editor.set_tf(ns["tf"], vol.value_range, vol.data)
+        w.editor.changed.emit()
     log = []  # (time, state) of each frame shown, polled as the event loop runs
 
     def pump_until(cond, timeout=120):
@@ -220,6 +228,7 @@ def napari_widget(hidden=False, limits=None, scan=None, fog=False):
         "front_end": "napari dock widget" + (" (layer hidden in napari)" if hidden else ""),
         "volume": str(scan) if scan else "Marschner–Lobb 128³",
         "background_transparent": not fog,
+        "tf": "the default scene's (editor)" if scene_tf else "the layer's colormap",
         "contrast_limits": list(layer.contrast_limits),
         "canvas": w.canvas_size(),
         "size": [w.camera().width, w.camera().height],
@@ -244,5 +253,13 @@ if __name__ == "__main__":
         )
         scan = next((a.split("=", 1)[1] for a in sys.argv if a.startswith("--scan=")), None)
         print(
-            json.dumps(napari_widget(hidden="--hidden" in sys.argv, limits=limits, scan=scan, fog="--fog" in sys.argv))
+            json.dumps(
+                napari_widget(
+                    hidden="--hidden" in sys.argv,
+                    limits=limits,
+                    scan=scan,
+                    fog="--fog" in sys.argv,
+                    scene_tf="--tf=scene" in sys.argv,
+                )
+            )
         )

@@ -134,7 +134,7 @@ pub struct Gradients {
     pub directions: Vec<[f64; 3]>,
 }
 
-/// The parameter groups a vector–Jacobian product differentiates (DESIGN §13's `wrt`). The
+/// The parameter groups a vector–Jacobian product differentiates (Python's `wrt=`). The
 /// forward result always comes with them; a group left out costs nothing and comes back empty
 /// ([`Gradients`]). Leaving out the voxels saves one accumulator per group of rays over the
 /// whole volume and the corners' weights on every absorbing segment (most of a small call's
@@ -710,6 +710,22 @@ fn vjp(
     };
     let forward_ctrl = RenderControl { cancel: ctrl.cancel, progress: Some(&forward_progress) };
     let value = integrate_rays(vol, tf, origins, directions, opts, &forward_ctrl)?;
+    if !(wrt.volume || wrt.tf || wrt.rays) {
+        // Nothing to differentiate: the forward alone.
+        if let Some(p) = ctrl.progress {
+            p(progress_total, progress_total);
+        }
+        return Ok(Gradients {
+            value,
+            volume: vec![],
+            density: vec![],
+            absorption: vec![],
+            color: vec![],
+            opacity_scale: 0.0,
+            origins: vec![],
+            directions: vec![],
+        });
+    }
     // The forward's segments are the backward walk's where both are in f64.
     let same_walk = opts.method == Method::Reference || opts.precision == Precision::F64;
     macro_rules! go {

@@ -385,6 +385,11 @@ fn each_group_alone_has_the_bits_of_all_of_them() {
     assert!(g.volume.is_empty() && g.density.is_empty());
     assert_eq!((g.origins, g.directions), (all.origins, all.directions));
     assert!(all.volume.iter().any(|&x| x != 0.0) && all.absorption.iter().any(|&x| x != 0.0));
+    // Nothing: the forward alone.
+    let none = Wrt { volume: false, tf: false, rays: false };
+    let g = integrate_rays_vjp_wrt(&vol, &tf, &origins, &directions, &w, &o, none, &ctrl).unwrap();
+    assert_eq!(g.value, all.value);
+    assert!(g.volume.is_empty() && g.absorption.is_empty() && g.origins.is_empty());
 }
 
 #[test]
