@@ -367,7 +367,20 @@ def write(a, results, start_psnr, total, vol, truth, par, start, held):
         "parameter columns also count positions in value ranges no voxel has or under σ = 0, which "
         "no image constrains.",
     ]
-    if all(r["param_err"] > 1.0 for r in results.values()):
+    worst_sigma = max(r["sigma_err"] for r in results.values())
+    worst_emission = max(r["emission_err"] for r in results.values())
+    if all(r["param_err"] > 1.0 for r in results.values()) and max(worst_sigma, worst_emission) < 1.0:
+        lines += [
+            "",
+            "Every driver recovers the TF as a function where the data lie (σ(v) error at most "
+            f"{worst_sigma:.2f} of the start's, σ·c at most {worst_emission:.2f}) and matches the "
+            "held-out views, while its parameters end farther from the truth's than the start's "
+            "(parameter error above 1): the views determine the TF over the values the volume has, "
+            "not where its points sit (a point moved along a straight stretch of the TF, or under "
+            "σ = 0, changes no image; a thin, dense shell and a wider, fainter one look alike). The "
+            "three drivers land close together: at this image size stepping's bias does not show.",
+        ]
+    elif all(r["param_err"] > 1.0 for r in results.values()):
         lines += [
             "",
             "Every driver matches the views (held-out PSNR far above the start's) while its TF ends "
