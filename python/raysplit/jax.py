@@ -10,8 +10,8 @@ with ``jax_enable_x64``, else float32); ``camera`` an :class:`raysplit.Camera`; 
 those of :func:`raysplit.render_vjp` (``method`` "split" or "reference", ``tolerance``, ``wrt``, …)
 plus ``spacing`` and ``origin`` of the grid. JAX cannot tell the adapter which arguments a
 :func:`jax.grad` differentiates: ``wrt="tf"`` skips the voxels' gradients (they come back as
-zeros), which makes a TF fit's backward pass several times cheaper. The image is (H, W, 4) premultiplied RGBA in the
-volume's dtype, computed in float64. The render runs on the CPU through :func:`jax.pure_callback`, so it works
+zeros), which makes a TF fit's backward pass cheaper (1.7–2.8× on the CT head). The image is
+(H, W, 4) premultiplied RGBA in the volume's dtype, computed in float64. The render runs on the CPU through :func:`jax.pure_callback`, so it works
 under :func:`jax.jit` too. Install with ``pip install "raysplit[jax]"``.
 """
 

@@ -19,6 +19,8 @@ MARGIN = 8
 GRAB = 8
 #: The absorption axis reaches this many times the largest absorption the editor was given.
 HEADROOM = 1.5
+#: Values the histogram counts at most.
+HIST_SAMPLES = 1 << 22
 
 
 def to_srgb(x: float) -> float:
@@ -72,7 +74,10 @@ class TfEditor(QWidget):
         self._c = [tuple(float(x) for x in c) for c in tf.color]
         self._a_max = max(max(self._a) * HEADROOM, 1e-12)
         if values is not None:
-            v = np.asarray(values, dtype=np.float64).ravel()
+            v = np.asarray(values).ravel()
+            if v.size > HIST_SAMPLES:
+                v = v[:: v.size // HIST_SAMPLES]  # a regular sample: the shape, at once
+            v = v.astype(np.float64)
             counts, _ = np.histogram(v[np.isfinite(v)], bins=256, range=(lo, hi))
             log = np.log1p(counts.astype(np.float64))
             self._hist = log / log.max() if log.max() > 0 else log
