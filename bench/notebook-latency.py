@@ -9,6 +9,7 @@ default scene (Marschner–Lobb 128³, three peaks, orbit yaw 30 pitch 25, 512×
 - exact after mouse-up: the drag ends, until the exact frame of the last state is shown.
 
     bench/notebook-latency.py jupyterlab     # JupyterLab 4 in headless Chromium (Playwright)
+    bench/notebook-latency.py notebook7      # the same in Notebook 7
     xvfb-run -a env QT_QPA_PLATFORM=offscreen bench/notebook-latency.py napari [--hidden] [--limits=LO,HI]
         [--scan=FILE] [--fog] [--tf=scene]
 
@@ -43,7 +44,8 @@ cam = rs.Camera.orbit(vol, yaw=30, pitch=25, width=512, height=512)
 DRAG_S = 3.0
 
 
-def jupyterlab():
+def jupyterlab(app="jupyterlab"):
+    """The widget in JupyterLab (``app`` "jupyterlab") or Notebook 7 ("notebook")."""
     from playwright.sync_api import sync_playwright
 
     work = pathlib.Path(tempfile.mkdtemp())
@@ -64,7 +66,7 @@ def jupyterlab():
     env = dict(os.environ)
     for var in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR", "JUPYTERLAB_SETTINGS_DIR", "JUPYTERLAB_WORKSPACES_DIR"):
         env[var] = str(home / var.lower())
-    args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={port}",
+    args = [sys.executable, "-m", app, "--no-browser", "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={port}",
             "--IdentityProvider.token=bench", f"--ServerApp.root_dir={root}"]  # fmt: skip
     if os.geteuid() == 0:
         args.append("--allow-root")
@@ -80,7 +82,8 @@ def jupyterlab():
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
             pg = browser.new_page(viewport={"width": 1400, "height": 1000})
-            pg.goto(f"{base}/lab/tree/bench.ipynb?token=bench", timeout=120_000)
+            page = "lab/tree" if app == "jupyterlab" else "notebooks"
+            pg.goto(f"{base}/{page}/bench.ipynb?token=bench", timeout=120_000)
             pg.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=120_000)
 
             def run(i, shows):
@@ -151,7 +154,7 @@ def jupyterlab():
         lab.terminate()
         lab.wait(timeout=30)
     return {
-        "front_end": "JupyterLab 4 widget",
+        "front_end": "JupyterLab 4 widget" if app == "jupyterlab" else "Notebook 7 widget",
         "first_frame_ms": firsts[0][0],
         "first_exact_ms": firsts[0][1],
         "second_widget_first_frame_ms": firsts[1][0],
@@ -247,6 +250,8 @@ if __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "jupyterlab"
     if which == "jupyterlab":
         print(json.dumps(jupyterlab()))
+    elif which == "notebook7":
+        print(json.dumps(jupyterlab("notebook")))
     else:
         limits = next(
             (tuple(map(float, a.split("=")[1].split(","))) for a in sys.argv if a.startswith("--limits=")), None

@@ -1,6 +1,6 @@
-"""The notebook widget in a real JupyterLab 4, driven in headless Chromium by Playwright: the
-widget shows the exact frame, a drag shows previews then the exact frame, the kernel sees the
-dragged camera, and the page talks to no port but JupyterLab's."""
+"""The notebook widget in a real JupyterLab 4 and a real Notebook 7, driven in headless Chromium
+by Playwright: the widget shows the exact frame, a drag shows previews then the exact frame, the
+kernel sees the dragged camera, and the page talks to no port but the server's."""
 
 import importlib
 import json
@@ -60,9 +60,14 @@ NOTEBOOK = {
 }
 
 
-@pytest.fixture(scope="module")
-def lab(tmp_path_factory):
-    need("jupyterlab", "the notebook test needs JupyterLab 4: pip install jupyterlab")
+#: The front ends: (module that serves it, the notebook's page under it).
+FRONT_ENDS = {"jupyterlab": ("jupyterlab", "lab/tree"), "notebook7": ("notebook", "notebooks")}
+
+
+@pytest.fixture(scope="module", params=sorted(FRONT_ENDS))
+def lab(request, tmp_path_factory):
+    app, page = FRONT_ENDS[request.param]
+    need(app, f"the notebook test needs {app}: pip install jupyterlab notebook")
     need("anywidget", "the notebook widget needs anywidget: pip install 'raysplit[notebook]'")
     if not os.path.exists(CHROMIUM):
         if os.environ.get("CI"):
@@ -76,9 +81,11 @@ def lab(tmp_path_factory):
     env = dict(os.environ)
     for var in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR", "JUPYTERLAB_SETTINGS_DIR", "JUPYTERLAB_WORKSPACES_DIR"):
         env[var] = str(home / var.lower())
-    args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
+    args = [sys.executable, "-m", app, "--no-browser", "--ServerApp.ip=127.0.0.1",
             f"--ServerApp.port={port}", f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={root}",
-            "--ServerApp.port_retries=0", "--LabApp.news_url=", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]  # fmt: skip
+            "--ServerApp.port_retries=0"]  # fmt: skip
+    if app == "jupyterlab":
+        args += ["--LabApp.news_url=", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         args.append("--allow-root")
     log = open(root / "lab.log", "w")
@@ -92,9 +99,9 @@ def lab(tmp_path_factory):
         except (urllib.error.URLError, ConnectionError):
             if proc.poll() is not None or time.monotonic() > end:
                 log.close()
-                pytest.fail(f"JupyterLab did not start:\n{(home / 'lab.log').read_text()[-3000:]}")
+                pytest.fail(f"{app} did not start:\n{(root / 'lab.log').read_text()[-3000:]}")
             time.sleep(0.3)
-    yield base, token, port
+    yield base, token, port, page
     proc.terminate()
     try:
         proc.wait(timeout=30)
@@ -128,16 +135,16 @@ def run_cell(pg, index, shows, tries=6):
     pytest.fail(f"cell {index} did not show {shows}")
 
 
-def test_widget_in_jupyterlab_streams_over_the_kernel(lab):
+def test_widget_in_a_notebook_streams_over_the_kernel(lab):
     sync_api = need("playwright.sync_api", "the browser tests need Playwright: pip install playwright")
-    base, token, port = lab
+    base, token, port, page = lab
     contacted = []
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         pg = browser.new_page()
         pg.on("request", lambda r: contacted.append(r.url))
         pg.on("websocket", lambda w: contacted.append(w.url))
-        pg.goto(f"{base}/lab/tree/widget.ipynb?token={token}", timeout=120_000)
+        pg.goto(f"{base}/{page}/widget.ipynb?token={token}", timeout=120_000)
         pg.wait_for_selector(".jp-Notebook .jp-Cell", timeout=120_000)
         # The kernel is up once its status says idle (a kernel dialog, should one come, accepted).
         pg.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=120_000)
@@ -186,7 +193,7 @@ def test_widget_in_jupyterlab_streams_over_the_kernel(lab):
     vol = rs.marschner_lobb(41)
     start = rs.Camera.orbit(vol, yaw=30, width=512, height=512)
     assert max(abs(a - b) for a, b in zip(camera["eye"], start.eye)) > 1e-3
-    # Nothing but JupyterLab's own address (and in-page blob/data URLs) was contacted.
+    # Nothing but the server's own address (and in-page blob/data URLs) was contacted.
     others = {u for u in contacted if not u.startswith(("blob:", "data:")) and urllib.parse.urlsplit(u).port != port}
     hosts = {urllib.parse.urlsplit(u).hostname for u in contacted if not u.startswith(("blob:", "data:"))}
     assert not others and hosts == {"127.0.0.1"}, sorted(others)[:10]
