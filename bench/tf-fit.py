@@ -271,6 +271,7 @@ def main() -> None:
         d, ab, c = par.unpack(x)
         k = par.k
         err = x - truth_x
+        sigma_err, emission_err = tf_error(d, ab, c, values)
         results[m.name] = {
             "loss": losses,
             "exact_loss": exact_losses,
@@ -279,8 +280,8 @@ def main() -> None:
             "absorption_err": float(np.sqrt(np.mean((ab - TRUE_A) ** 2))),
             "color_err": float(np.sqrt(np.mean((c - TRUE_C) ** 2))),
             "param_err": float(np.linalg.norm(err) / np.linalg.norm(truth_x - start)),
-            "sigma_err": tf_error(d, ab, c, values)[0] / start_sigma_err,
-            "emission_err": tf_error(d, ab, c, values)[1] / start_emission_err,
+            "sigma_err": sigma_err / start_sigma_err,
+            "emission_err": emission_err / start_emission_err,
             "psnr": psnr(vol, tf_of(d, ab, c), held, held_targets, 1e-5),
             "tf": {"density": d.tolist(), "absorption": ab.tolist(), "color": c.tolist()},
             "k": k,

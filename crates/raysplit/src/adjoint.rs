@@ -669,21 +669,6 @@ pub fn integrate_rays_vjp_wrt(
     wrt: Wrt,
     ctrl: &RenderControl<'_>,
 ) -> Result<Gradients> {
-    vjp(vol, tf, origins, directions, cotangent, opts, wrt, ctrl)
-}
-
-/// [`integrate_rays_vjp_wrt`] (the rays' gradients with `wrt.rays`).
-#[allow(clippy::too_many_arguments)]
-fn vjp(
-    vol: &Volume,
-    tf: &TransferFunction,
-    origins: &[[f64; 3]],
-    directions: &[[f64; 3]],
-    cotangent: &[[f64; 4]],
-    opts: &RenderOptions,
-    wrt: Wrt,
-    ctrl: &RenderControl<'_>,
-) -> Result<Gradients> {
     opts.validate()?;
     if !matches!(opts.method, Method::Split | Method::Reference) {
         return Err(invalid(
@@ -961,7 +946,7 @@ pub fn render_vjp_wrt(
         ));
     }
     let (origins, directions): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (0..w * h).map(|i| cam.ray(i % w, i / w)).unzip();
-    vjp(vol, tf, &origins, &directions, cotangent, opts, Wrt { rays: false, ..wrt }, ctrl)
+    integrate_rays_vjp_wrt(vol, tf, &origins, &directions, cotangent, opts, Wrt { rays: false, ..wrt }, ctrl)
 }
 
 #[cfg(test)]
