@@ -2,7 +2,8 @@
 //! `u8` bits (compares through `movemask`, blends from the bits expanded to lanes). What AVX2
 //! lacks is built exactly: 64-bit min/max and unsigned compares from signed ones, the 64-bit
 //! product from 32-bit ones, integer–f64 conversions of indices by the 2⁵²+2⁵¹ bias, the
-//! compress by a table of permutes per half, the TF tables read by gathers.
+//! compress by a table of permutes per half, the TF tables read by gathers. Most gathers are
+//! scalar loads by the lanes' indices: faster here than `vpgatherqq` on AMD Zen 3.
 
 use super::super::lanes::Lanes;
 use std::arch::x86_64::*;
@@ -36,6 +37,17 @@ unsafe fn lanes32_of(m: u8) -> [__m128i; 2] {
 #[inline(always)]
 unsafe fn blend_i(a: __m256i, b: __m256i, k: __m256i) -> __m256i {
     _mm256_castpd_si256(_mm256_blendv_pd(_mm256_castsi256_pd(a), _mm256_castsi256_pd(b), _mm256_castsi256_pd(k)))
+}
+
+/// The lanes of `q` in memory. Scalar loads by them beat AVX2's 64-bit-index gathers on AMD
+/// Zen 3 (docs/bench/real-data-speed.md, third round); the masked f64 and 32-bit gathers
+/// stay gathers (slower as loads).
+#[inline(always)]
+unsafe fn indices(q: Q) -> [i64; 8] {
+    let mut ix = [0i64; 8];
+    _mm256_storeu_si256(ix.as_mut_ptr().cast(), q[0]);
+    _mm256_storeu_si256(ix.as_mut_ptr().add(4).cast(), q[1]);
+    ix
 }
 
 /// Lane masks of f64 lanes as bits.
@@ -260,8 +272,9 @@ impl Lanes for Avx2 {
     }
     #[inline(always)]
     unsafe fn gather_masked_ik(k: Q, p: *const i64, idx: Q) -> Q {
-        let z = _mm256_setzero_si256();
-        [_mm256_mask_i64gather_epi64::<8>(z, p, idx[0], k[0]), _mm256_mask_i64gather_epi64::<8>(z, p, idx[1], k[1])]
+        let (m, ix) = (Self::k_bits(k), indices(idx));
+        let g = |l: usize| if (m >> l) & 1 != 0 { *p.add(ix[l] as usize) } else { 0 };
+        [_mm256_set_epi64x(g(3), g(2), g(1), g(0)), _mm256_set_epi64x(g(7), g(6), g(5), g(4))]
     }
 
     #[inline(always)]
@@ -367,7 +380,9 @@ impl Lanes for Avx2 {
 
     #[inline(always)]
     unsafe fn gather(p: *const f64, idx: Q) -> D {
-        each!(idx, |i| _mm256_i64gather_pd::<8>(p, i))
+        let ix = indices(idx);
+        let g = |l: usize| *p.add(ix[l] as usize);
+        [_mm256_set_pd(g(3), g(2), g(1), g(0)), _mm256_set_pd(g(7), g(6), g(5), g(4))]
     }
     #[inline(always)]
     unsafe fn gather_masked(m: u8, p: *const f64, idx: Q) -> D {
@@ -405,8 +420,10 @@ impl Lanes for Avx2 {
     }
     #[inline(always)]
     unsafe fn gather_16_pair(p: *const u16, idx: Q, signed: bool) -> (D, D) {
-        // One 32-bit gather reads both (little-endian: the first in the low half).
-        let w = each!(idx, |i| _mm256_i64gather_epi32::<2>(p.cast(), i));
+        // One 32-bit load reads both (little-endian: the first in the low half).
+        let ix = indices(idx);
+        let g = |l: usize| p.add(ix[l] as usize).cast::<i32>().read_unaligned();
+        let w = [_mm_set_epi32(g(3), g(2), g(1), g(0)), _mm_set_epi32(g(7), g(6), g(5), g(4))];
         let (lo, hi) = if signed {
             (each!(w, |w| _mm_srai_epi32::<16>(_mm_slli_epi32::<16>(w))), each!(w, |w| _mm_srai_epi32::<16>(w)))
         } else {
