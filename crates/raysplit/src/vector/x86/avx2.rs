@@ -408,15 +408,15 @@ impl Lanes for Avx2 {
     }
     #[inline(always)]
     unsafe fn gather_u8_pair(p: *const u8, len: usize, idx: Q) -> (D, D) {
-        // One 32-bit gather reads both (the first in the low byte), its address moved back
-        // from the last four bytes and the word shifted to match.
-        let safe = Self::min_i(idx, Self::splat_i(len as i64 - 4));
-        let w = both!(idx, safe, |i, s| {
-            let w = _mm256_cvtepu32_epi64(_mm256_i64gather_epi32::<1>(p.cast(), s));
-            _mm256_srlv_epi64(w, _mm256_slli_epi64::<3>(_mm256_sub_epi64(i, s)))
-        });
-        let byte = Self::splat_i(0xff);
-        (Self::to_f(Self::and_i(w, byte)), Self::to_f(Self::and_i(Self::shr_i(w, 8), byte)))
+        // One 16-bit load reads both (the first in the low byte; the pair never passes the
+        // last voxel).
+        let ix = indices(idx);
+        debug_assert!(ix.iter().all(|&i| (i as usize) + 1 < len));
+        let g = |l: usize| i32::from(p.add(ix[l] as usize).cast::<u16>().read_unaligned());
+        let w = [_mm_set_epi32(g(3), g(2), g(1), g(0)), _mm_set_epi32(g(7), g(6), g(5), g(4))];
+        let m = _mm_set1_epi32(0xff);
+        let (lo, hi) = (each!(w, |w| _mm_and_si128(w, m)), each!(w, |w| _mm_srli_epi32::<8>(w)));
+        (each!(lo, |x| _mm256_cvtepi32_pd(x)), each!(hi, |x| _mm256_cvtepi32_pd(x)))
     }
     #[inline(always)]
     unsafe fn gather_16_pair(p: *const u16, idx: Q, signed: bool) -> (D, D) {
