@@ -4,6 +4,7 @@ kernel sees the dragged camera, and the page talks to no port but the server's."
 
 import importlib
 import json
+import math
 import os
 import socket
 import subprocess
@@ -30,6 +31,37 @@ def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def orbited(cam, d_yaw, d_pitch):
+    """The eye of `cam` turned about its target as the viewer's orbit turns it (yaw about the up
+    vector, pitch towards it), computed here from the camera alone."""
+    up = unit(cam.up)
+    seed = (1.0, 0.0, 0.0) if abs(up[0]) < 0.9 else (0.0, 1.0, 0.0)
+    a = unit(cross(up, cross(seed, up)))
+    b = cross(up, a)
+    off = [e - t for e, t in zip(cam.eye, cam.target)]
+    dist = math.hypot(*off)
+    pitch = math.asin(max(-1.0, min(1.0, dot(off, up) / dist))) + d_pitch
+    yaw = math.atan2(dot(off, b), dot(off, a)) + d_yaw
+    c = math.cos(pitch)
+    return [
+        t + dist * (a[i] * c * math.cos(yaw) + b[i] * c * math.sin(yaw) + up[i] * math.sin(pitch))
+        for i, t in enumerate(cam.target)
+    ]
+
+
+def dot(u, v):
+    return sum(x * y for x, y in zip(u, v))
+
+
+def cross(u, v):
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def unit(u):
+    n = math.hypot(*u)
+    return [x / n for x in u]
 
 
 NOTEBOOK = {
@@ -169,9 +201,10 @@ def test_widget_in_a_notebook_streams_over_the_kernel(lab):
         x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
         pg.mouse.move(x, y)
         pg.mouse.down()
-        for i in range(1, 16):
-            pg.mouse.move(x + 8 * i, y + 2 * i)
-            pg.wait_for_timeout(30)
+        # Faster than the kernel answers: several edits are in flight at once.
+        for i in range(1, 41):
+            pg.mouse.move(x + 3 * i, y + i)
+            pg.wait_for_timeout(8)
         pg.mouse.up()
         pg.wait_for_function(
             "() => window.seen.length && document.querySelector('.raysplit img#view').dataset.state === 'exact'"
@@ -187,12 +220,18 @@ def test_widget_in_a_notebook_streams_over_the_kernel(lab):
         camera = json.loads(line.split(" ", 1)[1])
         assert camera["width"] == 512
         browser.close()
-    # The dragged eye is not the starting one (yaw 30 of the fitted orbit).
+    # The kernel's camera is the whole drag's: 40 moves of (3, 1) pixels turn the orbit by
+    # 0.01 rad a pixel (viewer.js), none of them lost on the way.
     import raysplit as rs
 
     vol = rs.marschner_lobb(41)
     start = rs.Camera.orbit(vol, yaw=30, width=512, height=512)
+    want = orbited(start, d_yaw=-40 * 3 * 0.01, d_pitch=40 * 1 * 0.01)
     assert max(abs(a - b) for a, b in zip(camera["eye"], start.eye)) > 1e-3
+    assert max(abs(a - b) for a, b in zip(camera["eye"], want)) < 1e-9 * math.dist(start.eye, start.target), (
+        camera["eye"],
+        want,
+    )
     # Nothing but the server's own address (and in-page blob/data URLs) was contacted.
     others = {u for u in contacted if not u.startswith(("blob:", "data:")) and urllib.parse.urlsplit(u).port != port}
     hosts = {urllib.parse.urlsplit(u).hostname for u in contacted if not u.startswith(("blob:", "data:"))}

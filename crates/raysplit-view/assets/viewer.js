@@ -582,7 +582,11 @@ function kernelLink(model) {
   let shown = Promise.resolve(); // frames are shown in order
   let showFrame = null;
   let onScene = null;
-  let lastScene = model.get("_scene");
+  // The newest state known here, as this page writes JSON: the kernel's own text writes 45.0
+  // where JSON.stringify writes 45, so texts are compared in one form or every answer to this
+  // page's edits would look like a change made elsewhere (and reset a drag's orbit to it).
+  const norm = (text) => JSON.stringify(JSON.parse(text));
+  let lastScene = norm(model.get("_scene"));
   const onMsg = (msg, buffers) => {
     if (msg.type === "frame") {
       const blob = buffers && buffers.length ? new Blob([buffers[0]], { type: msg.mime }) : null;
@@ -603,7 +607,7 @@ function kernelLink(model) {
   };
   let onError = () => {};
   const onChange = () => {
-    const s = model.get("_scene");
+    const s = norm(model.get("_scene"));
     if (s === lastScene) return;
     lastScene = s;
     if (onScene) onScene(JSON.parse(s));
