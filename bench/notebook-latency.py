@@ -11,13 +11,15 @@ default scene (Marschner–Lobb 128³, three peaks, orbit yaw 30 pitch 25, 512×
     bench/notebook-latency.py jupyterlab     # JupyterLab 4 in headless Chromium (Playwright)
     bench/notebook-latency.py notebook7      # the same in Notebook 7
     xvfb-run -a env QT_QPA_PLATFORM=offscreen bench/notebook-latency.py napari [--hidden] [--limits=LO,HI]
-        [--scan=FILE] [--fog] [--tf=scene]
+        [--scan=FILE] [--fog] [--tf=scene] [--camera=scene]
 
 ``--scan`` renders a volume file (e.g. the CT head) in napari instead of Marschner–Lobb, in gray
 at napari's default contrast limits unless ``--limits``; ``--fog`` unticks the dock's
 "background transparent"; ``--tf=scene`` renders the default scene's TF (its three peaks) through
 the dock's TF editor instead of the layer's colormap (the dock starts with the layer's TF and
-switches at once, so the first frame may wait for that state to give way).
+switches at once, so the first frame may wait for that state to give way); ``--camera=scene``
+sets napari's camera to the default scene's (perspective orbit, yaw 30 pitch 25, 45°) instead of
+napari's own orthographic view, the drag then turning about it.
 
 Prints one JSON object per run.
 """
@@ -165,7 +167,24 @@ def jupyterlab(app="jupyterlab"):
     }
 
 
-def napari_widget(hidden=False, limits=None, scan=None, fog=False, scene_tf=False):
+def napari_scene_camera(viewer, canvas, cam):
+    """Sets napari's 3D camera to show what the raysplit camera `cam` (perspective) sees on a
+    canvas of `canvas` (height, width) pixels: the inverse of the dock's mapping
+    (`raysplit.napari._convert.camera_from_napari`), axes in napari's (z, y, x) order."""
+    import numpy as np
+
+    eye, target = np.asarray(cam.eye), np.asarray(cam.target)
+    dist = float(np.linalg.norm(target - eye))
+    fov = cam.fov_y if canvas[0] <= canvas[1] else 2 * math.degrees(
+        math.atan(math.tan(math.radians(cam.fov_y) / 2) * canvas[1] / canvas[0])
+    )
+    viewer.scene.camera.perspective = fov
+    viewer.scene.camera.center = tuple(target[::-1])
+    viewer.scene.camera.set_view_direction(tuple((target - eye)[::-1]), up_direction=tuple(np.asarray(cam.up)[::-1]))
+    viewer.scene.camera.zoom = min(canvas) / (2 * dist * math.tan(math.radians(fov) / 2))
+
+
+def napari_widget(hidden=False, limits=None, scan=None, fog=False, scene_tf=False, scene_camera=False):
     import napari
     import numpy as np
     from qtpy.QtWidgets import QApplication
@@ -190,6 +209,12 @@ def napari_widget(hidden=False, limits=None, scan=None, fog=False, scene_tf=Fals
     t0 = time.perf_counter()
     w = RenderWidget(viewer)
     w.transparent_background.setChecked(not fog)
+    if scene_camera:
+        want = rs.Camera.orbit(vol, yaw=30, pitch=25, fov_y=45, width=512, height=512)
+        napari_scene_camera(viewer, w.canvas_size(), want)
+        got = w.camera()
+        off = max(abs(a - b) for a, b in zip(got.eye, want.eye))
+        assert off < 1e-6 * max(map(abs, want.eye)), (got, want)
     if scene_tf:
         ns = {}
         exec(SCENE, ns)
@@ -216,11 +241,11 @@ def napari_widget(hidden=False, limits=None, scan=None, fog=False, scene_tf=Fals
     skipped[0] += len(log)
     log.clear()
     start = time.perf_counter()
-    angles = list(viewer.camera.angles)
+    angles = list(viewer.scene.camera.angles)
     i = 0
     while time.perf_counter() - start < DRAG_S:
         i += 1
-        viewer.camera.angles = (angles[0], angles[1] + 40 * math.sin(i / 20), angles[2] + 20 * math.cos(i / 25))
+        viewer.scene.camera.angles = (angles[0], angles[1] + 40 * math.sin(i / 20), angles[2] + 20 * math.cos(i / 25))
         tick = time.perf_counter()
         while time.perf_counter() - tick < 1 / 60:
             step()
@@ -265,6 +290,7 @@ if __name__ == "__main__":
                     scan=scan,
                     fog="--fog" in sys.argv,
                     scene_tf="--tf=scene" in sys.argv,
+                    scene_camera="--camera=scene" in sys.argv,
                 )
             )
         )

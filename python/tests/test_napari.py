@@ -65,7 +65,7 @@ def wait_showing(qtbot, w, want):
 def expected_camera(viewer, w, vol):
     """napari's view as raysplit's camera, by hand from the view napari reports."""
     ch, cw = w.canvas_size()
-    cam = viewer.camera
+    cam = viewer.scene.camera
     height = w.size.value()
     width = round(height * cw / ch)
     target = np.array(cam.center[::-1])
@@ -100,8 +100,8 @@ def test_dock_widget_renders_and_follows_the_camera(make_napari_viewer, qtbot, t
     wait_showing(qtbot, w, first)
     # A camera change: previews or not, the exact frame of the new view follows.
     shown = w.frames_shown
-    viewer.camera.set_view_direction((0.3, -0.8, 0.5), up_direction=(-1, 0, 0))
-    viewer.camera.zoom *= 1.3
+    viewer.scene.camera.set_view_direction((0.3, -0.8, 0.5), up_direction=(-1, 0, 0))
+    viewer.scene.camera.zoom *= 1.3
     moved = rs.to_srgb8(rs.render(vol, tf, expected_camera(viewer, w, vol), tolerance=1e-4))
     assert not np.array_equal(moved, first)
     wait_showing(qtbot, w, moved)
@@ -110,10 +110,10 @@ def test_dock_widget_renders_and_follows_the_camera(make_napari_viewer, qtbot, t
     fwd = np.array([0.5, -0.8, 0.3]) / math.sqrt(0.98)
     assert np.dot(np.subtract(w.camera().target, w.camera().eye), fwd) > 0
     # Perspective: the eye at vispy's distance, half the smaller side's extent over tan(fov / 2).
-    viewer.camera.perspective = 40
+    viewer.scene.camera.perspective = 40
     c = w.camera()
     ch, cw = w.canvas_size()
-    extent = min(ch, cw) / viewer.camera.zoom
+    extent = min(ch, cw) / viewer.scene.camera.zoom
     assert np.linalg.norm(np.subtract(c.eye, c.target)) == pytest.approx(extent / 2 / math.tan(math.radians(20)))
     assert c.fov_y == pytest.approx(2 * math.degrees(math.atan(math.tan(math.radians(20)) * ch / min(ch, cw))))
     wait_showing(qtbot, w, rs.to_srgb8(rs.render(vol, tf, c, tolerance=1e-4)))
@@ -141,7 +141,7 @@ def test_dock_shows_napari_s_orientation(make_napari_viewer, qtbot):
     viewer = make_napari_viewer()
     viewer.add_image(d, colormap="gray")
     viewer.dims.ndisplay = 3
-    assert mirrored(viewer.camera)
+    assert mirrored(viewer.scene.camera)
     w = RenderWidget(viewer)
     qtbot.addWidget(w)
     w.size.setValue(64)

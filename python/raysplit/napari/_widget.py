@@ -115,7 +115,7 @@ class RenderWidget(QWidget):
         self.tf_source.currentTextChanged.connect(self._tf_source_changed)
         self.editor.changed.connect(self._tf_changed)
         self.save.clicked.connect(self._save_clicked)
-        napari_viewer.camera.events.connect(self._camera_changed)
+        napari_viewer.scene.camera.events.connect(self._camera_changed)
         napari_viewer.layers.selection.events.active.connect(self._select)
         napari_viewer.layers.events.inserted.connect(self._select)
         napari_viewer.layers.events.removed.connect(self._select)
@@ -135,7 +135,7 @@ class RenderWidget(QWidget):
         ch, cw = self.canvas_size()
         height = self.size.value()
         width = max(1, round(height * cw / ch))
-        return camera_from_napari(self.viewer.camera, (ch, cw), width, height, self._volume)
+        return camera_from_napari(self.viewer.scene.camera, (ch, cw), width, height, self._volume)
 
     def tf(self):
         """The TF rendered: the editor's (``tf_source`` "editor"), else :meth:`layer_tf`."""
@@ -267,7 +267,7 @@ class RenderWidget(QWidget):
         if not png:
             return
         image = QImage.fromData(png, "PNG")
-        if mirrored(self.viewer.camera):
+        if mirrored(self.viewer.scene.camera):
             # napari's default axes are left-handed in (x, y, z): show its view, not the mirror.
             image = image.mirrored(True, False)
         shown = QPixmap.fromImage(image).scaled(
