@@ -849,7 +849,10 @@ fn backward<S: Voxel>(
         .into_par_iter()
         .with_max_len(1)
         .map(|g| {
-            let mut volume = vec![0.0; n_voxels];
+            // Zeroed by writing, not `vec!`'s lazily zeroed pages: a scatter's first read maps
+            // the shared zero page and its write then faults again, flushing every thread's TLB.
+            let mut volume = Vec::with_capacity(n_voxels);
+            volume.resize(n_voxels, 0.0);
             let (mut tf_sums, mut rays) = (Vec::new(), Vec::new());
             for chunk in (g..n_chunks).step_by(groups) {
                 if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
