@@ -175,8 +175,10 @@ def napari_scene_camera(viewer, canvas, cam):
 
     eye, target = np.asarray(cam.eye), np.asarray(cam.target)
     dist = float(np.linalg.norm(target - eye))
-    fov = cam.fov_y if canvas[0] <= canvas[1] else 2 * math.degrees(
-        math.atan(math.tan(math.radians(cam.fov_y) / 2) * canvas[1] / canvas[0])
+    fov = (
+        cam.fov_y
+        if canvas[0] <= canvas[1]
+        else 2 * math.degrees(math.atan(math.tan(math.radians(cam.fov_y) / 2) * canvas[1] / canvas[0]))
     )
     viewer.scene.camera.perspective = fov
     viewer.scene.camera.center = tuple(target[::-1])
