@@ -198,7 +198,8 @@ def test_widget_in_a_notebook_streams_over_the_kernel(lab):
                    .observe(v, { attributes: true, attributeFilter: ['data-frame'] }); }"""
         )
         box = view.bounding_box()
-        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        # Whole pixels: the drag's length is then the same whatever the browser rounds.
+        x, y = round(box["x"] + box["width"] / 2), round(box["y"] + box["height"] / 2)
         pg.mouse.move(x, y)
         pg.mouse.down()
         # Faster than the kernel answers: several edits are in flight at once.
