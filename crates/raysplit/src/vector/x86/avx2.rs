@@ -50,6 +50,14 @@ unsafe fn indices(q: Q) -> [i64; 8] {
     ix
 }
 
+/// The pair of registers `$set` makes of lanes 0–7, lane `l` being `$g(l)`.
+macro_rules! by_lane {
+    ($set:ident, $g:expr) => {{
+        let g = $g;
+        [$set(g(3), g(2), g(1), g(0)), $set(g(7), g(6), g(5), g(4))]
+    }};
+}
+
 /// Lane masks of f64 lanes as bits.
 #[inline(always)]
 unsafe fn bits_of(m: D) -> u8 {
@@ -273,8 +281,7 @@ impl Lanes for Avx2 {
     #[inline(always)]
     unsafe fn gather_masked_ik(k: Q, p: *const i64, idx: Q) -> Q {
         let (m, ix) = (Self::k_bits(k), indices(idx));
-        let g = |l: usize| if (m >> l) & 1 != 0 { *p.add(ix[l] as usize) } else { 0 };
-        [_mm256_set_epi64x(g(3), g(2), g(1), g(0)), _mm256_set_epi64x(g(7), g(6), g(5), g(4))]
+        by_lane!(_mm256_set_epi64x, |l: usize| if (m >> l) & 1 != 0 { *p.add(ix[l] as usize) } else { 0 })
     }
 
     #[inline(always)]
@@ -381,8 +388,7 @@ impl Lanes for Avx2 {
     #[inline(always)]
     unsafe fn gather(p: *const f64, idx: Q) -> D {
         let ix = indices(idx);
-        let g = |l: usize| *p.add(ix[l] as usize);
-        [_mm256_set_pd(g(3), g(2), g(1), g(0)), _mm256_set_pd(g(7), g(6), g(5), g(4))]
+        by_lane!(_mm256_set_pd, |l: usize| *p.add(ix[l] as usize))
     }
     #[inline(always)]
     unsafe fn gather_masked(m: u8, p: *const f64, idx: Q) -> D {
@@ -412,8 +418,7 @@ impl Lanes for Avx2 {
         // last voxel).
         let ix = indices(idx);
         debug_assert!(ix.iter().all(|&i| (i as usize) + 1 < len));
-        let g = |l: usize| i32::from(p.add(ix[l] as usize).cast::<u16>().read_unaligned());
-        let w = [_mm_set_epi32(g(3), g(2), g(1), g(0)), _mm_set_epi32(g(7), g(6), g(5), g(4))];
+        let w = by_lane!(_mm_set_epi32, |l: usize| i32::from(p.add(ix[l] as usize).cast::<u16>().read_unaligned()));
         let m = _mm_set1_epi32(0xff);
         let (lo, hi) = (each!(w, |w| _mm_and_si128(w, m)), each!(w, |w| _mm_srli_epi32::<8>(w)));
         (each!(lo, |x| _mm256_cvtepi32_pd(x)), each!(hi, |x| _mm256_cvtepi32_pd(x)))
@@ -422,8 +427,7 @@ impl Lanes for Avx2 {
     unsafe fn gather_16_pair(p: *const u16, idx: Q, signed: bool) -> (D, D) {
         // One 32-bit load reads both (little-endian: the first in the low half).
         let ix = indices(idx);
-        let g = |l: usize| p.add(ix[l] as usize).cast::<i32>().read_unaligned();
-        let w = [_mm_set_epi32(g(3), g(2), g(1), g(0)), _mm_set_epi32(g(7), g(6), g(5), g(4))];
+        let w = by_lane!(_mm_set_epi32, |l: usize| p.add(ix[l] as usize).cast::<i32>().read_unaligned());
         let (lo, hi) = if signed {
             (each!(w, |w| _mm_srai_epi32::<16>(_mm_slli_epi32::<16>(w))), each!(w, |w| _mm_srai_epi32::<16>(w)))
         } else {
