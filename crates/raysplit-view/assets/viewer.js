@@ -585,8 +585,7 @@ function kernelLink(model) {
   // The newest state known here, as this page writes JSON: the kernel's own text writes 45.0
   // where JSON.stringify writes 45, so texts are compared in one form or every answer to this
   // page's edits would look like a change made elsewhere (and reset a drag's orbit to it).
-  const norm = (text) => JSON.stringify(JSON.parse(text));
-  let lastScene = norm(model.get("_scene"));
+  let lastScene = JSON.stringify(JSON.parse(model.get("_scene")));
   const onMsg = (msg, buffers) => {
     if (msg.type === "frame") {
       const blob = buffers && buffers.length ? new Blob([buffers[0]], { type: msg.mime }) : null;
@@ -607,10 +606,11 @@ function kernelLink(model) {
   };
   let onError = () => {};
   const onChange = () => {
-    const s = norm(model.get("_scene"));
+    const scene = JSON.parse(model.get("_scene"));
+    const s = JSON.stringify(scene);
     if (s === lastScene) return;
     lastScene = s;
-    if (onScene) onScene(JSON.parse(s));
+    if (onScene) onScene(scene);
   };
   model.on("msg:custom", onMsg);
   model.on("change:_scene", onChange);
