@@ -36,32 +36,19 @@ def free_port():
 def orbited(cam, d_yaw, d_pitch):
     """The eye of `cam` turned about its target as the viewer's orbit turns it (yaw about the up
     vector, pitch towards it), computed here from the camera alone."""
-    up = unit(cam.up)
-    seed = (1.0, 0.0, 0.0) if abs(up[0]) < 0.9 else (0.0, 1.0, 0.0)
-    a = unit(cross(up, cross(seed, up)))
-    b = cross(up, a)
-    off = [e - t for e, t in zip(cam.eye, cam.target)]
-    dist = math.hypot(*off)
-    pitch = math.asin(max(-1.0, min(1.0, dot(off, up) / dist))) + d_pitch
-    yaw = math.atan2(dot(off, b), dot(off, a)) + d_yaw
-    c = math.cos(pitch)
-    return [
-        t + dist * (a[i] * c * math.cos(yaw) + b[i] * c * math.sin(yaw) + up[i] * math.sin(pitch))
-        for i, t in enumerate(cam.target)
-    ]
+    import numpy as np
 
-
-def dot(u, v):
-    return sum(x * y for x, y in zip(u, v))
-
-
-def cross(u, v):
-    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-
-
-def unit(u):
-    n = math.hypot(*u)
-    return [x / n for x in u]
+    up = np.asarray(cam.up) / np.linalg.norm(cam.up)
+    seed = np.array([1.0, 0, 0]) if abs(up[0]) < 0.9 else np.array([0, 1.0, 0])
+    a = np.cross(up, np.cross(seed, up))
+    a /= np.linalg.norm(a)
+    b = np.cross(up, a)
+    off = np.subtract(cam.eye, cam.target)
+    dist = np.linalg.norm(off)
+    pitch = math.asin(np.clip(off @ up / dist, -1, 1)) + d_pitch
+    yaw = math.atan2(off @ b, off @ a) + d_yaw
+    turned = math.cos(pitch) * (math.cos(yaw) * a + math.sin(yaw) * b) + math.sin(pitch) * up
+    return [float(x) for x in np.asarray(cam.target) + dist * turned]
 
 
 NOTEBOOK = {
