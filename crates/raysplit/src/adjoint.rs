@@ -42,8 +42,10 @@
 //! g^σₘ = Tⱼ Iₘ + Φₘ(ℓ) (Tⱼ w_a e^{−τ} − Rⱼ),   g^cₘ = Tⱼ Jₘ,
 //! ```
 //!
-//! taken by adaptive Simpson ([`crate::integrate`]'s) to the same per-segment share of the
-//! tolerance as the forward emission, exactly (Gauss–Legendre, 4 points) where σ ≡ 0. Every φ
+//! taken by adaptive Gauss–Kronrod (G3/K7, [`crate::integrate`]'s) to the same per-segment
+//! share of the tolerance as the forward emission, exactly where σ ≡ 0 (Gauss–Legendre, 4
+//! points; in closed form where σ is flat too, the common case of tissue between two points
+//! of absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ
 //! is a polynomial of degree ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4
 //! (ten integrands `Dₘ`, `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for
 //! `φₘ = Σ fₘₚ ψₚ`. In TF
@@ -100,7 +102,7 @@ use crate::accel::EmptySpace;
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
-use crate::integrate::{adaptive_simpson, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
+use crate::integrate::{adaptive_kronrod, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
 use crate::real::{fmax, fmin, Real};
@@ -257,11 +259,15 @@ impl Air {
     }
 }
 
-/// The world length from a ray's origin to a piece's entry (along the direction's largest
-/// component, the best conditioned).
+/// The axis of a ray's largest direction component: the best conditioned for [`entry_t`].
 #[inline(always)]
-fn entry_t(piece: &CellPiece<f64>, ray: &Ray<f64>) -> f64 {
-    let a = (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m });
+fn main_axis(ray: &Ray<f64>) -> usize {
+    (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m })
+}
+
+/// The world length from a ray's origin to a piece's entry, along axis `a` ([`main_axis`]).
+#[inline(always)]
+fn entry_t(piece: &CellPiece<f64>, ray: &Ray<f64>, a: usize) -> f64 {
     (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a]
 }
 
@@ -286,6 +292,7 @@ fn walk<'g, S: Voxel>(
     let no_result = SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 };
     // Where the last visited piece ended (air lies between it and the next).
     let mut t_done = ray.t_enter;
+    let axis = main_axis(ray);
     let gap = |from: f64, to: f64, trans: f64, visit: &mut dyn FnMut(Option<&CellPiece<f64>>, &Seg<'_>)| {
         if let Some(air) = air {
             let len = to - from;
@@ -299,7 +306,7 @@ fn walk<'g, S: Voxel>(
     let is_air = |lo: f64, hi: f64| air.is_some_and(|a| a.is_air(lo, hi));
     for piece in cells(grid, empty, ray, is_air) {
         if air.is_some() {
-            let t0 = entry_t(&piece, ray);
+            let t0 = entry_t(&piece, ray, axis);
             gap(t_done, t0, acc.trans, &mut visit);
             t_done = t0 + piece.len;
         }
@@ -378,7 +385,8 @@ fn monomials(len: f64) -> impl Fn(f64) -> ([f64; NM], [f64; NM]) {
         for m in 1..NM {
             phi[m] = phi[m - 1] * x;
         }
-        let big = std::array::from_fn(|m| len * phi[m] * x / (m + 1) as f64);
+        const INV: [f64; NM] = [1.0, 1.0 / 2.0, 1.0 / 3.0, 1.0 / 4.0, 1.0 / 5.0];
+        let big = std::array::from_fn(|m| len * phi[m] * x * INV[m]);
         (phi, big)
     }
 }
@@ -387,6 +395,27 @@ fn monomials(len: f64) -> impl Fn(f64) -> ([f64; NM], [f64; NM]) {
 #[inline(always)]
 fn scaled(c: &[f64; 4], len: f64) -> [f64; NM] {
     [c[0], c[1] * len, c[2] * len * len, c[3] * len * len * len, 0.0]
+}
+
+/// `(∫₀ˡ y, ∫₀ˡ y²)` of a cubic `y` (coefficients in u) over `[0, len]`, in closed form.
+#[inline(always)]
+fn y_moments(y: &[f64; 4], len: f64) -> (f64, f64) {
+    let m1 = len * (y[0] + len * (y[1] * 0.5 + len * (y[2] * (1.0 / 3.0) + len * y[3] * 0.25)));
+    // y² = Σ sₚ uᵖ, p ≤ 6.
+    let sq = [
+        y[0] * y[0],
+        2.0 * y[0] * y[1],
+        2.0 * y[0] * y[2] + y[1] * y[1],
+        2.0 * (y[0] * y[3] + y[1] * y[2]),
+        2.0 * y[1] * y[3] + y[2] * y[2],
+        2.0 * y[2] * y[3],
+        y[3] * y[3],
+    ];
+    let mut m2 = 0.0;
+    for p in (0..7).rev() {
+        m2 = m2 * len + sq[p] / (p + 1) as f64;
+    }
+    (m1, m2 * len)
 }
 
 /// The TF's parameters in f64, as given.
@@ -409,7 +438,7 @@ struct RayEnd {
 
 /// The integrals `[I.., J..]` of a segment (module docs) for basis functions `phis(u) =
 /// (φ(u), Φ(u))`, the first `nb` of them: by 4-point Gauss–Legendre where σ ≡ 0 (`sigma`
-/// `None`: the integrands are polynomials of degree ≤ 6), else by adaptive Simpson.
+/// `None`: the integrands are polynomials of degree ≤ 6), else by adaptive Gauss–Kronrod.
 #[inline(always)]
 fn integrals<const B: usize, const K: usize>(
     phis: &impl Fn(f64) -> ([f64; B], [f64; B]),
@@ -452,7 +481,7 @@ fn integrals<const B: usize, const K: usize>(
         (0..nb).fold(0.0f64, |m, i| m.max(c * (phi[i].abs() + sig * big[i].abs())))
     };
     let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
-    adaptive_simpson(&g, len, tol, noise, max_depth)
+    adaptive_kronrod(&g, len, tol, noise, max_depth)
 }
 
 /// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
@@ -486,6 +515,7 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
+    let axis = main_axis(ray);
     let (trans_end, stopped) = walk(grid, table, p, ray, air, false, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
@@ -502,6 +532,30 @@ fn ray_vjp<S: Voxel>(
             if !dark {
                 prefix += trans * (wc0 * r.alpha + wa * r.alpha);
             }
+            return;
+        }
+        if dark && iv.sigma_slope == 0.0 {
+            // σ ≡ 0 and flat (both points' absorption 0, or s = 0): J = 0, ss = 0, and
+            // Iₘ = ∫ w·c φₘ is a polynomial's integral, in closed form. Only the absorptions
+            // and s get anything (module docs; the general path below gives the same to
+            // rounding, by quadrature).
+            let kc = trans * wa - (l_total - prefix);
+            let gs0 = trans * wc0 * len + len * kc;
+            if !interior {
+                let i = if k == 0 { 0 } else { n - 1 };
+                acc.absorption[i] += tf.s * gs0;
+                acc.scale += tf.a[i] * gs0;
+                return;
+            }
+            let (m1, m2) = y_moments(&y, len);
+            let gs0 = gs0 + trans * wsc * m1;
+            let gs1 = trans * (wc0 * m1 + wsc * m2) + kc * m1;
+            let (i0, i1) = (k - 1, k);
+            let inv_w = 1.0 / (tf.d[i1] - tf.d[i0]);
+            let (a0, a1) = (tf.a[i0], tf.a[i1]);
+            acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
+            acc.absorption[i1] += tf.s * inv_w * gs1;
+            acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
             return;
         }
         let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
@@ -563,9 +617,7 @@ fn ray_vjp<S: Voxel>(
             acc.color[i0][ch] += wrgb[ch] * (gc0 - inv_w * gc1);
             acc.color[i1][ch] += wrgb[ch] * inv_w * gc1;
         }
-        // Where σ ≡ 0 with a flat σ (both points' absorption 0) the corners' weights meet σ′ = 0
-        // and J = 0: nothing more.
-        if (dark && iv.sigma_slope == 0.0) || !(wrt.volume || geo.is_some()) {
+        if !(wrt.volume || geo.is_some()) {
             return;
         }
         let Some(piece) = piece else { return };
@@ -585,16 +637,29 @@ fn ray_vjp<S: Voxel>(
                     let diff: [f64; 8] = std::array::from_fn(|j| (c[j | bit] - c[j & !bit]) * inv_spacing[a]);
                     *g = cell_cubic(&diff, piece.local, ray.d);
                 }
-                let a = (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m });
-                t_cell = t_off + (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a];
+                t_cell = t_off + entry_t(piece, ray, axis);
             }
         }
-        let [cx, cy, cz] = piece.cell;
-        for (corner, b) in basis.iter().enumerate().filter(|_| wrt.volume) {
-            let (gs, gc) = g_of(&scaled(&shift3(b, s0), len));
-            let (x, yy, z) = (corner & 1, (corner >> 1) & 1, corner >> 2);
-            let idx = cx + x + nx * (cy + yy + ny * (cz + z));
-            acc.volume[idx] += ss * gs + wsc_p * gc;
+        if wrt.volume {
+            // A corner's `ss·g^σ + (w·c′)·g^c` is linear in its weight's cubic `b` (from the
+            // cell's entry): `Σⱼ bⱼ βⱼ`, with β that functional (`g_of` after `shift3` by s0
+            // and `scaled`) taken once per segment.
+            let lm: [f64; 4] = std::array::from_fn(|m| {
+                let pw = len.powi(m as i32);
+                pw * (ss * (trans * ij[m] + ends[m]) + wsc_p * trans * ij[NM + m])
+            });
+            let beta = [
+                lm[0],
+                lm[1] + s0 * lm[0],
+                lm[2] + s0 * (2.0 * lm[1] + s0 * lm[0]),
+                lm[3] + s0 * (3.0 * lm[2] + s0 * (3.0 * lm[1] + s0 * lm[0])),
+            ];
+            let [cx, cy, cz] = piece.cell;
+            let base = cx + nx * (cy + ny * cz);
+            let offsets = [0, 1, nx, nx + 1, nx * ny, nx * ny + 1, nx * ny + nx, nx * ny + nx + 1];
+            for (b, off) in basis.iter().zip(offsets) {
+                acc.volume[base + off] += b[0] * beta[0] + b[1] * beta[1] + b[2] * beta[2] + b[3] * beta[3];
+            }
         }
         if geo.is_some() {
             // v moves with the ray: δv = ∇v·(δo + t δû) along it, t = t0 + u.

@@ -597,6 +597,31 @@ mod tests {
     }
 
     #[test]
+    fn adaptive_kronrod_is_exact_to_degree_11_and_reaches_tolerance() {
+        // One panel (a tolerance it meets at once) integrates u^d exactly up to degree 11.
+        for d in 0..=11 {
+            let got = adaptive_kronrod(&|u: f64| [u.powi(d)], 2.0, 1e30, 0.0, 0)[0];
+            let exact = 2f64.powi(d + 1) / f64::from(d + 1);
+            assert!((got - exact).abs() < 1e-13 * exact, "degree {d}: {got} vs {exact}");
+        }
+        let g = |u: f64| [(3.0 * u).sin() * (-u).exp()];
+        let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
+        for tol in [1e-4, 1e-8, 1e-12] {
+            let got = adaptive_kronrod(&g, 2.0, tol, 0.0, 40)[0];
+            assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
+        }
+        // Below rounding it stops at rounding instead of taking 2^depth panels.
+        let calls = std::cell::Cell::new(0usize);
+        let counted = |u: f64| {
+            calls.set(calls.get() + 1);
+            g(u)
+        };
+        let got = adaptive_kronrod(&counted, 2.0, 1e-300, 0.0, 20)[0];
+        assert!((got - exact).abs() < 1e-14, "err {}", (got - exact).abs());
+        assert!(calls.get() < 10_000, "{} samples", calls.get());
+    }
+
+    #[test]
     fn by_parts_integrand_and_its_derivative() {
         // Against the integrand written with exponentials and a central difference of it.
         let q = [0.4, 0.9, -0.6, 0.25];
