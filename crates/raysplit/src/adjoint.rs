@@ -42,10 +42,11 @@
 //! g^σₘ = Tⱼ Iₘ + Φₘ(ℓ) (Tⱼ w_a e^{−τ} − Rⱼ),   g^cₘ = Tⱼ Jₘ,
 //! ```
 //!
-//! taken by adaptive Gauss–Kronrod (G3/K7, [`crate::integrate`]'s) to the same per-segment
-//! share of the tolerance as the forward emission, exactly where σ ≡ 0 (Gauss–Legendre, 4
-//! points; in closed form where σ is flat too, the common case of tissue between two points
-//! of absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ
+//! taken by adaptive Gauss–Legendre 4/5 points to the same per-segment share of the tolerance
+//! as the forward emission, `I` by parts so that every integrand is `e^{−P}` times a
+//! polynomial of degree ≤ 7 ([`integrals`]); exactly where σ ≡ 0 (Gauss–Legendre, 4 points; in
+//! closed form where σ is flat too, the common case of tissue between two points of
+//! absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ
 //! is a polynomial of degree ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4
 //! (ten integrands `Dₘ`, `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for
 //! `φₘ = Σ fₘₚ ψₚ`. In TF
@@ -102,7 +103,7 @@ use crate::accel::EmptySpace;
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
-use crate::integrate::{adaptive_kronrod, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
+use crate::integrate::{adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
 use crate::real::{fmax, fmin, Real};
@@ -437,14 +438,19 @@ struct RayEnd {
 }
 
 /// The integrals `[I.., J..]` of a segment (module docs) for basis functions `phis(u) =
-/// (φ(u), Φ(u))`, the first `nb` of them: by 4-point Gauss–Legendre where σ ≡ 0 (`sigma`
-/// `None`: the integrands are polynomials of degree ≤ 6), else by adaptive Gauss–Kronrod.
+/// (φ(u), Φ(u))`, the first `nb` of them, with `wc(u) = (w·c, (w·c)′)`: by 4-point
+/// Gauss–Legendre where σ ≡ 0 (`sigma` `None`: the integrands are polynomials of degree ≤ 7),
+/// else by adaptive Gauss–Legendre 4/5 ([`adaptive_gauss45`]), `I` by parts: with
+/// `(e^{−P})′ = −σ e^{−P}` and `Φ(0) = 0`,
+/// `Iₘ = ∫ e^{−P} (w·c)(φₘ − σ Φₘ) = e^{−τ} (w·c)(ℓ) Φₘ(ℓ) − ∫ e^{−P} (w·c)′ Φₘ`, so every
+/// integrand is `e^{−P}` times a polynomial of degree ≤ 7 (where it was 11), which both rules
+/// integrate exactly, and `I` needs no quadrature where the colour is constant.
 #[inline(always)]
 fn integrals<const B: usize, const K: usize>(
     phis: &impl Fn(f64) -> ([f64; B], [f64; B]),
     nb: usize,
     len: f64,
-    wc: &impl Fn(f64) -> f64,
+    wc: &impl Fn(f64) -> (f64, f64),
     sigma: Option<&SegmentSigma<f64>>,
     tol: f64,
     max_depth: u32,
@@ -454,7 +460,7 @@ fn integrals<const B: usize, const K: usize>(
         for &(x, gw) in &GAUSS4 {
             let u = x * len;
             let (phi, _) = phis(u);
-            let c = wc(u);
+            let c = wc(u).0;
             for m in 0..nb {
                 ij[m] += gw * len * c * phi[m];
             }
@@ -465,23 +471,29 @@ fn integrals<const B: usize, const K: usize>(
         let e = (-sigma.depth(u)).exp();
         let sig = sigma.sigma(u);
         let (phi, big) = phis(u);
-        let c = wc(u);
+        let dc = e * wc(u).1;
+        let es = e * sig;
         let mut out = [0.0; K];
         for m in 0..nb {
-            out[m] = e * c * (phi[m] - sig * big[m]);
-            out[B + m] = e * sig * phi[m];
+            out[m] = -dc * big[m];
+            out[B + m] = es * phi[m];
         }
         out
     };
     // The values' rounding: their terms' size times a few ulp.
     let size = |u: f64| {
         let (phi, big) = phis(u);
-        let sig = sigma.sigma(u).abs();
-        let c = wc(u).abs().max(sig);
-        (0..nb).fold(0.0f64, |m, i| m.max(c * (phi[i].abs() + sig * big[i].abs())))
+        let (sig, dc) = (sigma.sigma(u).abs(), wc(u).1.abs());
+        (0..nb).fold(0.0f64, |m, i| m.max(dc * big[i].abs()).max(sig * phi[i].abs()))
     };
     let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
-    adaptive_kronrod(&g, len, tol, noise, max_depth)
+    let mut ij: [f64; K] = adaptive_gauss45(&g, len, tol, noise, max_depth);
+    let (_, big) = phis(len);
+    let end = (-sigma.depth(len)).exp() * wc(len).0;
+    for m in 0..nb {
+        ij[m] += end * big[m];
+    }
+    ij
 }
 
 /// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
@@ -558,7 +570,14 @@ fn ray_vjp<S: Voxel>(
             acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
             return;
         }
-        let wc = |u: f64| if interior { wc0 + wsc * eval3(&y, u) } else { wc0 };
+        let dy = [y[1], 2.0 * y[2], 3.0 * y[3]];
+        let wc = |u: f64| {
+            if interior {
+                (wc0 + wsc * eval3(&y, u), wsc * (dy[0] + u * (dy[1] + u * dy[2])))
+            } else {
+                (wc0, 0.0)
+            }
+        };
         let sigma = SegmentSigma::new(&q, iv, constant);
         let sigma = (!dark).then_some(&sigma);
         let tol = tol_per_len * len / trans * wmax.max(1.0);

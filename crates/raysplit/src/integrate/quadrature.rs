@@ -126,27 +126,26 @@ fn simpson_within_rounding<T: Real, const K: usize>(
     err <= T::c(4.0) * (p.b - p.a) * noise + T::c(16.0) * T::EPS * size
 }
 
-/// Gauss–Kronrod G3/K7 on `[−1, 1]`: the Kronrod nodes (each with its mirror) and weights; the
-/// 3-point Gauss rule is on nodes 1 and 3 (Kronrod 1965; Laurie 1997 for the values).
-const KRONROD7: [(f64, f64); 4] = [
-    (0.960_491_268_708_020_3, 0.104_656_226_026_467_27),
-    (0.774_596_669_241_483_4, 0.268_488_089_868_333_44),
-    (0.434_243_749_346_802_56, 0.401_397_414_775_962_2),
-    (0.0, 0.450_916_538_658_474_14),
+/// Gauss–Legendre with 4 and 5 points on `[−1, 1]`: the non-negative nodes (each but 0 with its
+/// mirror) and weights (Abramowitz & Stegun 25.4.30).
+const GAUSS_4: [(f64, f64); 2] =
+    [(0.339_981_043_584_856_26, 0.652_145_154_862_546_4), (0.861_136_311_594_052_6, 0.347_854_845_137_453_57)];
+const GAUSS_5: [(f64, f64); 3] = [
+    (0.0, 0.568_888_888_888_888_9),
+    (0.538_469_310_105_683_1, 0.478_628_670_499_366_3),
+    (0.906_179_845_938_664, 0.236_926_885_056_189_28),
 ];
-/// The Gauss weights of nodes 1 (±√(3/5)) and 3 (0).
-const GAUSS3: [f64; 2] = [5.0 / 9.0, 8.0 / 9.0];
 
-/// Adaptive Gauss–Kronrod of `g` over `[0, len]` to absolute tolerance `tol` (max over
-/// components): a panel's 7-point Kronrod rule (exact to degree 11) is accepted where it
-/// agrees with the 3-point Gauss rule inside it (degree 5) to `tol` — an estimate of the
-/// lower rule's error, so the accepted value's is far smaller — or within the rules' own
-/// rounding (`noise`: the absolute rounding of a value of `g`), else the panel is halved,
-/// `tol/2` each, at most `max_depth` (and never more than 62) levels deep. For the smooth
-/// integrands of one segment (an exponential of a quartic times polynomials) one panel of
-/// seven samples is usually enough where adaptive Simpson took about sixteen.
+/// Adaptive Gauss–Legendre of `g` over `[0, len]` to absolute tolerance `tol` (max over
+/// components): a panel's 5-point rule (exact to degree 9) is accepted where it agrees with the
+/// 4-point rule (degree 7) to `tol` — an estimate of the lower rule's error, so the accepted
+/// value's is smaller — or within the rules' own rounding (`noise`: the absolute rounding of a
+/// value of `g`), else the panel is halved, `tol/2` each, at most `max_depth` (and never more
+/// than 62) levels deep. Made for an exponential times polynomials of degree ≤ 7 (the adjoint's
+/// integrands): both rules integrate the polynomial part exactly, so their difference is the
+/// exponential's alone, and one panel of nine samples is nearly always enough.
 #[inline]
-pub(crate) fn adaptive_kronrod<T: Real, const K: usize>(
+pub(crate) fn adaptive_gauss45<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
     len: T,
     tol: T,
@@ -154,12 +153,12 @@ pub(crate) fn adaptive_kronrod<T: Real, const K: usize>(
     max_depth: u32,
 ) -> [T; K] {
     let mut out = [T::zero(); K];
-    kronrod_refine(g, T::zero(), len, tol, noise, max_depth.min(62), &mut out);
+    gauss45_refine(g, T::zero(), len, tol, noise, max_depth.min(62), &mut out);
     out
 }
 
-/// One panel `[a, b]` of [`adaptive_kronrod`].
-fn kronrod_refine<T: Real, const K: usize>(
+/// One panel `[a, b]` of [`adaptive_gauss45`].
+fn gauss45_refine<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
     a: T,
     b: T,
@@ -170,51 +169,53 @@ fn kronrod_refine<T: Real, const K: usize>(
 ) {
     let half = T::c(0.5);
     let (c, h) = (half * (a + b), half * (b - a));
-    // Kronrod's sum, Gauss's sum and Kronrod's sum of |g| (for the rounding test).
-    let mut kron = [T::zero(); K];
-    let mut gauss = [T::zero(); K];
+    // The 5-point sum, the 4-point sum and the 5-point sum of |g| (for the rounding test).
+    let mut five = [T::zero(); K];
+    let mut four = [T::zero(); K];
     let mut abs = [T::zero(); K];
     let mid = g(c);
-    let (wm, gm) = (T::c(KRONROD7[3].1), T::c(GAUSS3[1]));
+    let w0 = T::c(GAUSS_5[0].1);
     for k in 0..K {
-        kron[k] = wm * mid[k];
-        gauss[k] = gm * mid[k];
-        abs[k] = wm * mid[k].abs();
+        five[k] = w0 * mid[k];
+        abs[k] = w0 * mid[k].abs();
     }
-    for (i, &(x, w)) in KRONROD7[..3].iter().enumerate() {
+    for &(x, w) in &GAUSS_5[1..] {
         let (x, w) = (T::c(x), T::c(w));
         let (f0, f1) = (g(c - h * x), g(c + h * x));
         for k in 0..K {
-            let f = f0[k] + f1[k];
-            kron[k] += w * f;
+            five[k] += w * (f0[k] + f1[k]);
             abs[k] += w * (f0[k].abs() + f1[k].abs());
-            if i == 1 {
-                gauss[k] += T::c(GAUSS3[0]) * f;
-            }
+        }
+    }
+    for &(x, w) in &GAUSS_4 {
+        let (x, w) = (T::c(x), T::c(w));
+        let (f0, f1) = (g(c - h * x), g(c + h * x));
+        for k in 0..K {
+            four[k] += w * (f0[k] + f1[k]);
         }
     }
     let mut err = T::zero();
     for k in 0..K {
-        err = err.max((kron[k] - gauss[k]).abs());
+        err = err.max((five[k] - four[k]).abs());
     }
     let err = h * err;
-    if err <= tol || depth_left == 0 || kronrod_within_rounding(err, h, &abs, noise) {
+    if err <= tol || depth_left == 0 || gauss45_within_rounding(err, h, &abs, noise) {
         for k in 0..K {
-            out[k] += h * kron[k];
+            out[k] += h * five[k];
         }
     } else {
         let tol = tol * half;
-        kronrod_refine(g, a, c, tol, noise, depth_left - 1, out);
-        kronrod_refine(g, c, b, tol, noise, depth_left - 1, out);
+        gauss45_refine(g, a, c, tol, noise, depth_left - 1, out);
+        gauss45_refine(g, c, b, tol, noise, depth_left - 1, out);
     }
 }
 
-/// Whether [`kronrod_refine`]'s difference `err` over a panel of half-width `h` lies within
-/// the rules' rounding: the values' (`noise` each) and the sums', relative to `abs` (Kronrod's
+/// Whether [`gauss45_refine`]'s difference `err` over a panel of half-width `h` lies within the
+/// rules' rounding: the values' (`noise` each) and the sums', relative to `abs` (the 5-point
 /// sum of |g| per component). Cold, as [`simpson_within_rounding`].
 #[cold]
 #[inline(never)]
-fn kronrod_within_rounding<T: Real, const K: usize>(err: T, h: T, abs: &[T; K], noise: T) -> bool {
+fn gauss45_within_rounding<T: Real, const K: usize>(err: T, h: T, abs: &[T; K], noise: T) -> bool {
     let size = abs.iter().fold(T::zero(), |m, &x| m.max(x));
     err <= T::c(8.0) * h * noise + T::c(64.0) * T::EPS * h * size
 }
