@@ -44,7 +44,7 @@
 //!
 //! taken by adaptive Gauss–Legendre 4/5 points to the same per-segment share of the tolerance
 //! as the forward emission, `I` by parts so that every integrand is `e^{−P}` times a
-//! polynomial of degree ≤ 7 ([`integrals`]); exactly where σ ≡ 0 (Gauss–Legendre, 4 points; in
+//! polynomial of degree ≤ 7 (`integrals`); exactly where σ ≡ 0 (Gauss–Legendre, 4 points; in
 //! closed form where σ is flat too, the common case of tissue between two points of
 //! absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ
 //! is a polynomial of degree ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4
@@ -480,14 +480,15 @@ fn integrals<const B: usize, const K: usize>(
         }
         out
     };
-    // The values' rounding: their terms' size times a few ulp.
+    // The values' rounding (asked for only where the rules' difference is that small): their
+    // terms' size times a few ulp.
     let size = |u: f64| {
         let (phi, big) = phis(u);
         let (sig, dc) = (sigma.sigma(u).abs(), wc(u).1.abs());
         (0..nb).fold(0.0f64, |m, i| m.max(dc * big[i].abs()).max(sig * phi[i].abs()))
     };
-    let noise = 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
-    let mut ij: [f64; K] = adaptive_gauss45(&g, len, tol, noise, max_depth);
+    let noise = || 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
+    let mut ij: [f64; K] = adaptive_gauss45(&g, len, tol, &noise, max_depth);
     let (_, big) = phis(len);
     let end = (-sigma.depth(len)).exp() * wc(len).0;
     for m in 0..nb {

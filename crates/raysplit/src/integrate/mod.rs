@@ -601,7 +601,7 @@ mod tests {
         // One panel (no depth left) integrates u^d exactly up to degree 9, and the two rules
         // agree to rounding up to degree 7 (so such a panel is accepted by any tolerance).
         for d in 0..=9 {
-            let got = adaptive_gauss45(&|u: f64| [u.powi(d)], 2.0, 0.0, 0.0, 0)[0];
+            let got = adaptive_gauss45(&|u: f64| [u.powi(d)], 2.0, 0.0, &|| 0.0, 0)[0];
             let exact = 2f64.powi(d + 1) / f64::from(d + 1);
             assert!((got - exact).abs() < 1e-13 * exact, "degree {d}: {got} vs {exact}");
         }
@@ -611,13 +611,13 @@ mod tests {
                 calls.set(calls.get() + 1);
                 [u.powi(d), 1.0 - u.powi(d)]
             };
-            adaptive_gauss45(&poly, 2.0, 1e-300, 16.0 * f64::EPSILON, 40);
+            adaptive_gauss45(&poly, 2.0, 1e-300, &|| 16.0 * f64::EPSILON, 40);
             assert_eq!(calls.get(), 9, "degree {d}");
         }
         let g = |u: f64| [(3.0 * u).sin() * (-u).exp()];
         let exact = (3.0 - (-2f64).exp() * (6f64.sin() + 3.0 * 6f64.cos())) / 10.0;
         for tol in [1e-4, 1e-8, 1e-12] {
-            let got = adaptive_gauss45(&g, 2.0, tol, 0.0, 40)[0];
+            let got = adaptive_gauss45(&g, 2.0, tol, &|| 0.0, 40)[0];
             assert!((got - exact).abs() < tol, "tol {tol}: err {}", (got - exact).abs());
         }
         // Below rounding it stops at rounding instead of taking 2^depth panels.
@@ -626,7 +626,7 @@ mod tests {
             calls.set(calls.get() + 1);
             g(u)
         };
-        let got = adaptive_gauss45(&counted, 2.0, 1e-300, 0.0, 20)[0];
+        let got = adaptive_gauss45(&counted, 2.0, 1e-300, &|| 0.0, 20)[0];
         assert!((got - exact).abs() < 1e-14, "err {}", (got - exact).abs());
         assert!(calls.get() < 10_000, "{} samples", calls.get());
     }

@@ -139,8 +139,8 @@ const GAUSS_5: [(f64, f64); 3] = [
 /// Adaptive Gauss–Legendre of `g` over `[0, len]` to absolute tolerance `tol` (max over
 /// components): a panel's 5-point rule (exact to degree 9) is accepted where it agrees with the
 /// 4-point rule (degree 7) to `tol` — an estimate of the lower rule's error, so the accepted
-/// value's is smaller — or within the rules' own rounding (`noise`: the absolute rounding of a
-/// value of `g`), else the panel is halved, `tol/2` each, at most `max_depth` (and never more
+/// value's is smaller — or within the rules' own rounding (`noise()`: the absolute rounding of
+/// a value of `g`, asked for only there), else the panel is halved, `tol/2` each, at most `max_depth` (and never more
 /// than 62) levels deep. Made for an exponential times polynomials of degree ≤ 7 (the adjoint's
 /// integrands): both rules integrate the polynomial part exactly, so their difference is the
 /// exponential's alone, and one panel of nine samples is nearly always enough.
@@ -149,7 +149,7 @@ pub(crate) fn adaptive_gauss45<T: Real, const K: usize>(
     g: &impl Fn(T) -> [T; K],
     len: T,
     tol: T,
-    noise: T,
+    noise: &impl Fn() -> T,
     max_depth: u32,
 ) -> [T; K] {
     let mut out = [T::zero(); K];
@@ -163,7 +163,7 @@ fn gauss45_refine<T: Real, const K: usize>(
     a: T,
     b: T,
     tol: T,
-    noise: T,
+    noise: &impl Fn() -> T,
     depth_left: u32,
     out: &mut [T; K],
 ) {
@@ -215,9 +215,9 @@ fn gauss45_refine<T: Real, const K: usize>(
 /// sum of |g| per component). Cold, as [`simpson_within_rounding`].
 #[cold]
 #[inline(never)]
-fn gauss45_within_rounding<T: Real, const K: usize>(err: T, h: T, abs: &[T; K], noise: T) -> bool {
+fn gauss45_within_rounding<T: Real, const K: usize>(err: T, h: T, abs: &[T; K], noise: &impl Fn() -> T) -> bool {
     let size = abs.iter().fold(T::zero(), |m, &x| m.max(x));
-    err <= T::c(8.0) * h * noise + T::c(64.0) * T::EPS * h * size
+    err <= T::c(8.0) * h * noise() + T::c(64.0) * T::EPS * h * size
 }
 
 /// Adaptive quadrature of `g` over `[0, len]` to absolute tolerance `tol` from values and
