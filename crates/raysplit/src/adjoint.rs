@@ -103,7 +103,9 @@ use crate::accel::EmptySpace;
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
-use crate::integrate::{adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray};
+use crate::integrate::{
+    adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
+};
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
 use crate::real::{fmax, fmin, Real};
@@ -361,14 +363,6 @@ fn walk<'g, S: Voxel>(
     (acc.trans, false)
 }
 
-/// Gauss–Legendre with 4 points on `[0, 1]` (nodes, weights): exact to degree 7.
-const GAUSS4: [(f64, f64); 4] = [
-    (0.5 - 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
-    (0.5 - 0.5 * 0.339_981_043_584_856_3, 0.5 * 0.652_145_154_862_546_1),
-    (0.5 + 0.5 * 0.339_981_043_584_856_3, 0.5 * 0.652_145_154_862_546_1),
-    (0.5 + 0.5 * 0.861_136_311_594_052_6, 0.5 * 0.347_854_845_137_453_8),
-];
-
 /// Monomials ψₘ(u) = (u/ℓ)ᵐ, m < NM, on a segment of length ℓ: every basis function φ of the
 /// module docs is a polynomial of degree ≤ 4 in u (1, y and the corner weights are cubics, the
 /// geometry's t·∇v a quartic), so its integrals `I`, `J` are combinations of the monomials'
@@ -438,7 +432,8 @@ struct RayEnd {
 }
 
 /// The integrals `[I.., J..]` of a segment (module docs) for basis functions `phis(u) =
-/// (φ(u), Φ(u))`, the first `nb` of them, with `wc(u) = (w·c, (w·c)′)`: by 4-point
+/// (φ(u), Φ(u))`, the first `nb` of them, with `wc(u) = (w·c, (w·c)′)` and the segment's
+/// transmittance `e_tau` = e^{−τ} (the forward's `1 − α`): by 4-point
 /// Gauss–Legendre where σ ≡ 0 (`sigma` `None`: the integrands are polynomials of degree ≤ 7),
 /// else by adaptive Gauss–Legendre 4/5 ([`adaptive_gauss45`]), `I` by parts: with
 /// `(e^{−P})′ = −σ e^{−P}` and `Φ(0) = 0`,
@@ -452,12 +447,13 @@ fn integrals<const B: usize, const K: usize>(
     len: f64,
     wc: &impl Fn(f64) -> (f64, f64),
     sigma: Option<&SegmentSigma<f64>>,
+    e_tau: f64,
     tol: f64,
     max_depth: u32,
 ) -> [f64; K] {
     let mut ij = [0.0; K];
     let Some(sigma) = sigma else {
-        for &(x, gw) in &GAUSS4 {
+        for &(x, gw) in &GAUSS4_UNIT {
             let u = x * len;
             let (phi, _) = phis(u);
             let c = wc(u).0;
@@ -490,11 +486,52 @@ fn integrals<const B: usize, const K: usize>(
     let noise = || 8.0 * f64::EPSILON * size(0.0).max(size(0.5 * len)).max(size(len));
     let mut ij: [f64; K] = adaptive_gauss45(&g, len, tol, &noise, max_depth);
     let (_, big) = phis(len);
-    let end = (-sigma.depth(len)).exp() * wc(len).0;
+    let end = e_tau * wc(len).0;
     for m in 0..nb {
         ij[m] += end * big[m];
     }
     ij
+}
+
+/// Adds a segment's TF gradients (the module docs' table) from its `(g^σ₀, g^c₀)` and, in an
+/// interior interval `k`, `(g^σ₁, g^c₁)`; returns that interval's σ′ (`ss`, scaled by s) and `w·c′`
+/// (0 outside one), which the voxels' gradients take.
+#[inline(always)]
+fn add_tf(
+    acc: &mut Accum,
+    tf: &TfParams<'_>,
+    k: usize,
+    interior: bool,
+    wrgb: [f64; 3],
+    (gs0, gc0): (f64, f64),
+    (gs1, gc1): (f64, f64),
+) -> (f64, f64) {
+    let n = tf.d.len();
+    if !interior {
+        let i = if k == 0 { 0 } else { n - 1 };
+        acc.absorption[i] += tf.s * gs0;
+        acc.scale += tf.a[i] * gs0;
+        for ch in 0..3 {
+            acc.color[i][ch] += wrgb[ch] * gc0;
+        }
+        return (0.0, 0.0);
+    }
+    let (i0, i1) = (k - 1, k);
+    let inv_w = 1.0 / (tf.d[i1] - tf.d[i0]);
+    let (a0, a1) = (tf.a[i0], tf.a[i1]);
+    let ss = tf.s * (a1 - a0) * inv_w;
+    let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
+    let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
+    acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
+    acc.absorption[i1] += tf.s * inv_w * gs1;
+    acc.density[i0] += ss * (inv_w * gs1 - gs0) + wsc_p * (inv_w * gc1 - gc0);
+    acc.density[i1] -= inv_w * (ss * gs1 + wsc_p * gc1);
+    acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
+    for ch in 0..3 {
+        acc.color[i0][ch] += wrgb[ch] * (gc0 - inv_w * gc1);
+        acc.color[i1][ch] += wrgb[ch] * inv_w * gc1;
+    }
+    (ss, wsc_p)
 }
 
 /// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
@@ -553,22 +590,10 @@ fn ray_vjp<S: Voxel>(
             // and s get anything (module docs; the general path below gives the same to
             // rounding, by quadrature).
             let kc = trans * wa - (l_total - prefix);
-            let gs0 = trans * wc0 * len + len * kc;
-            if !interior {
-                let i = if k == 0 { 0 } else { n - 1 };
-                acc.absorption[i] += tf.s * gs0;
-                acc.scale += tf.a[i] * gs0;
-                return;
-            }
-            let (m1, m2) = y_moments(&y, len);
-            let gs0 = gs0 + trans * wsc * m1;
+            let (m1, m2) = if interior { y_moments(&y, len) } else { (0.0, 0.0) };
+            let gs0 = trans * wc0 * len + len * kc + trans * wsc * m1;
             let gs1 = trans * (wc0 * m1 + wsc * m2) + kc * m1;
-            let (i0, i1) = (k - 1, k);
-            let inv_w = 1.0 / (tf.d[i1] - tf.d[i0]);
-            let (a0, a1) = (tf.a[i0], tf.a[i1]);
-            acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
-            acc.absorption[i1] += tf.s * inv_w * gs1;
-            acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
+            add_tf(acc, tf, k, interior, wrgb, (gs0, 0.0), (gs1, 0.0));
             return;
         }
         let dy = [y[1], 2.0 * y[2], 3.0 * y[3]];
@@ -583,7 +608,8 @@ fn ray_vjp<S: Voxel>(
         let sigma = (!dark).then_some(&sigma);
         let tol = tol_per_len * len / trans * wmax.max(1.0);
         // [D₀..D₄, C₀..C₄]: the monomials' integrals (without the transmittance in front).
-        let ij: [f64; 2 * NM] = integrals(&monomials(len), NM, len, &wc, sigma, tol, p.max_depth);
+        let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
+        let ij: [f64; 2 * NM] = integrals(&monomials(len), NM, len, &wc, sigma, e_tau, tol, p.max_depth);
         let y_m = scaled(&y, len);
         // The segment's share of L from the same integrals: E = c(0) α + c′ ∫ (y − y(0)) σ e^{−P}
         // (the forward's by parts, DESIGN §6.5), α as the forward has it.
@@ -596,7 +622,6 @@ fn ray_vjp<S: Voxel>(
         };
         prefix += trans * (e_w + wa * r.alpha);
         let behind = l_total - prefix;
-        let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
         let kc = trans * wa * e_tau - behind;
         // g^σ and g^c of a basis function φ = Σ f_m ψ_m (module docs).
         // Ψₘ(ℓ) = ℓ/(m + 1), with the end's term in front.
@@ -610,32 +635,11 @@ fn ray_vjp<S: Voxel>(
             }
             (trans * i + end, trans * j)
         };
-        let (gs0, gc0) = (trans * ij[0] + len * kc, trans * ij[NM]);
+        let g0 = (trans * ij[0] + len * kc, trans * ij[NM]);
+        let g1 = if interior { g_of(&y_m) } else { (0.0, 0.0) };
+        let (ss, wsc_p) = add_tf(acc, tf, k, interior, wrgb, g0, g1);
         if !interior {
-            let i = if k == 0 { 0 } else { n - 1 };
-            acc.absorption[i] += tf.s * gs0;
-            acc.scale += tf.a[i] * gs0;
-            for ch in 0..3 {
-                acc.color[i][ch] += wrgb[ch] * gc0;
-            }
             return;
-        }
-        let (gs1, gc1) = g_of(&y_m);
-        let (i0, i1) = (k - 1, k);
-        let width = tf.d[i1] - tf.d[i0];
-        let inv_w = 1.0 / width;
-        let (a0, a1) = (tf.a[i0], tf.a[i1]);
-        let ss = tf.s * (a1 - a0) * inv_w;
-        let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
-        let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
-        acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
-        acc.absorption[i1] += tf.s * inv_w * gs1;
-        acc.density[i0] += ss * (inv_w * gs1 - gs0) + wsc_p * (inv_w * gc1 - gc0);
-        acc.density[i1] -= inv_w * (ss * gs1 + wsc_p * gc1);
-        acc.scale += a0 * gs0 + (a1 - a0) * inv_w * gs1;
-        for ch in 0..3 {
-            acc.color[i0][ch] += wrgb[ch] * (gc0 - inv_w * gc1);
-            acc.color[i1][ch] += wrgb[ch] * inv_w * gc1;
         }
         if !(wrt.volume || geo.is_some()) {
             return;
@@ -1040,15 +1044,6 @@ pub fn render_vjp_wrt(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn gauss4_is_exact_to_degree_7() {
-        for deg in 0..=7 {
-            let got: f64 = GAUSS4.iter().map(|&(x, w)| w * x.powi(deg)).sum();
-            let exact = 1.0 / f64::from(deg + 1);
-            assert!((got - exact).abs() < 1e-15, "degree {deg}: {got} vs {exact}");
-        }
-    }
 
     #[test]
     fn monomials_and_their_integrals() {

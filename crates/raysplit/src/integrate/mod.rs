@@ -597,6 +597,15 @@ mod tests {
     }
 
     #[test]
+    fn gauss4_is_exact_to_degree_7() {
+        for deg in 0..=7 {
+            let got: f64 = GAUSS4_UNIT.iter().map(|&(x, w)| w * x.powi(deg)).sum();
+            let exact = 1.0 / f64::from(deg + 1);
+            assert!((got - exact).abs() < 1e-15, "degree {deg}: {got} vs {exact}");
+        }
+    }
+
+    #[test]
     fn adaptive_gauss45_is_exact_to_degree_9_and_reaches_tolerance() {
         // One panel (no depth left) integrates u^d exactly up to degree 9, and the two rules
         // agree to rounding up to degree 7 (so such a panel is accepted by any tolerance).

@@ -136,6 +136,14 @@ const GAUSS_5: [(f64, f64); 3] = [
     (0.906_179_845_938_664, 0.236_926_885_056_189_28),
 ];
 
+/// [`GAUSS_4`] on `[0, 1]`, in order (nodes, weights): exact to degree 7.
+pub(crate) const GAUSS4_UNIT: [(f64, f64); 4] = [
+    (0.5 - 0.5 * GAUSS_4[1].0, 0.5 * GAUSS_4[1].1),
+    (0.5 - 0.5 * GAUSS_4[0].0, 0.5 * GAUSS_4[0].1),
+    (0.5 + 0.5 * GAUSS_4[0].0, 0.5 * GAUSS_4[0].1),
+    (0.5 + 0.5 * GAUSS_4[1].0, 0.5 * GAUSS_4[1].1),
+];
+
 /// Adaptive Gauss–Legendre of `g` over `[0, len]` to absolute tolerance `tol` (max over
 /// components): a panel's 5-point rule (exact to degree 9) is accepted where it agrees with the
 /// 4-point rule (degree 7) to `tol` — an estimate of the lower rule's error, so the accepted
