@@ -501,11 +501,13 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         for b in 0..N {
             pv.0[b] = S::gather_masked_u32(part(live, b), order.as_ptr(), pos_v.0[b]);
         }
+        // Its fields, read unmasked (on AVX2 by scalar loads, faster than the masked gathers
+        // there): the other lanes' index is 0 (the masked gather above), a piece there is.
         macro_rules! field {
             ($f:expr) => {{
                 let mut r = zero;
                 for b in 0..N {
-                    r.0[b] = S::gather_masked(part(live, b), pieces.f[$f].as_ptr(), pv.0[b]);
+                    r.0[b] = S::gather(pieces.f[$f].as_ptr(), pv.0[b]);
                 }
                 r
             }};

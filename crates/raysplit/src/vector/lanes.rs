@@ -129,8 +129,6 @@ pub(super) trait Lanes: Copy {
     // Gathers (`idx` in elements; every index must lie within the slice behind the pointer,
     // where the lane is in the mask when there is one).
     unsafe fn gather(p: *const f64, idx: Self::I) -> Self::F;
-    /// Zero in the lanes outside `m` (their indices not read).
-    unsafe fn gather_masked(m: u8, p: *const f64, idx: Self::I) -> Self::F;
     /// u32 elements, zero-extended; zero outside `m`.
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: Self::I) -> Self::I;
     /// f32 elements, converted.

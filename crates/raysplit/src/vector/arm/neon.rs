@@ -382,17 +382,6 @@ impl Lanes for Neon {
         Self::load(t.as_ptr())
     }
     #[inline(always)]
-    unsafe fn gather_masked(m: u8, p: *const f64, idx: Q) -> D {
-        let i = lanes_i(idx);
-        let mut t = [0f64; 8];
-        for l in 0..8 {
-            if (m >> l) & 1 == 1 {
-                t[l] = *p.offset(i[l] as isize);
-            }
-        }
-        Self::load(t.as_ptr())
-    }
-    #[inline(always)]
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: Q) -> Q {
         let i = lanes_i(idx);
         let mut t = [0i64; 8];

@@ -40,8 +40,8 @@ unsafe fn blend_i(a: __m256i, b: __m256i, k: __m256i) -> __m256i {
 }
 
 /// The lanes of `q` in memory. Scalar loads by them beat AVX2's 64-bit-index gathers on AMD
-/// Zen 3 (docs/bench/real-data-speed.md, third round); the masked f64 and 32-bit gathers
-/// stay gathers (slower as loads).
+/// Zen 3 (docs/bench/real-data-speed.md, third and fourth rounds); the masked 32-bit gather
+/// stays a gather (slower as loads with a branch per lane).
 #[inline(always)]
 unsafe fn indices(q: Q) -> [i64; 8] {
     let mut ix = [0i64; 8];
@@ -389,15 +389,6 @@ impl Lanes for Avx2 {
     unsafe fn gather(p: *const f64, idx: Q) -> D {
         let ix = indices(idx);
         by_lane!(_mm256_set_pd, |l: usize| *p.add(ix[l] as usize))
-    }
-    #[inline(always)]
-    unsafe fn gather_masked(m: u8, p: *const f64, idx: Q) -> D {
-        let k = lanes_of(m);
-        let z = _mm256_setzero_pd();
-        [
-            _mm256_mask_i64gather_pd::<8>(z, p, idx[0], _mm256_castsi256_pd(k[0])),
-            _mm256_mask_i64gather_pd::<8>(z, p, idx[1], _mm256_castsi256_pd(k[1])),
-        ]
     }
     #[inline(always)]
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: Q) -> Q {

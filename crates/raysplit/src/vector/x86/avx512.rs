@@ -235,10 +235,6 @@ impl Lanes for Avx512 {
         _mm512_i64gather_pd::<8>(idx, p)
     }
     #[inline(always)]
-    unsafe fn gather_masked(m: u8, p: *const f64, idx: __m512i) -> __m512d {
-        _mm512_mask_i64gather_pd::<8>(_mm512_setzero_pd(), m, idx, p)
-    }
-    #[inline(always)]
     unsafe fn gather_masked_u32(m: u8, p: *const u32, idx: __m512i) -> __m512i {
         _mm512_cvtepu32_epi64(_mm512_mask_i64gather_epi32::<4>(_mm256_setzero_si256(), m, idx, p.cast()))
     }
