@@ -169,6 +169,10 @@ struct Accum {
     absorption: Vec<f64>,
     color: Vec<[f64; 3]>,
     scale: f64,
+    /// Per TF interval, the dark flat segments' `(g^σ₀, g^σ₁)` so far: their TF gradients are
+    /// linear in these, so they are added once per chunk ([`Accum::add_dark`]) instead of once
+    /// per segment.
+    dark: Vec<[f64; 2]>,
 }
 
 impl Accum {
@@ -179,6 +183,19 @@ impl Accum {
             absorption: vec![0.0; points],
             color: vec![[0.0; 3]; points],
             scale: 0.0,
+            dark: vec![[0.0; 2]; points + 1],
+        }
+    }
+    /// Adds the dark segments' sums to the TF gradients (as `add_tf` would have, segment by
+    /// segment: their `g^c` are 0) and clears them.
+    fn add_dark(&mut self, tf: &TfParams<'_>) {
+        let n = tf.d.len();
+        for k in 0..self.dark.len() {
+            let [gs0, gs1] = std::mem::take(&mut self.dark[k]);
+            if gs0 != 0.0 || gs1 != 0.0 {
+                let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
+                add_tf(self, tf, k, interior, [0.0; 3], (gs0, 0.0), (gs1, 0.0));
+            }
         }
     }
     /// Adds `o`'s TF gradients (the voxels' are summed apart: [`sum_groups`]).
@@ -413,6 +430,27 @@ fn y_moments(y: &[f64; 4], len: f64) -> (f64, f64) {
     (m1, m2 * len)
 }
 
+/// The eight corner weights' cubics along a ray from `p` (cell-local) in direction `d`, corner
+/// `x + 2y + 4z` (as [`cell_cubic`] orders them): each weight is a product of one linear factor
+/// per axis, `x` or `1 − x`, so the eight share the four products over x and y.
+#[inline(always)]
+fn corner_cubics(p: [f64; 3], d: [f64; 3]) -> [[f64; 4]; 8] {
+    let f = |a: usize| [[1.0 - p[a], -d[a]], [p[a], d[a]]];
+    let (fx, fy, fz) = (f(0), f(1), f(2));
+    let mut out = [[0.0; 4]; 8];
+    for y in 0..2 {
+        for x in 0..2 {
+            let (a, b) = (fx[x], fy[y]);
+            let q = [a[0] * b[0], a[0] * b[1] + a[1] * b[0], a[1] * b[1]];
+            for (z, c) in fz.iter().enumerate() {
+                out[x + 2 * y + 4 * z] =
+                    [q[0] * c[0], q[0] * c[1] + q[1] * c[0], q[1] * c[1] + q[2] * c[0], q[2] * c[1]];
+            }
+        }
+    }
+    out
+}
+
 /// The TF's parameters in f64, as given.
 struct TfParams<'a> {
     d: &'a [f64],
@@ -593,7 +631,9 @@ fn ray_vjp<S: Voxel>(
             let (m1, m2) = if interior { y_moments(&y, len) } else { (0.0, 0.0) };
             let gs0 = trans * wc0 * len + len * kc + trans * wsc * m1;
             let gs1 = trans * (wc0 * m1 + wsc * m2) + kc * m1;
-            add_tf(acc, tf, k, interior, wrgb, (gs0, 0.0), (gs1, 0.0));
+            let sums = &mut acc.dark[k];
+            sums[0] += gs0;
+            sums[1] += gs1;
             return;
         }
         let dy = [y[1], 2.0 * y[2], 3.0 * y[3]];
@@ -648,9 +688,8 @@ fn ray_vjp<S: Voxel>(
         // The cell's cubics, once per cell.
         if piece.cell != basis_cell {
             basis_cell = piece.cell;
-            for (i, b) in basis.iter_mut().enumerate().filter(|_| wrt.volume) {
-                let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
-                *b = cell_cubic(&e, piece.local, ray.d);
+            if wrt.volume {
+                basis = corner_cubics(piece.local, ray.d);
             }
             if let Some((t_off, inv_spacing)) = geo {
                 let c = &piece.corners;
@@ -956,6 +995,7 @@ fn backward<S: Voxel>(
                         rays.push((i, r));
                     }
                 }
+                acc.add_dark(&tfp);
                 volume = std::mem::take(&mut acc.volume);
                 tf_sums.push((chunk, acc));
                 let now = done.fetch_add(count, Ordering::Relaxed) + count;
@@ -1044,6 +1084,29 @@ pub fn render_vjp_wrt(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn corner_cubics_are_the_one_hot_cell_cubics() {
+        // Entry points on faces and inside, directions of every sign (and a zero component).
+        let cases = [
+            ([0.0, 0.3, 1.0], [0.7, -0.2, 0.0]),
+            ([0.25, 0.5, 0.125], [-1.5, 0.75, 2.0]),
+            ([1.0, 0.0, 0.6], [0.1, 0.9, -0.4]),
+        ];
+        for (p, d) in cases {
+            let got = corner_cubics(p, d);
+            for (i, g) in got.iter().enumerate() {
+                let e: [f64; 8] = std::array::from_fn(|j| if j == i { 1.0 } else { 0.0 });
+                let want = cell_cubic(&e, p, d);
+                for m in 0..4 {
+                    assert!(
+                        (g[m] - want[m]).abs() <= 4.0 * f64::EPSILON,
+                        "corner {i} coefficient {m}: {g:?} against {want:?}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn monomials_and_their_integrals() {
