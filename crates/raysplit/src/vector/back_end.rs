@@ -413,10 +413,10 @@ const MAX_LANES: usize = 16;
 /// `order[start..end]` indices into `pieces`.
 ///
 /// # Safety
-/// The processor must have `S`'s features. Memory: a lane gathers only while live, from
-/// `order` at its position (below its group's end, within `order`) and from `pieces` at
-/// that entry (an index into `pieces`, as `trace` builds `order`); the TF's tables are read
-/// by index modulo 16.
+/// The processor must have `S`'s features. Memory: a lane reads `order` only while live, at
+/// its position (below its group's end, within `order`), and `pieces` at that entry (an index
+/// into `pieces`, as `trace` builds `order`); a lane that is not live reads piece 0 (asserted
+/// to be there); the TF's tables are read by index modulo 16.
 #[inline(always)]
 pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
     v: &VectorSplit<'_>,
@@ -427,7 +427,7 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
     integ: &mut [SplitRay<'_, f64>],
 ) {
     let Some(first) = groups.first() else { return };
-    assert!((1..=MAX_LANES / 8).contains(&N));
+    assert!((1..=MAX_LANES / 8).contains(&N) && pieces.n > 0);
     assert!(groups.iter().all(|&(r, s, e)| s < e && e as usize <= order.len() && (r as usize) < integ.len()));
     debug_assert!(order.iter().all(|&j| (j as usize) < pieces.n));
     assert!(pieces.f.iter().all(|f| f.len() >= pieces.n) && pieces.ray.len() >= pieces.n);
@@ -501,8 +501,8 @@ pub(super) unsafe fn back_end<S: Lanes, const N: usize>(
         for b in 0..N {
             pv.0[b] = S::gather_masked_u32(part(live, b), order.as_ptr(), pos_v.0[b]);
         }
-        // Its fields, read unmasked (on AVX2 by scalar loads, faster than the masked gathers
-        // there): the other lanes' index is 0 (the masked gather above), a piece there is.
+        // Its fields, read unmasked (on AVX2 by scalar loads, faster than masked gathers
+        // there): the lanes that are not live have index 0 from the masked read above.
         macro_rules! field {
             ($f:expr) => {{
                 let mut r = zero;
