@@ -189,12 +189,10 @@ impl Accum {
     /// Adds the dark segments' sums to the TF gradients (as `add_tf` would have, segment by
     /// segment: their `g^c` are 0) and clears them.
     fn add_dark(&mut self, tf: &TfParams<'_>) {
-        let n = tf.d.len();
         for k in 0..self.dark.len() {
             let [gs0, gs1] = std::mem::take(&mut self.dark[k]);
             if gs0 != 0.0 || gs1 != 0.0 {
-                let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
-                add_tf(self, tf, k, interior, [0.0; 3], (gs0, 0.0), (gs1, 0.0));
+                add_tf(self, tf, k, tf.interior(k), [0.0; 3], (gs0, 0.0), (gs1, 0.0));
             }
         }
     }
@@ -459,6 +457,15 @@ struct TfParams<'a> {
     s: f64,
 }
 
+impl TfParams<'_> {
+    /// Whether TF interval `k` lies between two points (not an extrapolation interval, not of
+    /// zero width): there σ and c depend on both points.
+    #[inline(always)]
+    fn interior(&self, k: usize) -> bool {
+        k > 0 && k < self.d.len() && self.d[k] > self.d[k - 1]
+    }
+}
+
 /// What one ray's backward walk found besides the parameters' gradients: ∂L/∂o and ∂L/∂û
 /// through the values along the ray (zero without geometry), the transmittance at the end
 /// and whether the walk stopped early.
@@ -608,7 +615,7 @@ fn ray_vjp<S: Voxel>(
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
-        let interior = k > 0 && k < n && tf.d[k] > tf.d[k - 1];
+        let interior = tf.interior(k);
         let constant = k == 0 || k == n;
         let y = [q[0] - iv.d0, q[1], q[2], q[3]];
         let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
