@@ -168,7 +168,7 @@ fn gradients(
 /// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. ``wrt``: the
 /// groups to differentiate, ``"volume"`` and/or ``"tf"`` (a name or a sequence; default
 /// both); those left out are ``None`` in the result and cost nothing — ``wrt="tf"`` skips the
-/// voxels' accumulators, most of a small call's time, and gives the same TF gradients. Other
+/// voxels' sums, most of a small call's time, and gives the same TF gradients. Other
 /// keywords as :func:`render`.
 ///
 /// >>> import numpy as np, raysplit as rs

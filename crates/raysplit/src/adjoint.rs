@@ -89,11 +89,15 @@
 //! absorption 0, only that point's ∂L/∂a gets anything, `s ℓ (T (w·c + w_a) − R)` for a
 //! stretch of length ℓ with `T` and `R` fixed, so runs of such cells are leapt over by the
 //! macro grid's blocks and counted by their length (a value on the end point is not air: the
-//! right derivative sees the next interval). Nothing is stored per sample: memory is the
-//! output, the parameters and one gradient accumulator per group of rays. Rays are dealt to a
-//! fixed number of groups (chosen from the problem size, not the thread count), each summed
-//! in ray order and the groups in index order, so the result does not depend on the number
-//! of threads.
+//! right derivative sees the next interval). Nothing is stored per sample. Rays go in chunks
+//! of 64, the TF's gradients summed per chunk and the chunks' sums in chunk order. The voxels'
+//! gradients are summed one of two ways, chosen from the problem's size (not the thread
+//! count): for a small volume a sum per group of rays (at least 8 groups, every group taking
+//! every 8th chunk, say), added in group order; else one sum, into which each chunk's terms,
+//! kept in the order they were made and sorted by range of voxels, are added chunk after
+//! chunk, a window of chunks (a few per thread) at a time, each range by one thread. Memory is
+//! the output, the parameters and the groups' sums (at most 2²⁵ voxels in all) or the one sum
+//! and the window's terms; the result does not depend on the number of threads.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -141,11 +145,10 @@ pub struct Gradients {
 
 /// The parameter groups a vector–Jacobian product differentiates (Python's `wrt=`). The
 /// forward result always comes with them; a group left out costs nothing and comes back empty
-/// ([`Gradients`]). Leaving out the voxels saves one accumulator per group of rays over the
-/// whole volume and the corners' weights on every absorbing segment (most of a small call's
-/// time); leaving out the TF saves the quadrature of the segments where only the TF's
-/// parameters have a derivative (σ ≡ 0 with both points' absorption 0, and the extrapolation
-/// intervals).
+/// ([`Gradients`]). Leaving out the voxels saves a sum the size of the volume and the corners'
+/// weights and terms on every absorbing segment (most of a small call's time); leaving out the
+/// TF saves the quadrature of the segments where only the TF's parameters have a derivative
+/// (σ ≡ 0 with both points' absorption 0, and the extrapolation intervals).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Wrt {
     /// ∂L/∂ each voxel value.
@@ -161,10 +164,72 @@ impl Wrt {
     pub const ALL: Wrt = Wrt { volume: true, tf: true, rays: true };
 }
 
-/// Gradient sums of one group of rays.
+/// The voxels' gradient sums of a chunk of rays, one of two ways (`backward`):
+///
+/// * `dense`, a sum per voxel, when the volume is small enough for one per group of rays;
+/// * else the terms `(voxel, term)` in the order the walk made them, stably sorted by range
+///   of voxels ([`Scatter::by_range`]) so that they are added into the volume's one sum chunk
+///   after chunk, each range by one thread.
+#[derive(Clone, Default)]
+struct Scatter {
+    dense: Vec<f64>,
+    /// log2 of the voxels per range.
+    shift: u32,
+    terms: Vec<(usize, f64)>,
+    /// `terms` by range, range `r` at `sorted[start[r]..start[r + 1]]`.
+    sorted: Vec<(usize, f64)>,
+    start: Vec<usize>,
+}
+
+impl Scatter {
+    /// Ranges of at least 2¹⁵ voxels, about 64 of them: enough for the threads, few enough that
+    /// each is a long run of additions.
+    fn new(voxels: usize) -> Self {
+        if voxels == 0 {
+            return Scatter::default();
+        }
+        let shift = voxels.div_ceil(64).next_power_of_two().trailing_zeros().max(15);
+        Scatter { shift, start: vec![0; voxels.div_ceil(1 << shift) + 1], ..Scatter::default() }
+    }
+    #[inline(always)]
+    fn add(&mut self, voxel: usize, x: f64) {
+        if self.dense.is_empty() {
+            self.terms.push((voxel, x));
+        } else {
+            self.dense[voxel] += x;
+        }
+    }
+    /// Sorts the terms by range, each range's in their order (a counting sort).
+    fn by_range(&mut self) {
+        let (shift, n) = (self.shift, self.start.len() - 1);
+        self.start.fill(0);
+        for &(i, _) in &self.terms {
+            self.start[(i >> shift) + 1] += 1;
+        }
+        for r in 0..n {
+            self.start[r + 1] += self.start[r];
+        }
+        self.sorted.clear();
+        self.sorted.resize(self.terms.len(), (0, 0.0));
+        let mut at = self.start.clone();
+        for &t in &self.terms {
+            let r = t.0 >> shift;
+            self.sorted[at[r]] = t;
+            at[r] += 1;
+        }
+        self.terms.clear();
+    }
+    /// Range `r`'s terms, after [`Scatter::by_range`].
+    #[inline(always)]
+    fn range(&self, r: usize) -> &[(usize, f64)] {
+        &self.sorted[self.start[r]..self.start[r + 1]]
+    }
+}
+
+/// Gradient sums of one chunk of rays.
 #[derive(Clone)]
 struct Accum {
-    volume: Vec<f64>,
+    volume: Scatter,
     density: Vec<f64>,
     absorption: Vec<f64>,
     color: Vec<[f64; 3]>,
@@ -178,13 +243,22 @@ struct Accum {
 impl Accum {
     fn new(voxels: usize, points: usize) -> Self {
         Accum {
-            volume: vec![0.0; voxels],
+            volume: Scatter::new(voxels),
             density: vec![0.0; points],
             absorption: vec![0.0; points],
             color: vec![[0.0; 3]; points],
             scale: 0.0,
             dark: vec![[0.0; 2]; points + 1],
         }
+    }
+    /// Zero sums, the memory kept.
+    fn clear(&mut self) {
+        self.volume.terms.clear();
+        self.density.fill(0.0);
+        self.absorption.fill(0.0);
+        self.color.fill([0.0; 3]);
+        self.scale = 0.0;
+        self.dark.fill([0.0; 2]);
     }
     /// Adds the dark segments' sums to the TF gradients (as `add_tf` would have, segment by
     /// segment: their `g^c` are 0) and clears them.
@@ -728,7 +802,7 @@ fn ray_vjp<S: Voxel>(
             let base = cx + nx * (cy + ny * cz);
             let offsets = [0, 1, nx, nx + 1, nx * ny, nx * ny + 1, nx * ny + nx, nx * ny + nx + 1];
             for (b, off) in basis.iter().zip(offsets) {
-                acc.volume[base + off] += b[0] * beta[0] + b[1] * beta[1] + b[2] * beta[2] + b[3] * beta[3];
+                acc.volume.add(base + off, b[0] * beta[0] + b[1] * beta[1] + b[2] * beta[2] + b[3] * beta[3]);
             }
         }
         if geo.is_some() {
@@ -758,19 +832,21 @@ fn ray_vjp<S: Voxel>(
     RayEnd { d_origin, d_unit, trans: trans_end, stopped }
 }
 
-/// Voxels held by all groups' accumulators together at most (f64 each): the number of groups
-/// is this over the volume's size, 1 to [`MAX_GROUPS`], and at most one per [`GROUP_RAYS`].
-const GROUP_VOXELS: usize = 1 << 25;
-/// Rays per group at least: each group's accumulator costs a pass over the whole volume
-/// (its pages, then the sum), which a few rays do not repay (1024 rays through the CT head
-/// took 400 ms with 4 groups against 6 ms for their forward).
-const GROUP_RAYS: usize = 8192;
-/// Most groups of rays (each with its own accumulator) a backward pass uses.
-const MAX_GROUPS: usize = 16;
-/// Most groups without the voxels' gradients.
-const MAX_TF_GROUPS: usize = 256;
-/// Rays per chunk: groups take chunks in turn; cancellation and progress per chunk.
+/// Rays per chunk: the unit of the threads' work, of the sums' order, of cancellation and of
+/// progress.
 const CHUNK: usize = 64;
+/// Voxels held by dense groups' sums together at most (f64 each).
+const GROUP_VOXELS: usize = 1 << 25;
+/// Rays per dense group at least: each group's sum costs a pass over the whole volume.
+const GROUP_RAYS: usize = 8192;
+/// Dense groups of rays: at least [`MIN_GROUPS`] (else the volume's one sum takes each
+/// chunk's sorted terms, which costs more memory traffic but any number of threads can share),
+/// at most [`MAX_GROUPS`].
+const MIN_GROUPS: usize = 8;
+const MAX_GROUPS: usize = 16;
+/// Chunks in flight per thread between two additions of sorted terms into the voxels' sum:
+/// each holds its terms (about 10⁴ on a CT head at 512²), a few MB in all.
+const WINDOW_PER_THREAD: usize = 8;
 
 /// Gradients of `L = Σᵢ wᵢ · outᵢ` over world-space rays (as [`integrate_rays`] takes them)
 /// for the cotangent `w` (one RGBA weight per ray), with the forward result: DESIGN §13.
@@ -853,7 +929,7 @@ pub fn integrate_rays_vjp_wrt(
             backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, wrt, opts, ctrl)
         };
     }
-    let (acc, rays) = with_pool(opts.threads, || match vol.data() {
+    let (acc, volume, rays) = with_pool(opts.threads, || match vol.data() {
         VolumeData::U8(b) => go!(b),
         VolumeData::U16(b) => go!(b),
         VolumeData::I16(b) => go!(b),
@@ -863,7 +939,7 @@ pub fn integrate_rays_vjp_wrt(
     let tf_or_none = |v: Vec<f64>| if wrt.tf { v } else { Vec::new() };
     Ok(Gradients {
         value,
-        volume: acc.volume,
+        volume,
         density: tf_or_none(acc.density),
         absorption: tf_or_none(acc.absorption),
         color: if wrt.tf { acc.color } else { Vec::new() },
@@ -890,7 +966,7 @@ fn backward<S: Voxel>(
     wrt: Wrt,
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
-) -> Result<(Accum, Vec<RayGrad>)> {
+) -> Result<(Accum, Vec<f64>, Vec<RayGrad>)> {
     let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
@@ -905,12 +981,6 @@ fn backward<S: Voxel>(
     let n_points = tfp.d.len();
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
-    let groups = if wrt.volume {
-        (GROUP_VOXELS / n_voxels.max(1)).clamp(1, MAX_GROUPS).min(n_rays.div_ceil(GROUP_RAYS).max(1))
-    } else {
-        // Without the voxels' an accumulator is a few numbers: many groups, for the balance.
-        n_chunks.clamp(1, MAX_TF_GROUPS)
-    };
     let done = AtomicUsize::new(0);
     let one = |i: usize, acc: &mut Accum| -> [[f64; 3]; 2] {
         let w = cotangent[i];
@@ -978,76 +1048,122 @@ fn backward<S: Voxel>(
         let along = d_u[0] * unit[0] + d_u[1] * unit[1] + d_u[2] * unit[2];
         [d_o, std::array::from_fn(|a| (d_u[a] - along * unit[a]) / len)]
     };
-    // Each group's voxel sums; the TF's per chunk, so that they do not depend on the groups.
-    type Part = (Vec<f64>, Vec<(usize, Accum)>, Vec<(usize, RayGrad)>);
-    let parts: Vec<Part> = (0..groups)
-        .into_par_iter()
-        .with_max_len(1)
-        .map(|g| {
-            // Zeroed by writing, not `vec!`'s lazily zeroed pages: a scatter's first read maps
-            // the shared zero page and its write then faults again, flushing every thread's TLB.
-            let mut volume = Vec::with_capacity(n_voxels);
-            volume.resize(n_voxels, 0.0);
-            let (mut tf_sums, mut rays) = (Vec::new(), Vec::new());
-            for chunk in (g..n_chunks).step_by(groups) {
-                if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-                    return Err(Error::Cancelled);
-                }
-                let mut acc = Accum { volume: std::mem::take(&mut volume), ..Accum::new(0, n_points) };
-                let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
-                let count = range.len();
-                for i in range {
-                    let r = one(i, &mut acc);
-                    if geometry {
-                        rays.push((i, r));
-                    }
-                }
-                acc.add_dark(&tfp);
-                volume = std::mem::take(&mut acc.volume);
-                tf_sums.push((chunk, acc));
-                let now = done.fetch_add(count, Ordering::Relaxed) + count;
-                if let Some(p) = ctrl.progress {
-                    p(n_rays + now, 2 * n_rays);
-                }
+    // One chunk's sums into `acc` and `rays` (cleared, their memory kept): its TF gradients and
+    // voxel terms, its rays' gradients.
+    let chunk_sums = |chunk: usize, (acc, rays): &mut (Accum, Vec<(usize, RayGrad)>)| -> Result<()> {
+        if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Err(Error::Cancelled);
+        }
+        acc.clear();
+        rays.clear();
+        let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
+        let count = range.len();
+        for i in range {
+            let r = one(i, acc);
+            if geometry {
+                rays.push((i, r));
             }
-            Ok((volume, tf_sums, rays))
-        })
-        .collect::<Result<_>>()?;
+        }
+        acc.add_dark(&tfp);
+        if n_voxels > 0 && acc.volume.dense.is_empty() {
+            acc.volume.by_range();
+        }
+        let now = done.fetch_add(count, Ordering::Relaxed) + count;
+        if let Some(p) = ctrl.progress {
+            p(n_rays + now, 2 * n_rays);
+        }
+        Ok(())
+    };
+    // The voxels' sums: dense per group when the volume is small (the groups from the
+    // problem's size: each takes every `groups`-th chunk), else sorted terms per chunk added
+    // into one sum window after window (each window's chunks in parallel). Either way every
+    // voxel's sum and the TF's (chunk after chunk) are taken in an order that does not depend
+    // on the thread count.
+    let groups = (GROUP_VOXELS / n_voxels.max(1)).min(MAX_GROUPS).min(n_rays.div_ceil(GROUP_RAYS)).max(1);
+    let dense = n_voxels > 0 && groups >= MIN_GROUPS;
+    let zeros = |n: usize| {
+        // Zeroed by writing, not `vec!`'s lazily zeroed pages: an addition's read would map
+        // the shared zero page and its write then fault again.
+        let mut v = Vec::with_capacity(n);
+        v.resize(n, 0.0);
+        v
+    };
+    let mut sum = Accum::new(0, n_points);
     let mut per_ray = vec![[[0.0; 3]; 2]; if geometry { n_rays } else { 0 }];
-    let mut volumes = Vec::with_capacity(parts.len());
-    let mut chunks = Vec::with_capacity(n_chunks);
-    for (volume, tf_sums, rays) in parts {
-        for (i, r) in rays {
+    let mut take = |sum: &mut Accum, acc: &Accum, rays: &[(usize, RayGrad)]| {
+        sum.add_tf(acc);
+        for &(i, r) in rays {
             per_ray[i] = r;
         }
-        volumes.push(volume);
-        chunks.extend(tf_sums);
-    }
-    chunks.sort_unstable_by_key(|&(chunk, _)| chunk);
-    let mut sum = Accum::new(0, n_points);
-    for (_, part) in &chunks {
-        sum.add_tf(part);
-    }
-    sum.volume = sum_groups(volumes);
-    Ok((sum, per_ray))
-}
-
-/// The groups' voxel sums, each element summed over the groups in index order (into the
-/// first group's; in parallel, by blocks): the same bits for any thread count.
-fn sum_groups(parts: Vec<Vec<f64>>) -> Vec<f64> {
-    const BLOCK: usize = 1 << 15;
-    let mut parts = parts.into_iter();
-    let Some(mut sum) = parts.next() else { return Vec::new() };
-    let rest: Vec<Vec<f64>> = parts.collect();
-    sum.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
-        let (from, n) = (b * BLOCK, out.len());
-        for part in &rest {
-            for (a, x) in out.iter_mut().zip(&part[from..from + n]) {
-                *a += x;
-            }
+    };
+    if dense {
+        type Part = (Vec<f64>, Vec<(Accum, Vec<(usize, RayGrad)>)>);
+        let parts: Vec<Part> = (0..groups)
+            .into_par_iter()
+            .with_max_len(1)
+            .map(|g| {
+                let mut volume = zeros(n_voxels);
+                let mut chunks = Vec::new();
+                for chunk in (g..n_chunks).step_by(groups) {
+                    let mut buf = (Accum::new(0, n_points), Vec::new());
+                    buf.0.volume.dense = std::mem::take(&mut volume);
+                    chunk_sums(chunk, &mut buf)?;
+                    volume = std::mem::take(&mut buf.0.volume.dense);
+                    chunks.push(buf);
+                }
+                Ok((volume, chunks))
+            })
+            .collect::<Result<_>>()?;
+        // The TF's chunk after chunk: chunk `c` is group `c % groups`'s `c / groups`-th.
+        for c in 0..n_chunks {
+            let (acc, rays) = &parts[c % groups].1[c / groups];
+            take(&mut sum, acc, rays);
         }
-    });
-    sum
+        let mut parts = parts.into_iter().map(|(v, _)| v);
+        let mut volume = parts.next().unwrap_or_default();
+        let rest: Vec<Vec<f64>> = parts.collect();
+        const BLOCK: usize = 1 << 15;
+        volume.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+            let (from, n) = (b * BLOCK, out.len());
+            for part in &rest {
+                for (a, x) in out.iter_mut().zip(&part[from..from + n]) {
+                    *a += x;
+                }
+            }
+        });
+        return Ok((sum, volume, per_ray));
+    }
+    let window = if n_voxels == 0 { n_chunks } else { WINDOW_PER_THREAD * rayon::current_num_threads() }.max(1);
+    let mut volume = zeros(n_voxels);
+    let shift = Scatter::new(n_voxels).shift;
+    let mut bufs: Vec<(Accum, Vec<(usize, RayGrad)>)> = Vec::new();
+    for from in (0..n_chunks).step_by(window) {
+        let m = window.min(n_chunks - from);
+        bufs.resize_with(m, || (Accum::new(n_voxels, n_points), Vec::new()));
+        let parts = &mut bufs[..m];
+        // The unsorted terms in a buffer per worker, not per chunk: only the sorted ones wait.
+        parts.par_iter_mut().enumerate().with_max_len(1).try_for_each_init(Vec::new, |terms, (j, buf)| {
+            std::mem::swap(&mut buf.0.volume.terms, terms);
+            let r = chunk_sums(from + j, buf);
+            std::mem::swap(&mut buf.0.volume.terms, terms);
+            r
+        })?;
+        let parts = &bufs[..m];
+        if n_voxels > 0 {
+            volume.par_chunks_mut(1 << shift).enumerate().for_each(|(r, out)| {
+                let base = r << shift;
+                for (acc, _) in parts {
+                    for &(i, x) in acc.volume.range(r) {
+                        out[i - base] += x;
+                    }
+                }
+            });
+        }
+        for (acc, rays) in parts {
+            take(&mut sum, acc, rays);
+        }
+    }
+    Ok((sum, volume, per_ray))
 }
 
 /// [`integrate_rays_vjp`] over the pixel rays of `cam` ([`Camera::ray`], the rays [`render()`]

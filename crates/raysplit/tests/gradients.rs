@@ -348,6 +348,43 @@ fn gradients_do_not_depend_on_the_thread_count() {
 }
 
 #[test]
+fn the_voxels_sums_agree_however_they_are_taken() {
+    // Many rays through a small volume take the dense sums (one per group of rays); a call
+    // with fewer rays takes the sorted terms added into one sum. The same rays in batches
+    // give the same gradients to rounding, and each way its bits for any thread count. 40³
+    // voxels: more than one range of them for the sorted terms.
+    let (_, tf, _, _) = camera_scene();
+    let vol = raysplit::marschner_lobb(40, 6.0, 0.25).unwrap();
+    let ctrl = RenderControl::default();
+    let mut rng = Rng(11);
+    let (origins, directions) = random_rays(&mut rng, &vol, 72_000);
+    let w: Vec<[f64; 4]> = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let run = |threads: usize, range: std::ops::Range<usize>| {
+        let o = RenderOptions { threads: Some(threads), ..opts(Method::Split) };
+        let (o_, d_, w_) = (&origins[range.clone()], &directions[range.clone()], &w[range]);
+        integrate_rays_vjp(&vol, &tf, o_, d_, w_, &o, &ctrl).unwrap()
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let (all, all3) = (run(1, 0..origins.len()), run(3, 0..origins.len()));
+    assert_eq!(bits(&all.volume), bits(&all3.volume));
+    let mut batched = vec![0.0; all.volume.len()];
+    for b in 0..9 {
+        let part = run(2, b * 8000..(b + 1) * 8000);
+        if b == 0 {
+            assert_eq!(bits(&part.volume), bits(&run(1, 0..8000).volume));
+        }
+        for (s, x) in batched.iter_mut().zip(&part.volume) {
+            *s += x;
+        }
+    }
+    let scale = all.volume.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(scale > 0.0);
+    for (i, (a, b)) in all.volume.iter().zip(&batched).enumerate() {
+        assert!((a - b).abs() <= 1e-12 * scale, "voxel {i}: {a} against {b} in batches");
+    }
+}
+
+#[test]
 fn each_group_alone_has_the_bits_of_all_of_them() {
     // A subset of `wrt` skips work (the voxels' accumulators, the segments only the TF sees),
     // never changes what it computes: the same bits, whatever the thread count, and the
