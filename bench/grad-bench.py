@@ -3,7 +3,10 @@ same ε, side by side, on the CT head scene and Marschner–Lobb: with every gra
 the TF's alone (``wrt="tf"``, what a TF fit asks for); the median of interleaved runs and each
 call's peak memory above what the process held before it.
 
-    python bench/grad-bench.py [--runs 5] [--size 512] [--out docs/bench/gradients.md]
+    python bench/grad-bench.py [--runs 5] [--size 512] [--large] [--out docs/bench/gradients.md]
+
+``--large`` adds Marschner–Lobb 384³ (more voxels than the backward's per-group sums fit, so
+its voxel gradients share one sum among the threads).
 
 A benchmark harness, not a test: it asserts nothing. Peak memory is Linux's VmHWM, reset before
 each call through /proc/self/clear_refs (elsewhere it is left out).
@@ -59,13 +62,17 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def scenes(size: int):
+def scenes(size: int, large: bool):
     vol, tf, cam, _ = rs.load_scene(ROOT / "bench" / "scenes" / "ct_head.json", size=(size, size))
     nz, ny, nx = vol.shape
     yield f"CT head {nx}×{ny}×{nz} int16 (bench/scenes/ct_head.json)", vol, tf, cam
     ml = rs.marschner_lobb(128)
     peaks = rs.TransferFunction.peaks([0.25, 0.5, 0.75], 0.1, 20.0, [[0.9, 0.3, 0.2], [0.2, 0.8, 0.3], [0.2, 0.3, 0.9]])
     yield "Marschner–Lobb 128³, three peaks", ml, peaks, rs.Camera.orbit(ml, yaw=30, pitch=25, width=size, height=size)
+    if large:
+        ml = rs.marschner_lobb(384)
+        cam = rs.Camera.orbit(ml, yaw=30, pitch=25, width=size, height=size)
+        yield "Marschner–Lobb 384³, three peaks", ml, peaks, cam
 
 
 def main() -> None:
@@ -73,10 +80,11 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--size", type=int, default=512, help="image width and height")
     ap.add_argument("--tolerance", type=float, default=1e-3)
+    ap.add_argument("--large", action="store_true", help="add Marschner–Lobb 384³")
     ap.add_argument("--out", type=pathlib.Path, help="write a markdown table here")
     a = ap.parse_args()
     rows = []
-    for name, vol, tf, cam in scenes(a.size):
+    for name, vol, tf, cam in scenes(a.size, a.large):
         opts = {"method": "split", "tolerance": a.tolerance}
         w = np.full((cam.height, cam.width, 4), 0.25)
         # Warm: the macro grid and cell mask the volume keeps between renders.
@@ -115,7 +123,7 @@ def main() -> None:
     if a.out:
         a.out.write_text(
             f"Machine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs "
-            f"(`python bench/grad-bench.py --runs {a.runs} --size {a.size}`).\n\n{table}\n"
+            f"(`python bench/grad-bench.py --runs {a.runs} --size {a.size}{' --large' if a.large else ''}`).\n\n{table}\n"
         )
 
 
