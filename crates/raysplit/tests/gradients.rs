@@ -386,7 +386,7 @@ fn the_voxels_sums_agree_however_they_are_taken() {
 
 #[test]
 fn each_group_alone_has_the_bits_of_all_of_them() {
-    // A subset of `wrt` skips work (the voxels' accumulators, the segments only the TF sees),
+    // A subset of `wrt` skips work (the voxels' sums, the segments only the TF sees),
     // never changes what it computes: the same bits, whatever the thread count, and the
     // groups left out empty.
     let (vol, tf, cam, w) = camera_scene();
