@@ -170,7 +170,7 @@ impl Wrt {
 /// * else the terms `(voxel, term)` in the order the walk made them, stably sorted by range
 ///   of voxels ([`Scatter::by_range`]) so that they are added into the volume's one sum chunk
 ///   after chunk, each range by one thread.
-#[derive(Clone, Default)]
+#[derive(Default)]
 struct Scatter {
     dense: Vec<f64>,
     /// log2 of the voxels per range.
@@ -184,11 +184,14 @@ struct Scatter {
 impl Scatter {
     /// Ranges of at least 2¹⁵ voxels, about 64 of them: enough for the threads, few enough that
     /// each is a long run of additions.
+    fn shift_for(voxels: usize) -> u32 {
+        voxels.div_ceil(64).next_power_of_two().trailing_zeros().max(15)
+    }
     fn new(voxels: usize) -> Self {
         if voxels == 0 {
             return Scatter::default();
         }
-        let shift = voxels.div_ceil(64).next_power_of_two().trailing_zeros().max(15);
+        let shift = Self::shift_for(voxels);
         Scatter { shift, start: vec![0; voxels.div_ceil(1 << shift) + 1], ..Scatter::default() }
     }
     #[inline(always)]
@@ -211,12 +214,14 @@ impl Scatter {
         }
         self.sorted.clear();
         self.sorted.resize(self.terms.len(), (0, 0.0));
-        let mut at = self.start.clone();
+        // `start[r]` as range r's cursor: afterwards it holds range r + 1's start.
         for &t in &self.terms {
             let r = t.0 >> shift;
-            self.sorted[at[r]] = t;
-            at[r] += 1;
+            self.sorted[self.start[r]] = t;
+            self.start[r] += 1;
         }
+        self.start.copy_within(0..n, 1);
+        self.start[0] = 0;
         self.terms.clear();
     }
     /// Range `r`'s terms, after [`Scatter::by_range`].
@@ -227,7 +232,6 @@ impl Scatter {
 }
 
 /// Gradient sums of one chunk of rays.
-#[derive(Clone)]
 struct Accum {
     volume: Scatter,
     density: Vec<f64>,
@@ -1135,7 +1139,7 @@ fn backward<S: Voxel>(
     }
     let window = if n_voxels == 0 { n_chunks } else { WINDOW_PER_THREAD * rayon::current_num_threads() }.max(1);
     let mut volume = zeros(n_voxels);
-    let shift = Scatter::new(n_voxels).shift;
+    let shift = Scatter::shift_for(n_voxels);
     let mut bufs: Vec<(Accum, Vec<(usize, RayGrad)>)> = Vec::new();
     for from in (0..n_chunks).step_by(window) {
         let m = window.min(n_chunks - from);
