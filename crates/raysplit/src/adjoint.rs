@@ -42,14 +42,15 @@
 //! g^σₘ = Tⱼ Iₘ + Φₘ(ℓ) (Tⱼ w_a e^{−τ} − Rⱼ),   g^cₘ = Tⱼ Jₘ,
 //! ```
 //!
-//! taken by adaptive Gauss–Legendre 4/5 points to the same per-segment share of the tolerance
-//! as the forward emission, `I` by parts so that every integrand is `e^{−P}` times a
-//! polynomial of degree ≤ 7 (`integrals`); exactly where σ ≡ 0 (Gauss–Legendre, 4 points; in
-//! closed form where σ is flat too, the common case of tissue between two points of
-//! absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ
-//! is a polynomial of degree ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4
-//! (ten integrands `Dₘ`, `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for
-//! `φₘ = Σ fₘₚ ψₚ`. In TF
+//! taken to the same per-segment share of the tolerance as the forward emission, `I` by parts
+//! so that every integrand is `e^{−P}` times a polynomial of degree ≤ 7: where an a-priori
+//! bound allows, by product integration, e^{−P} replaced by its quartic interpolant at five
+//! Gauss nodes (`product_integrals`: five exponentials for all ten integrals), else by
+//! adaptive Gauss–Legendre 4/5 points (`integrals`); exactly where σ ≡ 0 (Gauss–Legendre, 4
+//! points; in closed form where σ is flat too, the common case of tissue between two points of
+//! absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ is a polynomial of degree
+//! ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4 (ten integrands `Dₘ`,
+//! `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for `φₘ = Σ fₘₚ ψₚ`. In TF
 //! interval `k` (between points `k − 1` and `k`, width `W`, opacity scale `s`, slopes
 //! `σ′ = s(a_k − a_{k−1})/W` and `c′ = (c_k − c_{k−1})/W`):
 //!
@@ -562,7 +563,8 @@ struct RayEnd {
 /// `(e^{−P})′ = −σ e^{−P}` and `Φ(0) = 0`,
 /// `Iₘ = ∫ e^{−P} (w·c)(φₘ − σ Φₘ) = e^{−τ} (w·c)(ℓ) Φₘ(ℓ) − ∫ e^{−P} (w·c)′ Φₘ`, so every
 /// integrand is `e^{−P}` times a polynomial of degree ≤ 7 (where it was 11), which both rules
-/// integrate exactly, and `I` needs no quadrature where the colour is constant.
+/// integrate exactly, and `I` needs no quadrature where the colour is constant. The caller
+/// tries [`product_integrals`] first.
 #[inline(always)]
 fn integrals<const B: usize, const K: usize>(
     phis: &impl Fn(f64) -> ([f64; B], [f64; B]),
@@ -614,6 +616,136 @@ fn integrals<const B: usize, const K: usize>(
         ij[m] += end * big[m];
     }
     ij
+}
+
+/// The five Gauss–Legendre nodes on `[0, 1]`, in order.
+const PRODUCT_NODES: [f64; 5] =
+    [0.046_910_077_030_668_004, 0.230_765_344_947_158_45, 0.5, 0.769_234_655_052_841_5, 0.953_089_922_969_332];
+/// `Λᵢⱼ = ∫₀¹ Lᵢ(x) xʲ dx` for the Lagrange basis `Lᵢ` of [`PRODUCT_NODES`], j ≤ 7 (rounded
+/// to f64; for j ≤ 5 the Gauss weights times `xᵢʲ`).
+const PRODUCT_WEIGHTS: [[f64; 8]; 5] = [
+    [
+        0.118_463_442_528_094_54,
+        0.005_557_129_214_311_027,
+        0.000_260_685_359_512_705_8,
+        1.222_877_029_550_841_3e-05,
+        5.736_525_565_526_444e-07,
+        2.691_008_561_672_418e-08,
+        2.625_547_270_376_082_4e-05,
+        7.999_427_729_572_495e-05,
+    ],
+    [
+        0.239_314_335_249_683_24,
+        0.055_225_455_124_693_075,
+        0.012_744_121_201_713_617,
+        0.002_940_901_525_161_838,
+        0.000_678_658_154_909_596_1,
+        0.000_156_610_783_218_915_02,
+        -3.821_391_703_766_216_5e-05,
+        -0.000_231_881_223_095_837_43,
+    ],
+    [
+        0.284_444_444_444_444_44,
+        0.142_222_222_222_222_22,
+        0.071_111_111_111_111_11,
+        0.035_555_555_555_555_556,
+        0.017_777_777_777_777_778,
+        0.008_888_888_888_888_889,
+        0.004_540_644_540_644_54,
+        0.002_558_922_558_922_558_8,
+    ],
+    [
+        0.239_314_335_249_683_24,
+        0.184_088_880_124_990_17,
+        0.141_607_546_202_010_71,
+        0.108_929_431_955_583_02,
+        0.083_792_294_015_454_89,
+        0.064_455_936_383_064_71,
+        0.049_507_385_731_285_07,
+        0.037_859_734_010_224_18,
+    ],
+    [
+        0.118_463_442_528_094_54,
+        0.112_906_313_313_783_52,
+        0.107_609_869_458_985_2,
+        0.102_561_882_193_404_08,
+        0.097_750_696_399_301_19,
+        0.093_165_203_701_408_53,
+        0.088_821_071_029_547_16,
+        0.084_733_230_376_653_38,
+    ],
+];
+/// `∫₀¹ |Πᵢ (x − xᵢ)| dx` over [`PRODUCT_NODES`] (1.02875…e−3), rounded up.
+const PRODUCT_OMEGA: f64 = 1.03e-3;
+
+/// σ and `(w·c)′` of a segment in x = u/ℓ, lowest degree first.
+#[inline(always)]
+fn product_coefficients(len: f64, dwc: &[f64; 3], sigma: &SegmentSigma<f64>) -> ([f64; 4], [f64; 3]) {
+    let sg = &sigma.sg;
+    ([sg[0], sg[1] * len, sg[2] * len * len, sg[3] * len * len * len], [dwc[0], dwc[1] * len, dwc[2] * len * len])
+}
+
+/// A bound on the error of each of [`product_integrals`]' ten integrals, from σ (`b`) and
+/// `(w·c)′` (`a`) in x = u/ℓ ([`product_coefficients`]).
+#[inline(always)]
+fn product_error_bound(len: f64, b: &[f64; 4], a: &[f64; 3]) -> f64 {
+    let ab = b.map(f64::abs);
+    // ℓᵏ⁺¹ max |σ⁽ᵏ⁾| ≤ ℓ Σⱼ |bⱼ| j!/(j − k)!.
+    let s = [
+        len * (ab[0] + ab[1] + ab[2] + ab[3]),
+        len * (ab[1] + 2.0 * ab[2] + 3.0 * ab[3]),
+        len * (2.0 * ab[2] + 6.0 * ab[3]),
+        len * 6.0 * ab[3],
+    ];
+    // ℓ⁵ max |e^{−P}⁽⁵⁾| ≤ Y₅(s₀, s₁, s₂, s₃, 0) (σ⁗ = 0).
+    let y5 = s[0].powi(5)
+        + 10.0 * s[0].powi(3) * s[1]
+        + 15.0 * s[0] * s[1] * s[1]
+        + 10.0 * s[0] * s[0] * s[2]
+        + 10.0 * s[1] * s[2]
+        + 5.0 * s[0] * s[3];
+    // Each moment ∫₀ˡ e^{−P} xʲ du is off by at most ℓ·Y₅/5!·Ω; an integral by that times its
+    // polynomial's coefficient sum (C: Σ|bⱼ|; D: ℓ/(m + 1) Σ|aⱼ|). Twice it, for the rounding
+    // of the bound's own terms.
+    let moment_err = len * y5 * (PRODUCT_OMEGA / 120.0);
+    let scale = (ab[0] + ab[1] + ab[2] + ab[3]).max(len * (a[0].abs() + a[1].abs() + a[2].abs()));
+    2.0 * moment_err * scale
+}
+
+/// The ten integrals of [`integrals`] for the monomials of [`NM`] where σ > 0, by product
+/// integration (Davis & Rabinowitz, *Methods of Numerical Integration*, §2.11): e^{−P} is
+/// replaced by its quartic interpolant at five Gauss nodes, whose products with the
+/// polynomials (degree ≤ 7) are integrated exactly, so five exponentials give all ten, against
+/// nine for one panel of [`adaptive_gauss45`]. The interpolation error is
+/// `e^{−P}⁽⁵⁾(ξ)/5! · Π(u − uᵢ)` (Cauchy's remainder) and `e^{−P}⁽⁵⁾ = e^{−P} Y₅(−σ, −σ′, …)`
+/// (Faà di Bruno, `Y₅` the complete Bell polynomial; e^{−P} ≤ 1 as σ ≥ 0), so bounding σ's
+/// derivatives by its coefficients bounds every integral's error a priori. `None` where that
+/// bound exceeds `tol` (the caller then refines adaptively) or is not finite. `dwc`: `(w·c)′` in
+/// u, lowest degree first; `wc_end`: `(w·c)(ℓ)`.
+#[inline(always)]
+fn product_integrals(
+    len: f64,
+    dwc: &[f64; 3],
+    wc_end: f64,
+    sigma: &SegmentSigma<f64>,
+    e_tau: f64,
+    tol: f64,
+) -> Option<[f64; 2 * NM]> {
+    let (b, a) = product_coefficients(len, dwc, sigma);
+    // A bound that is NaN (from NaN data or tolerance) takes the adaptive rule too.
+    if product_error_bound(len, &b, &a).partial_cmp(&tol) != Some(std::cmp::Ordering::Less) {
+        return None;
+    }
+    let e: [f64; 5] = std::array::from_fn(|i| (-sigma.depth(PRODUCT_NODES[i] * len)).exp());
+    let mm: [f64; 8] = std::array::from_fn(|j| len * (0..5).map(|i| e[i] * PRODUCT_WEIGHTS[i][j]).sum::<f64>());
+    let mut ij = [0.0; 2 * NM];
+    for m in 0..NM {
+        let scale_m = len / (m + 1) as f64;
+        let d = a[0] * mm[m + 1] + a[1] * mm[m + 2] + a[2] * mm[m + 3];
+        ij[m] = scale_m * (e_tau * wc_end - d);
+        ij[NM + m] = b[0] * mm[m] + b[1] * mm[m + 1] + b[2] * mm[m + 2] + b[3] * mm[m + 3];
+    }
+    Some(ij)
 }
 
 /// Adds a segment's TF gradients (the module docs' table) from its `(g^σ₀, g^c₀)` and, in an
@@ -734,7 +866,11 @@ fn ray_vjp<S: Voxel>(
         let tol = tol_per_len * len / trans * wmax.max(1.0);
         // [D₀..D₄, C₀..C₄]: the monomials' integrals (without the transmittance in front).
         let e_tau = if dark { 1.0 } else { 1.0 - r.alpha };
-        let ij: [f64; 2 * NM] = integrals(&monomials(len), NM, len, &wc, sigma, e_tau, tol, p.max_depth);
+        let dwc = if interior { [wsc * dy[0], wsc * dy[1], wsc * dy[2]] } else { [0.0; 3] };
+        let ij: [f64; 2 * NM] = match sigma.and_then(|sg| product_integrals(len, &dwc, wc(len).0, sg, e_tau, tol)) {
+            Some(ij) => ij,
+            None => integrals(&monomials(len), NM, len, &wc, sigma, e_tau, tol, p.max_depth),
+        };
         let y_m = scaled(&y, len);
         // The segment's share of L from the same integrals: E = c(0) α + c′ ∫ (y − y(0)) σ e^{−P}
         // (the forward's by parts, DESIGN §6.5), α as the forward has it.
@@ -1233,6 +1369,70 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn product_integrals_are_within_their_bound() {
+        // Random segments: σ ≥ 0 a cubic, (w·c)′ a quadratic, lengths 0.05–2, optical depths
+        // from 10⁻³ to about 10; the adaptive rule at 10⁻¹⁵ is the reference.
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut worst, mut largest_err) = (0.0f64, 0.0f64);
+        for case in 0..3000 {
+            let len = 0.05 + 1.95 * next();
+            let size = 10f64.powf(-3.0 + 4.0 * next()) / len;
+            let c: [f64; 4] = std::array::from_fn(|_| 2.0 * next() - 1.0);
+            let cubic = |x: f64| ((c[3] * x + c[2]) * x + c[1]) * x + c[0];
+            let min = (0..=400).map(|i| cubic(f64::from(i) / 400.0)).fold(f64::INFINITY, f64::min);
+            // Lifted to ≥ 0 on [0, ℓ] with a margin for the grid.
+            let c0 = c[0] - min + 0.05;
+            let sg = [size * c0, size * c[1] / len, size * c[2] / (len * len), size * c[3] / (len * len * len)];
+            let sigma = SegmentSigma { sg };
+            let dwc: [f64; 3] = std::array::from_fn(|j| (2.0 * next() - 1.0) / len.powi(j as i32 + 1));
+            let wc_end = 2.0 * next() - 1.0;
+            let wc = |u: f64| {
+                let prim = |t: f64| t * (dwc[0] + t * (dwc[1] / 2.0 + t * dwc[2] / 3.0));
+                (wc_end + prim(u) - prim(len), dwc[0] + u * (dwc[1] + u * dwc[2]))
+            };
+            let e_tau = (-sigma.depth(len)).exp();
+            let want: [f64; 2 * NM] = integrals(&monomials(len), NM, len, &wc, Some(&sigma), e_tau, 1e-15, 40);
+            let got = product_integrals(len, &dwc, wc_end, &sigma, e_tau, f64::INFINITY).unwrap();
+            let (b, a) = product_coefficients(len, &dwc, &sigma);
+            let bound = product_error_bound(len, &b, &a);
+            for k in 0..2 * NM {
+                let err = (got[k] - want[k]).abs();
+                let slack = 1e-14 * (1.0 + want[k].abs());
+                assert!(
+                    err <= bound + slack,
+                    "case {case}, integral {k}: error {err:e} above the bound {bound:e} (ℓ {len}, σ {sg:?})"
+                );
+                largest_err = largest_err.max(err);
+                if err > 1e-12 {
+                    worst = worst.max(err / bound);
+                }
+            }
+        }
+        // The cases reach errors well above rounding, and there the bound is within four orders
+        // of magnitude of the error (about 10³ above it at worst: the price of a bound a priori).
+        assert!(largest_err > 1e-6, "largest error {largest_err:e}");
+        assert!(worst > 1e-4, "error / bound at most {worst:e}");
+    }
+
+    #[test]
+    fn product_integrals_take_the_tolerance_or_leave_it() {
+        // A gentle segment is taken at a tolerance its bound meets; a steep one (τ ≈ 20) is left
+        // to the adaptive rule.
+        let gentle = SegmentSigma { sg: [0.05, 0.01, -0.002, 0.0003] };
+        let steep = SegmentSigma { sg: [2.0, 8.0, -3.0, 0.5] };
+        let dwc = [0.3, -0.1, 0.02];
+        assert!(product_integrals(1.0, &dwc, 0.5, &gentle, (-gentle.depth(1.0)).exp(), 1e-6).is_some());
+        assert!(product_integrals(1.7, &dwc, 0.5, &steep, (-steep.depth(1.7)).exp(), 1e-6).is_none());
+        assert!(product_integrals(1.0, &dwc, 0.5, &gentle, (-gentle.depth(1.0)).exp(), f64::NAN).is_none());
     }
 
     #[test]
