@@ -3,10 +3,11 @@ same ε, side by side, on the CT head scene and Marschner–Lobb: with every gra
 the TF's alone (``wrt="tf"``, what a TF fit asks for); the median of interleaved runs and each
 call's peak memory above what the process held before it.
 
-    python bench/grad-bench.py [--runs 5] [--size 512] [--large] [--out docs/bench/gradients.md]
+    python bench/grad-bench.py [--runs 5] [--size 512] [--large] [--scalar] [--out docs/bench/gradients.md]
 
 ``--large`` adds Marschner–Lobb 384³ (more voxels than the backward's per-group sums fit, so
-its voxel gradients share one sum among the threads).
+its voxel gradients share one sum among the threads). ``--scalar`` adds the same pair with
+``simd=False`` (the forward on the scalar path; the backward walk is scalar either way).
 
 A benchmark harness, not a test: it asserts nothing. Peak memory is Linux's VmHWM, reset before
 each call through /proc/self/clear_refs (elsewhere it is left out).
@@ -81,6 +82,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=512, help="image width and height")
     ap.add_argument("--tolerance", type=float, default=1e-3)
     ap.add_argument("--large", action="store_true", help="add Marschner–Lobb 384³")
+    ap.add_argument("--scalar", action="store_true", help="add forward and every gradient with simd=False")
     ap.add_argument("--out", type=pathlib.Path, help="write a markdown table here")
     a = ap.parse_args()
     rows = []
@@ -91,6 +93,7 @@ def main() -> None:
         rs.render(vol, tf, cam, **opts)
         rs.render_vjp(vol, tf, cam, w, **opts)
         fwd, both, tf_only, mem_f, mem_b, mem_t = [], [], [], [], [], []
+        fwd_s, both_s = [], []
         for _ in range(a.runs):
             t, m = peak_of(functools.partial(rs.render, vol, tf, cam, **opts))
             fwd.append(t)
@@ -101,29 +104,43 @@ def main() -> None:
             t, m = peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, wrt="tf", **opts))
             tf_only.append(t)
             mem_t.append(m)
+            if a.scalar:
+                fwd_s.append(peak_of(functools.partial(rs.render, vol, tf, cam, simd=False, **opts))[0])
+                both_s.append(peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, simd=False, **opts))[0])
         f, b, t = statistics.median(fwd), statistics.median(both), statistics.median(tf_only)
         mib = lambda ms: "–" if None in ms else f"{max(ms) / 2**20:.0f}"  # noqa: E731
         row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, t * 1e3, t / f)
-        rows.append((*row, mib(mem_f), mib(mem_b), mib(mem_t)))
+        fs, bs = (statistics.median(x) if x else None for x in (fwd_s, both_s))
+        rows.append((*row, mib(mem_f), mib(mem_b), mib(mem_t), fs, bs))
+        scalar = (
+            f", simd=False: forward {fs * 1e3:.0f} ms, every gradient {bs * 1e3:.0f} ms ({bs / fs:.1f}×)" if fs else ""
+        )
         print(
             f"{name}: forward {f * 1e3:.0f} ms, forward + backward {b * 1e3:.0f} ms ({b / f:.1f}×), "
             f"TF only {t * 1e3:.0f} ms ({t / f:.1f}×), "
-            f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} / {mib(mem_t)} MiB"
+            f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} / {mib(mem_t)} MiB{scalar}"
         )
     machine = f"{cpu_name()}, {rs.cpu_info()} path, threads: all ({__import__('os').cpu_count()} CPUs)"
-    lines = [
+    head = (
         "| scene | image | forward (ms) | forward + backward (ms) | ratio | TF only (ms) | ratio | "
-        "peak memory forward / all / TF only (MiB) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for name, img, f, b, r, t, rt, mf, mb, mt in rows:
-        lines.append(f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {t:.0f} | {rt:.1f}× | {mf} / {mb} / {mt} |")
+        "peak memory forward / all / TF only (MiB) |"
+    )
+    rule = "|---|---|---|---|---|---|---|---|"
+    if a.scalar:
+        head += " `simd=False`: forward (ms) | forward + backward (ms) | ratio |"
+        rule += "---|---|---|"
+    lines = [head, rule]
+    for name, img, f, b, r, t, rt, mf, mb, mt, fs, bs in rows:
+        line = f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {t:.0f} | {rt:.1f}× | {mf} / {mb} / {mt} |"
+        if fs:
+            line += f" {fs * 1e3:.0f} | {bs * 1e3:.0f} | {bs / fs:.1f}× |"
+        lines.append(line)
     table = "\n".join(lines)
     print(f"\nMachine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs\n\n{table}")
     if a.out:
         a.out.write_text(
             f"Machine: {machine}; split, ε = {a.tolerance}, median of {a.runs} interleaved runs "
-            f"(`python bench/grad-bench.py --runs {a.runs} --size {a.size}{' --large' if a.large else ''}`).\n\n{table}\n"
+            f"(`python bench/grad-bench.py --runs {a.runs} --size {a.size}{' --large' if a.large else ''}{' --scalar' if a.scalar else ''}`).\n\n{table}\n"
         )
 
 

@@ -250,6 +250,7 @@ def render_vjp(
     backend: str = ...,
     shading: bool | dict[str, float] | None = ...,
     skip_empty: bool = ...,
+    simd: bool = ...,
     progress: Callable[[int, int], object] | None = ...,
     wrt: str | Sequence[str] | None = ...,
 ) -> Gradients: ...
@@ -270,6 +271,7 @@ def integrate_rays_vjp(
     backend: str = ...,
     shading: bool | dict[str, float] | None = ...,
     skip_empty: bool = ...,
+    simd: bool = ...,
     progress: Callable[[int, int], object] | None = ...,
     wrt: str | Sequence[str] | None = ...,
 ) -> Gradients: ...

@@ -172,6 +172,20 @@ def test_jax_adapter_gradients():
     np.testing.assert_allclose(np.asarray(grads), want.volume, rtol=1e-9, atol=1e-12)
 
 
+def test_simd_false_gives_the_same_bits():
+    # The forward of a vjp on the scalar path (DESIGN §15): the same image and gradients, bit
+    # for bit, as the vector path's and as `render` with `simd=False`.
+    vol = rs.marschner_lobb(24)
+    tf = rs.TransferFunction.peaks([0.3, 0.6], 0.05, 20.0, [[0.9, 0.4, 0.2], [0.2, 0.5, 0.9]])
+    cam = rs.Camera.orbit(vol, yaw=30, pitch=25, width=40, height=32)
+    w = np.random.default_rng(5).uniform(-1, 1, (32, 40, 4))
+    fast, slow = rs.render_vjp(vol, tf, cam, w), rs.render_vjp(vol, tf, cam, w, simd=False)
+    np.testing.assert_array_equal(slow.value, rs.render(vol, tf, cam, simd=False))
+    for name in ("value", "volume", "density", "absorption", "color"):
+        np.testing.assert_array_equal(getattr(slow, name), getattr(fast, name))
+    assert slow.opacity_scale == fast.opacity_scale
+
+
 def test_wrt_leaves_out_groups_and_keeps_the_others_bits():
     data, tf, cam = small_scene(np.random.default_rng(11))
     vol, tf = rs.Volume(data), rs.TransferFunction(**tf)

@@ -78,6 +78,7 @@ fn vjp_options(
     backend: &str,
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
+    simd: bool,
 ) -> PyResult<RenderOptions> {
     if backend != "cpu" {
         return Err(value_err(
@@ -85,8 +86,7 @@ fn vjp_options(
             format!("{backend:?}: gradients are computed on the CPU only (backend=\"cpu\")"),
         ));
     }
-    let modes =
-        ModeArgs { table_size: 512, shading: shading_arg(shading)?, skip_empty, simd: true, ..ModeArgs::default() };
+    let modes = ModeArgs { table_size: 512, shading: shading_arg(shading)?, skip_empty, simd, ..ModeArgs::default() };
     let (opts, _) = options(method, tolerance, 0.1, quadrature, samples, precision, emission, threads, backend, modes)?;
     Ok(opts)
 }
@@ -168,8 +168,9 @@ fn gradients(
 /// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. ``wrt``: the
 /// groups to differentiate, ``"volume"`` and/or ``"tf"`` (a name or a sequence; default
 /// both); those left out are ``None`` in the result and cost nothing — ``wrt="tf"`` skips the
-/// voxels' sums, most of a small call's time, and gives the same TF gradients. Other
-/// keywords as :func:`render`.
+/// voxels' sums, most of a small call's time, and gives the same TF gradients. ``simd=False``
+/// forces the forward pass onto the scalar path (the same result bit for bit; the backward
+/// walk is scalar either way). Other keywords as :func:`render`.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> vol = rs.marschner_lobb(8)
@@ -181,7 +182,7 @@ fn gradients(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, camera, cotangent, *, method="split", tolerance=1e-3, quadrature=None, samples=None,
                     precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None, skip_empty=true,
-                    progress=None, wrt=None))]
+                    simd=true, progress=None, wrt=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn render_vjp(
     py: Python<'_>,
@@ -199,12 +200,13 @@ pub(crate) fn render_vjp(
     backend: &str,
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
+    simd: bool,
     progress: Option<&Bound<'_, PyAny>>,
     wrt: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
     check_progress(progress)?;
     let opts = vjp_options(
-        method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
+        method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty, simd,
     )?;
     let wrt = wrt_arg(wrt, false)?;
     let (vol, tf, cam) = (&volume.inner, &tf.inner, &camera.inner);
@@ -235,7 +237,7 @@ pub(crate) fn render_vjp(
 #[pyfunction]
 #[pyo3(signature = (volume, tf, origins, directions, cotangent, *, method="split", tolerance=1e-3, quadrature=None,
                     samples=None, precision="f64", emission="by_parts", threads=None, backend="cpu", shading=None,
-                    skip_empty=true, progress=None, wrt=None))]
+                    skip_empty=true, simd=true, progress=None, wrt=None))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn integrate_rays_vjp(
     py: Python<'_>,
@@ -254,12 +256,13 @@ pub(crate) fn integrate_rays_vjp(
     backend: &str,
     shading: Option<&Bound<'_, PyAny>>,
     skip_empty: bool,
+    simd: bool,
     progress: Option<&Bound<'_, PyAny>>,
     wrt: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyGradients> {
     check_progress(progress)?;
     let opts = vjp_options(
-        method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty,
+        method, tolerance, quadrature, samples, precision, emission, threads, backend, shading, skip_empty, simd,
     )?;
     let wrt = wrt_arg(wrt, true)?;
     let o = rows3(py, "origins", origins)?;

@@ -110,6 +110,7 @@ use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
 use crate::integrate::{
     adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
+    GAUSS5_UNIT_NODES,
 };
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
@@ -618,10 +619,7 @@ fn integrals<const B: usize, const K: usize>(
     ij
 }
 
-/// The five Gauss–Legendre nodes on `[0, 1]`, in order.
-const PRODUCT_NODES: [f64; 5] =
-    [0.046_910_077_030_668_004, 0.230_765_344_947_158_45, 0.5, 0.769_234_655_052_841_5, 0.953_089_922_969_332];
-/// `Λᵢⱼ = ∫₀¹ Lᵢ(x) xʲ dx` for the Lagrange basis `Lᵢ` of [`PRODUCT_NODES`], j ≤ 7 (rounded
+/// `Λᵢⱼ = ∫₀¹ Lᵢ(x) xʲ dx` for the Lagrange basis `Lᵢ` of [`GAUSS5_UNIT_NODES`], j ≤ 7 (rounded
 /// to f64; for j ≤ 5 the Gauss weights times `xᵢʲ`).
 const PRODUCT_WEIGHTS: [[f64; 8]; 5] = [
     [
@@ -675,7 +673,7 @@ const PRODUCT_WEIGHTS: [[f64; 8]; 5] = [
         0.084_733_230_376_653_38,
     ],
 ];
-/// `∫₀¹ |Πᵢ (x − xᵢ)| dx` over [`PRODUCT_NODES`] (1.02875…e−3), rounded up.
+/// `∫₀¹ |Πᵢ (x − xᵢ)| dx` over [`GAUSS5_UNIT_NODES`] (1.02875…e−3), rounded up.
 const PRODUCT_OMEGA: f64 = 1.03e-3;
 
 /// σ and `(w·c)′` of a segment in x = u/ℓ, lowest degree first.
@@ -736,7 +734,7 @@ fn product_integrals(
     if product_error_bound(len, &b, &a).partial_cmp(&tol) != Some(std::cmp::Ordering::Less) {
         return None;
     }
-    let e: [f64; 5] = std::array::from_fn(|i| (-sigma.depth(PRODUCT_NODES[i] * len)).exp());
+    let e: [f64; 5] = std::array::from_fn(|i| (-sigma.depth(GAUSS5_UNIT_NODES[i] * len)).exp());
     let mm: [f64; 8] = std::array::from_fn(|j| len * (0..5).map(|i| e[i] * PRODUCT_WEIGHTS[i][j]).sum::<f64>());
     let mut ij = [0.0; 2 * NM];
     for m in 0..NM {
@@ -1367,6 +1365,18 @@ mod tests {
                         "corner {i} coefficient {m}: {g:?} against {want:?}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn product_weights_integrate_the_interpolants_exactly() {
+        // Σᵢ xᵢᵏ Λᵢⱼ = ∫₀¹ xᵏ⁺ʲ = 1/(k + j + 1) for k ≤ 4 (the interpolant of xᵏ is xᵏ), j ≤ 7.
+        for k in 0..5 {
+            for j in 0..8 {
+                let got: f64 = (0..5).map(|i| GAUSS5_UNIT_NODES[i].powi(k) * PRODUCT_WEIGHTS[i][j]).sum();
+                let want = 1.0 / (k as usize + j + 1) as f64;
+                assert!((got - want).abs() <= 1e-15, "x^{k} against x^{j}: {got} against {want}");
             }
         }
     }

@@ -144,6 +144,10 @@ pub(crate) const GAUSS4_UNIT: [(f64, f64); 4] = [
     (0.5 + 0.5 * GAUSS_4[1].0, 0.5 * GAUSS_4[1].1),
 ];
 
+/// [`GAUSS_5`]'s nodes on `[0, 1]`, in order.
+pub(crate) const GAUSS5_UNIT_NODES: [f64; 5] =
+    [0.5 - 0.5 * GAUSS_5[2].0, 0.5 - 0.5 * GAUSS_5[1].0, 0.5, 0.5 + 0.5 * GAUSS_5[1].0, 0.5 + 0.5 * GAUSS_5[2].0];
+
 /// Adaptive Gauss–Legendre of `g` over `[0, len]` to absolute tolerance `tol` (max over
 /// components): a panel's 5-point rule (exact to degree 9) is accepted where it agrees with the
 /// 4-point rule (degree 7) to `tol` — an estimate of the lower rule's error, so the accepted
