@@ -357,18 +357,6 @@ impl Air {
     }
 }
 
-/// The axis of a ray's largest direction component: the best conditioned for [`entry_t`].
-#[inline(always)]
-fn main_axis(ray: &Ray<f64>) -> usize {
-    (0..3).fold(0, |m, a| if ray.d[a].abs() > ray.d[m].abs() { a } else { m })
-}
-
-/// The world length from a ray's origin to a piece's entry, along axis `a` ([`main_axis`]).
-#[inline(always)]
-fn entry_t(piece: &CellPiece<f64>, ray: &Ray<f64>, a: usize) -> f64 {
-    (piece.cell[a] as f64 + piece.local[a] - ray.o[a]) / ray.d[a]
-}
-
 /// Walks a ray's cells and segments front to back as [`crate::integrate`]'s split integrator
 /// does (the same split points, results and early termination), through the cells it skips as
 /// empty too except those `air` leaps over, each run of which it visits as one dark segment
@@ -390,7 +378,6 @@ fn walk<'g, S: Voxel>(
     let no_result = SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 };
     // Where the last visited piece ended (air lies between it and the next).
     let mut t_done = ray.t_enter;
-    let axis = main_axis(ray);
     let gap = |from: f64, to: f64, trans: f64, visit: &mut dyn FnMut(Option<&CellPiece<f64>>, &Seg<'_>)| {
         if let Some(air) = air {
             let len = to - from;
@@ -404,7 +391,7 @@ fn walk<'g, S: Voxel>(
     let is_air = |lo: f64, hi: f64| air.is_some_and(|a| a.is_air(lo, hi));
     for piece in cells(grid, empty, ray, is_air) {
         if air.is_some() {
-            let t0 = entry_t(&piece, ray, axis);
+            let t0 = piece.t0;
             gap(t_done, t0, acc.trans, &mut visit);
             t_done = t0 + piece.len;
         }
@@ -465,6 +452,9 @@ fn walk<'g, S: Voxel>(
 /// with the rays' gradients or without, so the others keep their bits).
 const NM: usize = 5;
 
+/// `1/(m + 1)`, m < 7: multiplied where the per-segment sums would divide.
+const RECIP: [f64; 7] = [1.0, 1.0 / 2.0, 1.0 / 3.0, 1.0 / 4.0, 1.0 / 5.0, 1.0 / 6.0, 1.0 / 7.0];
+
 /// `(ψ(u), Ψ(u))` of [`NM`] on a segment of length `len`: `Ψₘ(u) = ∫₀ᵘ ψₘ = ℓ xᵐ⁺¹/(m + 1)`.
 #[inline(always)]
 fn monomials(len: f64) -> impl Fn(f64) -> ([f64; NM], [f64; NM]) {
@@ -475,8 +465,7 @@ fn monomials(len: f64) -> impl Fn(f64) -> ([f64; NM], [f64; NM]) {
         for m in 1..NM {
             phi[m] = phi[m - 1] * x;
         }
-        const INV: [f64; NM] = [1.0, 1.0 / 2.0, 1.0 / 3.0, 1.0 / 4.0, 1.0 / 5.0];
-        let big = std::array::from_fn(|m| len * phi[m] * x * INV[m]);
+        let big = std::array::from_fn(|m| len * phi[m] * x * RECIP[m]);
         (phi, big)
     }
 }
@@ -487,24 +476,23 @@ fn scaled(c: &[f64; 4], len: f64) -> [f64; NM] {
     [c[0], c[1] * len, c[2] * len * len, c[3] * len * len * len, 0.0]
 }
 
-/// `(∫₀ˡ y, ∫₀ˡ y²)` of a cubic `y` (coefficients in u) over `[0, len]`, in closed form.
+/// `(∫₀ˡ y, ∫₀ˡ y²)` of a cubic `y` (coefficients in u) over `[0, len]`, in closed form, the
+/// polynomials in ℓ by Estrin's scheme (a short dependency chain: one per dark segment).
 #[inline(always)]
 fn y_moments(y: &[f64; 4], len: f64) -> (f64, f64) {
-    let m1 = len * (y[0] + len * (y[1] * 0.5 + len * (y[2] * (1.0 / 3.0) + len * y[3] * 0.25)));
-    // y² = Σ sₚ uᵖ, p ≤ 6.
-    let sq = [
+    let l2 = len * len;
+    let m1 = len * ((y[0] + y[1] * 0.5 * len) + (y[2] * RECIP[2] + y[3] * 0.25 * len) * l2);
+    // y² = Σ sₚ uᵖ, p ≤ 6; ∫₀ˡ = Σ sₚ ℓᵖ⁺¹/(p + 1).
+    let t = [
         y[0] * y[0],
-        2.0 * y[0] * y[1],
-        2.0 * y[0] * y[2] + y[1] * y[1],
-        2.0 * (y[0] * y[3] + y[1] * y[2]),
-        2.0 * y[1] * y[3] + y[2] * y[2],
-        2.0 * y[2] * y[3],
-        y[3] * y[3],
+        y[0] * y[1],
+        (2.0 * y[0] * y[2] + y[1] * y[1]) * RECIP[2],
+        (y[0] * y[3] + y[1] * y[2]) * 0.5,
+        (2.0 * y[1] * y[3] + y[2] * y[2]) * RECIP[4],
+        y[2] * y[3] * RECIP[2],
+        y[3] * y[3] * RECIP[6],
     ];
-    let mut m2 = 0.0;
-    for p in (0..7).rev() {
-        m2 = m2 * len + sq[p] / (p + 1) as f64;
-    }
+    let m2 = ((t[0] + t[1] * len) + (t[2] + t[3] * len) * l2) + ((t[4] + t[5] * len) + t[6] * l2) * (l2 * l2);
     (m1, m2 * len)
 }
 
@@ -535,6 +523,8 @@ struct TfParams<'a> {
     a: &'a [f64],
     c: &'a [[f64; 3]],
     s: f64,
+    /// `1/(d[k] − d[k−1])` per interval `k` between two points (0 elsewhere).
+    inv_w: Vec<f64>,
 }
 
 impl TfParams<'_> {
@@ -738,7 +728,7 @@ fn product_integrals(
     let mm: [f64; 8] = std::array::from_fn(|j| len * (0..5).map(|i| e[i] * PRODUCT_WEIGHTS[i][j]).sum::<f64>());
     let mut ij = [0.0; 2 * NM];
     for m in 0..NM {
-        let scale_m = len / (m + 1) as f64;
+        let scale_m = len * RECIP[m];
         let d = a[0] * mm[m + 1] + a[1] * mm[m + 2] + a[2] * mm[m + 3];
         ij[m] = scale_m * (e_tau * wc_end - d);
         ij[NM + m] = b[0] * mm[m] + b[1] * mm[m + 1] + b[2] * mm[m + 2] + b[3] * mm[m + 3];
@@ -770,7 +760,7 @@ fn add_tf(
         return (0.0, 0.0);
     }
     let (i0, i1) = (k - 1, k);
-    let inv_w = 1.0 / (tf.d[i1] - tf.d[i0]);
+    let inv_w = tf.inv_w[k];
     let (a0, a1) = (tf.a[i0], tf.a[i1]);
     let ss = tf.s * (a1 - a0) * inv_w;
     let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
@@ -818,7 +808,6 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
-    let axis = main_axis(ray);
     let (trans_end, stopped) = walk(grid, table, p, ray, air, false, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
@@ -884,7 +873,7 @@ fn ray_vjp<S: Voxel>(
         let kc = trans * wa * e_tau - behind;
         // g^σ and g^c of a basis function φ = Σ f_m ψ_m (module docs).
         // Ψₘ(ℓ) = ℓ/(m + 1), with the end's term in front.
-        let ends: [f64; NM] = std::array::from_fn(|m| len / (m + 1) as f64 * kc);
+        let ends: [f64; NM] = std::array::from_fn(|m| len * RECIP[m] * kc);
         let g_of = |f: &[f64; NM]| -> (f64, f64) {
             let (mut i, mut j, mut end) = (0.0, 0.0, 0.0);
             for m in 0..NM {
@@ -919,7 +908,7 @@ fn ray_vjp<S: Voxel>(
                     let diff: [f64; 8] = std::array::from_fn(|j| (c[j | bit] - c[j & !bit]) * inv_spacing[a]);
                     *g = cell_cubic(&diff, piece.local, ray.d);
                 }
-                t_cell = t_off + entry_t(piece, ray, axis);
+                t_cell = t_off + piece.t0;
             }
         }
         if wrt.volume {
@@ -1108,7 +1097,11 @@ fn backward<S: Voxel>(
     let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
-    let tfp = TfParams { d: tf.density(), a: tf.absorption(), c: tf.color(), s: tf.opacity_scale() };
+    let d = tf.density();
+    let inv_w = (0..=d.len())
+        .map(|k| if k > 0 && k < d.len() && d[k] > d[k - 1] { 1.0 / (d[k] - d[k - 1]) } else { 0.0 })
+        .collect();
+    let tfp = TfParams { d, a: tf.absorption(), c: tf.color(), s: tf.opacity_scale(), inv_w };
     // Leaping over air is exact (Air); `skip_empty = false` walks every cell, as a check.
     let air = if opts.skip_empty { Air::new(vol, tf, grid.nan) } else { None };
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
@@ -1366,6 +1359,25 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn y_moments_are_the_integrals_of_y_and_its_square() {
+        // Against 4-point Gauss–Legendre, exact for y² (degree 6).
+        for (i, len) in [0.03, 0.4, 1.0, 1.7].into_iter().enumerate() {
+            let y = [0.3 - 0.2 * i as f64, 1.1, -2.5 + i as f64, 0.9];
+            let (m1, m2) = y_moments(&y, len);
+            let (mut w1, mut w2) = (0.0, 0.0);
+            for &(x, w) in &GAUSS4_UNIT {
+                let v = eval3(&y, x * len);
+                w1 += w * len * v;
+                w2 += w * len * v * v;
+            }
+            assert!(
+                (m1 - w1).abs() <= 1e-14 * (1.0 + w1.abs()) && (m2 - w2).abs() <= 1e-14 * (1.0 + w2),
+                "{len}: {m1} {m2} against {w1} {w2}"
+            );
         }
     }
 

@@ -186,6 +186,8 @@ pub fn integrate_ray<T: Real, S: Voxel>(
 pub struct CellPiece<T> {
     /// Cell index.
     pub cell: [usize; 3],
+    /// The walk's ray parameter at the cell's entry (world length from the ray's origin).
+    pub t0: T,
     /// Length of the ray inside the cell (world).
     pub len: T,
     /// Corner values `c[x + 2y + 4z]`.
@@ -259,7 +261,7 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
         if skip(lo, hi) {
             return None;
         }
-        Some(CellPiece { cell: seg.cell, len, corners, lo, hi, local, cubic })
+        Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic })
     })
 }
 
