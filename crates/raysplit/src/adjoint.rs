@@ -523,11 +523,35 @@ struct TfParams<'a> {
     a: &'a [f64],
     c: &'a [[f64; 3]],
     s: f64,
-    /// `1/(d[k] − d[k−1])` per interval `k` between two points (0 elsewhere).
-    inv_w: Vec<f64>,
+    /// Per interval `k` between two points ([`TfParams::interior`]; zeros elsewhere): `1/W`,
+    /// σ′ = s(a_k − a_{k−1})/W and c′ = (c_k − c_{k−1})/W, once per call instead of per segment.
+    slopes: Vec<Slopes>,
 }
 
-impl TfParams<'_> {
+/// See [`TfParams::slopes`].
+#[derive(Clone, Copy, Default)]
+struct Slopes {
+    inv_w: f64,
+    ss: f64,
+    sc: [f64; 3],
+}
+
+impl<'a> TfParams<'a> {
+    fn new(tf: &'a TransferFunction) -> Self {
+        let mut p =
+            TfParams { d: tf.density(), a: tf.absorption(), c: tf.color(), s: tf.opacity_scale(), slopes: vec![] };
+        p.slopes = (0..=p.d.len())
+            .map(|k| {
+                if !p.interior(k) {
+                    return Slopes::default();
+                }
+                let inv_w = 1.0 / (p.d[k] - p.d[k - 1]);
+                let ss = p.s * (p.a[k] - p.a[k - 1]) * inv_w;
+                Slopes { inv_w, ss, sc: std::array::from_fn(|ch| (p.c[k][ch] - p.c[k - 1][ch]) * inv_w) }
+            })
+            .collect();
+        p
+    }
     /// Whether TF interval `k` lies between two points (not an extrapolation interval, not of
     /// zero width): there σ and c depend on both points.
     #[inline(always)]
@@ -760,10 +784,8 @@ fn add_tf(
         return (0.0, 0.0);
     }
     let (i0, i1) = (k - 1, k);
-    let inv_w = tf.inv_w[k];
+    let Slopes { inv_w, ss, sc } = tf.slopes[k];
     let (a0, a1) = (tf.a[i0], tf.a[i1]);
-    let ss = tf.s * (a1 - a0) * inv_w;
-    let sc: [f64; 3] = std::array::from_fn(|ch| (tf.c[i1][ch] - tf.c[i0][ch]) * inv_w);
     let wsc_p = wrgb[0] * sc[0] + wrgb[1] * sc[1] + wrgb[2] * sc[2];
     acc.absorption[i0] += tf.s * (gs0 - inv_w * gs1);
     acc.absorption[i1] += tf.s * inv_w * gs1;
@@ -1097,11 +1119,7 @@ fn backward<S: Voxel>(
     let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
-    let d = tf.density();
-    let inv_w = (0..=d.len())
-        .map(|k| if k > 0 && k < d.len() && d[k] > d[k - 1] { 1.0 / (d[k] - d[k - 1]) } else { 0.0 })
-        .collect();
-    let tfp = TfParams { d, a: tf.absorption(), c: tf.color(), s: tf.opacity_scale(), inv_w };
+    let tfp = TfParams::new(tf);
     // Leaping over air is exact (Air); `skip_empty = false` walks every cell, as a check.
     let air = if opts.skip_empty { Air::new(vol, tf, grid.nan) } else { None };
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
