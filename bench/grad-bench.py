@@ -1,7 +1,8 @@
 """Forward against forward + backward (DESIGN §13): ``rs.render`` and ``rs.render_vjp`` at the
 same ε, side by side, on the CT head scene and Marschner–Lobb: with every gradient, and with
-the TF's alone (``wrt="tf"``, what a TF fit asks for); the median of interleaved runs and each
-call's peak memory above what the process held before it.
+the TF's alone (``wrt="tf"``, what a TF fit asks for), and with the voxels' alone
+(``wrt="volume"``, what a reconstruction of the volume asks for); the median of interleaved runs
+and each call's peak memory above what the process held before it.
 
     python bench/grad-bench.py [--runs 5] [--size 512] [--large] [--scalar] [--out docs/bench/gradients.md]
 
@@ -92,7 +93,7 @@ def main() -> None:
         # Warm: the macro grid and cell mask the volume keeps between renders.
         rs.render(vol, tf, cam, **opts)
         rs.render_vjp(vol, tf, cam, w, **opts)
-        fwd, both, tf_only, mem_f, mem_b, mem_t = [], [], [], [], [], []
+        fwd, both, tf_only, vol_only, mem_f, mem_b, mem_t = [], [], [], [], [], [], []
         fwd_s, both_s = [], []
         for _ in range(a.runs):
             t, m = peak_of(functools.partial(rs.render, vol, tf, cam, **opts))
@@ -104,12 +105,13 @@ def main() -> None:
             t, m = peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, wrt="tf", **opts))
             tf_only.append(t)
             mem_t.append(m)
+            vol_only.append(peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, wrt="volume", **opts))[0])
             if a.scalar:
                 fwd_s.append(peak_of(functools.partial(rs.render, vol, tf, cam, simd=False, **opts))[0])
                 both_s.append(peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, simd=False, **opts))[0])
-        f, b, t = statistics.median(fwd), statistics.median(both), statistics.median(tf_only)
+        f, b, t, v = (statistics.median(x) for x in (fwd, both, tf_only, vol_only))
         mib = lambda ms: "–" if None in ms else f"{max(ms) / 2**20:.0f}"  # noqa: E731
-        row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, t * 1e3, t / f)
+        row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, t * 1e3, t / f, v * 1e3, v / f)
         fs, bs = (statistics.median(x) if x else None for x in (fwd_s, both_s))
         rows.append((*row, mib(mem_f), mib(mem_b), mib(mem_t), fs, bs))
         scalar = (
@@ -117,21 +119,24 @@ def main() -> None:
         )
         print(
             f"{name}: forward {f * 1e3:.0f} ms, forward + backward {b * 1e3:.0f} ms ({b / f:.1f}×), "
-            f"TF only {t * 1e3:.0f} ms ({t / f:.1f}×), "
+            f"TF only {t * 1e3:.0f} ms ({t / f:.1f}×), voxels only {v * 1e3:.0f} ms ({v / f:.1f}×), "
             f"peak memory above the process {mib(mem_f)} / {mib(mem_b)} / {mib(mem_t)} MiB{scalar}"
         )
     machine = f"{cpu_name()}, {rs.cpu_info()} path, threads: all ({__import__('os').cpu_count()} CPUs)"
     head = (
         "| scene | image | forward (ms) | forward + backward (ms) | ratio | TF only (ms) | ratio | "
-        "peak memory forward / all / TF only (MiB) |"
+        "voxels only (ms) | ratio | peak memory forward / all / TF only (MiB) |"
     )
-    rule = "|---|---|---|---|---|---|---|---|"
+    rule = "|---|---|---|---|---|---|---|---|---|---|"
     if a.scalar:
         head += " `simd=False`: forward (ms) | forward + backward (ms) | ratio |"
         rule += "---|---|---|"
     lines = [head, rule]
-    for name, img, f, b, r, t, rt, mf, mb, mt, fs, bs in rows:
-        line = f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {t:.0f} | {rt:.1f}× | {mf} / {mb} / {mt} |"
+    for name, img, f, b, r, t, rt, v, rv, mf, mb, mt, fs, bs in rows:
+        line = (
+            f"| {name} | {img} | {f:.0f} | {b:.0f} | {r:.1f}× | {t:.0f} | {rt:.1f}× | {v:.0f} | {rv:.1f}× | "
+            f"{mf} / {mb} / {mt} |"
+        )
         if fs:
             line += f" {fs * 1e3:.0f} | {bs * 1e3:.0f} | {bs / fs:.1f}× |"
         lines.append(line)

@@ -332,6 +332,22 @@ impl MaskCache {
         Some(m)
     }
 
+    /// The kept mask when `key` matches, else the one `build` makes, kept.
+    pub(crate) fn kept_or_build(&self, key: Vec<u64>, build: impl FnOnce() -> CellMask) -> std::sync::Arc<CellMask> {
+        if let Ok(cache) = self.0.lock() {
+            if let Some((k, m)) = cache.kept.as_ref() {
+                if *k == key {
+                    return std::sync::Arc::clone(m);
+                }
+            }
+        }
+        let m = std::sync::Arc::new(build());
+        if let Ok(mut cache) = self.0.lock() {
+            cache.kept = Some((key, std::sync::Arc::clone(&m)));
+        }
+        m
+    }
+
     /// Adds `n` empty cells tested by their corners to what renders with test `key` owe.
     pub(crate) fn owe(&self, key: Vec<u64>, n: u64) {
         if let Ok(mut cache) = self.0.lock() {

@@ -90,21 +90,25 @@
 //! absorption 0, only that point's ∂L/∂a gets anything, `s ℓ (T (w·c + w_a) − R)` for a
 //! stretch of length ℓ with `T` and `R` fixed, so runs of such cells are leapt over by the
 //! macro grid's blocks and counted by their length (a value on the end point is not air: the
-//! right derivative sees the next interval). Nothing is stored per sample. Rays go in chunks
-//! of 64, the TF's gradients summed per chunk and the chunks' sums in chunk order. The voxels'
-//! gradients are summed one of two ways, chosen from the problem's size (not the thread
-//! count): for a small volume a sum per group of rays (at least 8 groups, every group taking
-//! every 8th chunk, say), added in group order; else one sum, into which each chunk's terms,
-//! kept in the order they were made and sorted by range of voxels, are added chunk after
-//! chunk, a window of chunks (a few per thread) at a time, each range by one thread. Memory is
-//! the output, the parameters and the groups' sums (at most 2²⁵ voxels in all) or the one sum
-//! and the window's terms; the result does not depend on the number of threads.
+//! right derivative sees the next interval). Without the TF's gradients it skips more: every cell
+//! whose values lie where σ ≡ 0 and touch no interval on which σ has a slope (the TF's support with
+//! its ends), for there σ′ = 0 and neither the voxels nor the rays get anything (a value on a
+//! sloped interval's foot is walked: its right derivative is not 0), by the blocks and a cell mask
+//! of that test, which the volume keeps for the next call. Nothing is stored per sample. Rays go in
+//! chunks of 64, the TF's gradients summed per chunk and the chunks' sums in chunk order. The
+//! voxels' gradients are summed one of two ways, chosen from the problem's size (not the thread
+//! count): for a small volume a sum per group of rays (at least 8 groups, every group taking every
+//! 8th chunk, say), added in group order; else one sum, into which each chunk's terms, kept in the
+//! order they were made and sorted by range of voxels, are added chunk after chunk, a window of
+//! chunks (a few per thread) at a time, each range by one thread. Memory is the output, the
+//! parameters and the groups' sums (at most 2²⁵ voxels in all) or the one sum and the window's
+//! terms; the result does not depend on the number of threads.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
-use crate::accel::EmptySpace;
+use crate::accel::{CellMask, EmptySpace};
 use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
@@ -357,16 +361,40 @@ impl Air {
     }
 }
 
+/// What the backward walk leaps over (module docs).
+enum Leap {
+    /// Nothing: every cell (`skip_empty` off, a check).
+    Nothing,
+    /// Air, each run of which the walk visits as one dark segment, by its length.
+    Air(Air),
+    /// Without the TF's gradients, the cells on whose values σ ≡ 0 and which touch no TF
+    /// interval where σ has a slope (`closed`: the TF's support with its ends, whose
+    /// emptiness test this is): there σ′ = 0, so neither the voxels nor the rays get anything
+    /// through them, and they leave the transmittance and L alone. By their blocks and a cell
+    /// mask of the test, as the forward skips its empty cells.
+    Quiet { closed: TfTable<f64>, bdims: [usize; 3], blocks: Vec<bool>, mask: std::sync::Arc<CellMask> },
+}
+
+impl Leap {
+    fn air(&self) -> Option<&Air> {
+        match self {
+            Leap::Air(a) => Some(a),
+            _ => None,
+        }
+    }
+}
+
 /// Walks a ray's cells and segments front to back as [`crate::integrate`]'s split integrator
 /// does (the same split points, results and early termination), through the cells it skips as
-/// empty too except those `air` leaps over, each run of which it visits as one dark segment
-/// of interval `air.k` without a piece; calls `visit` for every segment of positive length.
+/// empty too except those `leap` leaps over: each run of air it visits as one dark segment of
+/// interval `air.k` without a piece, quiet cells not at all; calls `visit` for every segment
+/// of positive length.
 fn walk<'g, S: Voxel>(
     grid: &'g Grid<'g, S>,
     table: &TfTable<f64>,
     p: &RayParams<f64>,
     ray: &Ray<f64>,
-    air: Option<&Air>,
+    leap: &Leap,
     emission: bool,
     mut visit: impl FnMut(Option<&CellPiece<f64>>, &Seg<'_>),
 ) -> (f64, bool) {
@@ -378,6 +406,7 @@ fn walk<'g, S: Voxel>(
     let no_result = SegmentResult { e: [0.0; 3], tau: 0.0, alpha: 0.0 };
     // Where the last visited piece ended (air lies between it and the next).
     let mut t_done = ray.t_enter;
+    let air = leap.air();
     let gap = |from: f64, to: f64, trans: f64, visit: &mut dyn FnMut(Option<&CellPiece<f64>>, &Seg<'_>)| {
         if let Some(air) = air {
             let len = to - from;
@@ -387,9 +416,19 @@ fn walk<'g, S: Voxel>(
             }
         }
     };
-    let empty = air.map(|a| EmptySpace { bdims: a.bdims, empty: &a.blocks, cells: None });
-    let is_air = |lo: f64, hi: f64| air.is_some_and(|a| a.is_air(lo, hi));
-    for piece in cells(grid, empty, ray, is_air) {
+    let empty = match leap {
+        Leap::Nothing => None,
+        Leap::Air(a) => Some(EmptySpace { bdims: a.bdims, empty: &a.blocks, cells: None }),
+        Leap::Quiet { bdims, blocks, mask, .. } => {
+            Some(EmptySpace { bdims: *bdims, empty: blocks, cells: Some(&**mask) })
+        }
+    };
+    let skip = |lo: f64, hi: f64| match leap {
+        Leap::Nothing => false,
+        Leap::Air(a) => a.is_air(lo, hi),
+        Leap::Quiet { closed, .. } => closed.empty_on(lo, hi),
+    };
+    for piece in cells(grid, empty, ray, skip) {
         if air.is_some() {
             let t0 = piece.t0;
             gap(t_done, t0, acc.trans, &mut visit);
@@ -813,7 +852,7 @@ fn ray_vjp<S: Voxel>(
     w: [f64; 4],
     l_total: f64,
     geo: Option<(f64, [f64; 3])>,
-    air: Option<&Air>,
+    leap: &Leap,
     wrt: Wrt,
     acc: &mut Accum,
 ) -> RayEnd {
@@ -830,7 +869,7 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
-    let (trans_end, stopped) = walk(grid, table, p, ray, air, false, |piece, sg| {
+    let (trans_end, stopped) = walk(grid, table, p, ray, leap, false, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
@@ -1120,8 +1159,21 @@ fn backward<S: Voxel>(
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
     let tfp = TfParams::new(tf);
-    // Leaping over air is exact (Air); `skip_empty = false` walks every cell, as a check.
-    let air = if opts.skip_empty { Air::new(vol, tf, grid.nan) } else { None };
+    // Leaping is exact (Leap); `skip_empty = false` walks every cell, as a check.
+    let leap = if !opts.skip_empty {
+        Leap::Nothing
+    } else if wrt.tf {
+        Air::new(vol, tf, grid.nan).map_or(Leap::Nothing, Leap::Air)
+    } else {
+        let mut closed = table.clone();
+        closed.support = table.support.iter().map(|&(lo, _, hi, _)| (lo, true, hi, true)).collect();
+        let mg = vol.macro_grid();
+        let blocks = mg.empty_blocks(&closed);
+        let mask = vol.backward_mask(closed.empty_key(), || {
+            CellMask::build::<f64, S>(&grid, &blocks, |lo, hi| closed.empty_on(lo, hi))
+        });
+        Leap::Quiet { closed, bdims: mg.bdims, blocks, mask }
+    };
     let (origin, spacing, dims) = (vol.origin(), vol.spacing(), vol.dims());
     let (lo, hi) = vol.bounds();
     let inv_spacing = spacing.map(|x| 1.0 / x);
@@ -1144,14 +1196,14 @@ fn backward<S: Voxel>(
         } else {
             // The forward ran in f32: its L from the f64 walk the backward takes.
             let mut l = 0.0;
-            walk(&grid, &table, &params, &ray, air.as_ref(), true, |_, sg| {
+            walk(&grid, &table, &params, &ray, &leap, true, |_, sg| {
                 let r = &sg.r;
                 l += sg.trans * (w[0] * r.e[0] + w[1] * r.e[1] + w[2] * r.e[2] + w[3] * r.alpha);
             });
             l
         };
         if !geometry {
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, air.as_ref(), wrt, acc);
+            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, &leap, wrt, acc);
             return [[0.0; 3]; 2];
         }
         // The box's entry and exit in world length from the world origin, and the faces that
@@ -1169,8 +1221,7 @@ fn backward<S: Voxel>(
             }
         }
         let t_off = t_in.max(0.0);
-        let end =
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), air.as_ref(), wrt, acc);
+        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), &leap, wrt, acc);
         let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
         let radiance = |v: f64| {
             let (sigma, c) = table.eval(v);

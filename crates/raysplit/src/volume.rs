@@ -98,6 +98,8 @@ pub struct Volume {
     macro_grid: Arc<std::sync::OnceLock<MacroGrid>>,
     /// The last cell mask built, and the work renders without one have done.
     cell_mask: Arc<MaskCache>,
+    /// The last cell mask the gradients' backward walk built (its own test: `adjoint::Leap`).
+    backward_mask: Arc<MaskCache>,
 }
 
 impl std::fmt::Debug for Volume {
@@ -199,6 +201,7 @@ impl Volume {
             nan_count,
             macro_grid: Arc::default(),
             cell_mask: Arc::default(),
+            backward_mask: Arc::default(),
         })
     }
 
@@ -262,6 +265,17 @@ impl Volume {
     ) -> Option<Arc<crate::accel::CellMask>> {
         let cells: u64 = self.dims.iter().map(|&n| n as u64 - 1).product();
         self.cell_mask.get_or_build(cells, key, pays, build)
+    }
+
+    /// The cell mask of the backward walk's emptiness test `key`: the one kept when the key
+    /// matches (a fit's calls with one TF), else built by `build` and kept (a backward pass
+    /// walks every ray through most of the volume: building pays at once).
+    pub(crate) fn backward_mask(
+        &self,
+        key: Vec<u64>,
+        build: impl FnOnce() -> crate::accel::CellMask,
+    ) -> Arc<crate::accel::CellMask> {
+        self.backward_mask.kept_or_build(key, build)
     }
 
     /// Records that a render with the emptiness test `key` and no cell mask tested `n` empty

@@ -547,6 +547,87 @@ fn zero_absorption_points_have_the_right_derivative() {
 }
 
 #[test]
+fn without_the_tf_quiet_cells_are_leapt_and_nothing_changes() {
+    // Without the TF's gradients the backward leaps over the cells where σ ≡ 0 and no value
+    // touches a sloped interval. Byte data in 40³: a flat tissue region at 70 (inside the
+    // zero interval (40, 100): quiet), a core exactly at 100 (the foot of the sloped interval
+    // [100, 160]: its cells touch it, so their voxels have the right derivative σ′(100+) and
+    // must be walked), a shell rising into the absorbing range, air at 0. The voxels' and the
+    // rays' gradients alone must have the bits of all groups together (which leap over air
+    // only) and of walking every cell, and a core voxel's gradient must agree with one-sided
+    // differences.
+    let dims = [40usize, 40, 40];
+    let mut data = Vec::with_capacity(40 * 40 * 40);
+    for z in 0..40 {
+        for y in 0..40 {
+            for x in 0..40 {
+                let r = [x, y, z].iter().map(|&c| (f64::from(c) - 19.5).powi(2)).sum::<f64>().sqrt();
+                let v: u8 = if r < 5.0 {
+                    100
+                } else if r < 12.0 {
+                    70
+                } else if r < 16.0 {
+                    (70.0 + (r - 12.0) * 30.0) as u8
+                } else {
+                    0
+                };
+                data.push(v);
+            }
+        }
+    }
+    let vol = Volume::new(data.clone(), dims, [1.0, 0.9, 1.1], [0.0; 3]).unwrap();
+    let tf = TransferFunction::new(
+        vec![10.0, 40.0, 100.0, 160.0, 200.0],
+        vec![0.0, 0.0, 0.0, 0.8, 0.0],
+        vec![[0.9, 0.2, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9], [1.0, 1.0, 0.5], [0.5, 0.5, 0.5]],
+    )
+    .unwrap()
+    .with_opacity_scale(0.05)
+    .unwrap();
+    let mut rng = Rng(91);
+    // Rays through the centre from every side, and random ones.
+    let (mut origins, mut directions) = random_rays(&mut rng, &vol, 200);
+    for _ in 0..200 {
+        let u: [f64; 3] = std::array::from_fn(|_| rng.uniform(-1.0, 1.0));
+        let n = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let c = [19.5 + rng.uniform(-2.0, 2.0), 17.5 + rng.uniform(-2.0, 2.0), 21.5 + rng.uniform(-2.0, 2.0)];
+        origins.push(std::array::from_fn(|a| c[a] - 40.0 * u[a] / n));
+        directions.push(u);
+    }
+    let w: Vec<[f64; 4]> = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let ctrl = RenderControl::default();
+    let run = |v: &Volume, wrt: Wrt, skip_empty: bool| {
+        let o = RenderOptions { skip_empty, ..opts(Method::Split) };
+        integrate_rays_vjp_wrt(v, &tf, &origins, &directions, &w, &o, wrt, &ctrl).unwrap()
+    };
+    let all = run(&vol, Wrt::ALL, true);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for skip_empty in [true, false] {
+        let g = run(&vol, Wrt { volume: true, tf: false, rays: true }, skip_empty);
+        assert_eq!(g.value, all.value);
+        assert_eq!(bits(&g.volume), bits(&all.volume), "voxels, skip_empty {skip_empty}");
+        assert_eq!(bits(&g.origins.concat()), bits(&all.origins.concat()), "origins, skip_empty {skip_empty}");
+        assert_eq!(bits(&g.directions.concat()), bits(&all.directions.concat()), "directions, skip_empty {skip_empty}");
+    }
+    // A voxel of the core at 100: raising it makes its cells absorb (one-sided, Richardson).
+    let centre = 20 + 40 * (20 + 40 * 20);
+    let got = all.volume[centre];
+    assert!(got.abs() > 1e-6, "the core voxel's gradient {got:e}: nothing to check");
+    let loss = |v: f64| {
+        let mut d: Vec<f64> = data.iter().map(|&b| f64::from(b)).collect();
+        d[centre] = v;
+        let vol = Volume::new(d, dims, [1.0, 0.9, 1.1], [0.0; 3]).unwrap();
+        let out = integrate_rays(&vol, &tf, &origins, &directions, &opts(Method::Reference), &ctrl).unwrap();
+        out.iter().zip(&w).map(|(o, w)| (0..4).map(|c| o[c] * w[c]).sum::<f64>()).sum::<f64>()
+    };
+    let (l0, h) = (loss(100.0), 1e-3);
+    let (d1, d2) = ((loss(100.0 + h) - l0) / h, (loss(100.0 + h / 2.0) - l0) / (h / 2.0));
+    let fd = 2.0 * d2 - d1;
+    println!("core voxel: analytic {got:.10e}, one-sided differences {fd:.10e}");
+    assert!((got - fd).abs() < 1e-3 * fd.abs(), "core voxel: analytic {got} vs {fd}");
+}
+
+#[test]
 fn storage_types_precision_and_missing_data() {
     // Integer storage gives the f64 volume's gradients; f32 working precision takes its own
     // f64 walk for the loss and lands within the tolerance; a NaN voxel gets no gradient.
