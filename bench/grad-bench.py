@@ -8,7 +8,7 @@ and each call's peak memory above what the process held before it.
 
 ``--large`` adds Marschner–Lobb 384³ (more voxels than the backward's per-group sums fit, so
 its voxel gradients share one sum among the threads). ``--scalar`` adds the same pair with
-``simd=False`` (the forward on the scalar path; the backward walk is scalar either way).
+``simd=False`` (the forward on the scalar path; ``render_vjp``'s one walk is scalar either way).
 
 A benchmark harness, not a test: it asserts nothing. Peak memory is Linux's VmHWM, reset before
 each call through /proc/self/clear_refs (elsewhere it is left out).

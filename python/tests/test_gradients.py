@@ -242,15 +242,19 @@ def test_jax_adapter_tf_only():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_progress_reports_both_passes_and_can_stop_the_call():
+def test_progress_reports_the_rays_and_can_stop_the_call():
     vol = rs.marschner_lobb(16)
     tf = rs.TransferFunction.peaks([0.5], 0.1, 10.0, [0.9, 0.5, 0.2])
     cam = rs.Camera.orbit(vol, width=40, height=30)
-    seen = []
-    rs.render_vjp(vol, tf, cam, np.ones((30, 40, 4)), progress=lambda done, total: seen.append((done, total)))
-    n = 2 * 40 * 30
-    assert seen[-1] == (n, n) and all(t == n for _, t in seen)
-    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+    # One walk per ray in f64; in f32 the forward's rays first, then the walk's.
+    for precision, n in (("f64", 40 * 30), ("f32", 2 * 40 * 30)):
+        seen = []
+        w = np.ones((30, 40, 4))
+        rs.render_vjp(
+            vol, tf, cam, w, precision=precision, progress=lambda done, total, seen=seen: seen.append((done, total))
+        )
+        assert seen[-1] == (n, n) and all(t == n for _, t in seen)
+        assert [d for d, _ in seen] == sorted(d for d, _ in seen)
 
     def stop(done, total):
         raise RuntimeError("enough")

@@ -164,13 +164,13 @@ fn gradients(
 /// relative, ``split`` with its quadrature at ``tolerance``. Methods ``split`` and
 /// ``reference`` on the CPU, without shading (others: ValueError). Releases the GIL; Ctrl-C
 /// raises KeyboardInterrupt. ``progress``: a callable ``progress(done, total)`` called on the
-/// calling thread as the work goes (``done`` of ``total`` rays over both passes, at most every
+/// calling thread as the work goes (``done`` of ``total`` rays, at most every
 /// 10 ms; an exception it raises stops the call), e.g. a tqdm bar's update. ``wrt``: the
 /// groups to differentiate, ``"volume"`` and/or ``"tf"`` (a name or a sequence; default
 /// both); those left out are ``None`` in the result and cost nothing — ``wrt="tf"`` skips the
-/// voxels' sums, most of a small call's time, and gives the same TF gradients. ``simd=False``
-/// forces the forward pass onto the scalar path (the same result bit for bit; the backward
-/// walk is scalar either way). Other keywords as :func:`render`.
+/// voxels' sums, most of a small call's time, and gives the same TF gradients. ``simd=`` is
+/// taken as :func:`render` takes it and changes nothing: one scalar walk per ray gives the
+/// image (:func:`render`'s, bit for bit) and the gradients. Other keywords as :func:`render`.
 ///
 /// >>> import numpy as np, raysplit as rs
 /// >>> vol = rs.marschner_lobb(8)

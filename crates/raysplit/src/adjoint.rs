@@ -18,8 +18,8 @@
 //! `Pⱼ(u) = ∫₀ᵘ σ` and `αⱼ = 1 − e^{−τⱼ}`, `τⱼ = Pⱼ(ℓⱼ)`.
 //!
 //! For weights w (the cotangent) the loss is `L = w_rgb·C + w_a·α`. Let `Rⱼ = Σ_{i>j} Tᵢ
-//! (w_rgb·Eᵢ + w_a αᵢ)` be what lies behind segment `j` (the suffix, known in the front-to-back
-//! walk as `L − L_prefix` once `L` is known from the forward pass; nothing is inverted).
+//! (w_rgb·Eᵢ + w_a αᵢ)` be what lies behind segment `j` (the suffix, `L − L_prefix` in the
+//! front-to-back walk, `L` taken at the ray's end: see below; nothing is inverted).
 //! Perturbing σ on segment `j` by `δσ(u)`, with `Δ(u) = ∫₀ᵘ δσ`, changes
 //!
 //! * the segment's own emission: `δEⱼ = ∫ c δσ e^{−P} du − ∫ c σ e^{−P} Δ(u) du`;
@@ -79,30 +79,34 @@
 //!
 //! # Passes and memory
 //!
-//! The forward result is the forward integrator's own ([`integrate_rays`]), so `value` is
-//! bit-identical to it. The backward pass walks each ray a second time, front to back, with
-//! the forward's split points (the same root budget, counted in the same cells) and opacities,
-//! so `Tⱼ` is the forward walk's exactly; the segment's emission, for the prefix of `L`, comes
-//! from the adjoint's own integrals (`E = c(0) α + c′ Σₚ ỹₚ Cₚ`, `ỹ` the coefficients of y),
-//! so `Rⱼ` is the forward's to the quadrature's tolerance. It goes through the cells the
-//! forward skips as empty too (an absorption that is 0 still has a derivative), except air:
-//! where σ ≡ 0 because the values lie in an extrapolation interval whose end point has
-//! absorption 0, only that point's ∂L/∂a gets anything, `s ℓ (T (w·c + w_a) − R)` for a
+//! One walk per ray, front to back, is the forward pass and the backward: it takes the forward
+//! integrator's split points (the same root budget, counted in the same cells), segments and
+//! compositing, so the ray's RGBA is [`integrate_rays`]' bit for bit (tested on every path) and
+//! `Tⱼ` and the prefix of `L` are the forward's exactly. `L` itself, which the radiance behind
+//! a segment `Rⱼ = L − L_prefix` needs, is known only at the ray's end; every gradient is
+//! linear in it, `a − L·b` with `a` and `b` known at the segment, so the `a` parts are summed
+//! as they come and the `b` parts wait for the ray's end: the TF's as sums per interval, the
+//! voxels' as the ray's terms (`RayParts`; nothing is inverted). Where the forward runs in f32
+//! it runs first, for `value`, and the walk's `L` is its own f64 one. The walk goes through the
+//! cells the forward skips as empty too (an absorption that is 0 still has a derivative),
+//! except air: where σ ≡ 0 because the values lie in an extrapolation interval whose end point
+//! has absorption 0, only that point's ∂L/∂a gets anything, `s ℓ (T (w·c + w_a) − R)` for a
 //! stretch of length ℓ with `T` and `R` fixed, so runs of such cells are leapt over by the
 //! macro grid's blocks and counted by their length (a value on the end point is not air: the
-//! right derivative sees the next interval). Without the TF's gradients it skips more: every cell
-//! whose values lie where σ ≡ 0 and touch no interval on which σ has a slope (the TF's support with
-//! its ends), for there σ′ = 0 and neither the voxels nor the rays get anything (a value on a
-//! sloped interval's foot is walked: its right derivative is not 0), by the blocks and a cell mask
-//! of that test, which the volume keeps for the next call. Nothing is stored per sample. Rays go in
-//! chunks of 64, the TF's gradients summed per chunk and the chunks' sums in chunk order. The
-//! voxels' gradients are summed one of two ways, chosen from the problem's size (not the thread
-//! count): for a small volume a sum per group of rays (at least 8 groups, every group taking every
-//! 8th chunk, say), added in group order; else one sum, into which each chunk's terms, kept in the
-//! order they were made and sorted by range of voxels, are added chunk after chunk, a window of
-//! chunks (a few per thread) at a time, each range by one thread. Memory is the output, the
-//! parameters and the groups' sums (at most 2²⁵ voxels in all) or the one sum and the window's
-//! terms; the result does not depend on the number of threads.
+//! right derivative sees the next interval). Without the TF's gradients it skips more: every
+//! cell whose values lie where σ ≡ 0 and touch no interval on which σ has a slope (the TF's
+//! support with its ends), for there σ′ = 0 and neither the voxels nor the rays get anything (a
+//! value on a sloped interval's foot is walked: its right derivative is not 0), by the blocks
+//! and a cell mask of that test, which the volume keeps for the next call. Nothing is stored
+//! per sample beyond one ray's voxel terms until its end. Rays go in chunks of 64, the TF's gradients summed per chunk and the chunks'
+//! sums in chunk order. The voxels' gradients are summed one of two ways, chosen from the
+//! problem's size (not the thread count): for a small volume a sum per group of rays (at least
+//! 8 groups, every group taking every 8th chunk, say), added in group order; else one sum, into
+//! which each chunk's terms, kept in the order they were made and sorted by range of voxels,
+//! are added chunk after chunk, a window of chunks (a few per thread) at a time, each range by
+//! one thread. Memory is the output, the parameters and the groups' sums (at most 2²⁵ voxels in
+//! all) or the one sum and the window's terms; the result does not depend on the number of
+//! threads.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -118,7 +122,7 @@ use crate::integrate::{
 };
 use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
-use crate::real::{fmax, fmin, Real};
+use crate::real::{fmax, fmin};
 use crate::render::{check_rays, grid_ray, integrate_rays, with_pool, Method, Precision, RenderControl, RenderOptions};
 use crate::tf::{Interval, TfTable, TransferFunction};
 use crate::volume::{Volume, VolumeData};
@@ -248,6 +252,8 @@ struct Accum {
     /// linear in these, so they are added once per chunk ([`Accum::add_dark`]) instead of once
     /// per segment.
     dark: Vec<[f64; 2]>,
+    /// The current ray's parts that wait for its L ([`RayParts`]).
+    parts: RayParts,
 }
 
 impl Accum {
@@ -259,6 +265,7 @@ impl Accum {
             color: vec![[0.0; 3]; points],
             scale: 0.0,
             dark: vec![[0.0; 2]; points + 1],
+            parts: RayParts::default(),
         }
     }
     /// Zero sums, the memory kept.
@@ -395,7 +402,6 @@ fn walk<'g, S: Voxel>(
     p: &RayParams<f64>,
     ray: &Ray<f64>,
     leap: &Leap,
-    emission: bool,
     mut visit: impl FnMut(Option<&CellPiece<f64>>, &Seg<'_>),
 ) -> (f64, bool) {
     let total = ray.t_exit - ray.t_enter;
@@ -458,17 +464,7 @@ fn walk<'g, S: Voxel>(
             let q = shift3(&cubic, s0);
             let dark = !visited || iv.sigma_max == 0.0;
             let constant = k == 0 || k == n_points;
-            let r = if dark {
-                no_result
-            } else if emission {
-                let tol = tol_per_len * len / acc.trans;
-                segment(&q, len, iv, constant, p, tol)
-            } else {
-                // The opacity as `segment` has it (the transmittance, hence the split points and
-                // the early termination, are the forward's); the emission is the caller's.
-                let tau = SegmentSigma::new(&q, iv, constant).depth(len).max(0.0);
-                SegmentResult { e: [0.0; 3], tau, alpha: tau.opacity() }
-            };
+            let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
             visit(Some(&piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
             if dark {
                 return true;
@@ -607,6 +603,9 @@ struct RayEnd {
     d_unit: [f64; 3],
     trans: f64,
     stopped: bool,
+    /// The ray's premultiplied RGBA and `L = w · out`.
+    rgba: [f64; 4],
+    l_total: f64,
 }
 
 /// The integrals `[I.., J..]` of a segment (module docs) for basis functions `phis(u) =
@@ -838,11 +837,67 @@ fn add_tf(
     (ss, wsc_p)
 }
 
-/// One ray's backward pass: adds its gradients to `acc`. `l_total` is `w · out` of the
-/// forward pass. With `geo` (the world length from the world origin to `ray.o`, the inverse
-/// spacing) also the gradient with respect to the ray's origin and unit direction through the
-/// values along it.
-#[allow(clippy::too_many_lines)]
+/// The parts of one ray's gradients that are proportional to its `L = w · out`, which the walk
+/// knows only at its end: the radiance behind segment `j` is `Rⱼ = L − L_prefix`, so every
+/// `g^σ` is `a − L·b` with `a` and `b` known at the segment (module docs). The `a` parts go
+/// straight into the chunk's sums; these hold the `b` parts until `L` is known
+/// ([`RayParts::settle`]). Kept per worker, cleared by each ray.
+#[derive(Default)]
+struct RayParts {
+    /// Per TF interval, the `b` of `(g^σ₀, g^σ₁)`: the TF's gradients are linear in them, so
+    /// they join the chunk's dark sums ([`Accum::dark`]) as `−L` times them.
+    sums: Vec<[f64; 2]>,
+    /// The intervals `sums` holds something for.
+    touched: Vec<usize>,
+    /// Voxel terms `(voxel, a, b)`, in the order made: the voxel gets `a − L·b`.
+    voxels: Vec<(usize, f64, f64)>,
+}
+
+impl RayParts {
+    #[inline(always)]
+    fn add(&mut self, k: usize, b0: f64, b1: f64) {
+        if self.sums.len() <= k {
+            self.sums.resize(k + 1, [0.0; 2]);
+        }
+        let s = &mut self.sums[k];
+        if *s == [0.0; 2] {
+            self.touched.push(k);
+        }
+        s[0] += b0;
+        s[1] += b1;
+    }
+    /// The ray's `L` known: its parts into `acc`, and cleared.
+    fn settle(&mut self, l_total: f64, acc: &mut Accum) {
+        for k in self.touched.drain(..) {
+            let [b0, b1] = std::mem::take(&mut self.sums[k]);
+            let d = &mut acc.dark[k];
+            d[0] -= l_total * b0;
+            d[1] -= l_total * b1;
+        }
+        for (i, a, b) in self.voxels.drain(..) {
+            acc.volume.add(i, a - l_total * b);
+        }
+    }
+}
+
+/// Adds a segment of a walk to its ray's premultiplied RGBA as the forward's compositing does
+/// (`Composite::segment`: the same operations).
+#[inline(always)]
+fn composite(rgba: &mut [f64; 4], sg: &Seg<'_>) {
+    if !sg.dark {
+        for c in 0..3 {
+            rgba[c] += sg.trans * sg.r.e[c];
+        }
+        rgba[3] += sg.trans * sg.r.alpha;
+    }
+}
+
+/// One ray's forward and backward pass in one walk: adds its gradients to `acc` and returns
+/// its premultiplied RGBA (the forward integrator's, bit for bit: the walk's segments and
+/// compositing are its) with `L = w · out`. With `geo` (the world length from the world origin
+/// to `ray.o`, the inverse spacing) also the gradient with respect to the ray's origin and unit
+/// direction through the values along it.
+#[allow(clippy::too_many_lines, clippy::too_many_arguments)]
 fn ray_vjp<S: Voxel>(
     grid: &Grid<'_, S>,
     table: &TfTable<f64>,
@@ -850,55 +905,57 @@ fn ray_vjp<S: Voxel>(
     p: &RayParams<f64>,
     ray: &Ray<f64>,
     w: [f64; 4],
-    l_total: f64,
     geo: Option<(f64, [f64; 3])>,
     leap: &Leap,
     wrt: Wrt,
     acc: &mut Accum,
+    parts: &mut RayParts,
 ) -> RayEnd {
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let n = tf.d.len();
     let [nx, ny, _] = grid.dims;
+    // The ray's RGBA so far (as `Composite` sums it) and L's part up to the segment's end.
+    let mut rgba = [0.0; 4];
     let mut prefix = 0.0;
-    let (mut d_origin, mut d_unit) = ([0.0; 3], [0.0; 3]);
+    // ∂L/∂o and ∂L/∂û: the `a` and `b` parts (`RayParts`).
+    let (mut d_origin, mut d_unit) = ([[0.0; 3]; 2], [[0.0; 3]; 2]);
     // The corner weights' cubics along the ray from the current cell's entry, the grid
     // gradient's (per axis) and the world length from the world origin to the cell's entry.
     let mut basis_cell = [usize::MAX; 3];
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
-    let (trans_end, stopped) = walk(grid, table, p, ray, leap, false, |piece, sg| {
+    let (trans_end, stopped) = walk(grid, table, p, ray, leap, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
+        composite(&mut rgba, sg);
+        if !dark {
+            // The segment's share of L.
+            prefix += trans * (wrgb[0] * r.e[0] + wrgb[1] * r.e[1] + wrgb[2] * r.e[2] + wa * r.alpha);
+        }
         let interior = tf.interior(k);
         let constant = k == 0 || k == n;
+        if !wrt.tf && (constant || (dark && iv.sigma_slope == 0.0)) {
+            // Only the TF's parameters have a derivative here (σ′ = 0, module docs).
+            return;
+        }
         let y = [q[0] - iv.d0, q[1], q[2], q[3]];
         let wc0 = wrgb[0] * iv.color0[0] + wrgb[1] * iv.color0[1] + wrgb[2] * iv.color0[2];
         let wsc = wrgb[0] * iv.color_slope[0] + wrgb[1] * iv.color_slope[1] + wrgb[2] * iv.color_slope[2];
-        if !wrt.tf && (constant || (dark && iv.sigma_slope == 0.0)) {
-            // Only the TF's parameters have a derivative here (σ′ = 0, module docs); the
-            // segment still counts in the prefix of L (E = c α where c is constant), rounded
-            // as below.
-            if !dark {
-                prefix += trans * (wc0 * r.alpha + wa * r.alpha);
-            }
-            return;
-        }
         if dark && iv.sigma_slope == 0.0 {
             // σ ≡ 0 and flat (both points' absorption 0, or s = 0): J = 0, ss = 0, and
             // Iₘ = ∫ w·c φₘ is a polynomial's integral, in closed form. Only the absorptions
             // and s get anything (module docs; the general path below gives the same to
-            // rounding, by quadrature).
-            let kc = trans * wa - (l_total - prefix);
+            // rounding, by quadrature). `kc = trans·w_a − R` with `R = L − prefix`.
+            let kc_a = trans * wa + prefix;
             let (m1, m2) = if interior { y_moments(&y, len) } else { (0.0, 0.0) };
-            let gs0 = trans * wc0 * len + len * kc + trans * wsc * m1;
-            let gs1 = trans * (wc0 * m1 + wsc * m2) + kc * m1;
             let sums = &mut acc.dark[k];
-            sums[0] += gs0;
-            sums[1] += gs1;
+            sums[0] += trans * wc0 * len + len * kc_a + trans * wsc * m1;
+            sums[1] += trans * (wc0 * m1 + wsc * m2) + kc_a * m1;
+            parts.add(k, len, m1);
             return;
         }
         let dy = [y[1], 2.0 * y[2], 3.0 * y[3]];
@@ -920,33 +977,31 @@ fn ray_vjp<S: Voxel>(
             None => integrals(&monomials(len), NM, len, &wc, sigma, e_tau, tol, p.max_depth),
         };
         let y_m = scaled(&y, len);
-        // The segment's share of L from the same integrals: E = c(0) α + c′ ∫ (y − y(0)) σ e^{−P}
-        // (the forward's by parts, DESIGN §6.5), α as the forward has it.
-        let e_w = if dark {
-            0.0
-        } else {
-            let wc_start = if constant { wc0 } else { wc0 + wsc * y[0] };
-            let tail = if constant { 0.0 } else { (1..NM).map(|m| y_m[m] * ij[NM + m]).sum::<f64>() };
-            wc_start * r.alpha + wsc * tail
-        };
-        prefix += trans * (e_w + wa * r.alpha);
-        let behind = l_total - prefix;
-        let kc = trans * wa * e_tau - behind;
-        // g^σ and g^c of a basis function φ = Σ f_m ψ_m (module docs).
-        // Ψₘ(ℓ) = ℓ/(m + 1), with the end's term in front.
-        let ends: [f64; NM] = std::array::from_fn(|m| len * RECIP[m] * kc);
-        let g_of = |f: &[f64; NM]| -> (f64, f64) {
-            let (mut i, mut j, mut end) = (0.0, 0.0, 0.0);
+        // `kc = trans·w_a·e^{−τ} − R`, `R = L − prefix`: `kc_a − L`.
+        let kc_a = trans * wa * e_tau + prefix;
+        // g^σ and g^c of a basis function φ = Σ f_m ψ_m (module docs), g^σ's `a` part and its
+        // `b` part. Ψₘ(ℓ) = ℓ/(m + 1), with the end's term in front.
+        let ends_b: [f64; NM] = std::array::from_fn(|m| len * RECIP[m]);
+        let ends_a: [f64; NM] = std::array::from_fn(|m| ends_b[m] * kc_a);
+        let g_of = |f: &[f64; NM]| -> (f64, f64, f64) {
+            let (mut i, mut j, mut end_a, mut end_b) = (0.0, 0.0, 0.0, 0.0);
             for m in 0..NM {
                 i += f[m] * ij[m];
                 j += f[m] * ij[NM + m];
-                end += f[m] * ends[m];
+                end_a += f[m] * ends_a[m];
+                end_b += f[m] * ends_b[m];
             }
-            (trans * i + end, trans * j)
+            (trans * i + end_a, trans * j, end_b)
         };
-        let g0 = (trans * ij[0] + len * kc, trans * ij[NM]);
-        let g1 = if interior { g_of(&y_m) } else { (0.0, 0.0) };
+        let g0 = (trans * ij[0] + len * kc_a, trans * ij[NM]);
+        let (g1, b1) = if interior {
+            let (gs, gc, b) = g_of(&y_m);
+            ((gs, gc), b)
+        } else {
+            ((0.0, 0.0), 0.0)
+        };
         let (ss, wsc_p) = add_tf(acc, tf, k, interior, wrgb, g0, g1);
+        parts.add(k, len, b1);
         if !interior {
             return;
         }
@@ -975,22 +1030,27 @@ fn ray_vjp<S: Voxel>(
         if wrt.volume {
             // A corner's `ss·g^σ + (w·c′)·g^c` is linear in its weight's cubic `b` (from the
             // cell's entry): `Σⱼ bⱼ βⱼ`, with β that functional (`g_of` after `shift3` by s0
-            // and `scaled`) taken once per segment.
-            let lm: [f64; 4] = std::array::from_fn(|m| {
+            // and `scaled`) taken once per segment, its `a` and `b` parts.
+            let lm: [[f64; 2]; 4] = std::array::from_fn(|m| {
                 let pw = len.powi(m as i32);
-                pw * (ss * (trans * ij[m] + ends[m]) + wsc_p * trans * ij[NM + m])
+                [pw * (ss * (trans * ij[m] + ends_a[m]) + wsc_p * trans * ij[NM + m]), pw * ss * ends_b[m]]
             });
-            let beta = [
-                lm[0],
-                lm[1] + s0 * lm[0],
-                lm[2] + s0 * (2.0 * lm[1] + s0 * lm[0]),
-                lm[3] + s0 * (3.0 * lm[2] + s0 * (3.0 * lm[1] + s0 * lm[0])),
-            ];
+            let beta = |h: usize| {
+                let l = |m: usize| lm[m][h];
+                [
+                    l(0),
+                    l(1) + s0 * l(0),
+                    l(2) + s0 * (2.0 * l(1) + s0 * l(0)),
+                    l(3) + s0 * (3.0 * l(2) + s0 * (3.0 * l(1) + s0 * l(0))),
+                ]
+            };
+            let (beta_a, beta_b) = (beta(0), beta(1));
             let [cx, cy, cz] = piece.cell;
             let base = cx + nx * (cy + ny * cz);
             let offsets = [0, 1, nx, nx + 1, nx * ny, nx * ny + 1, nx * ny + nx, nx * ny + nx + 1];
             for (b, off) in basis.iter().zip(offsets) {
-                acc.volume.add(base + off, b[0] * beta[0] + b[1] * beta[1] + b[2] * beta[2] + b[3] * beta[3]);
+                let dot = |be: &[f64; 4]| b[0] * be[0] + b[1] * be[1] + b[2] * be[2] + b[3] * be[3];
+                parts.voxels.push((base + off, dot(&beta_a), dot(&beta_b)));
             }
         }
         if geo.is_some() {
@@ -1002,22 +1062,22 @@ fn ray_vjp<S: Voxel>(
                 let mut tg = scaled(&tg, len);
                 tg[4] = g[3] * len.powi(4);
                 let term = |f: &[f64; NM]| {
-                    let (gs, gc) = g_of(f);
-                    ss * gs + wsc_p * gc
+                    let (gs, gc, b) = g_of(f);
+                    (ss * gs + wsc_p * gc, ss * b)
                 };
-                d_origin[a] += term(&scaled(&g, len));
-                d_unit[a] += term(&tg);
+                let (oa, ob) = term(&scaled(&g, len));
+                let (ua, ub) = term(&tg);
+                d_origin[0][a] += oa;
+                d_origin[1][a] += ob;
+                d_unit[0][a] += ua;
+                d_unit[1][a] += ub;
             }
         }
     });
-    // The walk's loss is the forward's up to the quadratures' tolerance (its emission is the
-    // adjoint's integrals', not the forward's rule).
-    debug_assert!(
-        (prefix - l_total).abs()
-            <= 1e-9 * (1.0 + l_total.abs()) + 10.0 * p.quad_tolerance * w.iter().map(|x| x.abs()).sum::<f64>(),
-        "the backward walk's loss {prefix} is not the forward's {l_total}"
-    );
-    RayEnd { d_origin, d_unit, trans: trans_end, stopped }
+    let l_total = (0..4).map(|c| w[c] * rgba[c]).sum::<f64>();
+    parts.settle(l_total, acc);
+    let settle = |x: [[f64; 3]; 2]| -> [f64; 3] { std::array::from_fn(|a| x[0][a] - l_total * x[1][a]) };
+    RayEnd { d_origin: settle(d_origin), d_unit: settle(d_unit), trans: trans_end, stopped, rgba, l_total }
 }
 
 /// Rays per chunk: the unit of the threads' work, of the sums' order, of cancellation and of
@@ -1042,7 +1102,8 @@ const WINDOW_PER_THREAD: usize = 8;
 /// Methods `split` and `reference` only (others: [`Error::InvalidArgument`] naming `method`),
 /// unshaded (else naming `shading`). The gradient is of the exact integral, with quadrature to
 /// the method's tolerance. The result is the same for any thread count. `ctrl` cancels and
-/// reports progress over both passes (the forward's rays, then the backward's).
+/// reports progress: over the rays of the one walk that gives the forward result and the
+/// gradients, or in f32 working precision over the forward's rays, then the walk's.
 pub fn integrate_rays_vjp(
     vol: &Volume,
     tf: &TransferFunction,
@@ -1086,19 +1147,9 @@ pub fn integrate_rays_vjp_wrt(
         return Err(invalid("cotangent", format!("row {i} is {:?}: must be finite", cotangent[i])));
     }
     let n_rays = origins.len();
-    let progress_total = 2 * n_rays;
-    let forward_progress = |done: usize, _: usize| {
-        if let Some(p) = ctrl.progress {
-            p(done, progress_total);
-        }
-    };
-    let forward_ctrl = RenderControl { cancel: ctrl.cancel, progress: Some(&forward_progress) };
-    let value = integrate_rays(vol, tf, origins, directions, opts, &forward_ctrl)?;
     if !(wrt.volume || wrt.tf || wrt.rays) {
         // Nothing to differentiate: the forward alone.
-        if let Some(p) = ctrl.progress {
-            p(progress_total, progress_total);
-        }
+        let value = integrate_rays(vol, tf, origins, directions, opts, ctrl)?;
         return Ok(Gradients {
             value,
             volume: vec![],
@@ -1110,20 +1161,35 @@ pub fn integrate_rays_vjp_wrt(
             directions: vec![],
         });
     }
-    // The forward's segments are the backward walk's where both are in f64.
+    // The backward walk is the forward's, segment for segment, where the forward runs in f64:
+    // one walk gives both (module docs). An f32 forward runs first, for `value`; the backward's
+    // L is its own f64 walk's.
     let same_walk = opts.method == Method::Reference || opts.precision == Precision::F64;
+    let forward = if same_walk {
+        None
+    } else {
+        let forward_progress = |done: usize, _: usize| {
+            if let Some(p) = ctrl.progress {
+                p(done, 2 * n_rays);
+            }
+        };
+        let forward_ctrl = RenderControl { cancel: ctrl.cancel, progress: Some(&forward_progress) };
+        Some(integrate_rays(vol, tf, origins, directions, opts, &forward_ctrl)?)
+    };
+    let progress = if same_walk { (0, n_rays) } else { (n_rays, 2 * n_rays) };
     macro_rules! go {
         ($buf:expr) => {
-            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, &value, same_walk, wrt, opts, ctrl)
+            backward(vol, $buf.voxels(), tf, origins, directions, cotangent, wrt, opts, ctrl, progress)
         };
     }
-    let (acc, volume, rays) = with_pool(opts.threads, || match vol.data() {
+    let (acc, volume, rays, walked) = with_pool(opts.threads, || match vol.data() {
         VolumeData::U8(b) => go!(b),
         VolumeData::U16(b) => go!(b),
         VolumeData::I16(b) => go!(b),
         VolumeData::F32(b) => go!(b),
         VolumeData::F64(b) => go!(b),
     })??;
+    let value = forward.unwrap_or(walked);
     let tf_or_none = |v: Vec<f64>| if wrt.tf { v } else { Vec::new() };
     Ok(Gradients {
         value,
@@ -1140,6 +1206,14 @@ pub fn integrate_rays_vjp_wrt(
 /// ∂L/∂ one ray's origin and direction.
 type RayGrad = [[f64; 3]; 2];
 
+/// One ray of a chunk: its index, its gradient with respect to origin and direction (zero
+/// without the rays'), its premultiplied RGBA.
+type RayOut = (usize, RayGrad, [f64; 4]);
+
+/// What [`backward`] gives: the summed gradients, the voxels', each ray's (origin,
+/// direction) with `geometry` (else none), each ray's RGBA (the forward's, in f64).
+type Backward = (Accum, Vec<f64>, Vec<RayGrad>, Vec<[f64; 4]>);
+
 /// The backward pass over all rays, in groups (module docs): the summed gradients and, with
 /// `geometry`, each ray's (origin, direction), else none.
 fn backward<S: Voxel>(
@@ -1149,12 +1223,11 @@ fn backward<S: Voxel>(
     origins: &[[f64; 3]],
     directions: &[[f64; 3]],
     cotangent: &[[f64; 4]],
-    value: &[[f64; 4]],
-    same_walk: bool,
     wrt: Wrt,
     opts: &RenderOptions,
     ctrl: &RenderControl<'_>,
-) -> Result<(Accum, Vec<f64>, Vec<RayGrad>)> {
+    (progress_from, progress_total): (usize, usize),
+) -> Result<Backward> {
     let grid = Grid { data, dims: vol.dims(), nan: vol.nan_count() > 0 };
     let table: TfTable<f64> = tf.table();
     let params: RayParams<f64> = opts.params(vol.min_spacing());
@@ -1183,28 +1256,22 @@ fn backward<S: Voxel>(
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
     let done = AtomicUsize::new(0);
-    let one = |i: usize, acc: &mut Accum| -> [[f64; 3]; 2] {
+    let one = |i: usize, acc: &mut Accum| -> (RayGrad, [f64; 4]) {
         let w = cotangent[i];
-        if w.iter().all(|&x| x == 0.0) {
-            return [[0.0; 3]; 2];
-        }
         let (o_w, d_w) = (origins[i], directions[i]);
         let (o, d, unit) = grid_ray(origin, spacing, dims, o_w, d_w);
-        let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return [[0.0; 3]; 2] };
-        let l_total = if same_walk {
-            (0..4).map(|c| w[c] * value[i][c]).sum()
-        } else {
-            // The forward ran in f32: its L from the f64 walk the backward takes.
-            let mut l = 0.0;
-            walk(&grid, &table, &params, &ray, &leap, true, |_, sg| {
-                let r = &sg.r;
-                l += sg.trans * (w[0] * r.e[0] + w[1] * r.e[1] + w[2] * r.e[2] + w[3] * r.alpha);
-            });
-            l
-        };
+        let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return ([[0.0; 3]; 2], [0.0; 4]) };
+        if w.iter().all(|&x| x == 0.0) {
+            // No gradient: the forward alone.
+            let mut rgba = [0.0; 4];
+            walk(&grid, &table, &params, &ray, &leap, |_, sg| composite(&mut rgba, sg));
+            return ([[0.0; 3]; 2], rgba);
+        }
+        let mut parts = std::mem::take(&mut acc.parts);
         if !geometry {
-            ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, None, &leap, wrt, acc);
-            return [[0.0; 3]; 2];
+            let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, None, &leap, wrt, acc, &mut parts);
+            acc.parts = parts;
+            return ([[0.0; 3]; 2], end.rgba);
         }
         // The box's entry and exit in world length from the world origin, and the faces that
         // set them (the ray is moved to its entry when it starts outside: grid_ray).
@@ -1221,7 +1288,10 @@ fn backward<S: Voxel>(
             }
         }
         let t_off = t_in.max(0.0);
-        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, l_total, Some((t_off, inv_spacing)), &leap, wrt, acc);
+        let geo = Some((t_off, inv_spacing));
+        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, geo, &leap, wrt, acc, &mut parts);
+        acc.parts = parts;
+        let l_total = end.l_total;
         let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
         let radiance = |v: f64| {
             let (sigma, c) = table.eval(v);
@@ -1246,11 +1316,11 @@ fn backward<S: Voxel>(
         // û = d/|d|: ∂L/∂d = (I − û ûᵀ) ∂L/∂û / |d|.
         let len = (d_w[0] * d_w[0] + d_w[1] * d_w[1] + d_w[2] * d_w[2]).sqrt();
         let along = d_u[0] * unit[0] + d_u[1] * unit[1] + d_u[2] * unit[2];
-        [d_o, std::array::from_fn(|a| (d_u[a] - along * unit[a]) / len)]
+        ([d_o, std::array::from_fn(|a| (d_u[a] - along * unit[a]) / len)], end.rgba)
     };
     // One chunk's sums into `acc` and `rays` (cleared, their memory kept): its TF gradients and
-    // voxel terms, its rays' gradients.
-    let chunk_sums = |chunk: usize, (acc, rays): &mut (Accum, Vec<(usize, RayGrad)>)| -> Result<()> {
+    // voxel terms, its rays' gradients and results.
+    let chunk_sums = |chunk: usize, (acc, rays): &mut (Accum, Vec<RayOut>)| -> Result<()> {
         if ctrl.cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
             return Err(Error::Cancelled);
         }
@@ -1259,10 +1329,8 @@ fn backward<S: Voxel>(
         let range = chunk * CHUNK..((chunk + 1) * CHUNK).min(n_rays);
         let count = range.len();
         for i in range {
-            let r = one(i, acc);
-            if geometry {
-                rays.push((i, r));
-            }
+            let (r, rgba) = one(i, acc);
+            rays.push((i, r, rgba));
         }
         acc.add_dark(&tfp);
         if n_voxels > 0 && acc.volume.dense.is_empty() {
@@ -1270,7 +1338,7 @@ fn backward<S: Voxel>(
         }
         let now = done.fetch_add(count, Ordering::Relaxed) + count;
         if let Some(p) = ctrl.progress {
-            p(n_rays + now, 2 * n_rays);
+            p(progress_from + now, progress_total);
         }
         Ok(())
     };
@@ -1290,14 +1358,18 @@ fn backward<S: Voxel>(
     };
     let mut sum = Accum::new(0, n_points);
     let mut per_ray = vec![[[0.0; 3]; 2]; if geometry { n_rays } else { 0 }];
-    let mut take = |sum: &mut Accum, acc: &Accum, rays: &[(usize, RayGrad)]| {
+    let mut values = vec![[0.0; 4]; n_rays];
+    let mut take = |sum: &mut Accum, acc: &Accum, rays: &[RayOut]| {
         sum.add_tf(acc);
-        for &(i, r) in rays {
-            per_ray[i] = r;
+        for &(i, r, rgba) in rays {
+            if geometry {
+                per_ray[i] = r;
+            }
+            values[i] = rgba;
         }
     };
     if dense {
-        type Part = (Vec<f64>, Vec<(Accum, Vec<(usize, RayGrad)>)>);
+        type Part = (Vec<f64>, Vec<(Accum, Vec<RayOut>)>);
         let parts: Vec<Part> = (0..groups)
             .into_par_iter()
             .with_max_len(1)
@@ -1331,12 +1403,12 @@ fn backward<S: Voxel>(
                 }
             }
         });
-        return Ok((sum, volume, per_ray));
+        return Ok((sum, volume, per_ray, values));
     }
     let window = if n_voxels == 0 { n_chunks } else { WINDOW_PER_THREAD * rayon::current_num_threads() }.max(1);
     let mut volume = zeros(n_voxels);
     let shift = Scatter::shift_for(n_voxels);
-    let mut bufs: Vec<(Accum, Vec<(usize, RayGrad)>)> = Vec::new();
+    let mut bufs: Vec<(Accum, Vec<RayOut>)> = Vec::new();
     for from in (0..n_chunks).step_by(window) {
         let m = window.min(n_chunks - from);
         bufs.resize_with(m, || (Accum::new(n_voxels, n_points), Vec::new()));
@@ -1363,7 +1435,7 @@ fn backward<S: Voxel>(
             take(&mut sum, acc, rays);
         }
     }
-    Ok((sum, volume, per_ray))
+    Ok((sum, volume, per_ray, values))
 }
 
 /// [`integrate_rays_vjp`] over the pixel rays of `cam` ([`Camera::ray`], the rays [`render()`]

@@ -460,7 +460,12 @@ fn cancel_and_progress() {
         *l = (l.0.max(done), total);
     };
     let ctrl = RenderControl { cancel: None, progress: Some(&report) };
+    // In f64 one walk per ray gives the image and the gradients; an f32 forward runs first.
     render_vjp(&vol, &tf, &cam, &w, &opts(Method::Split), &ctrl).unwrap();
+    assert_eq!(*last.lock().unwrap(), (13 * 11, 13 * 11));
+    *last.lock().unwrap() = (0, 0);
+    let f32 = RenderOptions { precision: raysplit::Precision::F32, ..opts(Method::Split) };
+    render_vjp(&vol, &tf, &cam, &w, &f32, &ctrl).unwrap();
     assert_eq!(*last.lock().unwrap(), (2 * 13 * 11, 2 * 13 * 11));
 }
 
@@ -625,6 +630,62 @@ fn without_the_tf_quiet_cells_are_leapt_and_nothing_changes() {
     let fd = 2.0 * d2 - d1;
     println!("core voxel: analytic {got:.10e}, one-sided differences {fd:.10e}");
     assert!((got - fd).abs() < 1e-3 * fd.abs(), "core voxel: analytic {got} vs {fd}");
+}
+
+#[test]
+fn value_is_the_forward_bit_for_bit() {
+    // One walk per ray gives the image and the gradients: its image must be the forward
+    // integrator's, bit for bit, on every path, for every subset of the gradients (each leaps
+    // over other cells), for rays with a zero cotangent (no gradient, the image still), rays
+    // that start inside or miss, and missing data.
+    let mut rng = Rng(57);
+    let dims = [24, 20, 22];
+    let mut data: Vec<f64> = Vec::new();
+    for z in 0..22 {
+        for y in 0..20 {
+            for x in 0..24 {
+                let r = [(x, 11.5), (y, 9.5), (z, 10.5)].iter().map(|&(c, m)| (f64::from(c) - m).powi(2)).sum::<f64>();
+                data.push((1.2 * (-r / 40.0).exp() + 0.05 * rng.uniform(0.0, 1.0)).min(1.0));
+            }
+        }
+    }
+    data[5 + 24 * (9 + 20 * 10)] = f64::NAN;
+    let vol = Volume::new(data, dims, [1.0, 0.9, 1.1], [0.5, -0.3, 0.0]).unwrap();
+    let tfs = [
+        // Air below the first point, a zero interval inside, colour ramps.
+        TransferFunction::new(
+            vec![0.1, 0.3, 0.5, 0.7, 0.9],
+            vec![0.0, 0.0, 2.0, 0.0, 4.0],
+            vec![[0.9, 0.2, 0.1], [0.2, 0.8, 0.3], [0.1, 0.3, 0.9], [1.0, 1.0, 0.5], [0.5, 0.5, 0.5]],
+        )
+        .unwrap(),
+        TransferFunction::peaks(&[0.3, 0.6], 0.05, &[30.0], &[[1.0, 0.5, 0.2], [0.2, 0.6, 1.0]]).unwrap(),
+    ];
+    let (mut origins, mut directions) = random_rays(&mut rng, &vol, 300);
+    origins.push([-50.0, -50.0, -50.0]);
+    directions.push([-1.0, 0.0, 0.0]);
+    let mut w: Vec<[f64; 4]> = (0..origins.len()).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    for i in (0..w.len()).step_by(7) {
+        w[i] = [0.0; 4];
+    }
+    let ctrl = RenderControl::default();
+    let groups = [
+        Wrt::ALL,
+        Wrt { volume: false, tf: true, rays: false },
+        Wrt { volume: true, tf: false, rays: false },
+        Wrt { volume: false, tf: false, rays: true },
+    ];
+    for tf in &tfs {
+        for (method, simd) in [(Method::Split, true), (Method::Split, false), (Method::Reference, true)] {
+            let o = RenderOptions { simd, ..opts(method) };
+            let value = integrate_rays(&vol, tf, &origins, &directions, &o, &ctrl).unwrap();
+            assert!(value.iter().any(|v| v[3] > 0.1), "nothing to compare");
+            for wrt in groups {
+                let g = integrate_rays_vjp_wrt(&vol, tf, &origins, &directions, &w, &o, wrt, &ctrl).unwrap();
+                assert!(g.value == value, "{method:?}, simd {simd}, {wrt:?}: the value is not the forward's");
+            }
+        }
+    }
 }
 
 #[test]
