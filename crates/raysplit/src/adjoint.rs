@@ -98,15 +98,15 @@
 //! support with its ends), for there σ′ = 0 and neither the voxels nor the rays get anything (a
 //! value on a sloped interval's foot is walked: its right derivative is not 0), by the blocks
 //! and a cell mask of that test, which the volume keeps for the next call. Nothing is stored
-//! per sample beyond one ray's voxel terms until its end. Rays go in chunks of 64, the TF's gradients summed per chunk and the chunks'
-//! sums in chunk order. The voxels' gradients are summed one of two ways, chosen from the
-//! problem's size (not the thread count): for a small volume a sum per group of rays (at least
-//! 8 groups, every group taking every 8th chunk, say), added in group order; else one sum, into
-//! which each chunk's terms, kept in the order they were made and sorted by range of voxels,
-//! are added chunk after chunk, a window of chunks (a few per thread) at a time, each range by
-//! one thread. Memory is the output, the parameters and the groups' sums (at most 2²⁵ voxels in
-//! all) or the one sum and the window's terms; the result does not depend on the number of
-//! threads.
+//! per sample beyond one ray's voxel terms until its end (per worker). Rays go in chunks of 64,
+//! the TF's gradients summed per chunk and the chunks' sums in chunk order. The voxels'
+//! gradients are summed one of two ways, chosen from the problem's size (not the thread count):
+//! for a small volume a sum per group of rays (at least 8 groups, every group taking every 8th
+//! chunk, say), added in group order; else one sum, into which each chunk's terms, kept in the
+//! order they were made and sorted by range of voxels, are added chunk after chunk, a window of
+//! chunks (a few per thread) at a time, each range by one thread. Memory is the output, the
+//! parameters and the groups' sums (at most 2²⁵ voxels in all) or the one sum and the window's
+//! terms; the result does not depend on the number of threads.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -120,10 +120,12 @@ use crate::integrate::{
     adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
     GAUSS5_UNIT_NODES,
 };
-use crate::integrate::{RayParams, RootBudget, SegmentResult, SegmentSigma};
+use crate::integrate::{integrate_ray, RayParams, RootBudget, SegmentResult, SegmentSigma};
 use crate::poly::{eval3, shift3};
 use crate::real::{fmax, fmin};
-use crate::render::{check_rays, grid_ray, integrate_rays, with_pool, Method, Precision, RenderControl, RenderOptions};
+use crate::render::{
+    check_rays, grid_ray, integrate_rays, tf_masks, with_pool, Method, Precision, RenderControl, RenderOptions,
+};
 use crate::tf::{Interval, TfTable, TransferFunction};
 use crate::volume::{Volume, VolumeData};
 
@@ -909,8 +911,8 @@ fn ray_vjp<S: Voxel>(
     leap: &Leap,
     wrt: Wrt,
     acc: &mut Accum,
-    parts: &mut RayParts,
 ) -> RayEnd {
+    let mut parts = std::mem::take(&mut acc.parts);
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -1075,7 +1077,12 @@ fn ray_vjp<S: Voxel>(
         }
     });
     let l_total = (0..4).map(|c| w[c] * rgba[c]).sum::<f64>();
+    debug_assert!(
+        (prefix - l_total).abs() <= 1e-12 * (1.0 + w.iter().map(|x| x.abs()).sum::<f64>()),
+        "the walk's loss {prefix} is not w · out = {l_total}"
+    );
     parts.settle(l_total, acc);
+    acc.parts = parts;
     let settle = |x: [[f64; 3]; 2]| -> [f64; 3] { std::array::from_fn(|a| x[0][a] - l_total * x[1][a]) };
     RayEnd { d_origin: settle(d_origin), d_unit: settle(d_unit), trans: trans_end, stopped, rgba, l_total }
 }
@@ -1256,21 +1263,25 @@ fn backward<S: Voxel>(
     let n_rays = origins.len();
     let n_chunks = n_rays.div_ceil(CHUNK);
     let done = AtomicUsize::new(0);
+    // The forward's empty space, for rays without a gradient (a mask the volume keeps, if any).
+    let forward_masks = (opts.skip_empty && cotangent.iter().any(|w| w.iter().all(|&x| x == 0.0)))
+        .then(|| tf_masks(vol, &grid, &table, false));
     let one = |i: usize, acc: &mut Accum| -> (RayGrad, [f64; 4]) {
         let w = cotangent[i];
         let (o_w, d_w) = (origins[i], directions[i]);
         let (o, d, unit) = grid_ray(origin, spacing, dims, o_w, d_w);
         let Some(ray) = Ray::clip(o, d, [0.0; 3], dims) else { return ([[0.0; 3]; 2], [0.0; 4]) };
         if w.iter().all(|&x| x == 0.0) {
-            // No gradient: the forward alone.
-            let mut rgba = [0.0; 4];
-            walk(&grid, &table, &params, &ray, &leap, |_, sg| composite(&mut rgba, sg));
-            return ([[0.0; 3]; 2], rgba);
+            // No gradient: the forward alone, the forward integrator's (with its empty space).
+            let empty = forward_masks.as_ref().map(|(b, c, _)| EmptySpace {
+                bdims: vol.macro_grid().bdims,
+                empty: b,
+                cells: c.as_deref(),
+            });
+            return ([[0.0; 3]; 2], integrate_ray(&grid, &table, &params, empty, o, d));
         }
-        let mut parts = std::mem::take(&mut acc.parts);
         if !geometry {
-            let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, None, &leap, wrt, acc, &mut parts);
-            acc.parts = parts;
+            let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, None, &leap, wrt, acc);
             return ([[0.0; 3]; 2], end.rgba);
         }
         // The box's entry and exit in world length from the world origin, and the faces that
@@ -1289,8 +1300,7 @@ fn backward<S: Voxel>(
         }
         let t_off = t_in.max(0.0);
         let geo = Some((t_off, inv_spacing));
-        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, geo, &leap, wrt, acc, &mut parts);
-        acc.parts = parts;
+        let end = ray_vjp(&grid, &table, &tfp, &params, &ray, w, geo, &leap, wrt, acc);
         let l_total = end.l_total;
         let (mut d_o, mut d_u) = (end.d_origin, end.d_unit);
         let radiance = |v: f64| {
