@@ -302,6 +302,13 @@ struct MaskState {
     owed: Option<(Vec<u64>, u64)>,
 }
 
+impl MaskState {
+    /// The kept mask, when it holds test `key`.
+    fn kept_for(&self, key: &[u64]) -> Option<std::sync::Arc<CellMask>> {
+        self.kept.as_ref().filter(|(k, _)| k == key).map(|(_, m)| std::sync::Arc::clone(m))
+    }
+}
+
 impl MaskCache {
     /// The kept mask when `key` matches; else, when building pays (`pays`, or earlier renders
     /// of a volume of `cells` cells owe half as many corner tests), built by `build` and kept.
@@ -314,36 +321,28 @@ impl MaskCache {
     ) -> Option<std::sync::Arc<CellMask>> {
         let mut pays = pays;
         if let Ok(cache) = self.0.lock() {
-            if let Some((k, m)) = cache.kept.as_ref() {
-                if *k == key {
-                    return Some(std::sync::Arc::clone(m));
-                }
+            if let Some(m) = cache.kept_for(&key) {
+                return Some(m);
             }
             pays |= cache.owed.as_ref().is_some_and(|(k, n)| *k == key && n.saturating_mul(2) >= cells);
         }
-        if !pays {
-            return None;
-        }
-        let m = std::sync::Arc::new(build());
-        if let Ok(mut cache) = self.0.lock() {
-            cache.kept = Some((key, std::sync::Arc::clone(&m)));
-            cache.owed = None;
-        }
-        Some(m)
+        pays.then(|| self.keep(key, build()))
     }
 
     /// The kept mask when `key` matches, else the one `build` makes, kept.
     pub(crate) fn kept_or_build(&self, key: Vec<u64>, build: impl FnOnce() -> CellMask) -> std::sync::Arc<CellMask> {
-        if let Ok(cache) = self.0.lock() {
-            if let Some((k, m)) = cache.kept.as_ref() {
-                if *k == key {
-                    return std::sync::Arc::clone(m);
-                }
-            }
+        if let Some(m) = self.0.lock().ok().and_then(|cache| cache.kept_for(&key)) {
+            return m;
         }
-        let m = std::sync::Arc::new(build());
+        self.keep(key, build())
+    }
+
+    /// Keeps `mask` as the one of test `key` (what renders without one owed is paid).
+    fn keep(&self, key: Vec<u64>, mask: CellMask) -> std::sync::Arc<CellMask> {
+        let m = std::sync::Arc::new(mask);
         if let Ok(mut cache) = self.0.lock() {
             cache.kept = Some((key, std::sync::Arc::clone(&m)));
+            cache.owed = None;
         }
         m
     }

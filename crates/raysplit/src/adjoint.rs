@@ -397,7 +397,8 @@ impl Leap {
 /// does (the same split points, results and early termination), through the cells it skips as
 /// empty too except those `leap` leaps over: each run of air it visits as one dark segment of
 /// interval `air.k` without a piece, quiet cells not at all; calls `visit` for every segment
-/// of positive length.
+/// of positive length. Returns the ray's premultiplied RGBA (the forward's: its compositing),
+/// the transmittance where it ended and whether it ended early.
 fn walk<'g, S: Voxel>(
     grid: &'g Grid<'g, S>,
     table: &TfTable<f64>,
@@ -405,7 +406,7 @@ fn walk<'g, S: Voxel>(
     ray: &Ray<f64>,
     leap: &Leap,
     mut visit: impl FnMut(Option<&CellPiece<f64>>, &Seg<'_>),
-) -> (f64, bool) {
+) -> ([f64; 4], f64, bool) {
     let total = ray.t_exit - ray.t_enter;
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let n_points = table.d.len();
@@ -475,11 +476,11 @@ fn walk<'g, S: Voxel>(
             acc.trans >= p.ert
         });
         if !go_on {
-            return (acc.trans, true);
+            return (acc.rgba(), acc.trans, true);
         }
     }
     gap(t_done, ray.t_exit, acc.trans, &mut visit);
-    (acc.trans, false)
+    (acc.rgba(), acc.trans, false)
 }
 
 /// Monomials ψₘ(u) = (u/ℓ)ᵐ, m < NM, on a segment of length ℓ: every basis function φ of the
@@ -862,6 +863,7 @@ impl RayParts {
             self.sums.resize(k + 1, [0.0; 2]);
         }
         let s = &mut self.sums[k];
+        // Every segment adds its length (> 0), so a touched interval's sum never returns to 0.
         if *s == [0.0; 2] {
             self.touched.push(k);
         }
@@ -879,18 +881,6 @@ impl RayParts {
         for (i, a, b) in self.voxels.drain(..) {
             acc.volume.add(i, a - l_total * b);
         }
-    }
-}
-
-/// Adds a segment of a walk to its ray's premultiplied RGBA as the forward's compositing does
-/// (`Composite::segment`: the same operations).
-#[inline(always)]
-fn composite(rgba: &mut [f64; 4], sg: &Seg<'_>) {
-    if !sg.dark {
-        for c in 0..3 {
-            rgba[c] += sg.trans * sg.r.e[c];
-        }
-        rgba[3] += sg.trans * sg.r.alpha;
     }
 }
 
@@ -918,8 +908,7 @@ fn ray_vjp<S: Voxel>(
     let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let n = tf.d.len();
     let [nx, ny, _] = grid.dims;
-    // The ray's RGBA so far (as `Composite` sums it) and L's part up to the segment's end.
-    let mut rgba = [0.0; 4];
+    // L's part up to the segment's end.
     let mut prefix = 0.0;
     // ∂L/∂o and ∂L/∂û: the `a` and `b` parts (`RayParts`).
     let (mut d_origin, mut d_unit) = ([[0.0; 3]; 2], [[0.0; 3]; 2]);
@@ -929,11 +918,10 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
-    let (trans_end, stopped) = walk(grid, table, p, ray, leap, |piece, sg| {
+    let (rgba, trans_end, stopped) = walk(grid, table, p, ray, leap, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
-        composite(&mut rgba, sg);
         if !dark {
             // The segment's share of L.
             prefix += trans * (wrgb[0] * r.e[0] + wrgb[1] * r.e[1] + wrgb[2] * r.e[2] + wa * r.alpha);
