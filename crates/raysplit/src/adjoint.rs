@@ -117,7 +117,7 @@ use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
 use crate::integrate::{
-    adaptive_gauss45, cell_cubic, cells, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
+    adaptive_gauss45, cell_cubic, cells_with, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
     GAUSS5_UNIT_NODES,
 };
 use crate::integrate::{integrate_ray, RayParams, RootBudget, SegmentResult, SegmentSigma};
@@ -437,11 +437,30 @@ fn walk<'g, S: Voxel>(
         Leap::Air(a) => a.is_air(lo, hi),
         Leap::Quiet { closed, .. } => closed.empty_on(lo, hi),
     };
-    for piece in cells(grid, empty, ray, skip) {
+    // The interior intervals where σ ≡ 0 with both ends' absorption 0: a cell whose values lie
+    // strictly inside one is one dark segment of it (`split_cell_in`'s whole cell), found from
+    // its corner range alone (`cells_with`). The first few such intervals: any others take
+    // the general path, which gives the same.
+    let mut flat = [(0.0, 0.0, 0); 8];
+    let mut n_flat = 0;
+    for k in (1..n_points).filter(|&k| table.intervals[k].sigma_max == 0.0).take(flat.len()) {
+        flat[n_flat] = (table.d[k - 1], table.d[k], k);
+        n_flat += 1;
+    }
+    let flat = &flat[..n_flat];
+    let flat_in = |lo: f64, hi: f64| flat.iter().find(|f| f.0 < lo && hi < f.1).map(|f| f.2);
+    for piece in cells_with(grid, empty, ray, skip, |lo, hi| flat_in(lo, hi).is_some()) {
         if air.is_some() {
             let t0 = piece.t0;
             gap(t_done, t0, acc.trans, &mut visit);
             t_done = t0 + piece.len;
+        }
+        if let Some(k) = flat_in(piece.lo, piece.hi) {
+            let iv = &table.intervals[k];
+            let seg =
+                Seg { s0: 0.0, len: piece.len, k, q: piece.cubic, iv, r: no_result, trans: acc.trans, dark: true };
+            visit(Some(&piece), &seg);
+            continue;
         }
         // The forward visits a cell unless its corner range or its cubic's range is empty.
         let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);

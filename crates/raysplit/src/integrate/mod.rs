@@ -228,6 +228,34 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
     d: [T; 3],
     skip: impl Fn(T, T) -> bool + 'a,
 ) -> impl Iterator<Item = CellPiece<T>> + 'a {
+    cells_along_with(grid, empty, walk, d, skip, |_, _| false)
+}
+
+/// [`cells`], except that a cell whose corner range `whole(lo, hi)` accepts comes with that
+/// range as its `lo`, `hi` instead of its cubic's (a superset: the trilinear interpolant stays
+/// within its corners), which saves finding the cubic's extrema where the corner range is
+/// all a caller needs.
+#[inline]
+pub(crate) fn cells_with<'a, T: Real, S: Voxel>(
+    grid: &'a Grid<'a, S>,
+    empty: Option<EmptySpace<'a>>,
+    ray: &Ray<T>,
+    skip: impl Fn(T, T) -> bool + 'a,
+    whole: impl Fn(T, T) -> bool + 'a,
+) -> impl Iterator<Item = CellPiece<T>> + 'a {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
+    cells_along_with(grid, empty, CellWalk::new(o, d, grid.dims, t_enter, t_exit), d, skip, whole)
+}
+
+#[inline(always)]
+fn cells_along_with<'a, T: Real, S: Voxel>(
+    grid: &'a Grid<'a, S>,
+    empty: Option<EmptySpace<'a>>,
+    walk: CellWalk<T>,
+    d: [T; 3],
+    skip: impl Fn(T, T) -> bool + 'a,
+    whole: impl Fn(T, T) -> bool + 'a,
+) -> impl Iterator<Item = CellPiece<T>> + 'a {
     let zero = T::zero();
     let (o, base) = (walk.o, walk.base());
     // A cell mask holds the corner-range test's outcome for every cell already.
@@ -238,6 +266,7 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
             return None;
         }
         let corners = grid.corners::<T>(seg.cell);
+        let mut corner_range = None;
         if !masked {
             // Missing data (a NaN corner) is transparent; a cell mask marks such cells empty.
             if grid.nan && corners.iter().any(|c| c.is_nan()) {
@@ -252,11 +281,15 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
                 UNMASKED_EMPTY.with(|n| n.set(n.get() + 1));
                 return None;
             }
+            corner_range = Some((lo, hi));
         }
         let local: [T; 3] = std::array::from_fn(|a| {
             (o[a] + seg.t0 * d[a] - T::c((seg.cell[a] as isize + base[a]) as f64)).max(zero).min(T::one())
         });
         let cubic = cell_cubic(&corners, local, d);
+        if let Some((lo, hi)) = corner_range.filter(|&(lo, hi)| whole(lo, hi)) {
+            return Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic });
+        }
         let (lo, hi) = cubic_range(&cubic, len);
         if skip(lo, hi) {
             return None;
