@@ -117,7 +117,7 @@ use crate::camera::Camera;
 use crate::error::{invalid, Error, Result};
 use crate::grid::{Grid, Voxel};
 use crate::integrate::{
-    adaptive_gauss45, cell_cubic, cells_with, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
+    adaptive_gauss45, cell_cubic, for_cells_with, segment, split_cell_in, CellPiece, Composite, Ray, GAUSS4_UNIT,
     GAUSS5_UNIT_NODES,
 };
 use crate::integrate::{integrate_ray, RayParams, RootBudget, SegmentResult, SegmentSigma};
@@ -449,54 +449,61 @@ fn walk<'g, S: Voxel>(
     }
     let flat = &flat[..n_flat];
     let flat_in = |lo: f64, hi: f64| flat.iter().find(|f| f.0 < lo && hi < f.1).map(|f| f.2);
-    for piece in cells_with(grid, empty, ray, skip, |lo, hi| flat_in(lo, hi).is_some()) {
-        if air.is_some() {
-            let t0 = piece.t0;
-            gap(t_done, t0, acc.trans, &mut visit);
-            t_done = t0 + piece.len;
-        }
-        if let Some(k) = flat_in(piece.lo, piece.hi) {
-            let iv = &table.intervals[k];
-            let seg =
-                Seg { s0: 0.0, len: piece.len, k, q: piece.cubic, iv, r: no_result, trans: acc.trans, dark: true };
-            visit(Some(&piece), &seg);
-            continue;
-        }
-        // The forward visits a cell unless its corner range or its cubic's range is empty.
-        let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
-        for &c in &piece.corners[1..] {
-            lo = fmin(lo, c);
-            hi = fmax(hi, c);
-        }
-        let visited = !table.empty_on(lo, hi) && !table.empty_on(piece.lo, piece.hi);
-        let mut exact = RootBudget::exact();
-        let b = if visited {
-            budget.in_front(acc.trans);
-            &mut budget
-        } else {
-            &mut exact
-        };
-        let cubic = piece.cubic;
-        let go_on = split_cell_in(&cubic, piece.len, table, piece.lo, piece.hi, b, |s0, s1, k| {
-            let len = s1 - s0;
-            if len <= 0.0 {
+    let finished = for_cells_with(
+        grid,
+        empty,
+        ray,
+        skip,
+        |lo, hi| flat_in(lo, hi).is_some(),
+        |piece| {
+            if air.is_some() {
+                let t0 = piece.t0;
+                gap(t_done, t0, acc.trans, &mut visit);
+                t_done = t0 + piece.len;
+            }
+            if let Some(k) = flat_in(piece.lo, piece.hi) {
+                let iv = &table.intervals[k];
+                let seg =
+                    Seg { s0: 0.0, len: piece.len, k, q: piece.cubic, iv, r: no_result, trans: acc.trans, dark: true };
+                visit(Some(piece), &seg);
                 return true;
             }
-            let iv = &table.intervals[k];
-            let q = shift3(&cubic, s0);
-            let dark = !visited || iv.sigma_max == 0.0;
-            let constant = k == 0 || k == n_points;
-            let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
-            visit(Some(&piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
-            if dark {
-                return true;
+            // The forward visits a cell unless its corner range or its cubic's range is empty.
+            let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
+            for &c in &piece.corners[1..] {
+                lo = fmin(lo, c);
+                hi = fmax(hi, c);
             }
-            acc.segment(r.e, r.alpha);
-            acc.trans >= p.ert
-        });
-        if !go_on {
-            return (acc.rgba(), acc.trans, true);
-        }
+            let visited = !table.empty_on(lo, hi) && !table.empty_on(piece.lo, piece.hi);
+            let mut exact = RootBudget::exact();
+            let b = if visited {
+                budget.in_front(acc.trans);
+                &mut budget
+            } else {
+                &mut exact
+            };
+            let cubic = piece.cubic;
+            split_cell_in(&cubic, piece.len, table, piece.lo, piece.hi, b, |s0, s1, k| {
+                let len = s1 - s0;
+                if len <= 0.0 {
+                    return true;
+                }
+                let iv = &table.intervals[k];
+                let q = shift3(&cubic, s0);
+                let dark = !visited || iv.sigma_max == 0.0;
+                let constant = k == 0 || k == n_points;
+                let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
+                visit(Some(piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
+                if dark {
+                    return true;
+                }
+                acc.segment(r.e, r.alpha);
+                acc.trans >= p.ert
+            })
+        },
+    );
+    if !finished {
+        return (acc.rgba(), acc.trans, true);
     }
     gap(t_done, ray.t_exit, acc.trans, &mut visit);
     (acc.rgba(), acc.trans, false)

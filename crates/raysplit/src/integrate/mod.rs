@@ -6,7 +6,7 @@ use crate::grid::{Grid, Voxel};
 use crate::poly::{cubic_range, deriv3, eval3, monotone_pieces, monotone_root_within, shift3, RootStop};
 use crate::real::{fmax, fmin, Real};
 use crate::tf::{count_le, count_lt, Interval, TfTable};
-use crate::traversal::{box_interval, CellWalk};
+use crate::traversal::{box_interval, CellSegment, CellWalk};
 
 mod cell;
 mod quadrature;
@@ -228,74 +228,90 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
     d: [T; 3],
     skip: impl Fn(T, T) -> bool + 'a,
 ) -> impl Iterator<Item = CellPiece<T>> + 'a {
-    cells_along_with(grid, empty, walk, d, skip, |_, _| false)
-}
-
-/// [`cells`], except that a cell whose corner range `whole(lo, hi)` accepts comes with that
-/// range as its `lo`, `hi` instead of its cubic's (a superset: the trilinear interpolant stays
-/// within its corners), which saves finding the cubic's extrema where the corner range is
-/// all a caller needs.
-#[inline]
-pub(crate) fn cells_with<'a, T: Real, S: Voxel>(
-    grid: &'a Grid<'a, S>,
-    empty: Option<EmptySpace<'a>>,
-    ray: &Ray<T>,
-    skip: impl Fn(T, T) -> bool + 'a,
-    whole: impl Fn(T, T) -> bool + 'a,
-) -> impl Iterator<Item = CellPiece<T>> + 'a {
-    let Ray { o, d, t_enter, t_exit, .. } = *ray;
-    cells_along_with(grid, empty, CellWalk::new(o, d, grid.dims, t_enter, t_exit), d, skip, whole)
-}
-
-#[inline(always)]
-fn cells_along_with<'a, T: Real, S: Voxel>(
-    grid: &'a Grid<'a, S>,
-    empty: Option<EmptySpace<'a>>,
-    walk: CellWalk<T>,
-    d: [T; 3],
-    skip: impl Fn(T, T) -> bool + 'a,
-    whole: impl Fn(T, T) -> bool + 'a,
-) -> impl Iterator<Item = CellPiece<T>> + 'a {
-    let zero = T::zero();
     let (o, base) = (walk.o, walk.base());
     // A cell mask holds the corner-range test's outcome for every cell already.
     let masked = empty.is_some_and(|e| e.cells.is_some());
-    SkippingWalk::new(walk, empty).filter_map(move |seg| {
-        let len = seg.t1 - seg.t0;
-        if len <= zero {
+    SkippingWalk::new(walk, empty)
+        .filter_map(move |seg| piece_of(grid, &seg, o, base, d, masked, &skip, &|_: T, _: T| false))
+}
+
+/// Calls `f` with each cell [`cells`] gives, in order, until it returns false (then returns
+/// false), except that a cell whose corner range `whole(lo, hi)` accepts comes with that
+/// range as its `lo`, `hi` instead of its cubic's (a superset: the trilinear interpolant stays
+/// within its corners), which saves finding the cubic's extrema where the corner range is
+/// all a caller needs. One loop without an iterator's copies of each piece.
+#[inline(always)]
+pub(crate) fn for_cells_with<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    empty: Option<EmptySpace<'_>>,
+    ray: &Ray<T>,
+    skip: impl Fn(T, T) -> bool,
+    whole: impl Fn(T, T) -> bool,
+    mut f: impl FnMut(&CellPiece<T>) -> bool,
+) -> bool {
+    let Ray { o, d, t_enter, t_exit, .. } = *ray;
+    let walk = CellWalk::new(o, d, grid.dims, t_enter, t_exit);
+    let (o, base) = (walk.o, walk.base());
+    let masked = empty.is_some_and(|e| e.cells.is_some());
+    for seg in SkippingWalk::new(walk, empty) {
+        if let Some(piece) = piece_of(grid, &seg, o, base, d, masked, &skip, &whole) {
+            if !f(&piece) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// The piece of segment `seg` of a walk from `o` (cell offset `base`, direction `d`) for
+/// [`cells_along`] and [`for_cells_with`]; `masked`: a cell mask took the corner-range test.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn piece_of<T: Real, S: Voxel>(
+    grid: &Grid<'_, S>,
+    seg: &CellSegment<T>,
+    o: [T; 3],
+    base: [isize; 3],
+    d: [T; 3],
+    masked: bool,
+    skip: &impl Fn(T, T) -> bool,
+    whole: &impl Fn(T, T) -> bool,
+) -> Option<CellPiece<T>> {
+    let zero = T::zero();
+    let len = seg.t1 - seg.t0;
+    if len <= zero {
+        return None;
+    }
+    let corners = grid.corners::<T>(seg.cell);
+    let mut corner_range = None;
+    if !masked {
+        // Missing data (a NaN corner) is transparent; a cell mask marks such cells empty.
+        if grid.nan && corners.iter().any(|c| c.is_nan()) {
             return None;
         }
-        let corners = grid.corners::<T>(seg.cell);
-        let mut corner_range = None;
-        if !masked {
-            // Missing data (a NaN corner) is transparent; a cell mask marks such cells empty.
-            if grid.nan && corners.iter().any(|c| c.is_nan()) {
-                return None;
-            }
-            let (mut lo, mut hi) = (corners[0], corners[0]);
-            for &c in &corners[1..] {
-                lo = fmin(lo, c);
-                hi = fmax(hi, c);
-            }
-            if skip(lo, hi) {
-                UNMASKED_EMPTY.with(|n| n.set(n.get() + 1));
-                return None;
-            }
-            corner_range = Some((lo, hi));
+        let (mut lo, mut hi) = (corners[0], corners[0]);
+        for &c in &corners[1..] {
+            lo = fmin(lo, c);
+            hi = fmax(hi, c);
         }
-        let local: [T; 3] = std::array::from_fn(|a| {
-            (o[a] + seg.t0 * d[a] - T::c((seg.cell[a] as isize + base[a]) as f64)).max(zero).min(T::one())
-        });
-        let cubic = cell_cubic(&corners, local, d);
-        if let Some((lo, hi)) = corner_range.filter(|&(lo, hi)| whole(lo, hi)) {
-            return Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic });
-        }
-        let (lo, hi) = cubic_range(&cubic, len);
         if skip(lo, hi) {
+            UNMASKED_EMPTY.with(|n| n.set(n.get() + 1));
             return None;
         }
-        Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic })
-    })
+        corner_range = Some((lo, hi));
+    }
+    let local: [T; 3] = std::array::from_fn(|a| {
+        (o[a] + seg.t0 * d[a] - T::c((seg.cell[a] as isize + base[a]) as f64)).max(zero).min(T::one())
+    });
+    let cubic = cell_cubic(&corners, local, d);
+    if let Some((lo, hi)) = corner_range.filter(|&(lo, hi)| whole(lo, hi)) {
+        return Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic });
+    }
+    let (lo, hi) = cubic_range(&cubic, len);
+    if skip(lo, hi) {
+        return None;
+    }
+    Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic })
 }
 
 fn split<T: Real, S: Voxel>(
