@@ -318,6 +318,9 @@ struct Seg<'a> {
     trans: f64,
     /// σ ≡ 0 on the segment (the forward skipped it).
     dark: bool,
+    /// A run of dark cells inside one flat interval, given by its `(∫y, ∫y²)` (`y = v − d₀`)
+    /// instead of a cubic.
+    moments: Option<[f64; 2]>,
 }
 
 /// Space the backward walk leaps over (module docs): the cells whose values all lie in a TF
@@ -421,7 +424,10 @@ fn walk<'g, S: Voxel>(
             let len = to - from;
             if len > 0.0 {
                 let iv = &table.intervals[air.k];
-                visit(None, &Seg { s0: 0.0, len, k: air.k, q: [0.0; 4], iv, r: no_result, trans, dark: true });
+                visit(
+                    None,
+                    &Seg { s0: 0.0, len, k: air.k, q: [0.0; 4], iv, r: no_result, trans, dark: true, moments: None },
+                );
             }
         }
     };
@@ -449,6 +455,19 @@ fn walk<'g, S: Voxel>(
     }
     let flat = &flat[..n_flat];
     let flat_in = |lo: f64, hi: f64| flat.iter().find(|f| f.0 < lo && hi < f.1).map(|f| f.2);
+    // Consecutive such cells of one interval are visited as one segment, by their length and
+    // moments: across them σ ≡ 0 leaves the transmittance and L alone, so their gradients'
+    // sums are linear in these (`(k, length, (∫y, ∫y²))`, visited before the next segment that
+    // absorbs; air between changes nothing either).
+    let mut run: Option<(usize, f64, [f64; 2])> = None;
+    let flush = |run: &mut Option<(usize, f64, [f64; 2])>,
+                 trans: f64,
+                 visit: &mut dyn FnMut(Option<&CellPiece<f64>>, &Seg<'_>)| {
+        if let Some((k, len, m)) = run.take() {
+            let iv = &table.intervals[k];
+            visit(None, &Seg { s0: 0.0, len, k, q: [0.0; 4], iv, r: no_result, trans, dark: true, moments: Some(m) });
+        }
+    };
     let finished = for_cells_with(
         grid,
         empty,
@@ -462,12 +481,22 @@ fn walk<'g, S: Voxel>(
                 t_done = t0 + piece.len;
             }
             if let Some(k) = flat_in(piece.lo, piece.hi) {
-                let iv = &table.intervals[k];
-                let seg =
-                    Seg { s0: 0.0, len: piece.len, k, q: piece.cubic, iv, r: no_result, trans: acc.trans, dark: true };
-                visit(Some(piece), &seg);
+                let c = &piece.cubic;
+                let (m1, m2) = y_moments(&[c[0] - table.intervals[k].d0, c[1], c[2], c[3]], piece.len);
+                match &mut run {
+                    Some((rk, len, m)) if *rk == k => {
+                        *len += piece.len;
+                        m[0] += m1;
+                        m[1] += m2;
+                    }
+                    _ => {
+                        flush(&mut run, acc.trans, &mut visit);
+                        run = Some((k, piece.len, [m1, m2]));
+                    }
+                }
                 return true;
             }
+            flush(&mut run, acc.trans, &mut visit);
             // The forward visits a cell unless its corner range or its cubic's range is empty.
             let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
             for &c in &piece.corners[1..] {
@@ -493,7 +522,7 @@ fn walk<'g, S: Voxel>(
                 let dark = !visited || iv.sigma_max == 0.0;
                 let constant = k == 0 || k == n_points;
                 let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
-                visit(Some(piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark });
+                visit(Some(piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark, moments: None });
                 if dark {
                     return true;
                 }
@@ -502,6 +531,7 @@ fn walk<'g, S: Voxel>(
             })
         },
     );
+    flush(&mut run, acc.trans, &mut visit);
     if !finished {
         return (acc.rgba(), acc.trans, true);
     }
@@ -945,7 +975,7 @@ fn ray_vjp<S: Voxel>(
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
     let (rgba, trans_end, stopped) = walk(grid, table, p, ray, leap, |piece, sg| {
-        let Seg { s0, len, k, q, iv, r, trans, dark } = *sg;
+        let Seg { s0, len, k, q, iv, r, trans, dark, moments } = *sg;
         let wa = w[3];
         let wrgb = [w[0], w[1], w[2]];
         if !dark {
@@ -967,7 +997,11 @@ fn ray_vjp<S: Voxel>(
             // and s get anything (module docs; the general path below gives the same to
             // rounding, by quadrature). `kc = trans·w_a − R` with `R = L − prefix`.
             let kc_a = trans * wa + prefix;
-            let (m1, m2) = if interior { y_moments(&y, len) } else { (0.0, 0.0) };
+            let (m1, m2) = match moments {
+                Some([m1, m2]) => (m1, m2),
+                None if interior => y_moments(&y, len),
+                None => (0.0, 0.0),
+            };
             let sums = &mut acc.dark[k];
             sums[0] += trans * wc0 * len + len * kc_a + trans * wsc * m1;
             sums[1] += trans * (wc0 * m1 + wsc * m2) + kc_a * m1;
