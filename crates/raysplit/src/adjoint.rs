@@ -963,7 +963,6 @@ fn ray_vjp<S: Voxel>(
     let tol_per_len = if total > 0.0 { p.quad_tolerance / total } else { p.quad_tolerance };
     let wmax = w.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let n = tf.d.len();
-    let [nx, ny, _] = grid.dims;
     // L's part up to the segment's end.
     let mut prefix = 0.0;
     // ∂L/∂o and ∂L/∂û: the `a` and `b` parts (`RayParts`).
@@ -974,6 +973,9 @@ fn ray_vjp<S: Voxel>(
     let mut basis = [[0.0; 4]; 8];
     let mut grad = [[0.0; 4]; 3];
     let mut t_cell = 0.0;
+    // The current cell's segments' β, summed (its voxel terms wait for the next cell).
+    let mut beta_sum = [[0.0; 4]; 2];
+    let mut beta_open = false;
     let (rgba, trans_end, stopped) = walk(grid, table, p, ray, leap, |piece, sg| {
         let Seg { s0, len, k, q, iv, r, trans, dark, moments } = *sg;
         let wa = w[3];
@@ -1061,6 +1063,11 @@ fn ray_vjp<S: Voxel>(
         let Some(piece) = piece else { return };
         // The cell's cubics, once per cell.
         if piece.cell != basis_cell {
+            if beta_open {
+                push_cell_terms(&mut parts.voxels, basis_cell, grid.dims, &basis, &beta_sum);
+                beta_sum = [[0.0; 4]; 2];
+                beta_open = false;
+            }
             basis_cell = piece.cell;
             if wrt.volume {
                 basis = corner_cubics(piece.local, ray.d);
@@ -1094,14 +1101,14 @@ fn ray_vjp<S: Voxel>(
                     l(3) + s0 * (3.0 * l(2) + s0 * (3.0 * l(1) + s0 * l(0))),
                 ]
             };
-            let (beta_a, beta_b) = (beta(0), beta(1));
-            let [cx, cy, cz] = piece.cell;
-            let base = cx + nx * (cy + ny * cz);
-            let offsets = [0, 1, nx, nx + 1, nx * ny, nx * ny + 1, nx * ny + nx, nx * ny + nx + 1];
-            for (b, off) in basis.iter().zip(offsets) {
-                let dot = |be: &[f64; 4]| b[0] * be[0] + b[1] * be[1] + b[2] * be[2] + b[3] * be[3];
-                parts.voxels.push((base + off, dot(&beta_a), dot(&beta_b)));
+            // Summed over the cell's segments: its corners' terms are linear in it.
+            for (h, sum) in beta_sum.iter_mut().enumerate() {
+                let be = beta(h);
+                for m in 0..4 {
+                    sum[m] += be[m];
+                }
             }
+            beta_open = true;
         }
         if geo.is_some() {
             // v moves with the ray: δv = ∇v·(δo + t δû) along it, t = t0 + u.
@@ -1124,6 +1131,9 @@ fn ray_vjp<S: Voxel>(
             }
         }
     });
+    if beta_open {
+        push_cell_terms(&mut parts.voxels, basis_cell, grid.dims, &basis, &beta_sum);
+    }
     let l_total = (0..4).map(|c| w[c] * rgba[c]).sum::<f64>();
     debug_assert!(
         (prefix - l_total).abs() <= 1e-12 * (1.0 + w.iter().map(|x| x.abs()).sum::<f64>()),
@@ -1133,6 +1143,26 @@ fn ray_vjp<S: Voxel>(
     acc.parts = parts;
     let settle = |x: [[f64; 3]; 2]| -> [f64; 3] { std::array::from_fn(|a| x[0][a] - l_total * x[1][a]) };
     RayEnd { d_origin: settle(d_origin), d_unit: settle(d_unit), trans: trans_end, stopped, rgba, l_total }
+}
+
+/// A cell's voxel terms `(voxel, a, b)` from its corner weights' cubics `basis` and its
+/// segments' summed functionals `beta` (`a` and `b` parts): `Σⱼ bⱼ βⱼ` per corner.
+#[inline(always)]
+fn push_cell_terms(
+    voxels: &mut Vec<(usize, f64, f64)>,
+    cell: [usize; 3],
+    dims: [usize; 3],
+    basis: &[[f64; 4]; 8],
+    beta: &[[f64; 4]; 2],
+) {
+    let [nx, ny, _] = dims;
+    let [cx, cy, cz] = cell;
+    let base = cx + nx * (cy + ny * cz);
+    let offsets = [0, 1, nx, nx + 1, nx * ny, nx * ny + 1, nx * ny + nx, nx * ny + nx + 1];
+    for (b, off) in basis.iter().zip(offsets) {
+        let dot = |be: &[f64; 4]| b[0] * be[0] + b[1] * be[1] + b[2] * be[2] + b[3] * be[3];
+        voxels.push((base + off, dot(&beta[0]), dot(&beta[1])));
+    }
 }
 
 /// Rays per chunk: the unit of the threads' work, of the sums' order, of cancellation and of
