@@ -48,7 +48,10 @@
 //! Gauss nodes (`product_integrals`: five exponentials for all ten integrals), else by
 //! adaptive Gauss–Legendre 4/5 points (`integrals`); exactly where σ ≡ 0 (Gauss–Legendre, 4
 //! points; in closed form where σ is flat too, the common case of tissue between two points of
-//! absorption 0: then only `∫ y` and `∫ y²` are needed). Every φ is a polynomial of degree
+//! absorption 0: then only `∫ y` and `∫ y²` are needed, a cell whose corners lie strictly
+//! inside such an interval is known to be one such segment without its cubic's extrema or a
+//! split, and a run of them is visited once with its summed length and moments, `T` and `R`
+//! being fixed across it). Every φ is a polynomial of degree
 //! ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4 (ten integrands `Dₘ`,
 //! `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for `φₘ = Σ fₘₚ ψₚ`. In TF
 //! interval `k` (between points `k − 1` and `k`, width `W`, opacity scale `s`, slopes
@@ -98,7 +101,8 @@
 //! support with its ends), for there σ′ = 0 and neither the voxels nor the rays get anything (a
 //! value on a sloped interval's foot is walked: its right derivative is not 0), by the blocks
 //! and a cell mask of that test, which the volume keeps for the next call. Nothing is stored
-//! per sample beyond one ray's voxel terms until its end (per worker). Rays go in chunks of 64,
+//! per sample beyond one ray's voxel terms until its end (per worker; eight per cell, from its
+//! segments' summed functionals). Rays go in chunks of 64,
 //! the TF's gradients summed per chunk and the chunks' sums in chunk order. The voxels'
 //! gradients are summed one of two ways, chosen from the problem's size (not the thread count):
 //! for a small volume a sum per group of rays (at least 8 groups, every group taking every 8th
