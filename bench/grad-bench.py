@@ -110,7 +110,7 @@ def main() -> None:
                 fwd_s.append(peak_of(functools.partial(rs.render, vol, tf, cam, simd=False, **opts))[0])
                 both_s.append(peak_of(functools.partial(rs.render_vjp, vol, tf, cam, w, simd=False, **opts))[0])
         f, b, t, v = (statistics.median(x) for x in (fwd, both, tf_only, vol_only))
-        mib = lambda ms: "–" if None in ms else f"{max(0, max(ms)) / 2**20:.0f}"  # noqa: E731
+        mib = lambda ms: "–" if None in ms else f"{max(0, *ms) / 2**20:.0f}"  # noqa: E731
         row = (name, f"{cam.width}×{cam.height}", f * 1e3, b * 1e3, b / f, t * 1e3, t / f, v * 1e3, v / f)
         fs, bs = (statistics.median(x) if x else None for x in (fwd_s, both_s))
         rows.append((*row, mib(mem_f), mib(mem_b), mib(mem_t), fs, bs))
