@@ -51,9 +51,9 @@
 //! absorption 0: then only `∫ y` and `∫ y²` are needed, a cell whose corners lie strictly
 //! inside such an interval is known to be one such segment without its cubic's extrema or a
 //! split, and a run of them is visited once with its summed length and moments, `T` and `R`
-//! being fixed across it). Every φ is a polynomial of degree
-//! ≤ 4 in u, so one quadrature of the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4 (ten integrands `Dₘ`,
-//! `Cₘ`), gives all of them as `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for `φₘ = Σ fₘₚ ψₚ`. In TF
+//! being fixed across it). Every φ is a polynomial of degree ≤ 4 in u, so one quadrature of
+//! the monomials `ψₘ = (u/ℓ)ᵐ`, m ≤ 4 (ten integrands `Dₘ`, `Cₘ`), gives all of them as
+//! `Iₘ = Σ fₘₚ Dₚ`, `Jₘ = Σ fₘₚ Cₚ` for `φₘ = Σ fₘₚ ψₚ`. In TF
 //! interval `k` (between points `k − 1` and `k`, width `W`, opacity scale `s`, slopes
 //! `σ′ = s(a_k − a_{k−1})/W` and `c′ = (c_k − c_{k−1})/W`):
 //!
@@ -102,9 +102,9 @@
 //! value on a sloped interval's foot is walked: its right derivative is not 0), by the blocks
 //! and a cell mask of that test, which the volume keeps for the next call. Nothing is stored
 //! per sample beyond one ray's voxel terms until its end (per worker; eight per cell, from its
-//! segments' summed functionals). Rays go in chunks of 64,
-//! the TF's gradients summed per chunk and the chunks' sums in chunk order. The voxels'
-//! gradients are summed one of two ways, chosen from the problem's size (not the thread count):
+//! segments' summed functionals). Rays go in chunks of 64, the TF's gradients summed per chunk
+//! and the chunks' sums in chunk order. The voxels' gradients are summed one of two ways,
+//! chosen from the problem's size (not the thread count):
 //! for a small volume a sum per group of rays (at least 8 groups, every group taking every 8th
 //! chunk, say), added in group order; else one sum, into which each chunk's terms, kept in the
 //! order they were made and sorted by range of voxels, are added chunk after chunk, a window of
@@ -449,8 +449,8 @@ fn walk<'g, S: Voxel>(
     };
     // The interior intervals where σ ≡ 0 with both ends' absorption 0: a cell whose values lie
     // strictly inside one is one dark segment of it (`split_cell_in`'s whole cell), found from
-    // its corner range alone (`cells_with`). The first few such intervals: any others take
-    // the general path, which gives the same.
+    // its corner range alone (`for_cells_with`'s `whole`). The first few such intervals: any
+    // others take the general path, which gives the same.
     let mut flat = [(0.0, 0.0, 0); 8];
     let mut n_flat = 0;
     for k in (1..n_points).filter(|&k| table.intervals[k].sigma_max == 0.0).take(flat.len()) {
