@@ -185,13 +185,21 @@ impl Wrt {
 /// * `dense`, a sum per voxel, when the volume is small enough for one per group of rays;
 /// * else the terms `(voxel, term)` in the order the walk made them, stably sorted by range
 ///   of voxels ([`Scatter::by_range`]) so that they are added into the volume's one sum chunk
-///   after chunk, each range by one thread.
+///   after chunk, each range by one thread. A term for a voxel the chunk already has a term
+///   for is added to that one where a small table of recent voxels finds it (neighbouring rays
+///   cross the same cells: about four terms per voxel in a chunk of the CT head at 512²); what
+///   merges depends on the chunk's terms alone.
 #[derive(Default)]
 struct Scatter {
     dense: Vec<f64>,
     /// log2 of the voxels per range.
     shift: u32,
     terms: Vec<(usize, f64)>,
+    /// Per hashed voxel, the index in `terms` of the latest term that hashed there ([`SLOTS`]
+    /// of them; none for a dense sum). Never cleared: an index from an earlier chunk points past
+    /// the end or at a term of another voxel, since the chunk's first term of a voxel that
+    /// hashes there would have replaced it, so it merges nothing.
+    slot: Vec<usize>,
     /// `terms` by range, range `r` at `sorted[start[r]..start[r + 1]]`.
     sorted: Vec<(usize, f64)>,
     start: Vec<usize>,
@@ -208,16 +216,39 @@ impl Scatter {
             return Scatter::default();
         }
         let shift = Self::shift_for(voxels);
-        Scatter { shift, start: vec![0; voxels.div_ceil(1 << shift) + 1], ..Scatter::default() }
+        Scatter {
+            shift,
+            start: vec![0; voxels.div_ceil(1 << shift) + 1],
+            slot: vec![usize::MAX; SLOTS],
+            ..Scatter::default()
+        }
+    }
+    /// `voxel`'s place in [`Scatter::slot`] (Fibonacci hashing: neighbouring voxels, a row or a
+    /// slice apart, land far apart).
+    #[inline(always)]
+    fn slot_of(voxel: usize) -> usize {
+        ((voxel as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - SLOTS.trailing_zeros())) as usize
     }
     #[inline(always)]
     fn add(&mut self, voxel: usize, x: f64) {
-        if self.dense.is_empty() {
-            self.terms.push((voxel, x));
-        } else {
+        if !self.dense.is_empty() {
             self.dense[voxel] += x;
+            return;
+        }
+        let h = Self::slot_of(voxel);
+        let Some(j) = self.slot.get_mut(h) else {
+            self.terms.push((voxel, x));
+            return;
+        };
+        match self.terms.get_mut(*j) {
+            Some(t) if t.0 == voxel => t.1 += x,
+            _ => {
+                *j = self.terms.len();
+                self.terms.push((voxel, x));
+            }
         }
     }
+
     /// Sorts the terms by range, each range's in their order (a counting sort).
     fn by_range(&mut self) {
         let (shift, n) = (self.shift, self.start.len() - 1);
@@ -1168,6 +1199,9 @@ fn push_cell_terms(
         voxels.push((base + off, dot(&beta[0]), dot(&beta[1])));
     }
 }
+
+/// Slots of [`Scatter::slot`] (a power of two): a few times a chunk's distinct voxels.
+const SLOTS: usize = 1 << 12;
 
 /// Rays per chunk: the unit of the threads' work, of the sums' order, of cancellation and of
 /// progress.

@@ -348,6 +348,48 @@ fn gradients_do_not_depend_on_the_thread_count() {
 }
 
 #[test]
+fn merged_voxel_terms_do_not_depend_on_the_thread_count() {
+    // Camera rays through a small volume: neighbouring rays of a chunk make many terms for the
+    // same voxels, which the sorted path merges. 48 chunks, more than one window of them for
+    // one thread and fewer for three, so each chunk's buffer sees other chunks before it; the
+    // bits must not depend on that. Against many single-ray calls (nothing to merge across
+    // rays) to rounding.
+    let (_, tf, _, _) = camera_scene();
+    let vol = raysplit::marschner_lobb(24, 6.0, 0.25).unwrap();
+    let cam = Camera::orbit(vol.bounds(), 30.0, 25.0, None, 45.0, 64, 48).unwrap();
+    let mut rng = Rng(17);
+    let w: Vec<[f64; 4]> = (0..64 * 48).map(|_| std::array::from_fn(|_| rng.uniform(-1.0, 1.0))).collect();
+    let ctrl = RenderControl::default();
+    let run = |threads: usize| {
+        let o = RenderOptions { threads: Some(threads), ..opts(Method::Split) };
+        render_vjp(&vol, &tf, &cam, &w, &o, &ctrl).unwrap()
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let one = run(1);
+    for threads in [2, 3] {
+        assert_eq!(bits(&one.volume), bits(&run(threads).volume), "{threads} threads");
+    }
+    // Every 7th pixel's cotangent (the others 0): merged in one call against summed calls of
+    // one ray each.
+    let o = RenderOptions { threads: Some(1), ..opts(Method::Split) };
+    let (mut single, mut sparse) = (vec![0.0; one.volume.len()], vec![[0.0; 4]; 64 * 48]);
+    for i in (0..64 * 48).step_by(7) {
+        sparse[i] = w[i];
+        let (origin, direction) = cam.ray(i % 64, i / 64);
+        let g = integrate_rays_vjp(&vol, &tf, &[origin], &[direction], &[w[i]], &o, &ctrl).unwrap();
+        for (s, v) in single.iter_mut().zip(&g.volume) {
+            *s += v;
+        }
+    }
+    let merged = render_vjp(&vol, &tf, &cam, &sparse, &o, &ctrl).unwrap();
+    let scale = single.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(scale > 0.0);
+    for (i, (a, b)) in merged.volume.iter().zip(&single).enumerate() {
+        assert!((a - b).abs() <= 1e-12 * scale, "voxel {i}: {a} merged against {b} ray by ray");
+    }
+}
+
+#[test]
 fn the_voxels_sums_agree_however_they_are_taken() {
     // Many rays through a small volume take the dense sums (one per group of rays); a call
     // with fewer rays takes the sorted terms added into one sum. The same rays in batches
