@@ -503,69 +503,63 @@ fn walk<'g, S: Voxel>(
             visit(None, &Seg { s0: 0.0, len, k, q: [0.0; 4], iv, r: no_result, trans, dark: true, moments: Some(m) });
         }
     };
-    let finished = for_cells_with(
-        grid,
-        empty,
-        ray,
-        skip,
-        |lo, hi| flat_in(lo, hi).is_some(),
-        |piece| {
-            if air.is_some() {
-                let t0 = piece.t0;
-                gap(t_done, t0, acc.trans, &mut visit);
-                t_done = t0 + piece.len;
-            }
-            if let Some(k) = flat_in(piece.lo, piece.hi) {
-                let c = &piece.cubic;
-                let (m1, m2) = y_moments(&[c[0] - table.intervals[k].d0, c[1], c[2], c[3]], piece.len);
-                match &mut run {
-                    Some((rk, len, m)) if *rk == k => {
-                        *len += piece.len;
-                        m[0] += m1;
-                        m[1] += m2;
-                    }
-                    _ => {
-                        flush(&mut run, acc.trans, &mut visit);
-                        run = Some((k, piece.len, [m1, m2]));
-                    }
+    let finished = for_cells_with(grid, empty, ray, skip, flat_in, |piece, taken| {
+        if air.is_some() {
+            let t0 = piece.t0;
+            gap(t_done, t0, acc.trans, &mut visit);
+            t_done = t0 + piece.len;
+        }
+        // Taken whole by its corners, or a cubic's range inside such an interval.
+        if let Some(k) = taken.or_else(|| flat_in(piece.lo, piece.hi)) {
+            let c = &piece.cubic;
+            let (m1, m2) = y_moments(&[c[0] - table.intervals[k].d0, c[1], c[2], c[3]], piece.len);
+            match &mut run {
+                Some((rk, len, m)) if *rk == k => {
+                    *len += piece.len;
+                    m[0] += m1;
+                    m[1] += m2;
                 }
+                _ => {
+                    flush(&mut run, acc.trans, &mut visit);
+                    run = Some((k, piece.len, [m1, m2]));
+                }
+            }
+            return true;
+        }
+        flush(&mut run, acc.trans, &mut visit);
+        // The forward visits a cell unless its corner range or its cubic's range is empty.
+        let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
+        for &c in &piece.corners[1..] {
+            lo = fmin(lo, c);
+            hi = fmax(hi, c);
+        }
+        let visited = !table.empty_on(lo, hi) && !table.empty_on(piece.lo, piece.hi);
+        let mut exact = RootBudget::exact();
+        let b = if visited {
+            budget.in_front(acc.trans);
+            &mut budget
+        } else {
+            &mut exact
+        };
+        let cubic = piece.cubic;
+        split_cell_in(&cubic, piece.len, table, piece.lo, piece.hi, b, |s0, s1, k| {
+            let len = s1 - s0;
+            if len <= 0.0 {
                 return true;
             }
-            flush(&mut run, acc.trans, &mut visit);
-            // The forward visits a cell unless its corner range or its cubic's range is empty.
-            let (mut lo, mut hi) = (piece.corners[0], piece.corners[0]);
-            for &c in &piece.corners[1..] {
-                lo = fmin(lo, c);
-                hi = fmax(hi, c);
+            let iv = &table.intervals[k];
+            let q = shift3(&cubic, s0);
+            let dark = !visited || iv.sigma_max == 0.0;
+            let constant = k == 0 || k == n_points;
+            let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
+            visit(Some(piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark, moments: None });
+            if dark {
+                return true;
             }
-            let visited = !table.empty_on(lo, hi) && !table.empty_on(piece.lo, piece.hi);
-            let mut exact = RootBudget::exact();
-            let b = if visited {
-                budget.in_front(acc.trans);
-                &mut budget
-            } else {
-                &mut exact
-            };
-            let cubic = piece.cubic;
-            split_cell_in(&cubic, piece.len, table, piece.lo, piece.hi, b, |s0, s1, k| {
-                let len = s1 - s0;
-                if len <= 0.0 {
-                    return true;
-                }
-                let iv = &table.intervals[k];
-                let q = shift3(&cubic, s0);
-                let dark = !visited || iv.sigma_max == 0.0;
-                let constant = k == 0 || k == n_points;
-                let r = if dark { no_result } else { segment(&q, len, iv, constant, p, tol_per_len * len / acc.trans) };
-                visit(Some(piece), &Seg { s0, len, k, q, iv, r, trans: acc.trans, dark, moments: None });
-                if dark {
-                    return true;
-                }
-                acc.segment(r.e, r.alpha);
-                acc.trans >= p.ert
-            })
-        },
-    );
+            acc.segment(r.e, r.alpha);
+            acc.trans >= p.ert
+        })
+    });
     flush(&mut run, acc.trans, &mut visit);
     if !finished {
         return (acc.rgba(), acc.trans, true);

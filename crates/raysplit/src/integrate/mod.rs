@@ -232,30 +232,31 @@ pub fn cells_along<'a, T: Real, S: Voxel>(
     // A cell mask holds the corner-range test's outcome for every cell already.
     let masked = empty.is_some_and(|e| e.cells.is_some());
     SkippingWalk::new(walk, empty)
-        .filter_map(move |seg| piece_of(grid, &seg, o, base, d, masked, &skip, &|_: T, _: T| false))
+        .filter_map(move |seg| piece_of(grid, &seg, o, base, d, masked, &skip, &|_: T, _: T| None::<()>).map(|p| p.0))
 }
 
 /// Calls `f` with each cell [`cells`] gives, in order, until it returns false (then returns
-/// false), except that a cell whose corner range `whole(lo, hi)` accepts comes with that
-/// range as its `lo`, `hi` instead of its cubic's (a superset: the trilinear interpolant stays
-/// within its corners), which saves finding the cubic's extrema where the corner range is
-/// all a caller needs. One loop without an iterator's copies of each piece.
+/// false), except that a cell whose corner range `whole(lo, hi)` takes (returns `Some`) comes
+/// with that range as its `lo`, `hi` instead of its cubic's (a superset: the trilinear
+/// interpolant stays within its corners) and with what `whole` returned, which saves finding
+/// the cubic's extrema where the corner range is all a caller needs. One loop without an
+/// iterator's copies of each piece.
 #[inline(always)]
-pub(crate) fn for_cells_with<T: Real, S: Voxel>(
+pub(crate) fn for_cells_with<T: Real, S: Voxel, W>(
     grid: &Grid<'_, S>,
     empty: Option<EmptySpace<'_>>,
     ray: &Ray<T>,
     skip: impl Fn(T, T) -> bool,
-    whole: impl Fn(T, T) -> bool,
-    mut f: impl FnMut(&CellPiece<T>) -> bool,
+    whole: impl Fn(T, T) -> Option<W>,
+    mut f: impl FnMut(&CellPiece<T>, Option<W>) -> bool,
 ) -> bool {
     let Ray { o, d, t_enter, t_exit, .. } = *ray;
     let walk = CellWalk::new(o, d, grid.dims, t_enter, t_exit);
     let (o, base) = (walk.o, walk.base());
     let masked = empty.is_some_and(|e| e.cells.is_some());
     for seg in SkippingWalk::new(walk, empty) {
-        if let Some(piece) = piece_of(grid, &seg, o, base, d, masked, &skip, &whole) {
-            if !f(&piece) {
+        if let Some((piece, taken)) = piece_of(grid, &seg, o, base, d, masked, &skip, &whole) {
+            if !f(&piece, taken) {
                 return false;
             }
         }
@@ -264,10 +265,11 @@ pub(crate) fn for_cells_with<T: Real, S: Voxel>(
 }
 
 /// The piece of segment `seg` of a walk from `o` (cell offset `base`, direction `d`) for
-/// [`cells_along`] and [`for_cells_with`]; `masked`: a cell mask took the corner-range test.
+/// [`cells_along`] and [`for_cells_with`], with what `whole` said of it; `masked`: a cell mask
+/// took the corner-range test.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn piece_of<T: Real, S: Voxel>(
+fn piece_of<T: Real, S: Voxel, W>(
     grid: &Grid<'_, S>,
     seg: &CellSegment<T>,
     o: [T; 3],
@@ -275,8 +277,8 @@ fn piece_of<T: Real, S: Voxel>(
     d: [T; 3],
     masked: bool,
     skip: &impl Fn(T, T) -> bool,
-    whole: &impl Fn(T, T) -> bool,
-) -> Option<CellPiece<T>> {
+    whole: &impl Fn(T, T) -> Option<W>,
+) -> Option<(CellPiece<T>, Option<W>)> {
     let zero = T::zero();
     let len = seg.t1 - seg.t0;
     if len <= zero {
@@ -304,14 +306,16 @@ fn piece_of<T: Real, S: Voxel>(
         (o[a] + seg.t0 * d[a] - T::c((seg.cell[a] as isize + base[a]) as f64)).max(zero).min(T::one())
     });
     let cubic = cell_cubic(&corners, local, d);
-    if let Some((lo, hi)) = corner_range.filter(|&(lo, hi)| whole(lo, hi)) {
-        return Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic });
+    if let Some((lo, hi)) = corner_range {
+        if let Some(w) = whole(lo, hi) {
+            return Some((CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic }, Some(w)));
+        }
     }
     let (lo, hi) = cubic_range(&cubic, len);
     if skip(lo, hi) {
         return None;
     }
-    Some(CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic })
+    Some((CellPiece { cell: seg.cell, t0: seg.t0, len, corners, lo, hi, local, cubic }, None))
 }
 
 fn split<T: Real, S: Voxel>(
