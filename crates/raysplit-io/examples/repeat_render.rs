@@ -1,7 +1,10 @@
 //! Renders a scene several times in one process (the volume's acceleration structures built by
 //! the first render, as in a viewer) and prints each render's seconds: a profiling driver.
 //!
-//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [vector|scalar|both]
+//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [vector|scalar|both] [lanes|rays]
+//!
+//! `lanes` or `rays` makes the vector path walk the cell mask in lanes or ray by ray (by
+//! default as the instruction set chooses).
 
 use raysplit::{render, RenderControl};
 use raysplit_io::scene::Scene;
@@ -29,6 +32,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some("both") => vec![true, false],
         _ => vec![true],
     };
+    match args.get(5).map(String::as_str) {
+        Some("lanes") => raysplit::render::force_lane_walk(Some(true)),
+        Some("rays") => raysplit::render::force_lane_walk(Some(false)),
+        Some(w) => return Err(format!("walk {w:?}: give lanes or rays").into()),
+        None => {}
+    }
     let ctrl = RenderControl::default();
     let mut times = vec![Vec::new(); modes.len()];
     for i in 0..=n {

@@ -390,6 +390,8 @@ impl EmptySpace<'_> {
 pub struct SkippingWalk<'a, T> {
     walk: crate::traversal::CellWalk<T>,
     empty: Option<EmptySpace<'a>>,
+    /// Leaps out of empty cubes so far (`render::vector_leaps` counts the vector path's).
+    leaps: u32,
 }
 
 impl<'a, T: Real> SkippingWalk<'a, T> {
@@ -400,7 +402,19 @@ impl<'a, T: Real> SkippingWalk<'a, T> {
             Some(m) => walk.with_strides(m.strides()),
             None => walk,
         };
-        SkippingWalk { walk, empty }
+        SkippingWalk { walk, empty, leaps: 0 }
+    }
+
+    /// The walk's state: where the next segment starts.
+    #[inline(always)]
+    pub(crate) fn walk(&self) -> &crate::traversal::CellWalk<T> {
+        &self.walk
+    }
+
+    /// How many times it leapt out of an empty cube.
+    #[inline(always)]
+    pub(crate) fn leaps(&self) -> u32 {
+        self.leaps
     }
 }
 
@@ -422,6 +436,7 @@ impl<T: Real> Iterator for SkippingWalk<'_, T> {
                 if !m.bit(self.walk.lin()) {
                     return self.walk.next();
                 }
+                self.leaps += 1;
                 if !self.walk.skip_around(LEAP) {
                     return None;
                 }

@@ -273,6 +273,14 @@ pub fn limit_vector_path(best: VectorPath) {
     crate::vector::limit(best)
 }
 
+/// Makes the vector path's walk over the cell mask run in lanes (`Some(true)`), ray by ray
+/// (`Some(false)`) or as the path chooses (`None`) from now on, in this process (for tests and
+/// measurements: both walks give the same cells, bit for bit).
+#[doc(hidden)]
+pub fn force_lane_walk(lanes: Option<bool>) {
+    crate::vector::force_lane_walk(lanes)
+}
+
 /// Rays traced through the vector front end so far, by this process (for tests: that the
 /// path they compare was taken).
 #[doc(hidden)]

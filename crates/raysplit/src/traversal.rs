@@ -81,6 +81,17 @@ pub struct CellWalk<T> {
     pub(crate) base: [isize; 3],
 }
 
+/// [`CellWalk::out`] of an axis whose last cell is `last` and whose step is `step`: one past
+/// the box in the walk direction, never reached where the ray does not move.
+#[inline(always)]
+fn out_of(last: isize, step: isize) -> isize {
+    match step {
+        1 => last + 1,
+        -1 => -1,
+        _ => isize::MIN,
+    }
+}
+
 /// `1 / d` per component, 0 where `d` is ±0 (the components a walk does not divide by).
 #[inline]
 pub fn recip<T: Real>(d: [T; 3]) -> [T; 3] {
@@ -161,6 +172,27 @@ impl<T: Real> CellWalk<T> {
                 }
             }
         }
+    }
+
+    /// A walk over a volume of `dims` vertices resumed from its state (as a walk started by
+    /// [`CellWalk::with_inv`] and [`CellWalk::with_strides`] and stepped left it, not done).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn resume(
+        o: [T; 3],
+        inv: [T; 3],
+        cell: [isize; 3],
+        step: [isize; 3],
+        t_next: [T; 3],
+        t_cur: T,
+        t_exit: T,
+        lin: isize,
+        dlin: [isize; 3],
+        dims: [usize; 3],
+    ) -> Self {
+        let last = dims.map(|n| n as isize - 2);
+        let out = std::array::from_fn(|a| out_of(last[a], step[a]));
+        CellWalk { o, inv, cell, step, last, out, t_next, t_cur, t_exit, done: false, lin, dlin, base: [0; 3] }
     }
 
     /// Keeps [`CellWalk::lin`] as `Σ cell[a]·strides[a]` from here on.
@@ -417,11 +449,7 @@ impl<T: Real> CellWalk<T> {
             self.base[a] += lo[a];
             self.cell[a] -= lo[a];
             self.last[a] = hi[a] - lo[a];
-            self.out[a] = match self.step[a] {
-                1 => self.last[a] + 1,
-                -1 => -1,
-                _ => isize::MIN,
-            };
+            self.out[a] = out_of(self.last[a], self.step[a]);
         }
         self.lin = 0;
         self.dlin = [0; 3];

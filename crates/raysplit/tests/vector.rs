@@ -9,7 +9,7 @@ mod common;
 
 use common::{random_rays, Rng};
 use raysplit::render::{
-    limit_vector_path, vector_front_end, vector_leaps, vector_path, vector_rays_traced, VectorPath,
+    force_lane_walk, limit_vector_path, vector_front_end, vector_leaps, vector_path, vector_rays_traced, VectorPath,
 };
 use raysplit::{
     integrate_rays, marschner_lobb, Camera, Precision, Projection, RenderControl, RenderOptions, TransferFunction,
@@ -51,12 +51,17 @@ fn smooth_volume(rng: &mut Rng, dims: [usize; 3], spacing: [f64; 3]) -> Volume {
 
 #[test]
 fn vector_front_end_gives_the_scalar_paths_images_bit_for_bit() {
+    // Each path with its walk in lanes and ray by ray (each path's own choice is one of them).
     for path in paths() {
         limit_vector_path(path);
         assert_eq!(vector_path(), path);
-        eprintln!("the {path} path against the scalar one");
-        images_match();
+        for lanes in [true, false] {
+            force_lane_walk(Some(lanes));
+            eprintln!("the {path} path (walk in lanes: {lanes}) against the scalar one");
+            images_match();
+        }
     }
+    force_lane_walk(None);
     limit_vector_path(VectorPath::Avx512);
 }
 
@@ -143,7 +148,7 @@ fn images_match() {
     }
     if vector_front_end() {
         let leaps = vector_leaps() - leaps_before;
-        assert!(leaps > 10_000, "the lanes leapt only {leaps} times: the leaps' comparison is vacuous");
+        assert!(leaps > 10_000, "the walk leapt only {leaps} times: the leaps' comparison is vacuous");
     }
 
     // Smooth random volumes with uneven spacing; TFs whose support has closed and open ends

@@ -5,6 +5,7 @@
 
 use super::lanes::{op, Lanes};
 use super::{Lane, Pieces, Queue, TileRays, VectorSplit, Voxels, QUEUE};
+use crate::accel::{EmptySpace, SkippingWalk};
 
 /// `fmin(a, b)` of real.rs (`b < a ? b : a`) is `vminpd(b, a)`.
 #[inline(always)]
@@ -267,6 +268,65 @@ pub(super) unsafe fn front_end<S: Lanes>(
         if q.n >= QUEUE {
             test_cells::<S>(v, rays, q, pieces);
         }
+    }
+    super::LEAPS.fetch_add(leaps, std::sync::atomic::Ordering::Relaxed);
+    if q.n > 0 {
+        test_cells::<S>(v, rays, q, pieces);
+    }
+}
+
+/// [`front_end`] with each ray walked on its own by the scalar path's walk (`SkippingWalk`
+/// over the cell mask): the same cells queued for each ray, in its order, and
+/// the same rounds; the queued cells are tested in lanes. On AVX2, where each of a lane walk's
+/// values is a pair of registers, one ray's walk costs less per step (`vector::walk_in_lanes`).
+///
+/// # Safety
+/// The processor must have `S`'s features.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn front_end_rays<S: Lanes>(
+    v: &VectorSplit<'_>,
+    rays: &TileRays,
+    jobs: &[u32],
+    saved: &mut [Lane],
+    q: &mut Queue,
+    pieces: &mut Pieces,
+    resumed: &mut Vec<u32>,
+    round: i64,
+) {
+    // The cell mask alone: with it `SkippingWalk` never looks at the blocks.
+    let es = EmptySpace { bdims: [0; 3], empty: &[], cells: Some(v.mask) };
+    let mut leaps = 0u64;
+    q.n = 0;
+    for &job in jobs {
+        let l = &saved[job as usize];
+        let ray = l.ray;
+        let mut cells = SkippingWalk::new(l.walk(v.dims), Some(es));
+        let mut queued = 0;
+        while let Some(seg) = cells.next() {
+            // `cells` drops zero-length pieces.
+            if seg.t1 - seg.t0 > 0.0 {
+                let k = q.n;
+                q.ray[k] = ray;
+                for a in 0..3 {
+                    q.cell[a][k] = seg.cell[a] as i64;
+                }
+                q.t0[k] = seg.t0;
+                q.t1[k] = seg.t1;
+                q.n = k + 1;
+                queued += 1;
+                if q.n >= QUEUE {
+                    test_cells::<S>(v, rays, q, pieces);
+                }
+            }
+            if queued == round && !cells.walk().is_done() {
+                // Its round is over: the walk waits for the next.
+                saved[job as usize] = Lane::of(cells.walk(), ray);
+                resumed.push(ray as u32);
+                break;
+            }
+        }
+        leaps += u64::from(cells.leaps());
     }
     super::LEAPS.fetch_add(leaps, std::sync::atomic::Ordering::Relaxed);
     if q.n > 0 {

@@ -2,14 +2,16 @@
 //! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
 //! cubic and range test) for a tile of rays at once, and the back end too.
 //!
-//! One ray's scalar walk is bound by its instructions and their branches
-//! (docs/performance/history.md), so this one runs eight walks in eight lanes: every step
-//! advances all eight, the mask bit of each lane's cell is gathered, and the cells it marks
-//! non-empty are queued (stream compaction) and tested eight at a time: corners gathered, the
-//! cubic formed and its Bernstein range taken as `cell_cubic` and `cubic_range` do, the same
-//! IEEE operations in the same order (no fused multiply–add), so the cells that pass and
-//! their cubics are bit for bit those of the scalar `cells`. A lane whose ray ends takes the
-//! next ray of the tile. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's
+//! The walk over the cell mask runs in eight lanes where a lane's value is one register
+//! (AVX-512) or on NEON: every step advances all eight, the mask bit of each lane's cell is
+//! gathered, and the cells it marks non-empty are queued (stream compaction). On AVX2, where
+//! each value is a pair of registers and the walk's do not fit, each ray is walked on its own
+//! as the scalar path walks it (`front_end_rays`), which costs less per step, and its
+//! non-empty cells are queued the same way. A lane whose ray ends takes the next ray of the
+//! tile. Queued cells are tested eight at a time: corners gathered, the cubic formed and its
+//! Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE operations in the
+//! same order (no fused multiply–add), so the cells that pass and their cubics are bit for bit
+//! those of the scalar `cells`. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's
 //! pieces come in ray order, other rays' between them): images are bit-identical to the
 //! scalar path.
 //!
@@ -332,19 +334,41 @@ impl Lane {
         let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
         let d = [rays.d[0][i], rays.d[1][i], rays.d[2][i]];
         let inv = [rays.inv[0][i], rays.inv[1][i], rays.inv[2][i]];
-        let w = CellWalk::with_inv(o, d, inv, dims, rays.t0[i], rays.t1[i]).with_strides(strides);
+        Lane::of(&CellWalk::with_inv(o, d, inv, dims, rays.t0[i], rays.t1[i]).with_strides(strides), i as i64)
+    }
+
+    /// Ray `ray`'s walk `w` (not done) as a lane holds it.
+    fn of(w: &CellWalk<f64>, ray: i64) -> Lane {
+        let wide = |x: [isize; 3]| x.map(|c| c as i64);
         Lane {
             o: w.o,
             inv: w.inv,
-            cell: w.cell.map(|c| c as i64),
-            step: w.step.map(|c| c as i64),
+            cell: wide(w.cell),
+            step: wide(w.step),
             t_next: w.t_next,
             t_cur: w.t_cur,
             t_exit: w.t_exit,
             lin: w.lin as i64,
-            dlin: w.dlin.map(|c| c as i64),
-            ray: i as i64,
+            dlin: wide(w.dlin),
+            ray,
         }
+    }
+
+    /// The walk this lane holds, over a volume of `dims` vertices ([`Lane::of`] undone).
+    fn walk(&self, dims: [usize; 3]) -> CellWalk<f64> {
+        let narrow = |x: [i64; 3]| x.map(|c| c as isize);
+        CellWalk::resume(
+            self.o,
+            self.inv,
+            narrow(self.cell),
+            narrow(self.step),
+            self.t_next,
+            self.t_cur,
+            self.t_exit,
+            self.lin as isize,
+            narrow(self.dlin),
+            dims,
+        )
     }
 }
 
@@ -435,6 +459,31 @@ pub(crate) struct VectorSplit<'a> {
     tables: Option<TfLanes>,
     /// The lanes' instruction set (never `Scalar`), chosen once per render.
     path: Path,
+    /// Whether the walk runs in lanes (`front_end::front_end`) or ray by ray
+    /// (`front_end::front_end_rays`): [`walk_in_lanes`].
+    pub(crate) walk_in_lanes: bool,
+}
+
+/// [`walk_in_lanes`] as set by `render::force_lane_walk`: 0 the path's own choice, 1 in
+/// lanes, 2 ray by ray.
+static LANE_WALK: AtomicU8 = AtomicU8::new(0);
+
+/// Sets how the walk runs from now on (`None`: as [`walk_in_lanes`] chooses per path).
+pub(crate) fn force_lane_walk(lanes: Option<bool>) {
+    LANE_WALK.store(lanes.map_or(0, |l| if l { 1 } else { 2 }), Ordering::Relaxed);
+}
+
+/// Whether the walk over the cell mask runs in lanes on `path`. On AVX-512 each value of a
+/// lane walk is one register; on AVX2 it is a pair, the walk's 23 values a lane do not fit
+/// the 16 registers, and one ray's walk (`SkippingWalk`'s steps and leaps) costs less per
+/// step: the CT head's render 10–16 % faster ray by ray (docs/bench/real-data-speed.md, fifth
+/// round). NEON keeps the lanes (not measured on ARM hardware).
+fn walk_in_lanes(path: Path) -> bool {
+    match LANE_WALK.load(Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => path != Path::Avx2,
+    }
 }
 
 /// Whether the back end runs in lanes (`back_end`): emission by parts, either a TF whose
@@ -570,7 +619,8 @@ impl<'a> VectorSplit<'a> {
     ) -> Self {
         let tables = (cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) && lanes_back_end(tf, params))
             .then(|| TfLanes::new(tf));
-        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path: path() }
+        let path = path();
+        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path, walk_in_lanes: walk_in_lanes(path) }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass

@@ -40,18 +40,20 @@ fn pieces_are_the_scalar_cells_bit_for_bit() {
         let d = points.iter().map(|p| (p - shift) * scale).collect();
         TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5; 3]; 5]).unwrap()
     };
-    for path in paths() {
-        let total = compare(path, &Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
-            + compare(path, &Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
-            + compare(path, &Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
-            + compare(path, &Grid { data: &u16s[..], dims, nan: false }, &tf(65535.0, 0.0))
-            + compare(path, &Grid { data: &u8s[..], dims, nan: false }, &tf(255.0, 0.0));
-        assert!(total > 20_000, "{path}: only {total} pieces: the comparison is too thin");
+    // Each path with its walk in lanes and ray by ray.
+    for (path, lanes) in paths().into_iter().flat_map(|p| [(p, true), (p, false)]) {
+        let total = compare(path, lanes, &Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(path, lanes, &Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
+            + compare(path, lanes, &Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
+            + compare(path, lanes, &Grid { data: &u16s[..], dims, nan: false }, &tf(65535.0, 0.0))
+            + compare(path, lanes, &Grid { data: &u8s[..], dims, nan: false }, &tf(255.0, 0.0));
+        assert!(total > 20_000, "{path} (walk in lanes: {lanes}): only {total} pieces: the comparison is too thin");
     }
 }
 
-/// Pieces compared for one volume and TF on `path`; returns how many.
-fn compare<S: Voxel>(path: Path, grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
+/// Pieces compared for one volume and TF on `path`, its walk in lanes or ray by ray; returns
+/// how many.
+fn compare<S: Voxel>(path: Path, in_lanes: bool, grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
     let dims = grid.dims;
     let table = tf.table::<f64>();
     let blocks = MacroGrid::build(grid).empty_blocks(&table);
@@ -60,6 +62,7 @@ fn compare<S: Voxel>(path: Path, grid: &Grid<'_, S>, tf: &TransferFunction) -> u
     let params = crate::RenderOptions::default().params::<f64>(1.0);
     let mut v = VectorSplit::new(&mask, voxels(grid.data).unwrap(), dims, [0.0; 3], [1.0; 3], &table, &params);
     v.path = path;
+    v.walk_in_lanes = in_lanes;
     let mut rays = TileRays::default();
     let mut next = sequence(0.271_831_f64);
     for i in 0..3000 {
@@ -101,7 +104,7 @@ fn compare<S: Voxel>(path: Path, grid: &Grid<'_, S>, tf: &TransferFunction) -> u
             .filter(|p| p.0 as usize == r)
             .map(|(_, cubic, len, lo, hi)| (cubic, len, lo, hi).map_bits())
             .collect();
-        assert_eq!(got, want, "{path}: {:?} voxels, ray {r}", S::DTYPE);
+        assert_eq!(got, want, "{path} (walk in lanes: {in_lanes}): {:?} voxels, ray {r}", S::DTYPE);
         total += want.len();
     }
     total

@@ -66,7 +66,8 @@ macro_rules! entries {
             }
 
             /// # Safety
-            /// The processor must have the set's features; see `front_end::front_end`.
+            /// The processor must have the set's features; see `front_end::front_end` (the walk in
+            /// lanes, `v.walk_in_lanes`) and `front_end::front_end_rays`.
             #[target_feature(enable = $features)]
             pub(super) unsafe fn front_end(
                 v: &VectorSplit<'_>,
@@ -78,7 +79,11 @@ macro_rules! entries {
                 resumed: &mut Vec<u32>,
                 round: i64,
             ) {
-                front_end::front_end::<$s>(v, rays, jobs, saved, q, pieces, resumed, round)
+                if v.walk_in_lanes {
+                    front_end::front_end::<$s>(v, rays, jobs, saved, q, pieces, resumed, round)
+                } else {
+                    front_end::front_end_rays::<$s>(v, rays, jobs, saved, q, pieces, resumed, round)
+                }
             }
 
             /// # Safety
