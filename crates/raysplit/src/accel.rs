@@ -529,6 +529,46 @@ mod tests {
     }
 
     #[test]
+    fn skipping_walk_yields_the_walks_non_empty_cells_bit_for_bit() {
+        // Sparse hot vertices in a dark volume (each makes its eight cells non-empty), so that
+        // most rays leap, and many pass a non-empty cell just outside a leap's cube (a cube
+        // one cell too large skips it). The walk over the mask must yield exactly the plain
+        // walk's segments in non-empty cells, bit for bit.
+        use crate::traversal::{box_interval, CellWalk};
+        let dims = [61, 47, 53];
+        let mut x = 0.412_731_f64;
+        let mut next = move || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        let data: Vec<u8> = (0..dims[0] * dims[1] * dims[2]).map(|_| if next() > 0.9998 { 200 } else { 0 }).collect();
+        let hot: Vec<[f64; 3]> = (0..data.len())
+            .filter(|&n| data[n] > 0)
+            .map(|n| [n % dims[0], n / dims[0] % dims[1], n / (dims[0] * dims[1])].map(|c| c as f64))
+            .collect();
+        let grid = Grid { data: &data[..], dims, nan: false };
+        let blocks = vec![false; (0..3).map(|a| (dims[a] - 1).div_ceil(BLOCK)).product()];
+        let m = CellMask::build::<f64, _>(&grid, &blocks, |_, hi| hi < 100.0);
+        let es = EmptySpace { bdims: [0; 3], empty: &[], cells: Some(&m) };
+        let (mut leaps, mut found) = (0, 0);
+        for i in 0..4000 {
+            // Aimed within 10 cells of a hot vertex, from any direction.
+            let h = hot[i % hot.len()];
+            let target = h.map(|c| c + 20.0 * next() - 10.0);
+            let d = [next() - 0.5, next() - 0.5, next() - 0.5];
+            let o = std::array::from_fn(|a| target[a] - 150.0 * d[a]);
+            let Some((t0, t1)) = box_interval(o, d, dims) else { continue };
+            let want: Vec<_> = CellWalk::new(o, d, dims, t0, t1).filter(|s| !m.get(s.cell)).collect();
+            let mut walk = SkippingWalk::new(CellWalk::new(o, d, dims, t0, t1), Some(es));
+            let got: Vec<_> = walk.by_ref().collect();
+            assert_eq!(got, want, "ray {o:?} + t {d:?}");
+            leaps += walk.leaps();
+            found += want.len();
+        }
+        assert!(leaps > 5_000 && found > 300, "{leaps} leaps, {found} non-empty segments: too thin");
+    }
+
+    #[test]
     fn cell_mask_marks_cells_with_a_nan_corner_empty() {
         // Rows longer than a word, scattered NaN vertices (on the faces too); the test itself
         // calls nothing empty, so exactly the cells with a NaN corner are marked. The macro grid

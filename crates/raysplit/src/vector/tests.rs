@@ -40,8 +40,44 @@ fn pieces_are_the_scalar_cells_bit_for_bit() {
         let d = points.iter().map(|p| (p - shift) * scale).collect();
         TransferFunction::new(d, vec![0.0, 4.0, 4.0, 0.0, 3.0], vec![[0.5; 3]; 5]).unwrap()
     };
+    // Sparse hot vertices in a dark volume: most walks leap, and pass non-empty cells just
+    // outside the leaps' cubes (a cube one cell too large skips them).
+    let sparse_dims = [61, 47, 53];
+    let mut next = sequence(0.412_731);
+    let seeds: Vec<[usize; 3]> = (0..sparse_dims.iter().product::<usize>())
+        .filter(|_| next() > 0.9998)
+        .map(|n| [n % sparse_dims[0], n / sparse_dims[0] % sparse_dims[1], n / (sparse_dims[0] * sparse_dims[1])])
+        .collect();
+    // Each seed a blob of 3³ hot vertices (its cells absorb wherever a ray crosses them).
+    let mut sparse = vec![0u8; sparse_dims.iter().product()];
+    for s in &seeds {
+        for k in 0..3 {
+            for j in 0..3 {
+                for i in 0..3 {
+                    let c = [s[0] + i, s[1] + j, s[2] + k];
+                    if (0..3).all(|a| c[a] < sparse_dims[a]) {
+                        sparse[c[0] + sparse_dims[0] * (c[1] + sparse_dims[1] * c[2])] = 200;
+                    }
+                }
+            }
+        }
+    }
+    let hot: Vec<[f64; 3]> = seeds.iter().map(|s| s.map(|c| c as f64 + 1.0)).collect();
     // Each path with its walk in lanes and ray by ray.
     for (path, lanes) in paths().into_iter().flat_map(|p| [(p, true), (p, false)]) {
+        let leaps = LEAPS.load(Ordering::Relaxed);
+        let sparse_pieces = compare_near(
+            path,
+            lanes,
+            &Grid { data: &sparse[..], dims: sparse_dims, nan: false },
+            &tf(255.0, 0.0),
+            &hot,
+        );
+        let leaps = LEAPS.load(Ordering::Relaxed) - leaps;
+        assert!(
+            sparse_pieces > 1000 && leaps > 1500,
+            "{path} (walk in lanes: {lanes}): {sparse_pieces} pieces, {leaps} leaps: too thin"
+        );
         let total = compare(path, lanes, &Grid { data: &f32s[..], dims, nan: false }, &tf(1.0, 0.0))
             + compare(path, lanes, &Grid { data: &f64s[..], dims, nan: false }, &tf(1.0, 0.0))
             + compare(path, lanes, &Grid { data: &i16s[..], dims, nan: false }, &tf(65000.0, 0.5))
@@ -54,6 +90,18 @@ fn pieces_are_the_scalar_cells_bit_for_bit() {
 /// Pieces compared for one volume and TF on `path`, its walk in lanes or ray by ray; returns
 /// how many.
 fn compare<S: Voxel>(path: Path, in_lanes: bool, grid: &Grid<'_, S>, tf: &TransferFunction) -> usize {
+    compare_near(path, in_lanes, grid, tf, &[])
+}
+
+/// [`compare`] with rays starting anywhere in the volume, or (where `near` lists points)
+/// within 4 cells of those points.
+fn compare_near<S: Voxel>(
+    path: Path,
+    in_lanes: bool,
+    grid: &Grid<'_, S>,
+    tf: &TransferFunction,
+    near: &[[f64; 3]],
+) -> usize {
     let dims = grid.dims;
     let table = tf.table::<f64>();
     let blocks = MacroGrid::build(grid).empty_blocks(&table);
@@ -66,7 +114,10 @@ fn compare<S: Voxel>(path: Path, in_lanes: bool, grid: &Grid<'_, S>, tf: &Transf
     let mut rays = TileRays::default();
     let mut next = sequence(0.271_831_f64);
     for i in 0..3000 {
-        let o: [f64; 3] = std::array::from_fn(|a| next() * (dims[a] - 1) as f64);
+        let o: [f64; 3] = match near {
+            [] => std::array::from_fn(|a| next() * (dims[a] - 1) as f64),
+            _ => near[i % near.len()].map(|c| c + 8.0 * next() - 4.0),
+        };
         let mut d: [f64; 3] = std::array::from_fn(|_| next() - 0.5);
         if i % 7 == 0 {
             d[i % 3] = 0.0; // in a plane of the grid
@@ -81,8 +132,10 @@ fn compare<S: Voxel>(path: Path, in_lanes: bool, grid: &Grid<'_, S>, tf: &Transf
     let (mut pieces, mut queue, mut rounds) = (Pieces::default(), Queue::new(), 0);
     while !jobs.is_empty() {
         let mut resumed = Vec::new();
-        // Short rounds (this volume's rays queue fewer cells than `ROUND`).
-        v.front_end(&rays, &jobs, &mut lanes, &mut queue, &mut pieces, &mut resumed, 8);
+        // Short rounds (these volumes' rays queue fewer cells than `ROUND`; those near sparse
+        // points very few).
+        let round = if near.is_empty() { 8 } else { 2 };
+        v.front_end(&rays, &jobs, &mut lanes, &mut queue, &mut pieces, &mut resumed, round);
         jobs = resumed;
         rounds += 1;
     }
