@@ -91,6 +91,8 @@ pub struct CellMask {
     pub ny: usize,
     /// Per row: `2·words_per_row` words, cell `i`'s bit at `2i`, its far bit at `2i + 1`.
     pub bits: Vec<u64>,
+    /// The share of the volume's cells whose far bit is set.
+    far_share: f64,
 }
 
 impl CellMask {
@@ -192,6 +194,19 @@ impl CellMask {
                 });
             }
         }
+        // The far cells, the padding past each row's last cell left out.
+        let last = if cx % 64 == 0 { !0 } else { !(!0u64 << (cx % 64)) };
+        let n_far: u64 = far
+            .par_chunks(wpr)
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .map(|(w, &f)| u64::from((if w + 1 == wpr { f & last } else { f }).count_ones()))
+                    .sum::<u64>()
+            })
+            .sum();
+        #[allow(clippy::cast_precision_loss)]
+        let far_share = n_far as f64 / (cx * cy * cz).max(1) as f64;
         // Interleaved: cell i's bit at 2i, its far bit at 2i + 1 (one load, or one gather of a
         // lane walk, reads both).
         let mut bits = vec![0u64; 2 * wpr * n_rows];
@@ -202,7 +217,13 @@ impl CellMask {
                 words[2 * w + 1] = spread((c >> 32) as u32) | spread((f >> 32) as u32) << 1;
             }
         });
-        CellMask { words_per_row: wpr, ny: cy, bits }
+        CellMask { words_per_row: wpr, ny: cy, bits, far_share }
+    }
+
+    /// The share of the volume's cells whose far bit is set (every cell within [`LEAP`] of them
+    /// empty): how much of a walk through it can leap.
+    pub fn far_share(&self) -> f64 {
+        self.far_share
     }
 
     /// Bit positions per cell step along x, y, z: bit `Σ cell[a]·strides[a]` is the cell's,
@@ -522,6 +543,13 @@ mod tests {
                 };
                 seen[class][usize::from(c[0] % 64 == 63 || c[0] % 64 == 0)] += 1;
             }
+            #[allow(clippy::cast_precision_loss)]
+            let far_share = seen[2].iter().sum::<usize>() as f64 / cells.len() as f64;
+            assert!(
+                (m.far_share() - far_share).abs() < 1e-12,
+                "{dims:?}: far share {} against {far_share}",
+                m.far_share()
+            );
             // Each outcome occurs, and empty and far cells at the words' ends (of rows longer than one).
             let ends = dims[0] < 66 || (seen[1][1] > 0 && seen[2][1] > 0);
             assert!(seen.iter().all(|c| c[0] > 0) && ends, "{dims:?}: {seen:?}");

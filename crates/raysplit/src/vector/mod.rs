@@ -2,12 +2,13 @@
 //! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
 //! cubic and range test) for a tile of rays at once, and the back end too.
 //!
-//! The walk over the cell mask runs in eight lanes where a lane's value is one register
-//! (AVX-512) or on NEON: every step advances all eight, the mask bit of each lane's cell is
-//! gathered, and the cells it marks non-empty are queued (stream compaction). On AVX2, where
-//! each value is a pair of registers and the walk's do not fit, each ray is walked on its own
-//! as the scalar path walks it (`front_end_rays`), which costs less per step, and its
-//! non-empty cells are queued the same way. A lane whose ray ends takes the next ray of the
+//! The walk over the cell mask runs in eight lanes on NEON, and on AVX-512 (one register a
+//! lane's value) where little of the volume leaps: every step advances all eight, the mask bit
+//! of each lane's cell is gathered, and the cells it marks non-empty are queued (stream
+//! compaction). On AVX2, where each value is a pair of registers and the walk's do not fit,
+//! and on AVX-512 where much of the volume leaps, each ray is walked on its own as the scalar
+//! path walks it (`front_end_rays`), which costs less per step and per leap, and its non-empty
+//! cells are queued the same way ([`walk_in_lanes`]). A lane whose ray ends takes the next ray of the
 //! tile. Queued cells are tested eight at a time: corners gathered, the cubic formed and its
 //! Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE operations in the
 //! same order (no fused multiply–add), so the cells that pass and their cubics are bit for bit
@@ -473,18 +474,31 @@ pub(crate) fn force_lane_walk(lanes: Option<bool>) {
     LANE_WALK.store(lanes.map_or(0, |l| if l { 1 } else { 2 }), Ordering::Relaxed);
 }
 
-/// Whether the walk over the cell mask runs in lanes on `path`. On AVX-512 each value of a
-/// lane walk is one register; on AVX2 it is a pair, the walk's 23 values a lane do not fit
-/// the 16 registers, and one ray's walk (`SkippingWalk`'s steps and leaps) costs less per
-/// step: the CT head's render 10–16 % faster ray by ray (docs/bench/real-data-speed.md, fifth
-/// round). NEON keeps the lanes (not measured on ARM hardware).
-fn walk_in_lanes(path: Path) -> bool {
+/// Whether the walk over the cell mask runs in lanes on `path` through a volume whose mask has
+/// `far_share` of its cells far from any non-empty one. On AVX2 each value of a lane walk is a
+/// pair of registers, the walk's 23 values a lane do not fit the 16 registers, and one ray's
+/// walk (`SkippingWalk`'s steps and leaps) costs less per step: ray by ray there. On AVX-512
+/// (one register a value) the lanes step faster, but a leap serves only the lanes that take it
+/// while the others wait: ray by ray where much of the volume leaps (the CT head, 52 % of its
+/// cells far: 16 % faster), in lanes where little does (Colin27 MRI, 27 %: 5 % faster in lanes;
+/// Marschner–Lobb's narrow peaks, 21 %: 13 %), docs/bench/real-data-speed.md, sixth round.
+/// NEON keeps the lanes (not measured on ARM hardware).
+fn walk_in_lanes(path: Path, far_share: f64) -> bool {
     match LANE_WALK.load(Ordering::Relaxed) {
         1 => true,
         2 => false,
-        _ => path != Path::Avx2,
+        _ => match path {
+            Path::Avx2 => false,
+            Path::Avx512 => far_share < RAYS_FAR_SHARE,
+            _ => true,
+        },
     }
 }
+
+/// The share of far cells above which the AVX-512 path walks ray by ray ([`walk_in_lanes`]):
+/// between the MRI's (0.27) and the CT head's (0.52), above the automatic TF's CT head (0.34),
+/// where both walks take the same time.
+const RAYS_FAR_SHARE: f64 = 0.42;
 
 /// Whether the back end runs in lanes (`back_end`): emission by parts, either a TF whose
 /// colour is constant on every interval that absorbs (no segment needs quadrature) or the
@@ -620,7 +634,18 @@ impl<'a> VectorSplit<'a> {
         let tables = (cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) && lanes_back_end(tf, params))
             .then(|| TfLanes::new(tf));
         let path = path();
-        VectorSplit { mask, data, dims, origin, spacing, tf, params, tables, path, walk_in_lanes: walk_in_lanes(path) }
+        VectorSplit {
+            mask,
+            data,
+            dims,
+            origin,
+            spacing,
+            tf,
+            params,
+            tables,
+            path,
+            walk_in_lanes: walk_in_lanes(path, mask.far_share()),
+        }
     }
 
     /// The non-empty cells of the rays `jobs` (indices into `rays`, walks in `lanes`) that pass
