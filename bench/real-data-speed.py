@@ -2,7 +2,8 @@
 """Split against VTK's fixed-point CPU mapper on real scans, side by side in one run: the four
 scenes of the speed target (CT head with the bench TF, Colin27 MRI, Marschner–Lobb narrow
 peaks, CT head with the automatic TF of ``raysplit view ct-head.nrrd``), each rendered by
-split ε = 1e-3 with the vector path, split with ``simd=False`` and VTK at one voxel, interleaved;
+split ε = 1e-3 with the vector path, split with ``simd=False`` and VTK at one voxel, interleaved
+(on a processor with AVX-512, split on the AVX2 path too);
 the median of RUNS is reported with each image's error against ``reference``. A timing harness,
 not a test; needs the ``vtk`` package and the scans in ``../shared/data`` (or RAYSPLIT_DATA).
 
@@ -25,6 +26,7 @@ from harness import peaks_tf, vtk_available, vtk_render
 
 import raysplit as rs
 from raysplit import metrics
+from raysplit._raysplit import _limit_vector_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -60,14 +62,36 @@ def timed(fn):
     return out, time.perf_counter() - t0
 
 
+def lower_paths():
+    """The lane paths below the one this processor takes that it also runs (each is timed)."""
+    return ["avx2"] if rs.cpu_info() == "avx512" else []
+
+
+def on_path(path, fn):
+    """`fn()` with the vector path capped at `path`."""
+    best = rs.cpu_info()
+    try:
+        if _limit_vector_path(path) != path:
+            raise RuntimeError(f"this processor does not run the {path} path")
+        return fn()
+    finally:
+        _limit_vector_path(best)
+
+
 def row(name, vol, tf, cam, runs, use_vtk):
     ref = rs.render(vol, tf, cam, method="reference")
     rs.render(vol, tf, cam)  # builds the volume's macro grid and cell mask, as a viewer would
     split, plain, vtk = [], [], []
+    lower = {p: [] for p in lower_paths()}
     img = pimg = vimg = None
+    identical = True
     for _ in range(runs):
         img, s = timed(lambda: rs.render(vol, tf, cam, tolerance=1e-3))
         split.append(s)
+        for p, times in lower.items():
+            limg, s = on_path(p, lambda: timed(lambda: rs.render(vol, tf, cam, tolerance=1e-3)))
+            times.append(s)
+            identical &= bool((limg == img).all())
         pimg, s = timed(lambda: rs.render(vol, tf, cam, tolerance=1e-3, simd=False))
         plain.append(s)
         if use_vtk:
@@ -80,8 +104,11 @@ def row(name, vol, tf, cam, runs, use_vtk):
         "split_max_error": metrics.max_abs(img, ref),
         "split_mse": metrics.mse(img, ref),
         "no_simd_identical": bool((img == pimg).all()),
-        "all_runs": {"split": split, "no_simd": plain, "vtk": vtk},
+        "lower_paths_identical": identical,
+        "all_runs": {"split": split, "no_simd": plain, "vtk": vtk, **lower},
     }
+    for p, times in lower.items():
+        r[f"split_{p}_s"] = statistics.median(times)
     if use_vtk:
         rgb = ref[..., :3]
         r.update(
@@ -161,29 +188,47 @@ def main(argv=None):
         v, tf, cam, _ = rs.load_scene(ROOT / "bench/scenes/ct_head.json", size=(1920, 1080))
         rs.render(v, tf, cam)
         report["ct_1080p_s"] = statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(a.runs))
+        for p in lower_paths():
+            report[f"ct_1080p_{p}_s"] = on_path(
+                p, lambda: statistics.median(timed(lambda: rs.render(v, tf, cam))[1] for _ in range(a.runs))
+            )
     if a.sizes:
         report["sizes"] = size_rows(a.runs, use_vtk)
         plot(report["sizes"], a.sizes)
     if a.json:
         a.json.write_text(json.dumps(report, indent=1))
     print(f"Vector path: `{report['vector_path']}`; median of {a.runs} interleaved runs.\n")
+    lower = lower_paths()
     print(
-        "| scene | split ε=1e-3 | split, simd off | VTK fixed-point 1 voxel | VTK / split | VTK / split (simd off) | split max error | VTK max error |"
+        f"| scene | split ε=1e-3 ({report['vector_path']}) | "
+        + "".join(f"split, {p} | " for p in lower)
+        + "split, simd off | VTK fixed-point 1 voxel | VTK / split | "
+        + "".join(f"VTK / split ({p}) | " for p in lower)
+        + "VTK / split (simd off) | split max error | VTK max error |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---" * (8 + 2 * len(lower)) + "|")
     for r in rows:
         v = r.get("vtk_s")
-        ratio = f"{v / r['split_s']:.2f}×" if v else "—"
-        ratio2 = f"{v / r['split_no_simd_s']:.2f}×" if v else "—"
+
+        def ratio(key, r=r, v=v):
+            return f"{v / r[key]:.2f}×" if v else "—"
+
         print(
-            f"| {r['scene']} | {r['split_s']:.3f} s | {r['split_no_simd_s']:.3f} s | "
+            f"| {r['scene']} | {r['split_s']:.3f} s | "
+            + "".join(f"{r[f'split_{p}_s']:.3f} s | " for p in lower)
+            + f"{r['split_no_simd_s']:.3f} s | "
             + (f"{v:.3f} s" if v else "—")
-            + f" | {ratio} | {ratio2} | {r['split_max_error']:.1e} | "
+            + f" | {ratio('split_s')} | "
+            + "".join(f"{ratio(f'split_{p}_s')} | " for p in lower)
+            + f"{ratio('split_no_simd_s')} | {r['split_max_error']:.1e} | "
             + (f"{r['vtk_max_error']:.2f}" if v else "—")
             + " |"
         )
+    if not all(r["no_simd_identical"] and r["lower_paths_identical"] for r in rows):
+        print("\n**Some path's image differs from the others'** (see the JSON): a bug to report.")
     if "ct_1080p_s" in report:
-        print(f"\nCT head 1920×1080, split ε=1e-3: {report['ct_1080p_s']:.3f} s")
+        others = "".join(f", {report[f'ct_1080p_{p}_s']:.3f} s on {p}" for p in lower_paths())
+        print(f"\nCT head 1920×1080, split ε=1e-3: {report['ct_1080p_s']:.3f} s{others}")
     if "sizes" in report:
         print("\n| axis | volume | image | split | VTK |\n|---|---|---|---|---|")
         for r in report["sizes"]:

@@ -1,8 +1,9 @@
 //! Renders a scene several times in one process (the volume's acceleration structures built by
 //! the first render, as in a viewer) and prints each render's seconds: a profiling driver.
 //!
-//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [vector|scalar|both] [lanes|rays]
+//!     cargo run --release -p raysplit-io --example repeat_render -- SCENE [WxH] [N] [vector|avx2|scalar|both] [lanes|rays]
 //!
+//! `avx2` takes the AVX2 path on a processor with AVX-512 (the vector path at most AVX2).
 //! `lanes` or `rays` makes the vector path walk the cell mask in lanes or ray by ray (by
 //! default as the instruction set chooses).
 
@@ -12,7 +13,7 @@ use std::path::Path;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).ok_or("usage: repeat_render SCENE [WxH] [N] [vector|scalar|both]")?;
+    let path = args.get(1).ok_or("usage: repeat_render SCENE [WxH] [N] [vector|avx2|scalar|both] [lanes|rays]")?;
     let size = match args.get(2) {
         Some(s) => {
             let (w, h) = s.split_once('x').ok_or("size is WxH")?;
@@ -29,6 +30,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // `both`: the vector and the scalar path alternating, each one's fastest render and median.
     let modes: Vec<bool> = match args.get(4).map(String::as_str) {
         Some("scalar") => vec![false],
+        Some("avx2") => {
+            raysplit::render::limit_vector_path(raysplit::render::VectorPath::Avx2);
+            vec![true]
+        }
         Some("both") => vec![true, false],
         _ => vec![true],
     };

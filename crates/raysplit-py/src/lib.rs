@@ -146,6 +146,24 @@ fn cpu_info() -> String {
     raysplit::render::vector_path().name().to_string()
 }
 
+/// Caps the vector path CPU renders take from now on, in this process, at ``name``
+/// ("avx512", "avx2", "neon" or "scalar"; a path this processor lacks falls to the best
+/// below it) and returns the path taken: for benchmarks that time each path on one machine
+/// (every path gives the same image, bit for bit).
+#[pyfunction]
+fn _limit_vector_path(name: &str) -> PyResult<String> {
+    use raysplit::render::VectorPath;
+    let best = match name {
+        "avx512" => VectorPath::Avx512,
+        "avx2" => VectorPath::Avx2,
+        "neon" => VectorPath::Neon,
+        "scalar" => VectorPath::Scalar,
+        other => return Err(value_err("name", format!("{other:?}: expected avx512, avx2, neon or scalar"))),
+    };
+    raysplit::render::limit_vector_path(best);
+    Ok(cpu_info())
+}
+
 /// The GPU adapter ``backend="gpu"`` uses, e.g. "NVIDIA H100 (Vulkan)"; RuntimeError when there
 /// is none. The device is opened once per process.
 #[pyfunction]
@@ -183,6 +201,7 @@ fn _raysplit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<gradients::PyGradients>()?;
     m.add_function(wrap_pyfunction!(gpu_info, m)?)?;
     m.add_function(wrap_pyfunction!(cpu_info, m)?)?;
+    m.add_function(wrap_pyfunction!(_limit_vector_path, m)?)?;
     m.add_function(wrap_pyfunction!(render::to_srgb8, m)?)?;
     m.add_function(wrap_pyfunction!(render::save_image, m)?)?;
     m.add_function(wrap_pyfunction!(render::load_scene, m)?)?;
