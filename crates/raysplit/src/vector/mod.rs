@@ -2,19 +2,18 @@
 //! clipped and their walks started, the walk over the cell mask, and each non-empty cell's
 //! cubic and range test) for a tile of rays at once, and the back end too.
 //!
-//! The walk over the cell mask runs in eight lanes on NEON, and on AVX-512 (one register a
-//! lane's value) where little of the volume leaps: every step advances all eight, the mask bit
-//! of each lane's cell is gathered, and the cells it marks non-empty are queued (stream
-//! compaction). On AVX2, where each value is a pair of registers and the walk's do not fit,
-//! and on AVX-512 where much of the volume leaps, each ray is walked on its own as the scalar
-//! path walks it (`front_end_rays`), which costs less per step and per leap, and its non-empty
-//! cells are queued the same way ([`walk_in_lanes`]). A lane whose ray ends takes the next ray of the
-//! tile. Queued cells are tested eight at a time: corners gathered, the cubic formed and its
-//! Bernstein range taken as `cell_cubic` and `cubic_range` do, the same IEEE operations in the
-//! same order (no fused multiply–add), so the cells that pass and their cubics are bit for bit
-//! those of the scalar `cells`. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's
-//! pieces come in ray order, other rays' between them): images are bit-identical to the
-//! scalar path.
+//! The walk over the cell mask runs in eight lanes on NEON, and on AVX-512 (one register a lane's
+//! value) where little of the volume leaps: every step advances all eight, the mask bit of each
+//! lane's cell is gathered, and the cells it marks non-empty are queued (stream compaction). On
+//! AVX2, where each value is a pair of registers and the walk's do not fit, and on AVX-512 where
+//! much of the volume leaps, each ray is walked on its own as the scalar path walks it
+//! (`front_end_rays`), which costs less per step and per leap, and its non-empty cells are queued
+//! the same way ([`walk_in_lanes`]). A lane whose ray ends takes the next ray of the tile. Queued
+//! cells are tested eight at a time: corners gathered, the cubic formed and its Bernstein range
+//! taken as `cell_cubic` and `cubic_range` do, the same IEEE operations in the same order (no fused
+//! multiply–add), so the cells that pass and their cubics are bit for bit those of the scalar
+//! `cells`. Each piece then goes to its ray's scalar [`SplitRay`] (each ray's pieces come in ray
+//! order, other rays' between them): images are bit-identical to the scalar path.
 //!
 //! The back end in lanes (`back_end`) takes each round's pieces grouped by ray, one ray per
 //! lane, sixteen lanes in two sets per value that iterate together (one set's arithmetic
