@@ -3,10 +3,10 @@
 //! cubic and range test) for a tile of rays at once, and the back end too.
 //!
 //! The walk over the cell mask runs in eight lanes on NEON, and on AVX-512 (one register a lane's
-//! value) where little of the volume leaps: every step advances all eight, the mask bit of each
-//! lane's cell is gathered, and the cells it marks non-empty are queued (stream compaction). On
-//! AVX2, where each value is a pair of registers and the walk's do not fit, and on AVX-512 where
-//! much of the volume leaps, each ray is walked on its own as the scalar path walks it
+//! value) where little of the volume leaps and its mask fits the cache: every step advances all
+//! eight, the mask bit of each lane's cell is gathered, and the cells it marks non-empty are queued
+//! (stream compaction). On AVX2, where each value is a pair of registers and the walk's do not fit,
+//! and on AVX-512 elsewhere, each ray is walked on its own as the scalar path walks it
 //! (`front_end_rays`), which costs less per step and per leap, and its non-empty cells are queued
 //! the same way ([`walk_in_lanes`]). A lane whose ray ends takes the next ray of the tile. Queued
 //! cells are tested eight at a time: corners gathered, the cubic formed and its Bernstein range
@@ -474,30 +474,36 @@ pub(crate) fn force_lane_walk(lanes: Option<bool>) {
 }
 
 /// Whether the walk over the cell mask runs in lanes on `path` through a volume whose mask has
-/// `far_share` of its cells far from any non-empty one. On AVX2 each value of a lane walk is a
-/// pair of registers, the walk's 23 values a lane do not fit the 16 registers, and one ray's
-/// walk (`SkippingWalk`'s steps and leaps) costs less per step: ray by ray there. On AVX-512
-/// (one register a value) the lanes step faster, but a leap serves only the lanes that take it
-/// while the others wait: ray by ray where much of the volume leaps (the CT head, 52 % of its
-/// cells far: 16 % faster), in lanes where little does (Colin27 MRI, 27 %: 5 % faster in lanes;
-/// Marschner–Lobb's narrow peaks, 21 %: 13 %), docs/bench/real-data-speed.md, sixth round.
-/// NEON keeps the lanes (not measured on ARM hardware).
-fn walk_in_lanes(path: Path, far_share: f64) -> bool {
+/// `far_share` of its cells far from any non-empty one and takes `mask_bytes`. On AVX2 each
+/// value of a lane walk is a pair of registers, the walk's 23 values a lane do not fit the 16
+/// registers, and one ray's walk (`SkippingWalk`'s steps and leaps) costs less per step: ray by
+/// ray there. On AVX-512 (one register a value) the lanes step faster, but a leap serves only
+/// the lanes that take it while the others wait, and eight lanes' mask words lie apart where
+/// one ray's follow each other: ray by ray where much of the volume leaps (the CT head, 52 % of
+/// its cells far: 16 % faster) or the mask outgrows the cache (Marschner–Lobb 384³ and 512³,
+/// masks of 14 and 33 MB: 15 % and 30 %), in lanes otherwise (Colin27 MRI, 27 %: 5 % faster
+/// in lanes; Marschner–Lobb 128³'s narrow peaks, 21 %: 13 %), docs/bench/real-data-speed.md,
+/// sixth round. NEON keeps the lanes (not measured on ARM hardware).
+fn walk_in_lanes(path: Path, far_share: f64, mask_bytes: usize) -> bool {
     match LANE_WALK.load(Ordering::Relaxed) {
         1 => true,
         2 => false,
         _ => match path {
             Path::Avx2 => false,
-            Path::Avx512 => far_share < RAYS_FAR_SHARE,
+            Path::Avx512 => far_share < RAYS_FAR_SHARE && mask_bytes < RAYS_MASK_BYTES,
             _ => true,
         },
     }
 }
 
-/// The share of far cells above which the AVX-512 path walks ray by ray ([`walk_in_lanes`]):
+/// The share of far cells from which the AVX-512 path walks ray by ray ([`walk_in_lanes`]):
 /// between the MRI's (0.27) and the CT head's (0.52), above the automatic TF's CT head (0.34),
 /// where both walks take the same time.
 const RAYS_FAR_SHARE: f64 = 0.42;
+
+/// The size of cell mask from which the AVX-512 path walks ray by ray ([`walk_in_lanes`]):
+/// between Marschner–Lobb 256³'s (4 MB, both walks the same) and 384³'s (14 MB).
+const RAYS_MASK_BYTES: usize = 8 << 20;
 
 /// Whether the back end runs in lanes (`back_end`): emission by parts, either a TF whose
 /// colour is constant on every interval that absorbs (no segment needs quadrature) or the
@@ -643,7 +649,7 @@ impl<'a> VectorSplit<'a> {
             params,
             tables,
             path,
-            walk_in_lanes: walk_in_lanes(path, mask.far_share()),
+            walk_in_lanes: walk_in_lanes(path, mask.far_share(), std::mem::size_of_val(&mask.bits[..])),
         }
     }
 
