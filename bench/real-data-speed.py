@@ -9,8 +9,9 @@ not a test; needs the ``vtk`` package and the scans in ``../shared/data`` (or RA
 
     python bench/real-data-speed.py [--runs N] [--json OUT.json] > docs/bench/real-data-speed.md
 
-Also times the CT head at 1920×1080 (split only) and, with ``--sizes``, time against image size
-and volume size (Marschner–Lobb 128³ → 512³) for split and VTK, with a plot.
+Also times the CT head at 1920×1080 (split only, each vector path) and, with ``--sizes``, time
+against image size and volume size (Marschner–Lobb 128³ → 512³) for split on each path (the
+processor's, the lower lane paths it runs, scalar) and VTK, with a plot.
 """
 
 import argparse
@@ -120,12 +121,26 @@ def row(name, vol, tf, cam, runs, use_vtk):
 
 
 def time_pair(vol, tf, cam, runs, use_vtk):
-    """Median seconds of split and of VTK (None without it) for one scene."""
-    rs.render(vol, tf, cam)  # builds the volume's macro grid and cell mask
-    split = statistics.median(timed(lambda: rs.render(vol, tf, cam))[1] for _ in range(runs))
-    if not use_vtk:
-        return split, None
-    return split, statistics.median(vtk_render(vol, tf, cam, "fixed_point", vol.spacing[0])[1] for _ in range(runs))
+    """Median seconds of split (per path: this processor's, each lower one, scalar) and of VTK
+    (None without it) for one scene, the paths interleaved run by run."""
+    # A large volume's cell mask is built only once enough renders would have used it (here
+    # by the fifth render of Marschner–Lobb 512³ at 512²): the warm-up renders until then.
+    for _ in range(6):
+        rs.render(vol, tf, cam)
+    times = {rs.cpu_info(): [], **{p: [] for p in lower_paths()}, "scalar": []}
+    vtk = []
+    for _ in range(runs):
+        for path, t in times.items():
+            if path == "scalar":
+                t.append(timed(lambda: rs.render(vol, tf, cam, simd=False))[1])
+            elif path == rs.cpu_info():
+                t.append(timed(lambda: rs.render(vol, tf, cam))[1])
+            else:
+                t.append(on_path(path, lambda: timed(lambda: rs.render(vol, tf, cam))[1]))
+        if use_vtk:
+            vtk.append(vtk_render(vol, tf, cam, "fixed_point", vol.spacing[0])[1])
+    split = {p: statistics.median(t) for p, t in times.items()}
+    return split, statistics.median(vtk) if use_vtk else None
 
 
 def size_rows(runs, use_vtk):
@@ -157,7 +172,8 @@ def plot(rows, out):
     ):
         rs_ = [r for r in rows if r["axis"] == axis]
         xs = [r[key] for r in rs_]
-        ax.loglog(xs, [r["split_s"] for r in rs_], "o-", label="split ε=1e-3")
+        for path in rs_[0]["split_s"] if rs_ else []:
+            ax.loglog(xs, [r["split_s"][path] for r in rs_], "o-", label=f"split ε=1e-3, {path}")
         if rs_ and rs_[0]["vtk_s"] is not None:
             ax.loglog(xs, [r["vtk_s"] for r in rs_], "s--", label="VTK fixed-point, 1 voxel")
         ax.set_xlabel(label)
@@ -230,10 +246,13 @@ def main(argv=None):
         others = "".join(f", {report[f'ct_1080p_{p}_s']:.3f} s on {p}" for p in lower_paths())
         print(f"\nCT head 1920×1080, split ε=1e-3: {report['ct_1080p_s']:.3f} s{others}")
     if "sizes" in report:
-        print("\n| axis | volume | image | split | VTK |\n|---|---|---|---|---|")
+        paths = list(report["sizes"][0]["split_s"])
+        print("\n| axis | volume | image | " + " | ".join(f"split, {p}" for p in paths) + " | VTK |")
+        print("|---" * (4 + len(paths)) + "|")
         for r in report["sizes"]:
             t = f"{r['vtk_s']:.3f} s" if r["vtk_s"] else "—"
-            print(f"| {r['axis']} | {r['n']}³ | {r['pixels']}² | {r['split_s']:.3f} s | {t} |")
+            split = " | ".join(f"{r['split_s'][p]:.3f} s" for p in paths)
+            print(f"| {r['axis']} | {r['n']}³ | {r['pixels']}² | {split} | {t} |")
 
 
 if __name__ == "__main__":
