@@ -277,8 +277,9 @@ pub(super) unsafe fn front_end<S: Lanes>(
 
 /// [`front_end`] with each ray walked on its own by the scalar path's walk (`SkippingWalk`
 /// over the cell mask): the same cells queued for each ray, in its order, and
-/// the same rounds; the queued cells are tested in lanes. On AVX2, where each of a lane walk's
-/// values is a pair of registers, one ray's walk costs less per step (`vector::walk_in_lanes`).
+/// the same rounds; the queued cells are tested in lanes. Taken on AVX2 (a lane walk's values
+/// are register pairs there) and on AVX-512 where much of the volume leaps or the mask is
+/// large (`vector::walk_in_lanes`).
 ///
 /// # Safety
 /// The processor must have `S`'s features.
